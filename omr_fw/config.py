@@ -1,0 +1,291 @@
+"""The robot-and-mission configuration: one TOML file, defaults = the paper at a 100 Hz loop.
+
+One source of truth for geometry, wheel mounting, limits, trajectory, controller and bus settings.
+Every key is typed and bounded (:mod:`omr_fw.schema`); cross-field contradictions are checked by
+:func:`cross_check` once the frame cycle times are known (they live in the DBC, not here).
+
+Wheel numbering is the paper's (eq. 1): 1 = rear-left, 2 = rear-right, 3 = front-right,
+4 = front-left for rollers in the X arrangement. A motor mounted mirrored is fixed with
+``direction = -1`` in its ``[wheels.wN]`` table, not in code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omr_fw.errors import ConfigError
+from omr_fw.schema import apply_overrides, build_section, load_toml, spec, to_toml
+
+CORNERS = ("rear-left", "rear-right", "front-right", "front-left")
+
+#: Table 1 of the paper: the 14 control points A1..A14 of the degree-13 Bézier curve [m].
+PAPER_CONTROL_POINTS_M: tuple[tuple[float, float], ...] = (
+    (0.0, 0.0), (6.5, 0.0), (6.5, 5.0), (3.0, 5.0), (3.0, 8.0), (6.5, 8.0), (6.5, 13.0),
+    (-6.5, 13.0), (-6.5, 8.0), (-3.0, 8.0), (-3.0, 5.0), (-6.5, 5.0), (-6.5, 0.0), (0.0, 0.0),
+)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Geometry of the paper's robot (eq. 1): r, L (x-distance of axles), d (y-distance)."""
+
+    wheel_radius_m: float = spec(0.030, "m", "wheel radius r", gt=0.0)
+    wheelbase_m: float = spec(0.316, "m", "L: distance between front and rear axles", gt=0.0)
+    track_width_m: float = spec(0.270, "m", "d: distance between left and right wheels", gt=0.0)
+    encoder_counts_per_rev: int = spec(4096, "counts/rev", "encoder resolution at the motor "
+                                       "shaft", gt=0)
+
+
+@dataclass(frozen=True)
+class WheelConfig:
+    """Mounting of one wheel: its corner, the sign of its motor and the gear between them."""
+
+    corner: str = spec("rear-left", "", "corner of the robot", choices=CORNERS)
+    direction: int = spec(1, "", "+1, or -1 for a motor mounted mirrored")
+    gear_ratio: float = spec(1.0, "", "motor shaft turns per wheel turn", gt=0.0)
+
+    def __post_init__(self) -> None:
+        if self.direction not in (1, -1):
+            raise ConfigError(f"direction must be 1 or -1, got {self.direction}")
+
+
+@dataclass(frozen=True)
+class WheelsConfig:
+    """The four wheels in the paper's numbering."""
+
+    w1: WheelConfig = WheelConfig(corner="rear-left")
+    w2: WheelConfig = WheelConfig(corner="rear-right")
+    w3: WheelConfig = WheelConfig(corner="front-right")
+    w4: WheelConfig = WheelConfig(corner="front-left")
+
+    def __post_init__(self) -> None:
+        corners = [w.corner for w in self.as_tuple()]
+        if sorted(corners) != sorted(CORNERS):
+            raise ConfigError(
+                f"each corner must be used by exactly one wheel, got {', '.join(corners)}")
+
+    def as_tuple(self) -> tuple[WheelConfig, WheelConfig, WheelConfig, WheelConfig]:
+        """Wheels 1..4 in order."""
+        return (self.w1, self.w2, self.w3, self.w4)
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    """Physical limits the firmware respects."""
+
+    wheel_speed_limit_rad_s: float = spec(30.0, "rad/s", "largest wheel speed commanded; all "
+                                          "four are scaled together above it", gt=0.0)
+    wheel_accel_limit_rad_s2: float = spec(60.0, "rad/s^2", "wheel acceleration the motors "
+                                           "can deliver (used by speed profiles)", gt=0.0)
+    setpoint_accel_limit_rad_s2: float = spec(0.0, "rad/s^2", "rate limit on commanded wheel "
+                                              "speed; 0 = off (the paper's design)", ge=0.0)
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """The reference path: a Bézier curve and how it is timed."""
+
+    control_points_m: tuple[tuple[float, float], ...] = spec(
+        PAPER_CONTROL_POINTS_M, "m", "Bézier control points [[x, y], ...] (Table 1)")
+    speed_limit_m_s: float = spec(0.6, "m/s", "Vdmax: largest path speed", gt=0.0)
+    heading_mode: str = spec("tangent", "", "heading along the path (paper: tangent)",
+                             choices=("tangent",))
+    time_scaling: str = spec("uniform", "", "how the curve parameter maps to time (paper: "
+                             "uniform, u = t/T)", choices=("uniform",))
+
+    def __post_init__(self) -> None:
+        if len(self.control_points_m) < 2:
+            raise ConfigError(
+                f"need at least two control points, got {len(self.control_points_m)}")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The LTV state-feedback controller (eqs. 9, 18-20) and its loop."""
+
+    rate_hz: float = spec(100.0, "Hz", "control loop rate", gt=0.0, le=10000.0)
+    zeta: float = spec(0.19, "", "damping ratio ζ of the closed-loop error poles", gt=0.0)
+    g: float = spec(3e-5, "1/m^2", "gain scale g in ωn = sqrt(Ωd² + g V²)",
+                    gt=0.0)
+    gain_fallback: str = spec("none", "", "where eq. 19's radicand is negative: none = refuse "
+                              "to bake; critical = K1 = K2 = ζωn", choices=("none", "critical"))
+
+
+@dataclass(frozen=True)
+class PoseConfig:
+    """Where the firmware's pose estimate comes from, and how much it trusts it."""
+
+    source: str = spec("pose_frame", "", "pose_frame, odometry (from wheel feedback) or both",
+                       choices=("pose_frame", "odometry", "both"))
+    jump_margin_m: float = spec(0.01, "m", "margin for pose noise above the largest physically "
+                                "possible motion in one tick", ge=0.0)
+    max_age_s: float = spec(0.05, "s", "largest sample age the pose source may report", gt=0.0)
+
+
+@dataclass(frozen=True)
+class TimeoutsConfig:
+    """Freshness and command timeouts; unset = automatic (see :func:`resolve_timeouts`)."""
+
+    loop_periods: int = spec(5, "ticks", "automatic freshness timeouts are at least this many "
+                             "loop periods", ge=1)
+    pose_timeout_s: float | None = spec(None, "s", "pose older than this is stale", gt=0.0)
+    feedback_timeout_s: float | None = spec(None, "s", "wheel feedback older than this is "
+                                            "stale", gt=0.0)
+    motor_cmd_timeout_s: float | None = spec(None, "s", "motor controllers stop by themselves "
+                                             "when no valid set arrives for this long", gt=0.0)
+
+
+#: The motors' command timeout is never automatically set below this [s].
+MOTOR_CMD_TIMEOUT_FLOOR_S = 0.1
+#: Automatic motor command timeout in loop periods (when longer than the floor).
+MOTOR_CMD_TIMEOUT_PERIODS = 10
+
+
+@dataclass(frozen=True)
+class StartConfig:
+    """How close to the trajectory's start pose the robot must be for Start to be accepted."""
+
+    position_tolerance_m: float = spec(0.2, "m", "largest distance from the start point", gt=0.0)
+    heading_tolerance_deg: float = spec(10.0, "deg", "largest heading error at start", gt=0.0)
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """The CAN bus, python-can style; empty interface = python-can's config, else socketcan."""
+
+    interface: str = spec("", "", "python-can interface (socketcan, slcan, virtual, ...)")
+    channel: str = spec("vcan0", "", "python-can channel (vcan0, can0, /dev/ttyACM0, ...)")
+    bitrate: int = spec(500000, "bit/s", "CAN bitrate (classic CAN)", gt=0, le=1000000)
+
+
+@dataclass(frozen=True)
+class Config:
+    """A robot and a mission. ``Config()`` is exactly the paper at a 100 Hz loop."""
+
+    robot: RobotConfig = RobotConfig()
+    wheels: WheelsConfig = WheelsConfig()
+    limits: LimitsConfig = LimitsConfig()
+    trajectory: TrajectoryConfig = TrajectoryConfig()
+    controller: ControllerConfig = ControllerConfig()
+    pose: PoseConfig = PoseConfig()
+    timeouts: TimeoutsConfig = TimeoutsConfig()
+    start: StartConfig = StartConfig()
+    bus: BusConfig = BusConfig()
+
+    @property
+    def period_s(self) -> float:
+        """Loop period Ts [s]."""
+        return 1.0 / self.controller.rate_hz
+
+
+@dataclass(frozen=True)
+class SourceCycles:
+    """Cycle times of what the firmware watches [s]; they come from the DBC."""
+
+    pose_s: float
+    feedback_s: float
+
+
+@dataclass(frozen=True)
+class Timeouts:
+    """Timeouts in force, in seconds and in loop ticks (the loop counts ticks, not seconds)."""
+
+    pose_s: float
+    feedback_s: float
+    motor_cmd_s: float
+    pose_ticks: int
+    feedback_ticks: int
+
+
+def resolve_timeouts(cfg: Config, cycles: SourceCycles) -> Timeouts:
+    """Fill automatic timeouts so they make sense at any loop rate.
+
+    A freshness timeout defaults to the larger of ``loop_periods`` loop periods and three cycles
+    of its source plus the source's age allowance: pose and feedback arrive on their own cycle,
+    not the loop's, so at 1 kHz five loop periods would be shorter than one feedback cycle.
+    The motors' command timeout defaults to the larger of 10 loop periods and 100 ms.
+    """
+    ts = cfg.period_s
+    t = cfg.timeouts
+    pose_s = t.pose_timeout_s if t.pose_timeout_s is not None else max(
+        t.loop_periods * ts, 3 * cycles.pose_s + cfg.pose.max_age_s)
+    fb_s = t.feedback_timeout_s if t.feedback_timeout_s is not None else max(
+        t.loop_periods * ts, 3 * cycles.feedback_s)
+    motor_s = t.motor_cmd_timeout_s if t.motor_cmd_timeout_s is not None else max(
+        MOTOR_CMD_TIMEOUT_PERIODS * ts, MOTOR_CMD_TIMEOUT_FLOOR_S)
+    return Timeouts(pose_s=pose_s, feedback_s=fb_s, motor_cmd_s=motor_s,
+                    pose_ticks=max(1, math.ceil(pose_s / ts - 1e-9)),
+                    feedback_ticks=max(1, math.ceil(fb_s / ts - 1e-9)))
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One cross-field contradiction: the dotted key it is about and why."""
+
+    key: str
+    reason: str
+
+
+def cross_check(cfg: Config, cycles: SourceCycles) -> list[Problem]:
+    """Contradictions between keys that each look fine alone.
+
+    Checks that need other pieces (the bus load of the DBC's frame set, the trajectory's
+    wheel-speed demand) are in :mod:`omr_fw.config_check`, which owns those imports.
+    """
+    problems: list[Problem] = []
+    ts = cfg.period_s
+    t = cfg.timeouts
+    if t.pose_timeout_s is not None and t.pose_timeout_s < 2 * cycles.pose_s:
+        problems.append(Problem("timeouts.pose_timeout_s",
+                                f"{t.pose_timeout_s} s is shorter than two pose cycles "
+                                f"({2 * cycles.pose_s:g} s): one late frame would trip it"))
+    if t.feedback_timeout_s is not None and t.feedback_timeout_s < 2 * cycles.feedback_s:
+        problems.append(Problem("timeouts.feedback_timeout_s",
+                                f"{t.feedback_timeout_s} s is shorter than two feedback cycles "
+                                f"({2 * cycles.feedback_s:g} s): one late frame would trip it"))
+    if t.motor_cmd_timeout_s is not None and t.motor_cmd_timeout_s < 2 * ts:
+        problems.append(Problem("timeouts.motor_cmd_timeout_s",
+                                f"{t.motor_cmd_timeout_s} s is shorter than two loop periods "
+                                f"({2 * ts:g} s at {cfg.controller.rate_hz:g} Hz)"))
+    return problems
+
+
+def config_from_dict(raw: dict[str, Any], source: str) -> Config:
+    """Build and validate a :class:`Config` from parsed TOML; ``source`` names its origin."""
+    return build_section(Config, raw, source)
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
+    """Load ``path`` (None = the paper's defaults) with ``SECTION.KEY=VALUE`` overrides.
+
+    Overrides of the ``plant`` section are ignored here: the emulator's schema owns them.
+    """
+    raw: dict[str, Any] = load_toml(str(path)) if path is not None else {}
+    where = str(path) if path is not None else "defaults"
+    if overrides:
+        raw = apply_overrides(raw, overrides, skip_first="plant")
+        where = f"{where} with --set"
+    return config_from_dict(raw, where)
+
+
+def render(cfg: Config, cycles: SourceCycles | None = None) -> str:
+    """The effective configuration as commented TOML, automatic values shown resolved."""
+    resolved: dict[str, str] = {}
+    if cycles is not None:
+        tmo = resolve_timeouts(cfg, cycles)
+        resolved = {
+            "timeouts.pose_timeout_s": f"{tmo.pose_s:g} s = {tmo.pose_ticks} ticks",
+            "timeouts.feedback_timeout_s": f"{tmo.feedback_s:g} s = {tmo.feedback_ticks} ticks",
+            "timeouts.motor_cmd_timeout_s": f"{tmo.motor_cmd_s:g} s",
+        }
+    return to_toml(cfg, resolved)
+
+
+def replace(cfg: Config, section: str, **changes: Any) -> Config:
+    """A copy of ``cfg`` with fields of one section changed (used by CLI flags like --rate)."""
+    return dataclasses.replace(cfg, **{section: dataclasses.replace(getattr(cfg, section),
+                                                                    **changes)})

@@ -113,6 +113,9 @@ class ControllerConfig:
                     gt=0.0)
     gain_fallback: str = spec("none", "", "where eq. 19's radicand is negative: none = refuse "
                               "to bake; critical = K1 = K2 = ζωn", choices=("none", "critical"))
+    feedforward: str = spec("linear", "", "eq. 9 as printed (linear: Vxd + K1 e_xr) or with "
+                            "the exact rotation of the feedforward by e_φ (rotated)",
+                            choices=("linear", "rotated"))
 
 
 @dataclass(frozen=True)
@@ -123,6 +126,7 @@ class PoseConfig:
                        choices=("pose_frame", "odometry", "both"))
     jump_margin_m: float = spec(0.01, "m", "margin for pose noise above the largest physically "
                                 "possible motion in one tick", ge=0.0)
+    jump_margin_deg: float = spec(2.0, "deg", "the same margin for the heading", ge=0.0)
     max_age_s: float = spec(0.05, "s", "largest sample age the pose source may report", gt=0.0)
 
 
@@ -163,6 +167,26 @@ class BusConfig:
 
 
 @dataclass(frozen=True)
+class RuntimeConfig:
+    """How the loop runs on the target: deployment options, black box, arming."""
+
+    realtime_priority: int = spec(0, "", "SCHED_FIFO priority 1..99; 0 = normal scheduling",
+                                  ge=0, le=99)
+    cpu_affinity: tuple[int, ...] = spec((), "", "CPUs the loop may run on; [] = any", ge=0)
+    gc_freeze: bool = spec(default=True, unit="",
+                           doc="gc.freeze() after start-up (fewer collector pauses)")
+    mlockall: bool = spec(default=False, unit="",
+                          doc="lock all memory (no page faults in the loop)")
+    blackbox_s: float = spec(10.0, "s", "seconds of ticks the black box keeps", gt=0.0)
+    blackbox_dir: str = spec("blackbox", "", "where black-box files are written on fault and "
+                             "exit")
+    arming_timeout_s: float = spec(1.0, "s", "how long Start waits for all motors to report "
+                                   "Enabled", gt=0.0)
+    max_frames_per_tick: int = spec(256, "frames", "received frames handled per tick at most "
+                                    "(a flood cannot starve the loop)", gt=0)
+
+
+@dataclass(frozen=True)
 class Config:
     """A robot and a mission. ``Config()`` is exactly the paper at a 100 Hz loop."""
 
@@ -175,6 +199,7 @@ class Config:
     timeouts: TimeoutsConfig = TimeoutsConfig()
     start: StartConfig = StartConfig()
     bus: BusConfig = BusConfig()
+    runtime: RuntimeConfig = RuntimeConfig()
 
     @property
     def period_s(self) -> float:

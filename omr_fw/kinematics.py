@@ -40,8 +40,8 @@ class MecanumKinematics:
         "_fw",
         "_fx",
         "_fy",
-        "_inv_scale",
         "half_span_m",
+        "motor_per_wheel",
         "radius_m",
     )
 
@@ -63,7 +63,8 @@ class MecanumKinematics:
         self._fy = [s[1] * radius_m / (4.0 * m) for s, m in zip(signs, motor_scale, strict=True)]
         self._fw = [s[2] * radius_m / (4.0 * half_span_m * m)
                     for s, m in zip(signs, motor_scale, strict=True)]
-        self._inv_scale = motor_scale
+        #: |direction × gear ratio| per wheel: motor shaft speed per unit of wheel speed.
+        self.motor_per_wheel = [abs(m) for m in motor_scale]
 
     @classmethod
     def from_config(cls, cfg: Config) -> MecanumKinematics:

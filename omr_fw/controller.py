@@ -1,0 +1,181 @@
+"""The LTV state-feedback control law (paper eqs. 4, 9 and 1), one allocation-free step.
+
+Modelled on PX4's rate controller: this class is the pure control law — tables and gains in,
+preallocated state, ``step()`` takes the pose and the row index and returns the four motor
+setpoints. Reading the bus, judging freshness, bounding time and publishing belong to the loop
+shell (:mod:`omr_fw.runtime.firmware`).
+
+Per tick, with table row k = (x_d, y_d, φ_d, Vxd, Vyd, Ωd, K1, K2, K3):
+
+    e      = q_d − q                       (world frame)
+    e_r    = R(φ)ᵀ e                       (robot frame, eq. 4), e_φ wrapped to [−π, π)
+    Vx     = Vxd + K1 e_xr                 (eq. 9, u = −K e_r with the corrected signs of
+    Vy     = Vyd + K2 e_yr                  paper-notes.md; ``feedforward="rotated"`` uses
+    Ω      = Ωd  + K3 e_φ                   Vxd cos e_φ − Vyd sin e_φ, Vxd sin e_φ + Vyd cos e_φ)
+    ω      = J (Vx, Vy, Ω)                 (eq. 1, the configured corners and motor mounting)
+
+then saturation to the wheel-speed limit scales all four together (the direction of motion is
+kept), and an optional rate limit scales the change of all four together.
+
+Why it allocates nothing: table columns are strided memoryviews, so ``col[k]`` makes a Python
+float from the float32 (CPython's float free list, no malloc) without integer index arithmetic;
+outputs go into a preallocated list; no tuples, no numpy scalars.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, cast
+
+import numpy as np
+
+from omr_fw.errors import TablesError
+from omr_fw.kinematics import MecanumKinematics
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+
+#: Table columns the control law reads, in the order it unpacks them.
+REQUIRED_COLUMNS = ("x_m", "y_m", "phi_rad", "vx_m_s", "vy_m_s", "omega_rad_s",
+                    "k1_1_s", "k2_1_s", "k3_1_s")
+
+
+def wrap_angle_rad(angle_rad: float) -> float:
+    """Wrap an angle to [−π, π)."""
+    return (angle_rad + _PI) % _TWO_PI - _PI
+
+
+class LtvController:
+    """Eq. 9 on baked table rows, with saturation and an optional setpoint rate limit.
+
+    After :meth:`step`, ``e_xr_m``, ``e_yr_m``, ``e_phi_rad`` hold the robot-frame error used,
+    ``saturated`` whether the speed limit scaled the set, and ``nonfinite`` whether the input was
+    rejected (zero setpoints were returned instead).
+    """
+
+    __slots__ = ("_cols", "_inv_gear", "_kin", "_prev", "_rate_limit_per_tick", "_rotated",
+                 "_speed_limit", "body", "e_phi_rad", "e_xr_m", "e_yr_m", "n_rows", "nonfinite",
+                 "out_rad_s", "saturated")
+
+    def __init__(self, data: np.ndarray, columns: tuple[str, ...], kinematics: MecanumKinematics,
+                 *, wheel_speed_limit_rad_s: float, setpoint_accel_limit_rad_s2: float,
+                 period_s: float, feedforward: str = "linear") -> None:
+        """``data`` is the (n_rows, n_cols) float32 table, ``columns`` its column names."""
+        missing = [c for c in REQUIRED_COLUMNS if c not in columns]
+        if missing:
+            raise TablesError(f"tables lack column(s) {', '.join(missing)}", "tables")
+        if data.ndim != 2 or data.shape[0] < 1 or data.shape[1] != len(columns):
+            raise TablesError(f"tables have shape {data.shape} for {len(columns)} columns",
+                              "tables")
+        if not np.all(np.isfinite(data)):
+            raise TablesError("tables contain non-finite values", "tables")
+        if feedforward not in ("linear", "rotated"):
+            raise ValueError(f"unknown feedforward {feedforward!r}")
+        self._cols = [memoryview(cast(Any, data[:, columns.index(c)])) for c in REQUIRED_COLUMNS]
+        self.n_rows = int(data.shape[0])
+        self._kin = kinematics
+        self._inv_gear = [1.0 / g for g in kinematics.motor_per_wheel]
+        self._speed_limit = wheel_speed_limit_rad_s
+        self._rate_limit_per_tick = setpoint_accel_limit_rad_s2 * period_s
+        self._rotated = feedforward == "rotated"
+        self.out_rad_s = [0.0, 0.0, 0.0, 0.0]
+        self._prev = [0.0, 0.0, 0.0, 0.0]
+        self.body = [0.0, 0.0, 0.0]
+        self.e_xr_m = 0.0
+        self.e_yr_m = 0.0
+        self.e_phi_rad = 0.0
+        self.saturated = False
+        self.nonfinite = False
+
+    def reset(self) -> None:
+        """Forget the previous set (the rate limit starts from standstill)."""
+        p = self._prev
+        p[0] = p[1] = p[2] = p[3] = 0.0
+        o = self.out_rad_s
+        o[0] = o[1] = o[2] = o[3] = 0.0
+
+    def step(self, k: int, x_m: float, y_m: float, phi_rad: float) -> list[float]:
+        """Motor setpoints [rad/s] for table row ``k`` and the pose estimate; allocation-free.
+
+        Returns ``out_rad_s`` (owned by the controller, overwritten by the next step).
+        Non-finite pose input returns zeros and sets ``nonfinite``.
+        """
+        out = self.out_rad_s
+        isfinite = math.isfinite
+        if not (isfinite(x_m) and isfinite(y_m) and isfinite(phi_rad)):
+            return self._reject()
+        cx, cy, cphi, cvx, cvy, com, ck1, ck2, ck3 = self._cols
+        ex = cx[k] - x_m
+        ey = cy[k] - y_m
+        c = math.cos(phi_rad)
+        s = math.sin(phi_rad)
+        exr = c * ex + s * ey
+        eyr = c * ey - s * ex
+        eph = (cphi[k] - phi_rad + _PI) % _TWO_PI - _PI
+        vxd = cvx[k]
+        vyd = cvy[k]
+        if self._rotated:
+            ce = math.cos(eph)
+            se = math.sin(eph)
+            vx = vxd * ce - vyd * se + ck1[k] * exr
+            vy = vxd * se + vyd * ce + ck2[k] * eyr
+        else:
+            vx = vxd + ck1[k] * exr
+            vy = vyd + ck2[k] * eyr
+        om = com[k] + ck3[k] * eph
+        self.e_xr_m = exr
+        self.e_yr_m = eyr
+        self.e_phi_rad = eph
+        body = self.body
+        body[0] = vx
+        body[1] = vy
+        body[2] = om
+        self._kin.inverse_into(vx, vy, om, out)
+        self._limit(out)
+        if not (isfinite(out[0]) and isfinite(out[1]) and isfinite(out[2])
+                and isfinite(out[3])):
+            return self._reject()
+        self.nonfinite = False
+        return out
+
+    def _limit(self, out: list[float]) -> None:
+        """Saturate all four together, then rate-limit the change of all four together.
+
+        Both limits are on the wheel speed (the motor shaft speed divided by the gear ratio).
+        """
+        g = self._inv_gear
+        peak = max(abs(out[0]) * g[0], abs(out[1]) * g[1], abs(out[2]) * g[2],
+                   abs(out[3]) * g[3])
+        limit = self._speed_limit
+        if peak > limit:
+            scale = limit / peak
+            out[0] *= scale
+            out[1] *= scale
+            out[2] *= scale
+            out[3] *= scale
+            self.saturated = True
+        else:
+            self.saturated = False
+        prev = self._prev
+        step_max = self._rate_limit_per_tick
+        if step_max > 0.0:
+            d0 = out[0] - prev[0]
+            d1 = out[1] - prev[1]
+            d2 = out[2] - prev[2]
+            d3 = out[3] - prev[3]
+            dpeak = max(abs(d0) * g[0], abs(d1) * g[1], abs(d2) * g[2], abs(d3) * g[3])
+            if dpeak > step_max:
+                scale = step_max / dpeak
+                out[0] = prev[0] + d0 * scale
+                out[1] = prev[1] + d1 * scale
+                out[2] = prev[2] + d2 * scale
+                out[3] = prev[3] + d3 * scale
+        prev[0] = out[0]
+        prev[1] = out[1]
+        prev[2] = out[2]
+        prev[3] = out[3]
+
+    def _reject(self) -> list[float]:
+        self.nonfinite = True
+        self.reset()
+        return self.out_rad_s

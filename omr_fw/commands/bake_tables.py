@@ -1,0 +1,91 @@
+"""``omr-fw bake-tables``: compute the reference and the gains, write the tables file.
+
+The offline maths (:mod:`omr_fw.bake`) is imported when the command runs, not when the CLI
+lists its commands: ``omr-fw run`` on the robot builds the same parser and must not load it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+from omr_fw.commands._common import add_config_args, config_from_args
+from omr_fw.config import Config, replace
+from omr_fw.config_check import check_config
+from omr_fw.errors import ConfigError, UsageError
+from omr_fw.protocol.dbc import load_dbc
+from omr_fw.tables import TABLES_ENV, default_tables_path, write_tables
+
+#: Flag -> (dest, section, key): shortcuts for the keys one tunes most.
+FLAGS: dict[str, tuple[str, str, str]] = {
+    "--rate": ("rate", "controller", "rate_hz"),
+    "--zeta": ("zeta", "controller", "zeta"),
+    "--g": ("g", "controller", "g"),
+    "--vmax": ("vmax", "trajectory", "speed_limit_m_s"),
+}
+
+
+def add_subparser(subparsers: Any) -> None:
+    """Register ``bake-tables``."""
+    parser = subparsers.add_parser(
+        "bake-tables", help="compute the reference and gains, write the tables file",
+        description="Compute the reference trajectory, the desired velocities and the LTV "
+                    "gains once, offline, and write them as float32 tables with a header and "
+                    f"a CRC. Default output: ${TABLES_ENV}, else "
+                    "$XDG_DATA_HOME/omr-fw/tables.omrt (~/.local/share when unset).")
+    add_config_args(parser)
+    parser.add_argument("--rate", metavar="HZ", help="loop rate (controller.rate_hz)")
+    parser.add_argument("--zeta", metavar="Z", help="damping ratio ζ (controller.zeta)")
+    parser.add_argument("--g", metavar="G", help="gain scale g [1/m²] (controller.g)")
+    parser.add_argument("--vmax", metavar="V",
+                        help="speed limit [m/s] (trajectory.speed_limit_m_s)")
+    parser.add_argument("-o", "--output", metavar="FILE",
+                        help=f"tables file to write; default: {default_tables_path()}")
+    parser.set_defaults(func=_run)
+
+
+def _flag_number(text: str, flag: str, cfg: Config, section: str, key: str) -> float:
+    """Parse a flag's number and check it against the schema's bounds for its key."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"expected a number, got {text!r}", flag) from None
+    field = next(f for f in dataclasses.fields(getattr(cfg, section)) if f.name == key)
+    gt, le = field.metadata.get("gt"), field.metadata.get("le")
+    limits = " and ".join(p for p in (f"greater than {gt:g}" if gt is not None else "",
+                                      f"at most {le:g}" if le is not None else "") if p)
+    if not math.isfinite(value) or (gt is not None and not value > gt) or (
+            le is not None and not value <= le):
+        raise UsageError(f"expected a finite number{' ' + limits if limits else ''} "
+                         f"({section}.{key}), got {text!r}", flag)
+    return value
+
+
+def _run(args: argparse.Namespace) -> int:
+    from omr_fw.bake import bake_report  # noqa: PLC0415 (offline maths, see the docstring)
+
+    cfg = config_from_args(args)
+    source = (args.config or "defaults") + (" with --set" if args.overrides else "")
+    flagged: dict[str, str] = {}
+    for flag, (dest, section, key) in FLAGS.items():
+        text = getattr(args, dest)
+        if text is None:
+            continue
+        cfg = replace(cfg, section, **{key: _flag_number(text, flag, cfg, section, key)})
+        flagged[f"{section}.{key}"] = flag
+
+    def key_where(key: str) -> str:
+        return flagged.get(key) or f"{source}: {key}"
+
+    problems = check_config(cfg, load_dbc(), with_trajectory=False)
+    if problems:
+        raise ConfigError(problems[0].reason, key_where(problems[0].key))
+    out = Path(args.output) if args.output else default_tables_path()
+    report = bake_report(cfg, key_where)
+    write_tables(out, report.tables)
+    print(f"wrote {out}")
+    print(report.text())
+    return 0

@@ -1,0 +1,266 @@
+"""The ``omr-hil`` command line: run the emulator alone in real time, or show its plant.
+
+    omr-hil emulate [-i INTERFACE] --bus CHANNEL [-b BITRATE] [--config FILE]
+                    [--plant ideal|default|FILE] [--set plant.KEY=VALUE ...] [--seed N]
+                    [--truth-log FILE.csv] [--duration S]
+    omr-hil plant [--plant ...] [--set ...] [--list]
+
+Errors the user can cause print ``error: <what>, <where>`` and exit non-zero (``--debug`` shows
+the traceback instead). ``--set`` takes ``plant.KEY=VALUE`` for the plant and any other
+``SECTION.KEY=VALUE`` for the robot configuration, as ``omr-fw`` does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import socket
+import sys
+import threading
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, TextIO
+
+import can
+
+from hil.emulator import Emulator, snapshot
+from hil.plant_config import (
+    NAMED_PLANTS,
+    PlantConfig,
+    describe_knobs,
+    load_plant,
+    render_plant,
+    resolve_motor_timeout_s,
+    validate_plant,
+)
+from hil.realtime import STEP_S, run_realtime
+from hil.truth_log import TruthLog
+from omr_fw import __version__
+from omr_fw.config import Config, load_config
+from omr_fw.errors import BusError, ConfigError, OmrError, UsageError
+
+
+def nominal_start_pose(cfg: Config) -> tuple[float, float, float]:
+    """Start of the configured Bézier path, the default nominal start pose.
+
+    Its first control point, heading along the first distinct control point after it (the
+    curve's tangent at u = 0).
+    """
+    points = cfg.trajectory.control_points_m
+    x0, y0 = points[0]
+    for x1, y1 in points[1:]:
+        if (x1, y1) != (x0, y0):
+            return (x0, y0, math.atan2(y1 - y0, x1 - x0))
+    return (x0, y0, 0.0)
+
+
+def open_bus(interface: str | None, channel: str, bitrate: int | None) -> Any:
+    """A python-can bus, with a :class:`BusError` naming interface and channel on failure.
+
+    No interface: python-can's own configuration, else socketcan (as the firmware does).
+    """
+    if not interface:
+        try:
+            interface = str(can.util.load_config().get("interface") or "socketcan")
+        except can.CanInterfaceNotImplementedError:
+            interface = "socketcan"
+    where = f"interface {interface}, channel {channel}"
+    if interface == "socketcan" and not _has_socketcan():
+        raise BusError("this machine has no SocketCAN (the kernel lacks AF_CAN); use "
+                       "-i virtual in one process, or a serial CAN adapter (-i slcan)", where)
+    kwargs: dict[str, Any] = {"interface": interface, "channel": channel}
+    if bitrate is not None:
+        kwargs["bitrate"] = bitrate
+    try:
+        return can.Bus(**kwargs)
+    except Exception as exc:  # python-can raises many types for an unopenable bus
+        raise BusError(f"cannot open the bus ({exc})", where) from None
+
+
+def _has_socketcan() -> bool:
+    family = getattr(socket, "AF_CAN", None)
+    if family is None:
+        return False
+    try:
+        socket.socket(family, socket.SOCK_RAW, getattr(socket, "CAN_RAW", 1)).close()
+    except OSError:
+        return False
+    return True
+
+
+def _add_plant_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE",
+                        help="robot configuration (TOML); default: the paper's robot")
+    parser.add_argument("--plant", default="default", metavar="|".join(NAMED_PLANTS) + "|FILE",
+                        help="named plant or plant file with a [plant] table (default: default)")
+    parser.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
+                        dest="overrides", help="override a plant knob (plant.KEY=VALUE) or a "
+                        "configuration key (repeatable)")
+    parser.add_argument("--rate", type=float, metavar="HZ",
+                        help="the firmware's loop rate (resolves the motor timeout); default: "
+                             "controller.rate_hz of the configuration")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``omr-hil`` parser."""
+    parser = argparse.ArgumentParser(
+        prog="omr-hil", description="Emulator of the omr-fw robot's motor controllers, body and "
+        "pose source on a CAN bus.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of an error instead of a one-line message")
+    sub = parser.add_subparsers(title="commands", dest="command", metavar="COMMAND")
+
+    emulate = sub.add_parser("emulate", help="run the emulator in real time on a CAN bus")
+    emulate.add_argument("-i", "--interface", metavar="INTERFACE",
+                         help="python-can interface (virtual, slcan, socketcan, ...); default: "
+                              "[bus] interface, else python-can's config, else socketcan")
+    emulate.add_argument("-c", "--channel", "--bus", dest="channel", metavar="CHANNEL",
+                         help="channel, e.g. vcan0, /dev/ttyACM0; default: [bus] channel")
+    emulate.add_argument("-b", "--bitrate", type=int, metavar="BITRATE",
+                         help="bitrate in bit/s; default: [bus] bitrate")
+    _add_plant_args(emulate)
+    emulate.add_argument("--seed", type=int, default=0, metavar="N",
+                         help="noise seed (same seed, same frames; default 0)")
+    emulate.add_argument("--truth-log", metavar="FILE.csv",
+                         help="write the ground truth every 10 ms of simulated time")
+    emulate.add_argument("--duration", type=float, metavar="S",
+                         help="stop after this many seconds (default: until SIGINT/SIGTERM)")
+    emulate.add_argument("--initial-pose", type=float, nargs=3, metavar=("X_M", "Y_M", "PHI_DEG"),
+                         help="nominal start pose; default: the start of the configured path")
+    emulate.add_argument("--step", type=float, default=STEP_S, metavar="S",
+                         help=f"real-time step (default {STEP_S:g} s)")
+    emulate.set_defaults(func=_emulate)
+
+    plant = sub.add_parser("plant", help="print the effective plant as TOML, or list the knobs")
+    _add_plant_args(plant)
+    plant.add_argument("--list", action="store_true", help="list every knob with unit, value "
+                       "in the named plants and meaning")
+    plant.set_defaults(func=_plant)
+    return parser
+
+
+def _load(args: argparse.Namespace) -> tuple[Config, PlantConfig, float]:
+    overrides = list(args.overrides)
+    cfg = load_config(args.config, overrides)
+    plant = load_plant(args.plant, overrides)
+    rate = args.rate if args.rate is not None else cfg.controller.rate_hz
+    if not (math.isfinite(rate) and rate > 0):
+        raise UsageError(f"must be a positive number, got {rate}", "--rate")
+    try:
+        validate_plant(plant, rate, cfg=cfg)
+    except ConfigError as exc:
+        raise ConfigError(exc.what, f"{_source(args)}: {exc.where}") from None
+    return cfg, plant, rate
+
+
+def _source(args: argparse.Namespace) -> str:
+    name = str(args.plant)
+    where = f"plant {name}" if name in NAMED_PLANTS else name
+    return f"{where} with --set" if any(o.startswith("plant.") for o in args.overrides) else where
+
+
+def _plant(args: argparse.Namespace) -> int:
+    if args.list:
+        sys.stdout.write(describe_knobs())
+        return 0
+    cfg, plant, rate = _load(args)
+    sys.stdout.write(render_plant(plant, resolve_motor_timeout_s(plant, rate, cfg)))
+    return 0
+
+
+@contextmanager
+def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
+    """SIGINT and SIGTERM set ``stop`` (only the main thread may install handlers)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(_signum: int, _frame: Any) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def _open_truth_log(path: str | None) -> TextIO | None:
+    if path is None:
+        return None
+    try:
+        return Path(path).open("w", encoding="utf-8", newline="")
+    except OSError as exc:
+        raise UsageError(f"cannot write the truth log ({exc.strerror})", path) from None
+
+
+def _emulate(args: argparse.Namespace) -> int:
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"must be a positive number of seconds, got {args.duration}",
+                         "--duration")
+    if not (math.isfinite(args.step) and 0 < args.step <= 0.1):
+        raise UsageError(f"must be in (0, 0.1] s, got {args.step}", "--step")
+    cfg, plant, rate = _load(args)
+    if args.initial_pose is not None:
+        x, y, deg = args.initial_pose
+        start = (x, y, math.radians(deg))
+    else:
+        start = nominal_start_pose(cfg)
+    channel = args.channel or cfg.bus.channel
+    bitrate = args.bitrate if args.bitrate is not None else cfg.bus.bitrate
+    log_file = _open_truth_log(args.truth_log)
+    try:
+        bus = open_bus(args.interface or cfg.bus.interface or None, channel, bitrate)
+        try:
+            emulator = Emulator(cfg, plant, bus, rate_hz=rate, initial_pose=start,
+                                seed=args.seed)
+            print(f"omr-hil: emulating on {bus.channel_info} (plant {args.plant}, seed "
+                  f"{args.seed}, motor timeout {emulator.motor_timeout_s:g} s); "
+                  f"{'Ctrl-C' if args.duration is None else f'{args.duration:g} s'} to stop",
+                  file=sys.stderr)
+            stop = threading.Event()
+            log = TruthLog(log_file) if log_file is not None else None
+            with _stop_on_signals(stop):
+                result = run_realtime(emulator, duration_s=args.duration, stop=stop,
+                                      step_s=args.step, truth_log=log)
+        finally:
+            bus.shutdown()
+    finally:
+        if log_file is not None:
+            log_file.close()
+    stats = snapshot(emulator.stats)
+    print(f"simulated {result.simulated_s:.3f} s in {result.wall_s:.3f} s "
+          f"({result.late_steps} late steps)")
+    for key, value in stats.items():
+        print(f"{key}: {value}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``omr-hil``; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        result: int = args.func(args)
+    except OmrError as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:
+        sys.stderr.close()
+        return 0
+    return result
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,140 @@
+"""Frame packing for the emulator, precompiled from the cantools signal definitions.
+
+Why not ``cantools`` ``Message.encode`` per frame: it costs tens of microseconds and the whole
+141 s trajectory has to run in seconds. The layout (start bit, length, sign, scale, offset,
+limits) is read from the DBC once, so the DBC stays the one source of truth; a property test
+checks this packing against cantools. Little-endian (Intel) integer signals only, which is what
+the DBC uses; anything else is refused at load rather than packed wrong.
+
+Encoding rounds like cantools (``round((value - offset) / scale)``) and saturates at the
+signal's DBC range instead of raising: the plant may legitimately exceed a range (a wheel faster
+than the signal can carry) and a real sensor saturates too.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from hil.e2e import COUNTER_MODULO, crc8_profile2, data_ids
+from omr_fw.errors import ProtocolError
+
+
+@dataclass(frozen=True)
+class SignalField:
+    """Where one signal sits in the 64-bit little-endian word, and its scaling."""
+
+    name: str
+    shift: int
+    length: int
+    signed: bool
+    scale: float
+    offset: float
+    raw_min: int
+    raw_max: int
+
+    @property
+    def mask(self) -> int:
+        """All-ones over the signal's bits."""
+        return (1 << self.length) - 1
+
+    @classmethod
+    def from_signal(cls, signal: Any, where: str) -> SignalField:
+        """Compile a cantools signal; refuse layouts this codec does not pack."""
+        if signal.byte_order != "little_endian":
+            raise ProtocolError("big-endian signals are not supported by the emulator",
+                                f"{where}.{signal.name}")
+        if signal.is_float:
+            raise ProtocolError("float signals are not supported by the emulator",
+                                f"{where}.{signal.name}")
+        n = int(signal.length)
+        lo, hi = (-(1 << (n - 1)), (1 << (n - 1)) - 1) if signal.is_signed else (0, (1 << n) - 1)
+        scale, offset = float(signal.scale), float(signal.offset)
+        if signal.minimum is not None:
+            lo = max(lo, math.ceil((signal.minimum - offset) / scale - 1e-9))
+        if signal.maximum is not None:
+            hi = min(hi, math.floor((signal.maximum - offset) / scale + 1e-9))
+        return cls(name=signal.name, shift=int(signal.start), length=n,
+                   signed=bool(signal.is_signed), scale=scale, offset=offset, raw_min=lo,
+                   raw_max=hi)
+
+
+class FrameCodec:
+    """Pack and unpack one E2E-protected DBC message whose payload signals are ``signals``.
+
+    The CRC (``<Message>_CRC``, byte 0) and the alive counter (``<Message>_Counter``) are
+    handled here; ``values`` are the physical values of ``signals`` in that order.
+    """
+
+    def __init__(self, message: Any, signals: Sequence[str]) -> None:
+        where = f"DBC: {message.name}"
+        by_name = {s.name: s for s in message.signals}
+        crc = by_name.get(f"{message.name}_CRC")
+        counter = by_name.get(f"{message.name}_Counter")
+        if crc is None or counter is None:
+            raise ProtocolError(f"needs signals {message.name}_CRC and {message.name}_Counter",
+                                where)
+        if (crc.start, crc.length) != (0, 8) or counter.length != 4:
+            raise ProtocolError("CRC must be byte 0 and the counter 4 bits", where)
+        missing = [n for n in signals if n not in by_name]
+        if missing:
+            raise ProtocolError(f"has no signal {missing[0]!r}", where)
+        self.name: str = message.name
+        self.frame_id: int = int(message.frame_id)
+        self.length: int = int(message.length)
+        self.data_ids = data_ids(message)
+        self.counter_shift: int = int(counter.start)
+        self.fields = tuple(SignalField.from_signal(by_name[n], where) for n in signals)
+        self._packed = tuple((f.shift, f.scale, f.offset, f.raw_min, f.raw_max, f.mask)
+                             for f in self.fields)
+        self._unpacked = tuple((f.shift, f.mask, (1 << (f.length - 1)) if f.signed else 0,
+                                1 << f.length, f.scale, f.offset) for f in self.fields)
+
+    def encode(self, counter: int, values: Sequence[float]) -> bytearray:
+        """The frame's payload with counter and CRC applied."""
+        counter &= COUNTER_MODULO - 1
+        word = counter << self.counter_shift
+        for (shift, scale, offset, lo, hi, mask), value in zip(self._packed, values,
+                                                               strict=True):
+            raw = round((value - offset) / scale)
+            if raw < lo:
+                raw = lo
+            elif raw > hi:
+                raw = hi
+            word |= (raw & mask) << shift
+        data = bytearray(word.to_bytes(self.length, "little"))
+        data[0] = crc8_profile2(data, self.data_ids[counter])
+        return data
+
+    def counter_of(self, data: bytes | bytearray) -> int:
+        """The alive counter of a payload."""
+        return (int.from_bytes(data, "little") >> self.counter_shift) & (COUNTER_MODULO - 1)
+
+    def crc_ok(self, data: bytes | bytearray) -> bool:
+        """Whether byte 0 is the profile 2 CRC of the rest for the payload's own counter."""
+        return len(data) == self.length and data[0] == crc8_profile2(
+            data, self.data_ids[self.counter_of(data)])
+
+    def decode(self, data: bytes | bytearray) -> tuple[float, ...]:
+        """Physical values of ``signals`` (no E2E check: see :meth:`crc_ok`)."""
+        word = int.from_bytes(data, "little")
+        out = []
+        for shift, mask, sign, span, scale, offset in self._unpacked:
+            raw = (word >> shift) & mask
+            if sign and raw & sign:
+                raw -= span
+            out.append(raw * scale + offset)
+        return tuple(out)
+
+
+def choice_value(message: Any, signal: str, choice: str) -> int:
+    """The number of a named value (``VAL_``) of a signal, from the DBC."""
+    sig = next((s for s in message.signals if s.name == signal), None)
+    choices = getattr(sig, "choices", None) or {}
+    for number, name in choices.items():
+        if str(name) == choice:
+            return int(number)
+    raise ProtocolError(f"signal {signal} has no value named {choice!r}",
+                        f"DBC: {message.name}")

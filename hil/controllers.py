@@ -1,0 +1,185 @@
+"""The four motor controllers' side of the protocol: E2E check, set pairing, enable, watchdog.
+
+What a controller does with a frame, in order: length and CRC (profile 2, its own code), then
+the alive counter (:class:`~hil.e2e.AliveCounterCheck`, one per message). Rejected frames are
+counted per reason and never applied; a CRC failure does not touch the counter state (its
+content is not to be trusted).
+
+- ``MotorCmdA`` (wheels 1, 2) and ``MotorCmdB`` (wheels 3, 4) with the same counter form one
+  set, in either order. A set is applied only when both halves have arrived; a half whose
+  partner never comes is dropped (when a half with another counter, or a newer half of the same
+  message, arrives) and the previous set stays in force.
+- ``MotorEnable``: ``Motor_ClearFault`` clears a command-timeout latch, then ``Motor_Enable``
+  enables (setpoints zero until the next complete set; the watchdog starts counting) or disables
+  (setpoints ignored, wheels ramp to zero at the acceleration limit). While latched, enable
+  requests are ignored.
+- Watchdog (like an ODrive's): enabled and no valid complete set for longer than the timeout
+  (it trips at the first nanosecond beyond) -> ramp to zero, disable, latch ``CmdTimeout``.
+
+All four controllers see the same frames and so reach the same decisions; one instance stands
+for the four, with a status per wheel.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from typing import Any
+
+from hil.codec import FrameCodec
+from hil.e2e import AliveCounterCheck, CounterVerdict
+from hil.mecanum import Vec4
+from hil.motors import WheelDrive
+
+#: Why a command frame is rejected (keys of :attr:`CommandStats.rejected`).
+REJECT_REASONS = ("length", "crc", "repeated", "wrong_sequence")
+
+
+class MotorStatus(enum.Enum):
+    """State of a motor controller; the values are the DBC's names of ``W*_Status``."""
+
+    DISABLED = "Disabled"
+    ENABLED = "Enabled"
+    CMD_TIMEOUT = "CmdTimeout"
+    FAULT = "Fault"
+
+
+@dataclass
+class CommandStats:
+    """Counters of the command side."""
+
+    received: int = 0
+    accepted: int = 0
+    rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REJECT_REASONS, 0))
+    sets_applied: int = 0
+    sets_ignored_disabled: int = 0
+    halves_dropped: int = 0
+    timeouts: int = 0
+    enables: int = 0
+    disables: int = 0
+    faults_cleared: int = 0
+
+
+class MotorControllers:
+    """Command handling of the four motor controllers, driving ``drives``."""
+
+    def __init__(self, db: Any, drives: tuple[WheelDrive, ...], shaft_factors: Vec4,
+                 timeout_ns: int, max_delta: int) -> None:
+        self.drives = drives
+        self.shaft_factors = shaft_factors
+        self.timeout_ns = timeout_ns
+        self.stats = CommandStats()
+        self.enable_codec = FrameCodec(db.get_message_by_name("MotorEnable"),
+                                       ("Motor_Enable", "Motor_ClearFault"))
+        self.cmd_a_codec = FrameCodec(db.get_message_by_name("MotorCmdA"),
+                                      ("W1_SpeedCmd", "W2_SpeedCmd"))
+        self.cmd_b_codec = FrameCodec(db.get_message_by_name("MotorCmdB"),
+                                      ("W3_SpeedCmd", "W4_SpeedCmd"))
+        self._checks = {c.frame_id: (c, AliveCounterCheck(max_delta))
+                        for c in (self.enable_codec, self.cmd_a_codec, self.cmd_b_codec)}
+        self.enabled = False
+        self.latched = False
+        self.last_set_ns = 0
+        #: The set in force, motor-shaft speeds [rad/s] as on the bus, wheels 1..4.
+        self.setpoints_shaft_rad_s: Vec4 = (0.0, 0.0, 0.0, 0.0)
+        self._pending_a: tuple[int, float, float] | None = None
+        self._pending_b: tuple[int, float, float] | None = None
+
+    def handles(self, frame_id: int) -> bool:
+        """Whether a frame with this (standard) ID is a command to the motors."""
+        return frame_id in self._checks
+
+    @property
+    def status(self) -> MotorStatus:
+        """State of every controller."""
+        if self.latched:
+            return MotorStatus.CMD_TIMEOUT
+        return MotorStatus.ENABLED if self.enabled else MotorStatus.DISABLED
+
+    @property
+    def watchdog_deadline_ns(self) -> int | None:
+        """When the command timeout trips unless a set arrives first; None when not armed."""
+        return self.last_set_ns + self.timeout_ns + 1 if self.enabled else None
+
+    def on_frame(self, t_ns: int, frame_id: int, data: bytes | bytearray) -> None:
+        """Check and apply one command frame at ``t_ns``."""
+        codec, check = self._checks[frame_id]
+        st = self.stats
+        st.received += 1
+        if len(data) != codec.length:
+            st.rejected["length"] += 1
+            return
+        if not codec.crc_ok(data):
+            st.rejected["crc"] += 1
+            return
+        counter = codec.counter_of(data)
+        verdict = check.check(counter)
+        if verdict is not CounterVerdict.OK:
+            st.rejected[verdict.value] += 1
+            return
+        st.accepted += 1
+        values = codec.decode(data)
+        if codec is self.enable_codec:
+            self._on_enable(t_ns, enable=values[0] != 0, clear_fault=values[1] != 0)
+        elif codec is self.cmd_a_codec:
+            self._on_half(t_ns, counter, values[0], values[1], is_a=True)
+        else:
+            self._on_half(t_ns, counter, values[0], values[1], is_a=False)
+
+    def on_watchdog(self, t_ns: int) -> None:
+        """Trip the command timeout if it is due at ``t_ns``."""
+        deadline = self.watchdog_deadline_ns
+        if deadline is None or t_ns < deadline:
+            return
+        self.enabled = False
+        self.latched = True
+        self.stats.timeouts += 1
+        for drive in self.drives:
+            drive.brake()
+
+    def _on_enable(self, t_ns: int, *, enable: bool, clear_fault: bool) -> None:
+        if clear_fault and self.latched:
+            self.latched = False
+            self.stats.faults_cleared += 1
+        if self.latched:
+            return
+        if enable and not self.enabled:
+            self.enabled = True
+            self.last_set_ns = t_ns
+            self.setpoints_shaft_rad_s = (0.0, 0.0, 0.0, 0.0)
+            self.stats.enables += 1
+            for drive in self.drives:
+                drive.set_target(0.0)
+        elif not enable and self.enabled:
+            self.enabled = False
+            self.stats.disables += 1
+            for drive in self.drives:
+                drive.brake()
+
+    def _on_half(self, t_ns: int, counter: int, v1: float, v2: float, *, is_a: bool) -> None:
+        other = self._pending_b if is_a else self._pending_a
+        if other is not None and other[0] == counter:
+            self._pending_a = self._pending_b = None
+            if is_a:
+                self._apply(t_ns, (v1, v2, other[1], other[2]))
+            else:
+                self._apply(t_ns, (other[1], other[2], v1, v2))
+            return
+        mine = self._pending_a if is_a else self._pending_b
+        dropped = (other is not None) + (mine is not None)
+        self.stats.halves_dropped += dropped
+        if is_a:
+            self._pending_a, self._pending_b = (counter, v1, v2), None
+        else:
+            self._pending_a, self._pending_b = None, (counter, v1, v2)
+
+    def _apply(self, t_ns: int, shaft_rad_s: Vec4) -> None:
+        if not self.enabled:
+            self.stats.sets_ignored_disabled += 1
+            return
+        self.setpoints_shaft_rad_s = shaft_rad_s
+        self.last_set_ns = t_ns
+        self.stats.sets_applied += 1
+        for drive, value, factor in zip(self.drives, shaft_rad_s, self.shaft_factors,
+                                        strict=True):
+            drive.set_target(value / factor)

@@ -1,0 +1,261 @@
+"""The emulator: four motor controllers, the robot body and the pose source on one CAN bus.
+
+Lockstep contract (simulated time in integer nanoseconds, so an hour at 1 kHz does not drift):
+
+- :meth:`Emulator.run_until` integrates the plant to ``t_ns`` and publishes every periodic
+  frame due at or before it, each sampled at its own due time, in due-time order (frames due
+  together go in frame-ID order); those due exactly at ``t_ns`` go last, sampled at ``t_ns``.
+- :meth:`Emulator.receive` drains the bus and applies every command frame at the current time
+  (``cmd_latency_s`` later when set).
+
+So with ``run_until(t_k)`` → firmware tick k → ``receive()``, the firmware's tick k sees pose and
+feedback sampled at ``t_k`` and its setpoints act over ``[t_k, t_k + Ts)``: no extra tick of
+delay (the paper's figures need exactly this order).
+
+Events at one instant are handled in this order: delayed commands taking effect, the command
+watchdog, pose samples, then frames. Cycle times come from the DBC (``GenMsgCycleTime``), not
+the loop rate. No wall clock is read here: the real-time runner is :mod:`hil.realtime`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import operator
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import can
+
+from hil.controllers import CommandStats, MotorControllers, MotorStatus
+from hil.mecanum import shaft_factors
+from hil.noise import streams
+from hil.plant import Plant, Truth
+from hil.plant_config import PlantConfig, resolve_motor_timeout_s, validate_plant
+from hil.pose_source import PoseSource
+from hil.robot import offset_pose
+from hil.wheel_feedback import WheelFeedback
+from omr_fw.config import Config
+from omr_fw.errors import ProtocolError
+from omr_fw.protocol.dbc import load_dbc
+
+NS_PER_S = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class EmulatorStats:
+    """What the emulator has sent and received (a snapshot)."""
+
+    frames_sent: int
+    frames_sent_by_message: dict[str, int]
+    send_errors: int
+    cmd_frames_received: int
+    cmd_frames_accepted: int
+    rejected: dict[str, int]
+    sets_applied: int
+    sets_ignored_disabled: int
+    halves_dropped: int
+    timeouts: int
+    enables: int
+    disables: int
+    faults_cleared: int
+    other_frames: int
+
+
+@dataclass
+class _Publisher:
+    """A periodic frame source: next due time, period, and what it sends."""
+
+    frame_id: int
+    due_ns: int
+    period_ns: int
+    publish: Callable[[int], None]
+
+
+def _cycle_ns(db: Any, name: str) -> int:
+    ms = db.get_message_by_name(name).cycle_time
+    if not ms:
+        raise ProtocolError("needs a non-zero GenMsgCycleTime", f"DBC: {name}")
+    return int(ms) * 1_000_000
+
+
+class Emulator:
+    """The plant on the other side of the bus, driven in simulated time.
+
+    ``initial_pose`` is the nominal start (x [m], y [m], φ [rad]); the plant's start offsets
+    move the robot from it in its own frame. ``rate_hz`` is the firmware's loop rate: it
+    resolves and validates the motor command timeout. ``db`` defaults to the shipped DBC.
+    """
+
+    def __init__(self, cfg: Config, plant: PlantConfig, bus: can.BusABC, *, rate_hz: float,
+                 initial_pose: tuple[float, float, float], seed: int = 0,
+                 db: Any = None) -> None:
+        self.cfg = cfg
+        self.plant_config = plant
+        self.bus = bus
+        self.db = db if db is not None else load_dbc()
+        validate_plant(plant, rate_hz, cfg=cfg, db=self.db)
+        self.rate_hz = rate_hz
+        self.motor_timeout_s = resolve_motor_timeout_s(plant, rate_hz, cfg)
+        start = offset_pose(initial_pose, plant.start_offset_x_m, plant.start_offset_y_m,
+                            math.radians(plant.start_offset_deg))
+        self._plant = Plant(cfg, plant, start)
+        factors = shaft_factors(cfg)
+        self._controllers = MotorControllers(self.db, self._plant.drives, factors,
+                                             round(self.motor_timeout_s * NS_PER_S),
+                                             plant.max_delta)
+        speed_noise, pose_noise = streams(seed, 2)
+        exact = plant.encoder_counts_per_rev == 0
+        cpr = cfg.robot.encoder_counts_per_rev if exact else plant.encoder_counts_per_rev
+        self._feedback = [WheelFeedback(self.db, i + 1, self._plant.drives[i], factors[i], cpr,
+                                        exact_encoder=exact, noise=speed_noise,
+                                        speed_noise_rad_s=plant.speed_noise_rad_s)
+                          for i in range(4)]
+        self._pose = PoseSource(self.db, plant, pose_noise)
+        self._latency_ns = round(plant.cmd_latency_s * NS_PER_S)
+        self._delayed: deque[tuple[int, int, bytes]] = deque()
+        self._sent_by_name: dict[str, int] = {}
+        self._send_errors = 0
+        self._other_frames = 0
+        pubs = [_Publisher(fb.codec.frame_id, 0, _cycle_ns(self.db, fb.codec.name),
+                           self._feedback_publisher(fb)) for fb in self._feedback]
+        pubs.append(_Publisher(self._pose.codec_a.frame_id, 0, self._pose.cycle_ns,
+                               self._publish_pose))
+        self._publishers = sorted(pubs, key=lambda p: p.frame_id)
+        for p in self._publishers:
+            self._sent_by_name.setdefault(self._name_of(p.frame_id), 0)
+        self._sent_by_name.setdefault(self._pose.codec_b.name, 0)
+
+    # -- lockstep API ---------------------------------------------------------------------
+
+    @property
+    def t_ns(self) -> int:
+        """Simulated time [ns]."""
+        return self._plant.t_ns
+
+    def run_until(self, t_ns: int) -> None:
+        """Integrate to ``t_ns``, publishing every frame due at or before it at its due time.
+
+        ``t_ns`` must be an integer (a float would bring back the drift integer time avoids).
+        """
+        t_ns = operator.index(t_ns)
+        if t_ns < self._plant.t_ns:
+            raise ValueError(f"time runs forward: {t_ns} ns is before {self._plant.t_ns} ns")
+        while True:
+            t_event = self._next_event_ns()
+            if t_event > t_ns:
+                break
+            self._plant.advance_to(t_event)
+            self._handle_events(t_event)
+        self._plant.advance_to(t_ns)
+
+    def receive(self) -> None:
+        """Drain the bus without blocking; apply command frames now (or after the latency)."""
+        recv = self.bus.recv
+        while True:
+            msg = recv(timeout=0)
+            if msg is None:
+                return
+            fid = msg.arbitration_id
+            if (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame
+                    or not self._controllers.handles(fid)):
+                self._other_frames += 1
+                continue
+            data = bytes(msg.data)
+            if self._latency_ns:
+                self._delayed.append((self._plant.t_ns + self._latency_ns, fid, data))
+            else:
+                self._controllers.on_frame(self._plant.t_ns, fid, data)
+
+    @property
+    def truth(self) -> Truth:
+        """Ground truth now: pose, body velocity, wheel speeds at the wheel."""
+        return self._plant.truth()
+
+    @property
+    def motor_status(self) -> tuple[MotorStatus, MotorStatus, MotorStatus, MotorStatus]:
+        """Status of motor controllers 1..4 (what ``W*_Status`` reports)."""
+        s = self._controllers.status
+        return (s, s, s, s)
+
+    @property
+    def enabled(self) -> bool:
+        """Whether the motors are enabled (armed and following setpoints)."""
+        return self._controllers.enabled
+
+    @property
+    def setpoints_rad_s(self) -> tuple[float, float, float, float]:
+        """The wheel speed targets in force [rad/s at the wheel] (after the speed limit)."""
+        d = self._plant.drives
+        return (d[0].target_rad_s, d[1].target_rad_s, d[2].target_rad_s, d[3].target_rad_s)
+
+    @property
+    def stats(self) -> EmulatorStats:
+        """Counters of frames and commands so far."""
+        c: CommandStats = self._controllers.stats
+        return EmulatorStats(
+            frames_sent=sum(self._sent_by_name.values()),
+            frames_sent_by_message=dict(self._sent_by_name), send_errors=self._send_errors,
+            cmd_frames_received=c.received, cmd_frames_accepted=c.accepted,
+            rejected=dict(c.rejected), sets_applied=c.sets_applied,
+            sets_ignored_disabled=c.sets_ignored_disabled, halves_dropped=c.halves_dropped,
+            timeouts=c.timeouts, enables=c.enables, disables=c.disables,
+            faults_cleared=c.faults_cleared, other_frames=self._other_frames)
+
+    # -- internals --------------------------------------------------------------------------
+
+    def _name_of(self, frame_id: int) -> str:
+        return str(self.db.get_message_by_frame_id(frame_id).name)
+
+    def _next_event_ns(self) -> int:
+        t = min(p.due_ns for p in self._publishers)
+        t = min(t, self._pose.next_sample_ns)
+        if self._delayed:
+            t = min(t, self._delayed[0][0])
+        deadline = self._controllers.watchdog_deadline_ns
+        if deadline is not None:
+            t = min(t, deadline)
+        return t
+
+    def _handle_events(self, t_ns: int) -> None:
+        delayed = self._delayed
+        while delayed and delayed[0][0] <= t_ns:
+            _, fid, data = delayed.popleft()
+            self._controllers.on_frame(t_ns, fid, data)
+        self._controllers.on_watchdog(t_ns)
+        pose = self._pose
+        while pose.next_sample_ns <= t_ns:
+            p = self._plant
+            pose.take_sample(p.x_m, p.y_m, p.phi_rad)
+        for pub in self._publishers:
+            if pub.due_ns == t_ns:
+                pub.publish(t_ns)
+                pub.due_ns += pub.period_ns
+
+    def _feedback_publisher(self, fb: WheelFeedback) -> Callable[[int], None]:
+        def publish(t_ns: int) -> None:
+            self._send(t_ns, fb.codec.frame_id, fb.codec.name,
+                       fb.frame(self._controllers.status))
+        return publish
+
+    def _publish_pose(self, t_ns: int) -> None:
+        a, b = self._pose.frames()
+        self._send(t_ns, self._pose.codec_a.frame_id, self._pose.codec_a.name, a)
+        self._send(t_ns, self._pose.codec_b.frame_id, self._pose.codec_b.name, b)
+
+    def _send(self, t_ns: int, frame_id: int, name: str, data: bytearray) -> None:
+        msg = can.Message(timestamp=t_ns / NS_PER_S, arbitration_id=frame_id,
+                          is_extended_id=False, data=data)
+        try:
+            self.bus.send(msg)
+        except can.CanError:
+            self._send_errors += 1
+            return
+        self._sent_by_name[name] += 1
+
+
+def snapshot(stats: EmulatorStats) -> dict[str, Any]:
+    """The stats as a plain dict (for printing and logs)."""
+    return dataclasses.asdict(stats)

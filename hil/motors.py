@@ -1,0 +1,114 @@
+"""One wheel drive's speed dynamics, integrated exactly over any interval of constant setpoint.
+
+Model (all at the wheel): the setpoint is clamped to the speed limit; the speed follows it with
+a first-order lag ``τ`` whose rate is clamped to the acceleration limit ``a``:
+
+    dω/dt = clamp((u − ω) / τ, −a, a)
+
+While ``|u − ω| > aτ`` the rate saturates (a straight ramp), then the exponential takes over;
+both pieces and the wheel angle (the integral of ω) are closed form, so the result does not
+depend on how the interval is cut (this is why the emulator may take one step per event).
+``τ = 0`` is an ideal speed loop (a pure ramp at ``a``, or a jump with no limit); ``a = 0`` means
+no acceleration limit.
+
+Braking (disabled or command timeout) ramps to zero at exactly ``a``, as a controller's
+deceleration ramp does; with no acceleration limit it follows the lag to zero instead.
+"""
+
+from __future__ import annotations
+
+import math
+
+#: A speed within this of its target [rad/s] is snapped onto it, so a settled plant is detected
+#: and integrated in one exact arc (the exponential otherwise never reaches it in floats).
+SETTLE_RAD_S = 1e-12
+
+
+class WheelDrive:
+    """Speed ``omega_rad_s`` and angle ``angle_rad`` of one wheel, driven toward ``target``."""
+
+    __slots__ = ("_decay_h", "_decay_value", "accel_limit_rad_s2", "angle_rad", "braking",
+                 "lag_s", "omega_rad_s", "speed_limit_rad_s", "target_rad_s")
+
+    def __init__(self, lag_s: float, accel_limit_rad_s2: float, speed_limit_rad_s: float) -> None:
+        self.lag_s = lag_s
+        self.accel_limit_rad_s2 = accel_limit_rad_s2
+        self.speed_limit_rad_s = speed_limit_rad_s
+        self.omega_rad_s = 0.0
+        self.angle_rad = 0.0
+        self.target_rad_s = 0.0
+        self.braking = False
+        self._decay_h = -1.0
+        self._decay_value = 0.0
+
+    def set_target(self, wheel_rad_s: float) -> None:
+        """Track a new setpoint (clamped to the speed limit); ends braking.
+
+        With neither lag nor acceleration limit the speed jumps to it at once.
+        """
+        lim = self.speed_limit_rad_s
+        if lim > 0.0:
+            wheel_rad_s = min(lim, max(-lim, wheel_rad_s))
+        self.target_rad_s = wheel_rad_s
+        self.braking = False
+        if self.lag_s == 0.0 and self.accel_limit_rad_s2 == 0.0:
+            self.omega_rad_s = wheel_rad_s
+
+    def brake(self) -> None:
+        """Ramp to zero at the acceleration limit (disabled, or command timeout)."""
+        self.target_rad_s = 0.0
+        self.braking = True
+        if self.lag_s == 0.0 and self.accel_limit_rad_s2 == 0.0:
+            self.omega_rad_s = 0.0
+
+    @property
+    def settled(self) -> bool:
+        """Whether the speed sits on its target, so it stays constant."""
+        return self.omega_rad_s == self.target_rad_s
+
+    def advance(self, dt_s: float) -> float:
+        """Move ``dt_s`` forward; returns the angle turned [rad] (also added to ``angle_rad``)."""
+        w = self.omega_rad_s
+        u = self.target_rad_s
+        if w == u:
+            turned = w * dt_s
+            self.angle_rad += turned
+            return turned
+        a = self.accel_limit_rad_s2
+        tau = 0.0 if self.braking and a > 0.0 else self.lag_s
+        turned = 0.0
+        h = dt_s
+        err = u - w
+        if a > 0.0 and abs(err) > a * tau:
+            # Saturated piece: a straight ramp until |u - ω| = aτ.
+            rate = a if err > 0.0 else -a
+            t_ramp = (abs(err) - a * tau) / a
+            if t_ramp >= h:
+                turned = w * h + 0.5 * rate * h * h
+                w += rate * h
+                h = 0.0
+            else:
+                turned = w * t_ramp + 0.5 * rate * t_ramp * t_ramp
+                w = u - rate * tau
+                h -= t_ramp
+        if h > 0.0:
+            if tau > 0.0:
+                decay = self._decay(h, tau)
+                err = u - w
+                turned += u * h - err * tau * (1.0 - decay)
+                w = u - err * decay
+            else:
+                turned += u * h
+                w = u
+        if abs(u - w) <= SETTLE_RAD_S:
+            w = u
+        self.omega_rad_s = w
+        self.angle_rad += turned
+        return turned
+
+    def _decay(self, h: float, tau: float) -> float:
+        """``exp(-h/τ)``, cached for the usual fixed sub-step."""
+        if h != self._decay_h:
+            self._decay_h = h
+            self._decay_value = math.exp(-h / tau)
+        return self._decay_value

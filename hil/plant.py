@@ -1,0 +1,85 @@
+"""The physical plant: four wheel drives and the rigid body they carry, with ground truth.
+
+Integration: each wheel's angle over a sub-step is exact (:mod:`hil.motors`); the body moves
+along the arc whose body-frame integrals are the least-squares fit of the four wheels' ground
+travel (:mod:`hil.mecanum`, :mod:`hil.robot`). Heading is therefore exact; position is exact
+while the wheel speeds are constant (one arc for the whole interval, whatever its length) and
+otherwise sub-stepped at ``integration_step_s``, where the arc of the mean velocity is off by
+O(h³) per step (below a micrometre over the whole trajectory at 1 ms).
+
+Slip model: ``wheel_slip`` is the fraction of a wheel's surface speed lost to the floor, so wheel
+i moves the ground by ``r·scale_i·(1 − slip_i)`` per radian; the body velocity is the
+least-squares fit of the four.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from hil.mecanum import Mecanum
+from hil.motors import WheelDrive
+from hil.plant_config import PlantConfig
+from hil.robot import arc_step
+from omr_fw.config import Config
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Ground truth at ``t_ns``: pose (φ continuous, not wrapped), body velocity, wheel speeds."""
+
+    t_ns: int
+    x_m: float
+    y_m: float
+    phi_rad: float
+    vx_m_s: float
+    vy_m_s: float
+    omega_rad_s: float
+    wheel_rad_s: tuple[float, float, float, float]
+
+
+class Plant:
+    """Wheels and body, advanced in integer nanoseconds."""
+
+    def __init__(self, cfg: Config, plant: PlantConfig,
+                 initial_pose: tuple[float, float, float]) -> None:
+        self.mecanum = Mecanum.from_config(cfg)
+        r = cfg.robot.wheel_radius_m
+        scale = plant.per_wheel("wheel_radius_scale")
+        slip = plant.per_wheel("wheel_slip")
+        #: Ground travel per wheel radian [m/rad], wheels 1..4.
+        self.ground_m_per_rad = tuple(r * scale[i] * (1.0 - slip[i]) for i in range(4))
+        self.drives = tuple(WheelDrive(plant.motor_lag_s, plant.wheel_accel_limit_rad_s2,
+                                       plant.wheel_speed_limit_rad_s) for _ in range(4))
+        self.step_ns = max(1, round(plant.integration_step_s * 1e9))
+        self.x_m, self.y_m, self.phi_rad = (float(v) for v in initial_pose)
+        self.t_ns = 0
+
+    def advance_to(self, t_ns: int) -> None:
+        """Integrate from ``self.t_ns`` to ``t_ns`` (one exact arc when every wheel is settled)."""
+        d0, d1, d2, d3 = self.drives
+        g0, g1, g2, g3 = self.ground_m_per_rad
+        p0, p1, p2 = self.mecanum.pinv
+        while self.t_ns < t_ns:
+            remaining = t_ns - self.t_ns
+            settled = d0.settled and d1.settled and d2.settled and d3.settled
+            h_ns = remaining if settled else min(remaining, self.step_ns)
+            h = h_ns * 1e-9
+            s0 = g0 * d0.advance(h)
+            s1 = g1 * d1.advance(h)
+            s2 = g2 * d2.advance(h)
+            s3 = g3 * d3.advance(h)
+            self.x_m, self.y_m, self.phi_rad = arc_step(
+                (self.x_m, self.y_m, self.phi_rad),
+                p0[0] * s0 + p0[1] * s1 + p0[2] * s2 + p0[3] * s3,
+                p1[0] * s0 + p1[1] * s1 + p1[2] * s2 + p1[3] * s3,
+                p2[0] * s0 + p2[1] * s1 + p2[2] * s2 + p2[3] * s3)
+            self.t_ns += h_ns
+
+    def truth(self) -> Truth:
+        """Ground truth now (body velocity from the wheels' instantaneous speeds)."""
+        w = tuple(d.omega_rad_s for d in self.drives)
+        g = self.ground_m_per_rad
+        vx, vy, om = self.mecanum.body_velocity((g[0] * w[0], g[1] * w[1], g[2] * w[2],
+                                                 g[3] * w[3]))
+        return Truth(t_ns=self.t_ns, x_m=self.x_m, y_m=self.y_m, phi_rad=self.phi_rad,
+                     vx_m_s=vx, vy_m_s=vy, omega_rad_s=om, wheel_rad_s=(w[0], w[1], w[2], w[3]))

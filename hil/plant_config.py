@@ -1,0 +1,272 @@
+"""The plant's knobs: one typed ``[plant]`` TOML section, two named plants, validation.
+
+Why a schema: a plant file is a test fixture other people write by hand, so every key is checked
+once, at load, with the file and the key in the message (unknown keys, wrong types, non-finite
+numbers, out-of-range values), and the same metadata prints the documented knob list
+(:func:`describe_knobs`, for ``omr-hil plant --list`` and the future ``omr-fw sim --list-plant``).
+
+The two named plants are defined here in code, not in files, so they ship with the package without
+package data: ``default`` is the dataclass defaults (pinned, so results stay comparable), ``ideal``
+turns every imperfection off (the paper's kinematic plant).
+
+Conventions of the knobs: ``0`` switches a limit off; one value or four (wheels 1..4 in the
+paper's numbering) for per-wheel knobs; ``motor_timeout_s`` left out (or ``"auto"``) is resolved
+with the loop rate by :func:`resolve_motor_timeout_s`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from omr_fw.config import MOTOR_CMD_TIMEOUT_FLOOR_S, MOTOR_CMD_TIMEOUT_PERIODS, Config
+from omr_fw.errors import ConfigError
+from omr_fw.protocol.dbc import load_dbc
+from omr_fw.schema import build_section, load_toml, parse_override, spec, to_toml
+
+#: The TOML table a plant file holds its knobs in (and the prefix of ``--set plant.KEY=VALUE``).
+SECTION = "plant"
+
+#: Knobs that take one value (all wheels) or four (wheels 1..4).
+PER_WHEEL_KEYS = ("wheel_radius_scale", "wheel_slip")
+
+#: The command frames' cycle the timeout must cover twice (the DBC's GenMsgCycleTime of these).
+COMMAND_MESSAGES = ("MotorCmdA", "MotorCmdB")
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Everything the emulated plant does differently from the paper's ideal kinematic robot.
+
+    ``PlantConfig()`` is the ``default`` plant; :data:`IDEAL` is the ``ideal`` one.
+    """
+
+    motor_lag_s: float = spec(0.05, "s", "first-order time constant of each wheel's speed "
+                              "response to its setpoint; 0 = none", ge=0.0, le=10.0)
+    wheel_accel_limit_rad_s2: float = spec(60.0, "rad/s^2", "largest wheel acceleration (at the "
+                                           "wheel); also the braking ramp when disabled; "
+                                           "0 = unlimited", ge=0.0)
+    wheel_speed_limit_rad_s: float = spec(30.0, "rad/s", "setpoints are clamped to +-this at the "
+                                          "wheel; 0 = unlimited (the bus signal's +-83.9 rad/s "
+                                          "remains)", ge=0.0)
+    encoder_counts_per_rev: int = spec(4096, "counts/rev", "motor-shaft encoder resolution, the "
+                                       "angle truncated to whole counts like an incremental "
+                                       "encoder; must equal robot.encoder_counts_per_rev; 0 = "
+                                       "exact: that resolution rounded to the nearest count "
+                                       "(the finest the integer signal carries)", ge=0)
+    speed_noise_rad_s: float = spec(0.02, "rad/s", "sigma of Gaussian noise on the measured "
+                                    "motor-shaft speed W*_Speed", ge=0.0)
+    pose_noise_m: float = spec(0.001, "m", "sigma of Gaussian noise on Pose_X and on Pose_Y",
+                               ge=0.0)
+    pose_noise_deg: float = spec(0.05, "deg", "sigma of Gaussian noise on Pose_Phi", ge=0.0)
+    pose_delay_s: float = spec(0.01, "s", "the pose frame sent at t carries the truth of "
+                               "t - delay, and Pose_Age = delay", ge=0.0, le=6.5)
+    cmd_latency_s: float = spec(0.0, "s", "command frames take effect this long after they "
+                                "are received", ge=0.0, le=1.0)
+    wheel_radius_scale: tuple[float, ...] = spec((1.0,), "", "actual / configured wheel "
+                                                 "radius; one value or four (wheels 1..4)",
+                                                 gt=0.0, le=2.0)
+    wheel_slip: tuple[float, ...] = spec((0.0,), "", "fraction of each wheel's surface speed "
+                                         "lost to the floor; one value or four (wheels 1..4)",
+                                         ge=0.0, le=0.95)
+    start_offset_x_m: float = spec(0.0, "m", "initial pose offset, forward in the robot frame "
+                                   "of the nominal start pose")
+    start_offset_y_m: float = spec(0.0, "m", "initial pose offset, left in the robot frame of "
+                                   "the nominal start pose")
+    start_offset_deg: float = spec(0.0, "deg", "initial heading offset from the nominal start "
+                                   "heading (counter-clockwise)")
+    motor_timeout_s: float | None = spec(None, "s", "no valid complete setpoint set for longer "
+                                         "than this while enabled: ramp to zero, disable, "
+                                         "latch CmdTimeout; auto = timeouts.motor_cmd_timeout_s "
+                                         "of the config if set, else max(10 loop periods, "
+                                         "100 ms)", gt=0.0)
+    max_delta: int = spec(3, "", "alive-counter window: (new - last) mod 16 in 1..max_delta is "
+                          "accepted (frames lost in between tolerated)", ge=1, le=15)
+    integration_step_s: float = spec(0.001, "s", "longest integration sub-step while wheel "
+                                     "speeds vary (constant speeds are integrated as one exact "
+                                     "arc)", gt=0.0, le=0.01)
+
+    def __post_init__(self) -> None:
+        for key in PER_WHEEL_KEYS:
+            value = getattr(self, key)
+            if len(value) not in (1, 4):
+                raise ConfigError(f"expected one value or four (wheels 1..4), got {len(value)}",
+                                  f"{SECTION}.{key}")
+
+    def per_wheel(self, key: str) -> tuple[float, float, float, float]:
+        """A one-or-four knob as four values, wheels 1..4."""
+        value: tuple[float, ...] = getattr(self, key)
+        if len(value) == 1:
+            return (value[0],) * 4
+        return (value[0], value[1], value[2], value[3])
+
+
+#: The paper's plant: no lag, limits, quantisation, noise, delay or latency.
+IDEAL = PlantConfig(motor_lag_s=0.0, wheel_accel_limit_rad_s2=0.0, wheel_speed_limit_rad_s=0.0,
+                    encoder_counts_per_rev=0, speed_noise_rad_s=0.0, pose_noise_m=0.0,
+                    pose_noise_deg=0.0, pose_delay_s=0.0, cmd_latency_s=0.0)
+
+#: The named plants ``--plant NAME`` accepts.
+NAMED_PLANTS: dict[str, PlantConfig] = {"ideal": IDEAL, "default": PlantConfig()}
+
+
+@dataclass(frozen=True)
+class Knob:
+    """One documented knob: its key, unit, value in the named plants and meaning."""
+
+    key: str
+    unit: str
+    default: str
+    ideal: str
+    meaning: str
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "auto"
+    if isinstance(value, tuple):
+        return ", ".join(_fmt(v) for v in value)
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def knobs() -> list[Knob]:
+    """Every knob of ``[plant]`` with its unit, its value in both named plants and its meaning."""
+    return [Knob(f.name, f.metadata["unit"], _fmt(getattr(NAMED_PLANTS["default"], f.name)),
+                 _fmt(getattr(IDEAL, f.name)), f.metadata["doc"])
+            for f in dataclasses.fields(PlantConfig)]
+
+
+def describe_knobs() -> str:
+    """The knob list as text: ``key [unit] default=.. ideal=..: meaning``, one knob a line."""
+    rows = knobs()
+    width = max(len(k.key) for k in rows)
+    lines = [f"[{SECTION}] knobs (set with --set {SECTION}.KEY=VALUE or in a plant file):"]
+    for k in rows:
+        unit = f"[{k.unit}]" if k.unit else ""
+        lines.append(f"  {k.key:<{width}}  {unit:<12} default={k.default:<6} ideal={k.ideal:<6} "
+                     f"{k.meaning}")
+    return "\n".join(lines) + "\n"
+
+
+def _normalise(table: Any) -> tuple[Any, bool]:
+    """Accept the TOML spellings the schema does not know.
+
+    A bare number for a per-wheel knob, and ``"auto"`` for the motor timeout (returned as a
+    flag, the key removed).
+    """
+    if not isinstance(table, dict):
+        return table, False
+    out = dict(table)
+    for key in PER_WHEEL_KEYS:
+        value = out.get(key)
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            out[key] = [value]
+    auto = out.get("motor_timeout_s") == "auto"
+    if auto:
+        del out["motor_timeout_s"]
+    return out, auto
+
+
+def plant_from_dict(table: Any, source: str, base: PlantConfig | None = None) -> PlantConfig:
+    """Build a :class:`PlantConfig` from the ``[plant]`` table.
+
+    Missing keys come from ``base`` (the ``default`` plant when None). Errors name
+    ``source: plant.KEY``.
+    """
+    data, auto_timeout = _normalise(table)
+    try:
+        plant = build_section(PlantConfig, data, source, SECTION,
+                              base if base is not None else PlantConfig())
+    except ConfigError as exc:
+        if exc.where is not None and exc.where.startswith(f"{SECTION}."):
+            raise ConfigError(exc.what, f"{source}: {exc.where}") from None
+        raise
+    return dataclasses.replace(plant, motor_timeout_s=None) if auto_timeout else plant
+
+
+def load_plant(name_or_path: str | Path = "default", overrides: list[str] | None = None
+               ) -> PlantConfig:
+    """A named plant (``ideal``, ``default``) or a plant file, with overrides.
+
+    A file holds one ``[plant]`` table; its missing keys take the ``default`` plant's values.
+    Then the ``plant.KEY=VALUE`` overrides apply (others are skipped: the config's schema owns
+    them).
+    """
+    text = str(name_or_path)
+    if text in NAMED_PLANTS:
+        plant, source = NAMED_PLANTS[text], f"plant {text}"
+    else:
+        raw = load_toml(text)
+        unknown = sorted(set(raw) - {SECTION})
+        if unknown:
+            raise ConfigError(f"unknown table or key {unknown[0]!r} (a plant file holds only "
+                              f"a [{SECTION}] table)", f"{text}: {unknown[0]}")
+        plant, source = plant_from_dict(raw.get(SECTION, {}), text), text
+    changes: dict[str, Any] = {}
+    for item in overrides or []:
+        path, value = parse_override(item)
+        if path[0] != SECTION:
+            continue
+        if len(path) != 2:
+            raise ConfigError(f"expected {SECTION}.KEY=VALUE, got {item!r}", "--set")
+        changes[path[1]] = value
+    if changes:
+        plant = plant_from_dict(changes, f"{source} with --set", plant)
+    return plant
+
+
+def resolve_motor_timeout_s(plant: PlantConfig, rate_hz: float, cfg: Config | None = None
+                            ) -> float:
+    """The motor command timeout in force [s].
+
+    Set explicitly, it is the plant's; automatic, it is the config's
+    ``timeouts.motor_cmd_timeout_s`` when that is set (the config says what the real motor
+    controllers are configured with), else the larger of 10 loop periods and 100 ms.
+    """
+    if plant.motor_timeout_s is not None:
+        return plant.motor_timeout_s
+    if cfg is not None and cfg.timeouts.motor_cmd_timeout_s is not None:
+        return cfg.timeouts.motor_cmd_timeout_s
+    return max(MOTOR_CMD_TIMEOUT_PERIODS / rate_hz, MOTOR_CMD_TIMEOUT_FLOOR_S)
+
+
+def validate_plant(plant: PlantConfig, rate_hz: float, *, cfg: Config | None = None,
+                   db: Any = None) -> None:
+    """Contradictions between the plant, the loop rate, the DBC's cycles and the config.
+
+    Raises :class:`ConfigError` naming the key: the motor timeout must cover two loop periods
+    and two command cycles (one late or lost set must not trip it), and the encoder must count
+    what the firmware thinks it counts.
+    """
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise ConfigError(f"loop rate must be a positive number, got {rate_hz}", "rate_hz")
+    timeout_s = resolve_motor_timeout_s(plant, rate_hz, cfg)
+    key = f"{SECTION}.motor_timeout_s"
+    if timeout_s < 2.0 / rate_hz - 1e-12:
+        raise ConfigError(f"{timeout_s:g} s is shorter than two loop periods ({2 / rate_hz:g} s "
+                          f"at {rate_hz:g} Hz): one late setpoint set would trip it", key)
+    if db is None:
+        db = load_dbc()
+    for name in COMMAND_MESSAGES:
+        cycle_ms = db.get_message_by_name(name).cycle_time
+        if cycle_ms and timeout_s < 2 * cycle_ms / 1000.0 - 1e-12:
+            raise ConfigError(f"{timeout_s:g} s is shorter than two {name} cycles "
+                              f"({2 * cycle_ms / 1000.0:g} s): one late frame would trip it", key)
+    if cfg is not None and plant.encoder_counts_per_rev not in (0,
+                                                                 cfg.robot.encoder_counts_per_rev):
+        raise ConfigError(f"{plant.encoder_counts_per_rev} counts/rev differs from the config's "
+                          f"robot.encoder_counts_per_rev = {cfg.robot.encoder_counts_per_rev}: "
+                          f"the firmware's odometry would be mis-scaled",
+                          f"{SECTION}.encoder_counts_per_rev")
+
+
+def render_plant(plant: PlantConfig, resolved_timeout_s: float | None = None) -> str:
+    """The plant as a commented ``[plant]`` TOML table that :func:`load_plant` reads back."""
+    resolved = ({"motor_timeout_s": f"{resolved_timeout_s:g} s"}
+                if resolved_timeout_s is not None else {})
+    return f"[{SECTION}]\n" + to_toml(plant, resolved)

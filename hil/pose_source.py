@@ -1,0 +1,70 @@
+"""The external pose source: one delayed, noisy sample each cycle as ``PoseA`` and ``PoseB``.
+
+``PoseA`` carries x, y and the valid flag, ``PoseB`` φ and the sample's age.
+
+Delay is exact, not interpolated: the sample for the frame due at ``t`` is taken when the plant
+reaches ``t − pose_delay_s`` (the emulator schedules it as an event) and queued until the
+frame is sent; before the start the robot stood at its initial pose, so frames sent earlier
+than one delay after the start carry that pose. ``Pose_Age`` is the delay. Noise (σ
+``pose_noise_m`` on x and y each, ``pose_noise_deg`` on φ) is drawn when the frame is sent;
+φ is wrapped to [−π, π). Both halves carry the same alive counter, +1 per sample.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+from hil.codec import FrameCodec, choice_value
+from hil.noise import NormalStream
+from hil.plant_config import PlantConfig
+from hil.robot import wrap_pi
+from omr_fw.errors import ProtocolError
+
+
+class PoseSource:
+    """Samples the truth on schedule and packs the pose frame pair."""
+
+    def __init__(self, db: Any, plant: PlantConfig, noise: NormalStream) -> None:
+        msg_a = db.get_message_by_name("PoseA")
+        msg_b = db.get_message_by_name("PoseB")
+        if not msg_a.cycle_time or msg_a.cycle_time != msg_b.cycle_time:
+            raise ProtocolError("PoseA and PoseB need the same non-zero GenMsgCycleTime",
+                                "DBC: PoseA")
+        self.codec_a = FrameCodec(msg_a, ("Pose_Valid", "Pose_X", "Pose_Y"))
+        self.codec_b = FrameCodec(msg_b, ("Pose_Phi", "Pose_Age"))
+        self.valid_value = choice_value(msg_a, "Pose_Valid", "Valid")
+        self.cycle_ns = int(msg_a.cycle_time) * 1_000_000
+        self.delay_ns = round(plant.pose_delay_s * 1e9)
+        self.age_s = self.delay_ns * 1e-9
+        self.sigma_m = plant.pose_noise_m
+        self.sigma_rad = math.radians(plant.pose_noise_deg)
+        self.noise = noise
+        self.counter = 0
+        self._samples: deque[tuple[float, float, float]] = deque()
+        #: Index of the frame whose sample is taken next.
+        self._next_sample_k = 0
+
+    @property
+    def next_sample_ns(self) -> int:
+        """When the next sample is due (for the frame ``delay`` later; never before 0)."""
+        return max(0, self._next_sample_k * self.cycle_ns - self.delay_ns)
+
+    def take_sample(self, x_m: float, y_m: float, phi_rad: float) -> None:
+        """Record the truth for the next frame."""
+        self._samples.append((x_m, y_m, phi_rad))
+        self._next_sample_k += 1
+
+    def frames(self) -> tuple[bytearray, bytearray]:
+        """The next ``PoseA``/``PoseB`` pair (its sample must have been taken)."""
+        x, y, phi = self._samples.popleft()
+        if self.sigma_m > 0.0:
+            x += self.sigma_m * self.noise.next()
+            y += self.sigma_m * self.noise.next()
+        if self.sigma_rad > 0.0:
+            phi += self.sigma_rad * self.noise.next()
+        c = self.counter
+        self.counter = (c + 1) & 0xF
+        return (self.codec_a.encode(c, (self.valid_value, x, y)),
+                self.codec_b.encode(c, (wrap_pi(phi), self.age_s)))

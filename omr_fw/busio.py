@@ -1,0 +1,136 @@
+"""Opening a python-can bus from flags, the ``[bus]`` config section and python-can's own config.
+
+Where each setting comes from, first match wins:
+
+* **interface**: the ``-i`` flag; else ``[bus] interface`` when non-empty; else python-can's
+  configuration (``CAN_INTERFACE``, ``can.conf``/``~/.canrc``, read by ``can.util.load_config``);
+  else ``socketcan``.
+* **channel** and **bitrate**: the flag; else, when the interface came from python-can's
+  configuration and that configuration names a channel/bitrate, those (a python-can setup is a
+  set: an ``slcan`` interface with the ``[bus]`` default channel ``vcan0`` would make no sense);
+  else ``[bus] channel`` / ``[bus] bitrate``. Other keys of python-can's configuration (e.g.
+  ``tty_baudrate`` of slcan) are passed on when its interface is the one used.
+
+Every failure to open becomes a :class:`~omr_fw.errors.BusError` naming the interface and
+channel, with a hint (is the link up, does this machine have SocketCAN at all, is the serial
+adapter there).
+"""
+
+from __future__ import annotations
+
+import errno
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+
+from omr_fw.config import BusConfig
+from omr_fw.errors import BusError
+
+DEFAULT_INTERFACE = "socketcan"
+_CORE_KEYS = ("interface", "channel", "bitrate")
+
+
+@dataclass(frozen=True)
+class BusSettings:
+    """What :func:`open_bus` passes to ``can.Bus``, and where the interface came from."""
+
+    interface: str
+    channel: str
+    bitrate: int
+    source: str
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def where(self) -> str:
+        """``interface socketcan, channel vcan0``: the *where* of an error message."""
+        return f"interface {self.interface}, channel {self.channel}"
+
+    def __str__(self) -> str:
+        return f"{self.interface}:{self.channel}"
+
+
+def python_can_config() -> dict[str, Any]:
+    """python-can's environment/file configuration; empty when it names no interface.
+
+    ``can.util.load_config`` raises when no interface is configured (it checks "None" against
+    the known interfaces), which here just means "nothing configured".
+    """
+    try:
+        cfg = dict(can.util.load_config())
+    except can.CanInterfaceNotImplementedError:
+        return {}
+    except (ValueError, TypeError) as exc:
+        raise BusError(f"python-can configuration is invalid ({exc})",
+                       "CAN_* environment variables or can.conf") from None
+    return {k: v for k, v in cfg.items() if v is not None}
+
+
+def resolve_bus(interface: str | None, channel: str | None, bitrate: int | None,
+                cfg_bus: BusConfig) -> BusSettings:
+    """Apply the precedence of the module docstring; no bus is opened."""
+    extra: dict[str, Any] = {}
+    pc_channel: Any = None
+    pc_bitrate: Any = None
+    if interface:
+        iface, source = interface, "flag -i"
+    elif cfg_bus.interface:
+        iface, source = cfg_bus.interface, "[bus] interface"
+    else:
+        pc = python_can_config()
+        if pc.get("interface"):
+            iface, source = str(pc["interface"]), "python-can configuration"
+            pc_channel, pc_bitrate = pc.get("channel"), pc.get("bitrate")
+            extra = {k: v for k, v in pc.items() if k not in _CORE_KEYS}
+        else:
+            iface, source = DEFAULT_INTERFACE, "default"
+    chan = channel or (str(pc_channel) if pc_channel not in (None, "") else cfg_bus.channel)
+    rate = bitrate if bitrate is not None else (
+        int(pc_bitrate) if pc_bitrate not in (None, "") else cfg_bus.bitrate)
+    if rate <= 0:
+        raise BusError(f"bitrate must be positive, got {rate}", "flag -b")
+    return BusSettings(interface=iface, channel=chan, bitrate=rate, source=source, extra=extra)
+
+
+def _hint(settings: BusSettings, exc: BaseException) -> str:
+    """What to try, for the usual ways opening a bus fails."""
+    iface, chan = settings.interface, settings.channel
+    code = getattr(exc, "errno", None)
+    if code is None and isinstance(exc.__cause__, OSError):
+        code = exc.__cause__.errno
+    if iface == "socketcan":
+        if code == errno.EAFNOSUPPORT:
+            return ("this machine has no SocketCAN (AF_CAN); use a serial adapter (-i slcan -c "
+                    "/dev/ttyACM0) or -i virtual for an in-process bus")
+        if code in (errno.EPERM, errno.EACCES):
+            return "permission denied: run with CAP_NET_RAW or as a member of the right group"
+        if chan.startswith("vcan"):
+            return (f"is {chan} up? sudo ip link add dev {chan} type vcan && "
+                    f"sudo ip link set up {chan}")
+        return (f"is {chan} up? sudo ip link set {chan} up type can bitrate "
+                f"{settings.bitrate}")
+    if iface in ("slcan", "serial", "robotell", "seeedstudio", "canalystii", "gs_usb"):
+        if code in (errno.EPERM, errno.EACCES) or "ermission" in str(exc):
+            return f"no permission to open {chan}: add yourself to the dialout group"
+        return f"is the adapter plugged in and is it {chan}? (ls /dev/ttyACM* /dev/ttyUSB*)"
+    if isinstance(exc, can.CanInterfaceNotImplementedError):
+        return ("unknown or unavailable python-can interface: try socketcan, slcan or virtual, "
+                "and install the adapter's driver package")
+    return "check the interface name, the channel and the adapter"
+
+
+def open_bus(interface: str | None, channel: str | None, bitrate: int | None,
+             cfg_bus: BusConfig) -> can.BusABC:
+    """Open the bus (a ``can.BusABC``); any failure is a :class:`BusError` with a hint."""
+    settings = resolve_bus(interface, channel, bitrate, cfg_bus)
+    return open_settings(settings)
+
+
+def open_settings(settings: BusSettings) -> can.BusABC:
+    """Open a resolved :class:`BusSettings` (see :func:`open_bus`)."""
+    try:
+        return can.Bus(interface=settings.interface, channel=settings.channel,
+                       bitrate=settings.bitrate, **settings.extra)
+    except Exception as exc:  # python-can raises OSError, CanError, ValueError, ImportError...
+        raise BusError(f"cannot open the CAN bus ({exc}); {_hint(settings, exc)}",
+                       settings.where) from exc

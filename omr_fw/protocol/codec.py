@@ -1,0 +1,287 @@
+"""Fast per-message packers/unpackers derived from cantools' own signal definitions.
+
+The DBC is the one description of every frame (rule 4). At start-up :func:`build_codecs` reads
+each cantools ``Message`` — start bit, length, byte order, signedness, factor, offset, minimum,
+maximum, value table — and turns it into precomputed shifts and masks, so the per-tick path pays
+neither cantools' per-call overhead (dicts, range checks, bitstruct) nor crccheck's. A Hypothesis
+test proves encode and decode bit-exact against ``Message.encode``/``Message.decode`` over the
+full signal ranges.
+
+Encoding matches cantools exactly: a physical value ``v`` is clamped to the signal's
+``[minimum, maximum]`` and then ``raw = round((v - offset) / factor)``, Python's ``round``, i.e.
+round-half-to-even, as cantools' ``numeric_scaled_to_raw`` does. NaN encodes as the in-range value
+nearest 0 (the loop shell replaces non-finite outputs anyway; a codec on the tick path must not
+raise) and is counted in :attr:`MessageCodec.nonfinite_count`. Unused bits are 0 (cantools'
+``padding=False``). The E2E counter and CRC are set last (:mod:`omr_fw.protocol.e2e`).
+
+Decoding never raises on a frame: length, CRC and value checks return an :class:`RxStatus`. A
+value is in range when its raw value lies between the raw values of the signal's minimum and
+maximum (the frames this encoder can produce; the DBC's limits must be multiples of the factor,
+checked at start-up); a value-table signal must carry one of its listed values.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from math import isnan
+from typing import Any
+
+from omr_fw.errors import ProtocolError
+from omr_fw.protocol.e2e import CounterCheck, RxStatus, crc8_profile2, data_ids_of
+
+__all__ = ["MessageCodec", "RxStatus", "build_codecs"]
+
+#: Profile 2 layout every message must have: (start bit, length) of the CRC and the counter.
+CRC_LAYOUT = (0, 8)
+COUNTER_LAYOUT = (8, 4)
+
+Bytes = bytes | bytearray | memoryview
+#: Statuses of a frame that is not from the message's sender at all (counter untouched).
+E2E_FAILURES = (RxStatus.BAD_LENGTH, RxStatus.BAD_CRC)
+
+
+def _sequential_start(signal: Any) -> int:
+    """The sequential bit number cantools gives of a signal's first bit (MSB for Motorola)."""
+    if signal.byte_order == "big_endian":
+        return int(8 * (signal.start // 8) + (7 - (signal.start % 8)))
+    return int(signal.start)
+
+
+def _raw_bounds(signal: Any, where: str) -> tuple[int, int, float, float]:
+    """(raw_lo, raw_hi, phys_lo, phys_hi) of a signal: its DBC range, else its bit range."""
+    length = int(signal.length)
+    bit_lo, bit_hi = ((-(1 << (length - 1)), (1 << (length - 1)) - 1) if signal.is_signed
+                      else (0, (1 << length) - 1))
+    scale, offset = signal.scale, signal.offset
+    phys_a, phys_b = bit_lo * scale + offset, bit_hi * scale + offset
+    phys_lo = signal.minimum if signal.minimum is not None else min(phys_a, phys_b)
+    phys_hi = signal.maximum if signal.maximum is not None else max(phys_a, phys_b)
+    if phys_lo > phys_hi:
+        raise ProtocolError(f"signal {signal.name}: minimum {phys_lo} > maximum {phys_hi}", where)
+    raws = []
+    for phys in (phys_lo, phys_hi):
+        exact = (phys - offset) / scale
+        raw = round(exact)
+        if abs(exact - raw) > 1e-6:
+            raise ProtocolError(f"signal {signal.name}: limit {phys} is not a multiple of the "
+                                f"factor {scale} (offset {offset})", where)
+        raws.append(raw)
+    raw_lo, raw_hi = min(raws), max(raws)
+    if raw_lo < bit_lo or raw_hi > bit_hi:
+        raise ProtocolError(f"signal {signal.name}: range [{phys_lo}, {phys_hi}] does not fit "
+                            f"{length} {'signed' if signal.is_signed else 'unsigned'} bits",
+                            where)
+    return raw_lo, raw_hi, float(phys_lo), float(phys_hi)
+
+
+class MessageCodec:
+    """Packer/unpacker of one E2E-protected message, built from its cantools definition.
+
+    ``signals`` are the payload signals in DBC order, without ``<Msg>_CRC`` and
+    ``<Msg>_Counter``; value sequences are in that order. The per-call methods build no
+    containers (only the ints/floats of the arithmetic and encoding's one ``int.to_bytes``).
+    """
+
+    __slots__ = ("_be", "_dec", "_enc", "choices", "data_ids", "frame_id", "length",
+                 "maxima", "message", "minima", "name", "nonfinite_count", "signals", "units")
+
+    def __init__(self, message: Any) -> None:
+        """Derive the layout from ``message`` (a cantools ``Message``); ProtocolError if unfit."""
+        where = f"DBC message {message.name}"
+        if message.is_container or message.is_multiplexed():
+            raise ProtocolError("multiplexed and container messages are not supported", where)
+        if message.is_extended_frame or message.is_fd or message.length > 8:
+            raise ProtocolError("this bus is classic CAN with 11-bit IDs and <= 8 bytes", where)
+        self.message = message
+        self.name: str = message.name
+        self.frame_id: int = int(message.frame_id)
+        self.length: int = int(message.length)
+        self.data_ids: tuple[int, ...] = data_ids_of(message)
+        self._check_e2e_layout(message, where)
+        e2e_names = {f"{self.name}_CRC", f"{self.name}_Counter"}
+        payload = [s for s in message.signals if s.name not in e2e_names]
+        self.signals: tuple[str, ...] = tuple(s.name for s in payload)
+        self.units: tuple[str, ...] = tuple(s.unit or "" for s in payload)
+        self.choices: tuple[dict[int, str] | None, ...] = tuple(
+            ({int(k): str(v) for k, v in s.choices.items()} if s.choices else None)
+            for s in payload)
+        enc: list[tuple[int, bool, int, int, float, float, float, float, float]] = []
+        dec: list[tuple[int, bool, int, int, int, int, int, Any, Any, frozenset[int] | None]] = []
+        minima: list[float] = []
+        maxima: list[float] = []
+        total_bits = 8 * self.length
+        for idx, sig in enumerate(payload):
+            if sig.is_float:
+                raise ProtocolError(f"signal {sig.name}: float signals are not supported", where)
+            length = int(sig.length)
+            mask = (1 << length) - 1
+            big = sig.byte_order == "big_endian"
+            # Little endian: bit i of the payload's little-endian integer is DBC bit i. Big
+            # endian: cantools counts bits MSB-first over the big-endian integer.
+            shift = total_bits - _sequential_start(sig) - length if big else int(sig.start)
+            raw_lo, raw_hi, phys_lo, phys_hi = _raw_bounds(sig, where)
+            zero = min(max(0.0, phys_lo), phys_hi)
+            enc.append((idx, big, shift, mask, phys_lo, phys_hi, zero, sig.offset, sig.scale))
+            sign_bit = (1 << (length - 1)) if sig.is_signed else 0
+            allowed = frozenset(int(k) for k in sig.choices) if sig.choices else None
+            dec.append((idx, big, shift, mask, sign_bit, raw_lo, raw_hi, sig.scale, sig.offset,
+                        allowed))
+            minima.append(phys_lo)
+            maxima.append(phys_hi)
+        self._enc = tuple(enc)
+        self._dec = tuple(dec)
+        self._be = any(e[1] for e in enc)
+        self.minima: tuple[float, ...] = tuple(minima)
+        self.maxima: tuple[float, ...] = tuple(maxima)
+        self.nonfinite_count = 0
+
+    def _check_e2e_layout(self, message: Any, where: str) -> None:
+        for suffix, (start, length) in (("CRC", CRC_LAYOUT), ("Counter", COUNTER_LAYOUT)):
+            name = f"{message.name}_{suffix}"
+            try:
+                sig = message.get_signal_by_name(name)
+            except KeyError:
+                raise ProtocolError(f"no signal {name}: E2E profile 2 needs a CRC in byte 0 "
+                                    f"and a counter in the low nibble of byte 1", where) from None
+            if (sig.byte_order != "little_endian" or sig.start != start or sig.length != length
+                    or sig.is_signed or sig.scale != 1 or sig.offset != 0):
+                raise ProtocolError(f"signal {name} must be unsigned Intel {start}|{length} "
+                                    f"(1,0) for E2E profile 2", where)
+        if self.length < 2:
+            raise ProtocolError("E2E profile 2 needs at least 2 bytes", where)
+
+    def index(self, signal: str) -> int:
+        """Position of a payload signal in :attr:`signals` (ProtocolError when absent)."""
+        try:
+            return self.signals.index(signal)
+        except ValueError:
+            raise ProtocolError(f"no payload signal {signal!r}", f"DBC message {self.name}") \
+                from None
+
+    # -- encode -----------------------------------------------------------------------------
+
+    def encode_into(self, values: Sequence[float], counter: int, out: bytearray) -> None:
+        """Pack physical ``values`` (in :attr:`signals` order) with ``counter`` into ``out``.
+
+        Values are clamped to [min, max] and rounded half-to-even like cantools; ``out`` must
+        be a bytearray of exactly :attr:`length` bytes; it is overwritten, counter nibble and CRC
+        included.
+        """
+        counter &= 0x0F
+        word = counter << 8
+        be_word = 0
+        for idx, big, shift, mask, lo, hi, zero, offset, scale in self._enc:
+            v = values[idx]
+            if v < lo:
+                v = lo
+            elif v > hi:
+                v = hi
+            elif isnan(v):  # NaN passes both comparisons
+                v = zero
+                self.nonfinite_count += 1
+            raw = round((v - offset) / scale)
+            if big:
+                be_word |= (raw & mask) << shift
+            else:
+                word |= (raw & mask) << shift
+        n = self.length
+        if self._be:
+            word |= int.from_bytes(be_word.to_bytes(n, "big"), "little")
+        out[0:n] = word.to_bytes(n, "little")
+        out[0] = crc8_profile2(out, self.data_ids[counter])
+
+    def encode(self, values: Sequence[float], counter: int) -> bytearray:
+        """A new frame payload; see :meth:`encode_into` (allocates: not for the tick path)."""
+        out = bytearray(self.length)
+        self.encode_into(values, counter, out)
+        return out
+
+    # -- decode -----------------------------------------------------------------------------
+
+    @staticmethod
+    def counter_of(data: Bytes) -> int:
+        """The E2E alive counter of a payload (low nibble of byte 1); -1 when too short."""
+        return data[1] & 0x0F if len(data) >= 2 else -1
+
+    def crc_ok(self, data: Bytes) -> bool:
+        """True when the payload's length and profile 2 CRC are right."""
+        return (len(data) == self.length
+                and crc8_profile2(data, self.data_ids[data[1] & 0x0F]) == data[0])
+
+    def decode_into(self, data: Bytes, out: list[float]) -> int:
+        """Check length and CRC, unpack into ``out``, check ranges; returns an RxStatus.
+
+        ``out`` needs room for :attr:`signals`; after BAD_LENGTH/BAD_CRC it is untouched, after
+        OUT_OF_RANGE it holds the frame's values (for diagnostics, not for use). The counter is
+        the caller's to check (:class:`~omr_fw.protocol.e2e.CounterCheck`, or
+        :meth:`decode_checked_into`).
+        """
+        if len(data) != self.length:
+            return RxStatus.BAD_LENGTH
+        if crc8_profile2(data, self.data_ids[data[1] & 0x0F]) != data[0]:
+            return RxStatus.BAD_CRC
+        return self.unpack_into(data, out)
+
+    def decode_checked_into(self, data: Bytes, check: CounterCheck, out: list[float]) -> int:
+        """:meth:`decode_into` plus the counter check, in AUTOSAR's order.
+
+        Length and CRC first (a corrupt frame must not move the counter), then the counter
+        (``check.check``, a :class:`~omr_fw.protocol.e2e.CounterCheck`), then the values: an
+        E2E-valid frame with an implausible value still advances the sequence.
+        """
+        status = self.decode_into(data, out)
+        if status in E2E_FAILURES:
+            return status
+        seq = check.check(data[1] & 0x0F)
+        return seq if seq else status
+
+    def unpack_into(self, data: Bytes, out: list[float]) -> int:
+        """Unpack physical values without length or CRC checks; OK or OUT_OF_RANGE.
+
+        ``data`` must have :attr:`length` bytes. Values are ``raw * factor + offset`` as
+        cantools' ``decode(..., decode_choices=False)`` gives them (ints for factor-1 signals).
+        """
+        word = int.from_bytes(data, "little")
+        be_word = int.from_bytes(data, "big") if self._be else 0
+        status: int = RxStatus.OK
+        for idx, big, shift, mask, sign_bit, raw_lo, raw_hi, scale, offset, allowed \
+                in self._dec:
+            raw = ((be_word if big else word) >> shift) & mask
+            if raw & sign_bit:
+                raw -= sign_bit << 1
+            if allowed is not None:
+                if raw not in allowed:
+                    status = RxStatus.OUT_OF_RANGE
+            elif raw < raw_lo or raw > raw_hi:
+                status = RxStatus.OUT_OF_RANGE
+            out[idx] = raw * scale + offset
+        return status
+
+    def new_values(self) -> list[float]:
+        """A value list of the right size (all zeros), for callers to preallocate."""
+        return [0.0] * len(self.signals)
+
+    def __repr__(self) -> str:
+        return f"MessageCodec({self.name}, 0x{self.frame_id:03X}, {', '.join(self.signals)})"
+
+
+def build_codecs(db: Any) -> dict[str, MessageCodec]:
+    """A :class:`MessageCodec` per DBC message, by name; ProtocolError if any is unfit.
+
+    Each message must be E2E profile 2 protected: CRC and counter signals where profile 2 puts
+    them and an ``E2E_DataIDs`` attribute of 16 integers 0..255.
+    """
+    return {m.name: MessageCodec(m) for m in db.messages}
+
+
+def choice_code(codec: MessageCodec, signal: str, name: str) -> int:
+    """Raw value of value-table entry ``name`` of ``signal`` (ProtocolError when absent).
+
+    Lets code say ``choice_code(c, "W1_Status", "Enabled")`` instead of restating the number.
+    """
+    choices = codec.choices[codec.index(signal)] or {}
+    for code, label in choices.items():
+        if label == name:
+            return code
+    raise ProtocolError(f"signal {signal} has no value {name!r}", f"DBC message {codec.name}")
+

@@ -1,0 +1,279 @@
+"""The supervisor link: HostCommand in; FwStatus and FwTelemetry out (and their host sides).
+
+Command codes and state/fault/refusal names come from the DBC's value tables; nothing here
+restates a number.
+
+**Host counter rule.** HostCommand is event-driven and every ``omr-fw host ...`` run is a new
+process whose counter starts afresh (``--counter``, default 0), so a strict alive-counter
+sequence cannot hold across senders. The receiver therefore applies:
+
+1. The E2E CRC (with the data ID of the frame's counter) must be right: this, not the counter,
+   is what keeps corrupt and foreign frames out.
+2. A frame more than ``session_gap_ticks`` after the last E2E-valid HostCommand frame (or the
+   first one ever) starts a new sender session: its counter is accepted whatever it is.
+3. Within a session any counter change is accepted (``max_delta = 15``: a lost command frame is
+   no reason to refuse the next one), and an unchanged counter is REPEATED and rejected: a stuck
+   or replayed frame must not start the robot twice.
+
+A sender that sends several commands within the gap (a supervisor's heartbeat stream) simply
+counts +1 per frame. Two senders interleaving within the gap can collide on a counter; the
+colliding frame is rejected as REPEATED, which is why ``omr-fw host estop`` sends its frame twice
+with consecutive counters by default.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from omr_fw.errors import ProtocolError
+from omr_fw.protocol.codec import MessageCodec, build_codecs, choice_code
+from omr_fw.protocol.dbc import dbc_version
+from omr_fw.protocol.e2e import COUNTER_MODULUS, CounterCheck, RxStatus
+
+COMMAND_MESSAGE = "HostCommand"
+STATUS_MESSAGE = "FwStatus"
+TELEMETRY_MESSAGE = "FwTelemetry"
+
+#: Default gap that separates two host sessions [s]: longer than a heartbeat period, shorter
+#: than starting a new ``omr-fw host`` process (which imports cantools and loads the DBC).
+DEFAULT_SESSION_GAP_S = 0.2
+#: Repeated host frames in a row that latch the host link's counter fault.
+HOST_MAX_REPEATED_IN_ROW = 3
+
+
+def _codec(codecs: dict[str, MessageCodec], name: str) -> MessageCodec:
+    try:
+        return codecs[name]
+    except KeyError:
+        raise ProtocolError(f"DBC has no message {name!r}", "DBC") from None
+
+
+@dataclass(frozen=True)
+class HostCommandCodes:
+    """``Host_Command`` values, read by name from the DBC's value table."""
+
+    start: int
+    stop: int
+    emergency_stop: int
+    reset: int
+    heartbeat: int
+    names: dict[int, str]
+
+    @classmethod
+    def from_codec(cls, codec: MessageCodec) -> HostCommandCodes:
+        """Codes of the ``HostCommand`` codec; ProtocolError when one is missing."""
+        sig = "Host_Command"
+        return cls(start=choice_code(codec, sig, "Start"), stop=choice_code(codec, sig, "Stop"),
+                   emergency_stop=choice_code(codec, sig, "EmergencyStop"),
+                   reset=choice_code(codec, sig, "Reset"),
+                   heartbeat=choice_code(codec, sig, "Heartbeat"),
+                   names=dict(codec.choices[codec.index(sig)] or {}))
+
+
+def session_gap_ticks_for(period_s: float, gap_s: float = DEFAULT_SESSION_GAP_S) -> int:
+    """The session gap of the host counter rule in loop ticks (at least 1)."""
+    return max(1, math.ceil(gap_s / period_s - 1e-9))
+
+
+class HostCommandReceiver:
+    """Host commands for the loop: :meth:`take` once per tick, or read the latest.
+
+    :attr:`command` / :attr:`command_tick` are the latest accepted command (0 / -1 = none yet)
+    and :attr:`sequence` counts accepted commands. Several commands can arrive within one tick;
+    :meth:`take` hands out one, chosen so that nothing important is swallowed: EmergencyStop,
+    once pending, stays pending until taken; a Heartbeat never replaces another pending
+    command; otherwise the later command wins. See the module docstring for the counter rule.
+    """
+
+    def __init__(self, db: Any, codecs: dict[str, MessageCodec] | None = None, *,
+                 period_s: float = 0.01, session_gap_s: float = DEFAULT_SESSION_GAP_S) -> None:
+        """``period_s``: the loop period [s] (``cfg.period_s``), to count the gap in ticks."""
+        codecs = codecs if codecs is not None else build_codecs(db)
+        self._codec = _codec(codecs, COMMAND_MESSAGE)
+        self._idx = self._codec.index("Host_Command")
+        self._scratch = self._codec.new_values()
+        self.codes = HostCommandCodes.from_codec(self._codec)
+        #: Ticks without a valid HostCommand frame that end a sender session.
+        self.session_gap_ticks = session_gap_ticks_for(period_s, session_gap_s)
+        self.check = CounterCheck(max_delta=COUNTER_MODULUS - 1,
+                                  max_bad_in_row=HOST_MAX_REPEATED_IN_ROW, sync_frames=0)
+        #: Arbitration IDs this receiver consumes.
+        self.frame_ids: tuple[int, ...] = (self._codec.frame_id,)
+        self._last_valid_tick = -1
+        self.command = 0
+        self.command_tick = -1
+        self.sequence = 0
+        self._pending = 0
+        self._pending_tick = -1
+
+    def accept(self, frame_id: int, data: bytes | bytearray | memoryview, tick: int) -> int:
+        """Take one HostCommand frame; returns an RxStatus (0 = command accepted)."""
+        codec = self._codec
+        if frame_id != codec.frame_id:
+            return RxStatus.UNKNOWN_ID
+        if not codec.crc_ok(data):
+            return RxStatus.BAD_LENGTH if len(data) != codec.length else RxStatus.BAD_CRC
+        if self._last_valid_tick < 0 or tick - self._last_valid_tick > self.session_gap_ticks:
+            self.check.reset()  # a new sender session: its first counter is accepted
+        self._last_valid_tick = tick
+        status = codec.decode_checked_into(data, self.check, self._scratch)
+        if status:
+            return status
+        code = int(self._scratch[self._idx])
+        self.command = code
+        self.command_tick = tick
+        self.sequence += 1
+        pending = self._pending
+        if pending != self.codes.emergency_stop and (
+                code != self.codes.heartbeat or pending in (0, code)):
+            self._pending = code
+            self._pending_tick = tick
+        return RxStatus.OK
+
+    def take(self, tick: int) -> int:
+        """The command accepted since the last take, at or before ``tick``; 0 = none.
+
+        Call once per tick; the command is handed out once.
+        """
+        code = self._pending
+        if code == 0 or self._pending_tick > tick:
+            return 0
+        self._pending = 0
+        return code
+
+    @property
+    def faulted(self) -> bool:
+        """True when repeated frames in a row latched the counter check's fault."""
+        return self.check.faulted
+
+
+class HostCommandTransmitter:
+    """Host side: HostCommand frames with counters from ``first_counter`` (+1 per frame)."""
+
+    def __init__(self, db: Any, codecs: dict[str, MessageCodec] | None = None,
+                 first_counter: int = 0) -> None:
+        """``first_counter`` 0..15: where this sender session's counter starts."""
+        if not 0 <= first_counter < COUNTER_MODULUS:
+            raise ValueError(f"counter must be 0..15, got {first_counter}")
+        codecs = codecs if codecs is not None else build_codecs(db)
+        self._codec = _codec(codecs, COMMAND_MESSAGE)
+        self._values = self._codec.new_values()
+        self._idx = self._codec.index("Host_Command")
+        self.codes = HostCommandCodes.from_codec(self._codec)
+        self.counter = first_counter
+        self.frame_id = self._codec.frame_id
+
+    def command_frame(self, code: int) -> tuple[int, bytearray]:
+        """A new frame for command ``code``; the counter advances."""
+        self._values[self._idx] = code
+        data = self._codec.encode(self._values, self.counter)
+        self.counter = (self.counter + 1) % COUNTER_MODULUS
+        return self.frame_id, data
+
+
+class StatusTransmitter:
+    """Firmware side: FwStatus and FwTelemetry frames, each with its own counter.
+
+    Frames are preallocated and rewritten by the next call of the same method: send before
+    calling again. ``Fw_DbcVersion`` is the DBC's ``OmrDbcVersion`` attribute.
+    """
+
+    def __init__(self, db: Any, codecs: dict[str, MessageCodec] | None = None) -> None:
+        """Locate the signals of both frames by name."""
+        codecs = codecs if codecs is not None else build_codecs(db)
+        st = self._status = _codec(codecs, STATUS_MESSAGE)
+        tm = self._telemetry = _codec(codecs, TELEMETRY_MESSAGE)
+        version = dbc_version(db)
+        if version is None:
+            raise ProtocolError("no OmrDbcVersion attribute", "DBC")
+        self._st_values = st.new_values()
+        self._st_values[st.index("Fw_DbcVersion")] = version
+        self._i_state, self._i_fault = st.index("Fw_State"), st.index("Fw_FaultCode")
+        self._i_refusal, self._i_tick = st.index("Fw_StartRefusal"), st.index("Fw_Tick")
+        self._tick_modulus = 1 << st.message.get_signal_by_name("Fw_Tick").length
+        self._tm_values = tm.new_values()
+        self._i_pos, self._i_heading = tm.index("Fw_PosErr"), tm.index("Fw_HeadingErr")
+        self._i_progress, self._i_overruns = tm.index("Fw_Progress"), tm.index("Fw_Overruns")
+        self._st_frame = (st.frame_id, bytearray(st.length))
+        self._tm_frame = (tm.frame_id, bytearray(tm.length))
+        self._st_counter = 0
+        self._tm_counter = 0
+        #: Arbitration IDs this transmitter sends.
+        self.tx_frame_ids: tuple[int, ...] = (st.frame_id, tm.frame_id)
+
+    def status_frame(self, state: int, fault: int, refusal: int,
+                     tick: int) -> tuple[int, bytearray]:
+        """FwStatus: state, latched fault, last start refusal, tick (wraps modulo 2^24)."""
+        v = self._st_values
+        v[self._i_state] = state
+        v[self._i_fault] = fault
+        v[self._i_refusal] = refusal
+        v[self._i_tick] = tick % self._tick_modulus
+        frame = self._st_frame
+        self._status.encode_into(v, self._st_counter, frame[1])
+        self._st_counter = (self._st_counter + 1) & 0x0F
+        return frame
+
+    def telemetry_frame(self, pos_err_m: float, heading_err_deg: float, progress_pct: float,
+                        overruns: int) -> tuple[int, bytearray]:
+        """FwTelemetry: |position error| [m], heading error [deg], progress [%], overruns.
+
+        Each saturates at its DBC limit (the codec clamps).
+        """
+        v = self._tm_values
+        v[self._i_pos] = pos_err_m
+        v[self._i_heading] = heading_err_deg
+        v[self._i_progress] = progress_pct
+        v[self._i_overruns] = overruns
+        frame = self._tm_frame
+        self._telemetry.encode_into(v, self._tm_counter, frame[1])
+        self._tm_counter = (self._tm_counter + 1) & 0x0F
+        return frame
+
+
+class FirmwareStatusReceiver:
+    """Host side: the firmware's FwStatus and FwTelemetry, E2E-checked, with names.
+
+    After :meth:`accept` returns 0, :attr:`status` or :attr:`telemetry` (by :attr:`last_name`)
+    holds the frame's values by signal name; names of value-table signals via :meth:`label`.
+    A watcher joins mid-stream, so each message's first frame is accepted (CounterCheck).
+    """
+
+    def __init__(self, db: Any, codecs: dict[str, MessageCodec] | None = None) -> None:
+        """Checks per message."""
+        codecs = codecs if codecs is not None else build_codecs(db)
+        self._codecs = {c.frame_id: c for c in (_codec(codecs, STATUS_MESSAGE),
+                                                _codec(codecs, TELEMETRY_MESSAGE))}
+        self._checks = {fid: CounterCheck() for fid in self._codecs}
+        self._scratch = {fid: c.new_values() for fid, c in self._codecs.items()}
+        self.frame_ids: tuple[int, ...] = tuple(self._codecs)
+        self.status: dict[str, float] = {}
+        self.telemetry: dict[str, float] = {}
+        self.last_name = ""
+        self.rx_tick = -1
+
+    def accept(self, frame_id: int, data: bytes | bytearray | memoryview, tick: int) -> int:
+        """Take one FwStatus/FwTelemetry frame; returns an RxStatus (0 = accepted)."""
+        codec = self._codecs.get(frame_id)
+        if codec is None:
+            return RxStatus.UNKNOWN_ID
+        values = self._scratch[frame_id]
+        status = codec.decode_checked_into(data, self._checks[frame_id], values)
+        self.last_name = codec.name
+        if status:
+            return status
+        target = self.status if codec.name == STATUS_MESSAGE else self.telemetry
+        target.clear()
+        target.update(zip(codec.signals, values, strict=True))
+        self.rx_tick = tick
+        return RxStatus.OK
+
+    def label(self, signal: str, value: float) -> str:
+        """Value-table name of ``value`` for ``signal`` (the number when it has none)."""
+        for codec in self._codecs.values():
+            if signal in codec.signals:
+                choices = codec.choices[codec.index(signal)] or {}
+                return choices.get(int(value), str(int(value)))
+        raise ProtocolError(f"no signal {signal!r} in FwStatus/FwTelemetry", "DBC")

@@ -1,0 +1,132 @@
+"""Received frames to their receivers, by arbitration ID, with a counter for every rejection.
+
+The firmware on a bus never crashes on a frame (rule 8): :meth:`Inbox.feed` classifies every
+``can.Message`` — wrong frame type, unknown ID, or whatever the receiver's E2E and range checks
+say — and counts it. Invariant: ``accepted_total + rejected_total`` is the number of frames fed.
+Halves of a two-frame set that never found their partner were accepted as frames and are
+reported apart, as ``counters["incomplete_pair"]`` (the receivers' ``incomplete_pairs``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import can
+
+from omr_fw.errors import ProtocolError
+from omr_fw.protocol.e2e import RxStatus
+
+Bytes = bytes | bytearray | memoryview
+
+
+class Receiver(Protocol):
+    """What the inbox dispatches to: the IDs it consumes and a never-raising ``accept``."""
+
+    @property
+    def frame_ids(self) -> tuple[int, ...]:
+        """Arbitration IDs consumed."""
+        ...
+
+    def accept(self, frame_id: int, data: Bytes, tick: int) -> int:
+        """Take one frame; returns an RxStatus (0 = accepted)."""
+        ...
+
+
+class Inbox:
+    """Dispatch by ID to receivers; per-reason rejection counts.
+
+    :attr:`counters` is a plain dict, updated live: ``counters["bad_crc"]`` is the number of
+    frames rejected for :attr:`RxStatus.BAD_CRC <omr_fw.protocol.e2e.RxStatus>`, and so on for
+    every reason by its lower-case name, plus ``incomplete_pair``. Callers may add keys of their
+    own (e.g. receive errors of the bus); :meth:`count` reads one reason by code. The last
+    rejection is kept in :attr:`last_rejected_id`, :attr:`last_rejected_status` and
+    :attr:`last_rejected_tick` for diagnostics. ``feed`` builds no containers.
+    """
+
+    def __init__(self, db: Any, *receivers: Receiver) -> None:
+        """Map every receiver's IDs; ProtocolError if an ID is not in ``db`` or taken twice."""
+        known = {int(m.frame_id) for m in db.messages if not m.is_extended_frame}
+        self._by_id: dict[int, Receiver] = {}
+        for rx in receivers:
+            for fid in rx.frame_ids:
+                if fid not in known:
+                    raise ProtocolError(f"receiver {type(rx).__name__} consumes ID 0x{fid:03X}, "
+                                        f"which the DBC does not define", "DBC")
+                if fid in self._by_id:
+                    raise ProtocolError(f"ID 0x{fid:03X} has two receivers", "DBC")
+                self._by_id[fid] = rx
+        self._known = frozenset(known)
+        self._pair_receivers = tuple(rx for rx in receivers if hasattr(rx, "incomplete_pairs"))
+        self._names = tuple(s.name.lower() for s in RxStatus)
+        self.counters: dict[str, int] = {}
+        self.accepted_total = 0
+        self.rejected_total = 0
+        self.last_rejected_id = -1
+        self.last_rejected_status = 0
+        self.last_rejected_tick = -1
+        self.last_error = ""
+        self.reset_counters()
+
+    def feed(self, msg: can.Message, tick: int) -> int:
+        """Classify and dispatch one received ``can.Message``; its RxStatus. Never raises."""
+        if msg.is_error_frame:
+            status: int = RxStatus.ERROR_FRAME
+        elif msg.is_remote_frame:
+            status = RxStatus.REMOTE_FRAME
+        elif msg.is_fd:
+            status = RxStatus.FD_FRAME
+        elif msg.is_extended_id:
+            status = RxStatus.EXTENDED_ID
+        else:
+            fid = msg.arbitration_id
+            rx = self._by_id.get(fid)
+            if rx is not None:
+                try:
+                    status = rx.accept(fid, msg.data, tick)
+                except Exception as exc:  # a receiver bug must not stop the loop: count it
+                    status = RxStatus.INTERNAL_ERROR
+                    self.last_error = f"{type(rx).__name__}: {exc!r}"
+                if rx in self._pair_receivers:
+                    self.counters["incomplete_pair"] = self.incomplete_pairs - self._pairs_base
+            elif fid in self._known:
+                status = RxStatus.UNHANDLED_ID
+            else:
+                status = RxStatus.UNKNOWN_ID
+        if not 0 <= status < len(self._names):
+            status = RxStatus.INTERNAL_ERROR
+        if status:
+            self.counters[self._names[status]] += 1
+            self.rejected_total += 1
+            self.last_rejected_id = msg.arbitration_id
+            self.last_rejected_status = status
+            self.last_rejected_tick = tick
+        else:
+            self.accepted_total += 1
+        return status
+
+    @property
+    def incomplete_pairs(self) -> int:
+        """Halves of two-frame sets dropped without their partner, over all receivers, ever."""
+        total = 0
+        for rx in self._pair_receivers:
+            total += int(getattr(rx, "incomplete_pairs", 0))
+        return total
+
+    def count(self, status: int) -> int:
+        """Frames rejected for one reason (``RxStatus.OK``: frames accepted)."""
+        return self.counters[self._names[status]] if status else self.accepted_total
+
+    def reset_counters(self) -> None:
+        """Zero every count (e.g. at the start of a run); keys callers added are zeroed too."""
+        for key in self.counters:
+            self.counters[key] = 0
+        for name in self._names[1:]:
+            self.counters[name] = 0
+        self.counters["incomplete_pair"] = 0
+        self._pairs_base = self.incomplete_pairs
+        self.accepted_total = 0
+        self.rejected_total = 0
+        self.last_rejected_id = -1
+        self.last_rejected_status = 0
+        self.last_rejected_tick = -1
+        self.last_error = ""

@@ -1,0 +1,192 @@
+"""The OMR motor-controller protocol: four setpoints to frames, feedback frames to four wheels.
+
+This is the one module that knows how this project's motor controllers talk (rule 7): two
+setpoint frames per tick (``MotorCmdA`` = wheels 1-2, ``MotorCmdB`` = wheels 3-4, one shared
+counter tagging the set), one ``MotorEnable`` frame, and one ``WheelFb<n>`` feedback frame per
+wheel. A controller that speaks another protocol (ODrive CAN Simple, CiA 402, VESC) gets its own
+module with the same public surface (``setpoint_frames``, ``enable_frame``, ``accept``, the
+feedback lists, ``frame_ids``); the loop does not change.
+
+Speeds are motor shaft speeds [rad/s] as they go on the bus (``direction × gear_ratio × wheel
+speed``, see :mod:`omr_fw.kinematics`, which already produces them); no conversion happens here.
+Which signal is which wheel comes from the signal names (``W<n>_SpeedCmd``, ``W<n>_Speed``, ...),
+where each sits in its frame from the DBC.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from omr_fw.errors import ProtocolError
+from omr_fw.protocol.codec import MessageCodec, build_codecs, choice_code
+from omr_fw.protocol.e2e import (
+    DEFAULT_MAX_BAD_IN_ROW,
+    DEFAULT_MAX_DELTA,
+    DEFAULT_SYNC_FRAMES,
+    CounterCheck,
+    RxStatus,
+)
+
+WHEELS = (1, 2, 3, 4)
+#: The two frames of one setpoint set, in the order they are sent.
+SETPOINT_MESSAGES = ("MotorCmdA", "MotorCmdB")
+ENABLE_MESSAGE = "MotorEnable"
+FEEDBACK_MESSAGES = tuple(f"WheelFb{n}" for n in WHEELS)
+
+Frame = tuple[int, bytearray]
+
+
+class OmrMotorLink:
+    """Setpoint/enable frames out, wheel feedback in, for the four OMR motor controllers.
+
+    Frames returned by :meth:`setpoint_frames` and :meth:`enable_frame` are preallocated and
+    rewritten by the next call: send them (python-can copies or serialises at ``send``) before
+    calling again, and do not keep a ``can.Message`` built on them across ticks.
+
+    Feedback state, per wheel index 0..3 (wheel n at index n-1), updated only by accepted
+    frames: :attr:`speed_rad_s`, :attr:`position_counts`, :attr:`status` (``W<n>_Status``:
+    Disabled, Enabled, CmdTimeout, Fault) and :attr:`rx_tick` (tick of the last accepted frame,
+    -1 = never). :attr:`checks` holds each wheel's counter check (its ``faulted`` flag is for the
+    loop's BadFrames logic).
+    """
+
+    def __init__(self, db: Any, codecs: dict[str, MessageCodec] | None = None, *,
+                 max_delta: int = DEFAULT_MAX_DELTA,
+                 max_bad_in_row: int = DEFAULT_MAX_BAD_IN_ROW,
+                 sync_frames: int = DEFAULT_SYNC_FRAMES) -> None:
+        """Find every frame and signal of the protocol in ``db``; ProtocolError when missing."""
+        codecs = codecs if codecs is not None else build_codecs(db)
+        try:
+            cmd = [codecs[name] for name in SETPOINT_MESSAGES]
+            self._enable_codec = codecs[ENABLE_MESSAGE]
+            fb = [codecs[name] for name in FEEDBACK_MESSAGES]
+        except KeyError as exc:
+            raise ProtocolError(f"DBC has no message {exc.args[0]!r}", "DBC") from None
+        self._cmd_codecs = tuple(cmd)
+        # Wheel i -> (frame of the set, index of its signal in that frame).
+        slots: list[tuple[int, int]] = []
+        for n in WHEELS:
+            name = f"W{n}_SpeedCmd"
+            where = [(k, c.signals.index(name)) for k, c in enumerate(cmd) if name in c.signals]
+            if len(where) != 1:
+                raise ProtocolError(f"signal {name} must be in exactly one of "
+                                    f"{', '.join(SETPOINT_MESSAGES)}", "DBC")
+            slots.append(where[0])
+        self._cmd_slots = tuple(slots)
+        speed_names = {f"W{n}_SpeedCmd" for n in WHEELS}
+        for c in cmd:
+            extra = [s for s in c.signals if s not in speed_names]
+            if extra:
+                raise ProtocolError(f"setpoint frames carry only W<n>_SpeedCmd, not {extra[0]}",
+                                    f"DBC message {c.name}")
+        self._cmd_values = tuple(c.new_values() for c in cmd)
+        self._cmd_frames: tuple[Frame, Frame] = (
+            (cmd[0].frame_id, bytearray(cmd[0].length)),
+            (cmd[1].frame_id, bytearray(cmd[1].length)))
+        self._cmd_counter = 0
+
+        ec = self._enable_codec
+        self._enable_idx = ec.index("Motor_Enable")
+        self._clear_idx = ec.index("Motor_ClearFault")
+        self._enable_values = ec.new_values()
+        self._enable_frame: Frame = (ec.frame_id, bytearray(ec.length))
+        self._enable_counter = 0
+
+        self._fb_codecs = tuple(fb)
+        self._fb_slots = tuple((c.index(f"W{n}_Speed"), c.index(f"W{n}_Position"),
+                                c.index(f"W{n}_Status")) for n, c in zip(WHEELS, fb, strict=True))
+        self._wheel_of = {c.frame_id: i for i, c in enumerate(fb)}
+        self._scratch = [c.new_values() for c in fb]
+        #: Arbitration IDs this link consumes (the four feedback frames).
+        self.frame_ids: tuple[int, ...] = tuple(c.frame_id for c in fb)
+        #: Setpoint/enable IDs this link sends.
+        self.tx_frame_ids: tuple[int, ...] = (*(c.frame_id for c in cmd), ec.frame_id)
+        #: W<n>_Status value table by name, from the DBC (``status_codes["Enabled"]``).
+        self.status_codes: dict[str, int] = {
+            label: code for code, label in (fb[0].choices[self._fb_slots[0][2]] or {}).items()}
+        self._enabled_code = choice_code(fb[0], "W1_Status", "Enabled")
+        self._disabled_code = choice_code(fb[0], "W1_Status", "Disabled")
+        self.checks = tuple(CounterCheck(max_delta, max_bad_in_row, sync_frames) for _ in fb)
+        self.speed_rad_s: list[float] = [0.0, 0.0, 0.0, 0.0]
+        self.position_counts: list[int] = [0, 0, 0, 0]
+        self.status: list[int] = [self._disabled_code] * 4
+        self.rx_tick: list[int] = [-1, -1, -1, -1]
+
+    # -- tx -------------------------------------------------------------------------------
+
+    @property
+    def setpoint_counter(self) -> int:
+        """Counter the next setpoint set will carry (0..15)."""
+        return self._cmd_counter
+
+    def setpoint_frames(self, w_rad_s: Sequence[float]) -> tuple[Frame, Frame]:
+        """The two frames of one setpoint set: motor shaft speeds of wheels 1..4 [rad/s].
+
+        Both frames carry the same counter, which advances by one per set; values are clamped
+        to the DBC range. Returns ``((id_A, data_A), (id_B, data_B))``, reused by the next call.
+        """
+        values = self._cmd_values
+        for i, (k, j) in enumerate(self._cmd_slots):
+            values[k][j] = w_rad_s[i]
+        counter = self._cmd_counter
+        codecs = self._cmd_codecs
+        frames = self._cmd_frames
+        codecs[0].encode_into(values[0], counter, frames[0][1])
+        codecs[1].encode_into(values[1], counter, frames[1][1])
+        self._cmd_counter = (counter + 1) & 0x0F
+        return frames
+
+    def enable_frame(self, enabled: bool, clear_fault: bool = False) -> Frame:
+        """The MotorEnable frame (its own counter, +1 per call), reused by the next call."""
+        values = self._enable_values
+        values[self._enable_idx] = 1.0 if enabled else 0.0
+        values[self._clear_idx] = 1.0 if clear_fault else 0.0
+        frame = self._enable_frame
+        self._enable_codec.encode_into(values, self._enable_counter, frame[1])
+        self._enable_counter = (self._enable_counter + 1) & 0x0F
+        return frame
+
+    # -- rx -------------------------------------------------------------------------------
+
+    def accept(self, frame_id: int, data: bytes | bytearray | memoryview, tick: int) -> int:
+        """Take one WheelFb frame: E2E (CRC, counter) and range checks; returns an RxStatus.
+
+        The wheel's state changes only when the frame is accepted (status 0).
+        """
+        wheel = self._wheel_of.get(frame_id)
+        if wheel is None:
+            return RxStatus.UNKNOWN_ID
+        scratch = self._scratch[wheel]
+        status = self._fb_codecs[wheel].decode_checked_into(data, self.checks[wheel], scratch)
+        if status:
+            return status
+        i_speed, i_pos, i_status = self._fb_slots[wheel]
+        self.speed_rad_s[wheel] = scratch[i_speed]
+        self.position_counts[wheel] = int(scratch[i_pos])
+        self.status[wheel] = int(scratch[i_status])
+        self.rx_tick[wheel] = tick
+        return RxStatus.OK
+
+    def all_enabled(self) -> bool:
+        """True when every wheel has reported, and its last accepted status is Enabled.
+
+        Freshness is the loop's business (compare :attr:`rx_tick` with its timeout).
+        """
+        code = self._enabled_code
+        return all(t >= 0 for t in self.rx_tick) and all(s == code for s in self.status)
+
+    @property
+    def faulted(self) -> bool:
+        """True when any wheel's counter check has latched a fault."""
+        return any(c.faulted for c in self.checks)
+
+    def reset(self) -> None:
+        """Forget feedback and counter history (after a host Reset): the next frames resync."""
+        for check in self.checks:
+            check.reset()
+        for i in range(4):
+            self.speed_rad_s[i] = 0.0
+            self.position_counts[i] = 0
+            self.status[i] = self._disabled_code
+            self.rx_tick[i] = -1

@@ -1,0 +1,147 @@
+"""The pose sample from the pose source: PoseA (valid, x, y) + PoseB (heading, age), paired.
+
+A pose is two frames; using one half with the other half of another sample would mix positions
+and headings of different instants. So a sample exists only when both halves carrying the **same
+counter** have arrived, in either order, each the next E2E-valid frame of the other's stream and
+within ``pair_window_ticks`` of each other (the window stops a half left from before a sender
+restart, whose counter value has come round again, from pairing with a new one). Each message
+also passes its own E2E check (CRC and :class:`~omr_fw.protocol.e2e.CounterCheck`). A half whose
+partner never comes is never used: it is counted in :attr:`PoseReceiver.incomplete_pairs` when a
+newer half replaces it or a frame of the other message shows its partner lost.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from omr_fw.errors import ProtocolError
+from omr_fw.protocol.codec import E2E_FAILURES, MessageCodec, build_codecs, choice_code
+from omr_fw.protocol.dbc import cycle_time_s
+from omr_fw.protocol.e2e import (
+    DEFAULT_MAX_BAD_IN_ROW,
+    DEFAULT_MAX_DELTA,
+    DEFAULT_SYNC_FRAMES,
+    CounterCheck,
+    RxStatus,
+)
+
+POSE_MESSAGES = ("PoseA", "PoseB")
+
+
+def pair_window_ticks_for(db: Any, period_s: float) -> int:
+    """Pairing window for a loop period: one pose cycle plus one tick, in ticks.
+
+    The halves are sent back to back, so they arrive well within one cycle; the extra tick lets
+    halves drained in consecutive ticks pair at any loop rate. The window stays far below the
+    16 cycles after which a counter value comes round again.
+    """
+    cycle_s = cycle_time_s(db, POSE_MESSAGES[0])
+    if cycle_s is None:
+        raise ProtocolError("PoseA needs a GenMsgCycleTime", "DBC")
+    return math.ceil(cycle_s / period_s - 1e-9) + 1
+
+
+class PoseReceiver:
+    """Latest complete pose sample: :attr:`x_m`, :attr:`y_m`, :attr:`phi_rad`, :attr:`age_s`.
+
+    :attr:`valid` is the source's ``Pose_Valid`` flag of that sample; :attr:`rx_tick` the tick
+    the sample completed (-1 = never); :attr:`samples` counts complete samples. Nothing changes
+    until a pair completes.
+    """
+
+    def __init__(self, db: Any, codecs: dict[str, MessageCodec] | None = None, *,
+                 period_s: float = 0.01,
+                 max_delta: int = DEFAULT_MAX_DELTA,
+                 max_bad_in_row: int = DEFAULT_MAX_BAD_IN_ROW,
+                 sync_frames: int = DEFAULT_SYNC_FRAMES) -> None:
+        """``period_s``: the loop period [s] (``cfg.period_s``), which sets the pairing window."""
+        codecs = codecs if codecs is not None else build_codecs(db)
+        try:
+            a, b = codecs[POSE_MESSAGES[0]], codecs[POSE_MESSAGES[1]]
+        except KeyError as exc:
+            raise ProtocolError(f"DBC has no message {exc.args[0]!r}", "DBC") from None
+        self._a, self._b = a, b
+        self._ia_valid, self._ia_x, self._ia_y = (a.index("Pose_Valid"), a.index("Pose_X"),
+                                                  a.index("Pose_Y"))
+        self._ib_phi, self._ib_age = b.index("Pose_Phi"), b.index("Pose_Age")
+        self._valid_code = choice_code(a, "Pose_Valid", "Valid")
+        self._half = (a.new_values(), b.new_values())  # pending half of each message
+        self._scratch = a.new_values(), b.new_values()
+        self._half_counter = [-1, -1]  # -1 = no pending half
+        self._half_tick = [0, 0]
+        self._slot = {a.frame_id: 0, b.frame_id: 1}
+        #: Largest tick distance between the halves of one sample.
+        self.pair_window_ticks = pair_window_ticks_for(db, period_s)
+        #: Arbitration IDs this receiver consumes.
+        self.frame_ids: tuple[int, ...] = (a.frame_id, b.frame_id)
+        self.checks = (CounterCheck(max_delta, max_bad_in_row, sync_frames),
+                       CounterCheck(max_delta, max_bad_in_row, sync_frames))
+        self.x_m = 0.0
+        self.y_m = 0.0
+        self.phi_rad = 0.0
+        self.age_s = 0.0
+        self.valid = False
+        self.rx_tick = -1
+        self.samples = 0
+        self.incomplete_pairs = 0
+
+    def accept(self, frame_id: int, data: bytes | bytearray | memoryview, tick: int) -> int:
+        """Take one PoseA/PoseB frame; returns an RxStatus (0 = the half was accepted).
+
+        A half pairs only with the next E2E-valid frame of the other message: any other frame
+        of that message (another counter, or one the counter check rejects) means its partner
+        was lost, and it is dropped.
+        """
+        slot = self._slot.get(frame_id)
+        if slot is None:
+            return RxStatus.UNKNOWN_ID
+        codec = self._b if slot else self._a
+        scratch = self._scratch[slot]
+        status = codec.decode_checked_into(data, self.checks[slot], scratch)
+        if status in E2E_FAILURES:
+            return status  # not from the pose source: changes nothing
+        other = 1 - slot
+        partner = self._half_counter[other]
+        if partner >= 0:
+            self._half_counter[other] = -1
+        if status:
+            if partner >= 0:
+                self.incomplete_pairs += 1
+            return status
+        if self._half_counter[slot] >= 0:
+            self.incomplete_pairs += 1  # superseded before its partner came
+            self._half_counter[slot] = -1
+        counter = data[1] & 0x0F
+        if partner >= 0:
+            if partner == counter and tick - self._half_tick[other] <= self.pair_window_ticks:
+                if slot == 0:
+                    self._complete(scratch, self._half[1], tick)
+                else:
+                    self._complete(self._half[0], scratch, tick)
+                return RxStatus.OK
+            self.incomplete_pairs += 1  # the partner of the pending half is lost
+        self._half[slot][:] = scratch
+        self._half_counter[slot] = counter
+        self._half_tick[slot] = tick
+        return RxStatus.OK
+
+    def _complete(self, a: list[float], b: list[float], tick: int) -> None:
+        self.valid = int(a[self._ia_valid]) == self._valid_code
+        self.x_m = a[self._ia_x]
+        self.y_m = a[self._ia_y]
+        self.phi_rad = b[self._ib_phi]
+        self.age_s = b[self._ib_age]
+        self.rx_tick = tick
+        self.samples += 1
+
+    @property
+    def faulted(self) -> bool:
+        """True when the counter check of either half has latched a fault."""
+        return self.checks[0].faulted or self.checks[1].faulted
+
+    def reset(self) -> None:
+        """Forget pending halves and counter history; the last sample stays (rx_tick ages it)."""
+        for check in self.checks:
+            check.reset()
+        self._half_counter[0] = self._half_counter[1] = -1

@@ -113,9 +113,9 @@ class ControllerConfig:
                     gt=0.0)
     gain_fallback: str = spec("none", "", "where eq. 19's radicand is negative: none = refuse "
                               "to bake; critical = K1 = K2 = ζωn", choices=("none", "critical"))
-    feedforward: str = spec("linear", "", "eq. 9 as printed (linear: Vxd + K1 e_xr) or with "
-                            "the exact rotation of the feedforward by e_φ (rotated)",
-                            choices=("linear", "rotated"))
+    feedforward: str = spec("rotated", "", "rotated: the paper's input u = Q(e_φ) q̇_d − q̇ "
+                            "(eqs. 6, 8), feedforward turned by the heading error; linear: "
+                            "its first-order form Vxd + K1 e_xr", choices=("rotated", "linear"))
 
 
 @dataclass(frozen=True)

@@ -9,9 +9,12 @@ Per tick, with table row k = (x_d, y_d, φ_d, Vxd, Vyd, Ωd, K1, K2, K3):
 
     e      = q_d − q                       (world frame)
     e_r    = R(φ)ᵀ e                       (robot frame, eq. 4), e_φ wrapped to [−π, π)
-    Vx     = Vxd + K1 e_xr                 (eq. 9, u = −K e_r with the corrected signs of
-    Vy     = Vyd + K2 e_yr                  paper-notes.md; ``feedforward="rotated"`` uses
-    Ω      = Ωd  + K3 e_φ                   Vxd cos e_φ − Vyd sin e_φ, Vxd sin e_φ + Vyd cos e_φ)
+    Vx     = Vxd cos e_φ − Vyd sin e_φ + K1 e_xr     (eq. 9: u = −K e_r with the paper's
+    Vy     = Vxd sin e_φ + Vyd cos e_φ + K2 e_yr      input u = Q(e_φ) q̇_d − q̇ of eqs. 6
+    Ω      = Ωd + K3 e_φ                              and 8, signs as paper-notes.md)
+
+(``feedforward="linear"`` drops the rotation, Vx = Vxd + K1 e_xr: the same to first order; on
+the ideal plant at 10 Hz it gives 1.56 cm instead of 1.46 cm, see the README.)
     ω      = J (Vx, Vy, Ω)                 (eq. 1, the configured corners and motor mounting)
 
 then saturation to the wheel-speed limit scales all four together (the direction of motion is
@@ -59,7 +62,7 @@ class LtvController:
 
     def __init__(self, data: np.ndarray, columns: tuple[str, ...], kinematics: MecanumKinematics,
                  *, wheel_speed_limit_rad_s: float, setpoint_accel_limit_rad_s2: float,
-                 period_s: float, feedforward: str = "linear") -> None:
+                 period_s: float, feedforward: str = "rotated") -> None:
         """``data`` is the (n_rows, n_cols) float32 table, ``columns`` its column names."""
         missing = [c for c in REQUIRED_COLUMNS if c not in columns]
         if missing:

@@ -28,36 +28,42 @@ def random_table(n: int, seed: int = 1) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-def make(table64: np.ndarray, **kw: float) -> LtvController:
+def make(table64: np.ndarray, feedforward: str = "rotated", **kw: float) -> LtvController:
     opts = {"wheel_speed_limit_rad_s": 1e9, "setpoint_accel_limit_rad_s2": 0.0,
             "period_s": 0.01}
     opts.update(kw)
     return LtvController(table64.astype(np.float32), REQUIRED_COLUMNS, KIN,
-                         **opts)  # type: ignore[arg-type]
+                         feedforward=feedforward, **opts)
 
 
-def reference_step(row: np.ndarray, x: float, y: float, phi: float) -> np.ndarray:
-    """Eq. 4 and eq. 9 of paper-notes.md in float64 numpy, written independently."""
+def reference_step(row: np.ndarray, x: float, y: float, phi: float,
+                   feedforward: str) -> np.ndarray:
+    """Eqs. 4, 6, 8, 9 of paper-notes.md in float64 numpy, written independently."""
     xd, yd, phid, vxd, vyd, omd, k1, k2, k3 = row
     rot_t = np.array([[np.cos(phi), np.sin(phi)], [-np.sin(phi), np.cos(phi)]])
     exr, eyr = rot_t @ np.array([xd - x, yd - y])
     eph = math.remainder(phid - phi, 2 * math.pi)
-    body = np.array([vxd + k1 * exr, vyd + k2 * eyr, omd + k3 * eph])
+    q = np.array([[np.cos(eph), -np.sin(eph)], [np.sin(eph), np.cos(eph)]])
+    ff = q @ np.array([vxd, vyd]) if feedforward == "rotated" else np.array([vxd, vyd])
+    body = np.array([ff[0] + k1 * exr, ff[1] + k2 * eyr, omd + k3 * eph])
     r, k = 0.030, 0.293
     jac = (1 / r) * np.array([[1, 1, -k], [1, -1, k], [1, 1, k], [1, -1, -k]])
     out: np.ndarray = jac @ body
     return out
 
 
+@pytest.mark.parametrize("feedforward", ["rotated", "linear"])
 @settings(max_examples=300, deadline=None)
 @given(st.integers(0, 199), st.floats(-0.3, 0.3), st.floats(-0.3, 0.3),
        st.floats(-3.1, 3.1))  # at exactly ±π the error's sign is a tie: both are right
-def test_matches_float64_reference(k: int, dx: float, dy: float, dphi: float) -> None:
+def test_matches_float64_reference(feedforward: str, k: int, dx: float, dy: float,
+                                   dphi: float) -> None:
     table = random_table(200)
-    ctrl = make(table)
+    ctrl = make(table, feedforward)
     x, y, phi = table[k, 0] + dx, table[k, 1] + dy, table[k, 2] + dphi
     out = ctrl.step(k, x, y, phi)
-    np.testing.assert_allclose(out, reference_step(table[k], x, y, phi), atol=1e-4, rtol=0)
+    np.testing.assert_allclose(out, reference_step(table[k], x, y, phi, feedforward),
+                               atol=1e-4, rtol=0)
 
 
 def test_on_the_path_it_is_pure_feedforward() -> None:

@@ -65,7 +65,7 @@ def _flag_number(text: str, flag: str, cfg: Config, section: str, key: str) -> f
 
 
 def _run(args: argparse.Namespace) -> int:
-    from omr_fw.bake import bake_report  # noqa: PLC0415 (offline maths, see the docstring)
+    from omr_fw.bake import bake_report
 
     cfg = config_from_args(args)
     source = (args.config or "defaults") + (" with --set" if args.overrides else "")

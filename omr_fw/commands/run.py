@@ -1,0 +1,185 @@
+"""``omr-fw run``: the firmware on a CAN bus, in real time, until a signal stops it.
+
+On target this is all that runs: it loads baked tables (never bakes: that is the workstation's
+job), the DBC and the config, opens the bus as python-can does, prints what it is about to do
+(config, tables header, bus load), then ticks on absolute deadlines. SIGINT, SIGTERM and any
+exception end in :meth:`Firmware.shutdown`: zero setpoints and disable are sent, the traffic log
+and the black box are closed, then it exits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from omr_fw.commands._common import add_bus_args, add_config_args, config_from_args
+from omr_fw.config import Config, resolve_timeouts
+from omr_fw.config_check import check_config
+from omr_fw.errors import ConfigError, TablesError, UsageError
+from omr_fw.protocol.busload import bus_load, max_rate_hz
+from omr_fw.protocol.dbc import dbc_version, load_dbc, source_cycles
+
+#: Load above which a real bus gets a warning at start-up.
+BUS_LOAD_WARN = 0.70
+
+
+def add_subparser(subparsers: Any) -> None:
+    """Register ``run``."""
+    parser = subparsers.add_parser(
+        "run", help="run the firmware on a CAN bus in real time",
+        description="Run the controller loop on a CAN bus (SocketCAN by default) with baked "
+                    "tables. Stops with zero setpoints and disabled motors on SIGINT/SIGTERM.")
+    add_bus_args(parser)
+    add_config_args(parser)
+    parser.add_argument("--tables", metavar="FILE",
+                        help="baked tables (default: $OMR_FW_TABLES, else "
+                             "$XDG_DATA_HOME/omr-fw/tables.omrt)")
+    parser.add_argument("--log", metavar="FILE",
+                        help="log bus traffic with python-can's loggers (.blf, .asc, .log)")
+    parser.add_argument("--autostart", action="store_true",
+                        help="start the mission by itself once pose and feedback are fresh")
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="stop (as on SIGTERM) after S seconds")
+    parser.add_argument("--exit-on-finish", action="store_true",
+                        help="exit when the mission has finished")
+    parser.add_argument("--blackbox", metavar="FILE",
+                        help="black-box file (default: [runtime] blackbox_dir/"
+                             "blackbox-<time>.csv)")
+    parser.set_defaults(func=_run)
+
+
+def _load_tables(args: argparse.Namespace, cfg: Config) -> Any:
+    from omr_fw.tables import check_tables_match, default_tables_path, read_tables
+
+    path = Path(args.tables) if args.tables else default_tables_path()
+    if not path.exists():
+        hint = "omr-fw bake-tables" + (f" --config {args.config}" if args.config else "")
+        if args.tables:
+            hint += f" -o {path}"
+        raise TablesError(f"no tables file; bake them on a workstation with `{hint}` and copy "
+                          "the file here", str(path))
+    tables = read_tables(path)
+    check_tables_match(tables, cfg, str(path))
+    return tables, path
+
+
+def _startup_report(cfg: Config, tables: Any, path: Path, db: Any, *, interface: str,
+                    channel: str, bitrate: int) -> None:
+    tmo = resolve_timeouts(cfg, source_cycles(db))
+    c = cfg.controller
+    print(f"omr-fw run: {c.rate_hz:g} Hz, ζ = {c.zeta:g}, g = {c.g:g}, pose source "
+          f"{cfg.pose.source}, feedforward {c.feedforward}", file=sys.stderr)
+    print(f"  timeouts: pose {tmo.pose_s:g} s ({tmo.pose_ticks} ticks), feedback "
+          f"{tmo.feedback_s:g} s ({tmo.feedback_ticks} ticks), motors {tmo.motor_cmd_s:g} s",
+          file=sys.stderr)
+    h = tables.header
+    print(f"  tables: {path} — {tables.n_rows} rows at {tables.rate_hz:g} Hz, "
+          f"{tables.duration_s:.3f} s, max wheel speed {h.get('max_wheel_speed_rad_s', 0):.2f} "
+          f"rad/s, baked by omr-fw {h.get('tool_version', '?')}", file=sys.stderr)
+    print(f"  DBC: OmrDbcVersion {dbc_version(db)}", file=sys.stderr)
+    load = bus_load(db, c.rate_hz, bitrate)
+    print(f"  bus: {interface} {channel} at {bitrate} bit/s, load {load.fraction:.1%} "
+          f"({load.frames_per_s:.0f} frames/s, worst-case stuffing)", file=sys.stderr)
+    if interface != "virtual":
+        if load.fraction > 1.0:
+            raise ConfigError(
+                f"{c.rate_hz:g} Hz needs {load.fraction:.0%} of the bus; the highest rate "
+                f"that fits is {max_rate_hz(db, bitrate):.0f} Hz", "controller.rate_hz")
+        if load.fraction > BUS_LOAD_WARN:
+            print(f"warning: bus load {load.fraction:.0%} is above {BUS_LOAD_WARN:.0%}; "
+                  f"{max_rate_hz(db, bitrate, BUS_LOAD_WARN):.0f} Hz would stay below it",
+                  file=sys.stderr)
+
+
+def _run(args: argparse.Namespace) -> int:
+    import can
+
+    from omr_fw.busio import open_bus
+    from omr_fw.runtime.deploy_opts import apply_deploy_options
+    from omr_fw.runtime.firmware import Firmware
+
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration must be positive, got {args.duration}", "--duration")
+    cfg = config_from_args(args)
+    db = load_dbc()
+    problems = check_config(cfg, db, with_trajectory=False)
+    if problems:
+        raise ConfigError(problems[0].reason, f"{args.config or 'defaults'}: {problems[0].key}")
+    tables, path = _load_tables(args, cfg)
+    limit = cfg.limits.wheel_speed_limit_rad_s
+    need = float(tables.header.get("max_wheel_speed_rad_s", 0.0))
+    if need > limit:
+        raise ConfigError(f"the tables need {need:.2f} rad/s but the wheel-speed limit is "
+                          f"{limit:g} rad/s", "limits.wheel_speed_limit_rad_s")
+    bus = open_bus(args.interface, args.channel, args.bitrate, cfg.bus)
+    interface = str(getattr(bus, "_omr_interface", args.interface or cfg.bus.interface or "?"))
+    channel = str(getattr(bus, "channel_info", args.channel or cfg.bus.channel))
+    logger = None
+    try:
+        _startup_report(cfg, tables, path, db, interface=interface, channel=channel,
+                        bitrate=args.bitrate or cfg.bus.bitrate)
+        if args.log:
+            try:
+                logger = can.Logger(args.log)
+            except (ValueError, OSError) as exc:
+                raise UsageError(f"cannot log to this file ({exc})", f"--log {args.log}") \
+                    from None
+        bb = args.blackbox or str(Path(cfg.runtime.blackbox_dir) /
+                                  time.strftime("blackbox-%Y%m%d-%H%M%S.csv"))
+        fw = Firmware(cfg, tables, bus, db=db, logger=logger, blackbox_path=bb)
+        if args.autostart:
+            fw.request_autostart()
+        rt = cfg.runtime
+        for res in apply_deploy_options(realtime_priority=rt.realtime_priority,
+                                        cpu_affinity=rt.cpu_affinity, gc_freeze=rt.gc_freeze,
+                                        mlockall=rt.mlockall):
+            print(f"  {'ok' if res.applied else 'warning'}: {res.message}", file=sys.stderr)
+        return _loop(fw, cfg, args)
+    finally:
+        if logger is not None:
+            logger.stop()
+        bus.shutdown()
+
+
+def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:
+    from omr_fw.runtime.clock import RealTimeClock
+    from omr_fw.runtime.states import State
+
+    stop = {"requested": False}
+
+    def on_signal(_signum: int, _frame: FrameType | None) -> None:
+        if stop["requested"]:
+            raise KeyboardInterrupt
+        stop["requested"] = True
+
+    old_int = signal.signal(signal.SIGINT, on_signal)
+    old_term = signal.signal(signal.SIGTERM, on_signal)
+    clock = RealTimeClock(cfg.period_s)
+    end_tick = None if args.duration is None else round(args.duration * cfg.controller.rate_hz)
+    try:
+        clock.start()
+        print("running; SIGINT or SIGTERM stops with zero setpoints and disabled motors",
+              file=sys.stderr)
+        while not stop["requested"]:
+            k = clock.wait_next()
+            if end_tick is not None and k >= end_tick:
+                break
+            fw.overruns = clock.stats.overruns
+            fw.tick(k)
+            if args.exit_on_finish and fw.sm.state == State.FINISHED:
+                break
+    finally:
+        fw.shutdown()
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+        print(f"stopped at tick {fw.tick_index}: state {fw.sm.state.name}, fault "
+              f"{fw.sm.fault.name}, overruns {clock.stats.overruns}, frames sent "
+              f"{fw.frames_tx}, received frames rejected {fw.inbox.rejected_total}"
+              + (f", black box {fw.blackbox_written}" if fw.blackbox_written else ""),
+              file=sys.stderr)
+    return 0

@@ -1,0 +1,174 @@
+"""``omr-fw sim``: the whole mission through firmware and emulator, in lockstep, with a report.
+
+The one sub-command that loads the SIL harness (``hil``), lazily, as cantools loads its optional
+sub-commands: the firmware core never imports it. It bakes the tables in memory from the
+effective configuration (or loads ``--tables``, refusing ones baked for another rate or config),
+runs the trajectory on a named or custom plant and prints the paper's figures beside this run's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+from omr_fw.commands._common import add_config_args, config_from_args
+from omr_fw.config import Config, replace
+from omr_fw.errors import UsageError
+
+#: What the paper reports (section "Simulation results", Ts not stated), paper-notes.md.
+PAPER_FIGURES = {
+    "max_pos_err_m": 0.017,
+    "max_heading_err_deg": 0.3,
+    "max_speed_err_m_s": 0.00048,
+    "max_yaw_rate_err_rad_s": 0.000056,
+}
+
+
+def add_subparser(subparsers: Any) -> None:
+    """Register ``sim``."""
+    parser = subparsers.add_parser(
+        "sim", help="simulate the mission: firmware + emulator in lockstep, with a report",
+        description="Run the firmware against the motor/odometry emulator on python-can's "
+                    "virtual bus, in lockstep on a simulated clock, and report the tracking "
+                    "errors against the ground truth.")
+    add_config_args(parser)
+    parser.add_argument("--plant", default="default", metavar="ideal|default|FILE",
+                        help="plant: a named one or a TOML file with a [plant] table "
+                             "(default: default); knobs also as --set plant.KEY=VALUE")
+    parser.add_argument("--rate", type=float, metavar="HZ",
+                        help="loop rate (overrides controller.rate_hz)")
+    parser.add_argument("--tables", metavar="FILE",
+                        help="use these baked tables instead of baking in memory")
+    parser.add_argument("--seed", type=int, default=0, metavar="N",
+                        help="seed of the plant's noise (default 0)")
+    parser.add_argument("--log", metavar="FILE",
+                        help="log the bus traffic with python-can's loggers (.blf, .asc, .log)")
+    parser.add_argument("--plot", metavar="DIR", help="write PNG figures to DIR (matplotlib)")
+    parser.add_argument("--json", action="store_true",
+                        help="print the report as one JSON object on one line of stdout")
+    parser.add_argument("--list-plant", action="store_true",
+                        help="list every plant knob with unit, default and meaning, and exit")
+    parser.set_defaults(func=_sim)
+
+
+def _effective_config(args: argparse.Namespace) -> Config:
+    cfg = config_from_args(args)
+    if args.rate is not None:
+        if not (math.isfinite(args.rate) and args.rate > 0):
+            raise UsageError(f"must be a positive number of Hz, got {args.rate}", "--rate")
+        cfg = replace(cfg, "controller", rate_hz=float(args.rate))
+    return cfg
+
+
+def _sim(args: argparse.Namespace) -> int:
+    from hil.plant_config import describe_knobs, load_plant
+
+    if args.list_plant:
+        print(describe_knobs())
+        return 0
+    cfg = _effective_config(args)
+    plant = load_plant(args.plant, list(args.overrides))
+    tables = _tables(args, cfg)
+    if args.plot:
+        _check_matplotlib()
+    logger = _logger(args.log)
+    progress = _progress_bar() if sys.stderr.isatty() and not args.json else None
+    from hil.sil import run_sil
+
+    try:
+        result = run_sil(cfg, plant, tables, seed=args.seed, plant_name=str(args.plant),
+                         logger=logger, record_series=bool(args.plot), progress=progress)
+    finally:
+        if logger is not None:
+            logger.stop()
+    report = result.report
+    if args.plot and result.series is not None:
+        from hil.plots import write_plots
+
+        written = write_plots(result.series, args.plot)
+        print(f"wrote {len(written)} figures to {args.plot}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(report, sort_keys=True))
+    else:
+        print(format_report(report))
+    return 0
+
+
+def _tables(args: argparse.Namespace, cfg: Config) -> Any:
+    from omr_fw.tables import check_tables_match, read_tables
+
+    if args.tables:
+        tables = read_tables(args.tables)
+        check_tables_match(tables, cfg, args.tables)
+        return tables
+    from omr_fw.bake import bake
+
+    return bake(cfg)
+
+
+def _check_matplotlib() -> None:
+    try:
+        import matplotlib as mpl  # noqa: F401
+    except ImportError:
+        raise UsageError("plots need matplotlib: pip install 'omr-fw[plot]'", "--plot") \
+            from None
+
+
+def _logger(path: str | None) -> Any:
+    if path is None:
+        return None
+    import can
+
+    try:
+        return can.Logger(path)
+    except (ValueError, OSError) as exc:
+        raise UsageError(f"cannot log to this file ({exc})", f"--log {path}") from None
+
+
+def _progress_bar() -> Any:
+    def show(fraction: float) -> None:
+        width = 40
+        done = round(width * fraction)
+        sys.stderr.write(f"\r[{'#' * done}{'.' * (width - done)}] {fraction:4.0%}")
+        if fraction >= 1.0:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    return show
+
+
+def format_report(r: dict[str, Any]) -> str:
+    """The human-readable report: the paper's figures beside this run's."""
+    def fmt(v: Any, unit: str, scale: float = 1.0, digits: int = 4) -> str:
+        return "—" if v is None else f"{v * scale:.{digits}g} {unit}"
+
+    rows = [
+        ("max position error", PAPER_FIGURES["max_pos_err_m"], r["max_pos_err_m"], "cm", 100.0),
+        ("max heading error", PAPER_FIGURES["max_heading_err_deg"], r["max_heading_err_deg"],
+         "deg", 1.0),
+        ("max speed error", PAPER_FIGURES["max_speed_err_m_s"], r["max_speed_err_m_s"], "m/s",
+         1.0),
+        ("max yaw-rate error", PAPER_FIGURES["max_yaw_rate_err_rad_s"],
+         r["max_yaw_rate_err_rad_s"], "rad/s", 1.0),
+    ]
+    lines = [(f"plant {r['plant']}, {r['rate_hz']:g} Hz, ζ = {r['zeta']:g}, g = {r['g']:g}, "
+             f"pose source {r['pose_source']}, seed {r['seed']}"),
+             f"{'':22} {'paper':>14} {'this run':>14}"]
+    lines += [f"{name:22} {fmt(p, u, s):>14} {fmt(v, u, s):>14}" for name, p, v, u, s in rows]
+    settle = r["pos_err_settle_s"]
+    lines += [
+        f"{'RMS position error':22} {'':>14} {fmt(r['rms_pos_err_m'], 'cm', 100.0):>14}",
+        f"{'RMS heading error':22} {'':>14} {fmt(r['rms_heading_err_deg'], 'deg'):>14}",
+        (f"{'settled below 1 cm':22} {'':>14} "
+        f"{'never' if settle is None else f'{settle:.2f} s':>14}"),
+        (f"ticks {r['ticks']} ({r['running_ticks']} running), frames sent {r['frames_tx']}, "
+        f"received {r['frames_rx']}, rejected {r['frames_rejected']}"),
+        (f"final state {r['final_state']} (fault {r['final_fault']}, start refusal "
+        f"{r['start_refusal']}), robot speed at the end {r['final_speed_m_s']:.3g} m/s"),
+        (f"simulated {r['sim_time_s']:.2f} s in {r['wall_s']:.2f} s of wall time "
+        f"(real-time factor {r['realtime_factor']:.1f})"),
+    ]
+    return "\n".join(lines)

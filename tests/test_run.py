@@ -1,0 +1,122 @@
+"""``omr-fw run``: every way it stops leaves zero setpoints and disabled motors on the bus."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+HERE = Path(__file__).resolve().parent
+
+
+@pytest.fixture(scope="module")
+def tables_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from omr_fw.cli import main
+    path = tmp_path_factory.mktemp("tables") / "t.omrt"
+    assert main(["bake-tables", "-o", str(path)]) == 0
+    return path
+
+
+def start_child(tables: Path, out: Path, *extra: str) -> subprocess.Popen[str]:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen([sys.executable, str(HERE / "run_fw_child.py"), str(tables),
+                             str(out), *extra], stderr=subprocess.PIPE, text=True, env=env)
+
+
+def records(out: Path) -> list[tuple[float, str, dict[str, Any]]]:
+    return [(t, n, v) for t, n, v in json.loads(out.read_text())]
+
+
+def last_commands(recs: list[tuple[float, str, dict[str, Any]]]) -> dict[str, dict[str, Any]]:
+    return {name: values for _, name, values in recs}   # the last of each name wins
+
+
+def assert_safe_stop(recs: list[tuple[float, str, dict[str, Any]]]) -> None:
+    last = last_commands(recs)
+    assert last["MotorCmdA"]["W1_SpeedCmd"] == 0
+    assert last["MotorCmdA"]["W2_SpeedCmd"] == 0
+    assert last["MotorCmdB"]["W3_SpeedCmd"] == 0
+    assert last["MotorCmdB"]["W4_SpeedCmd"] == 0
+    assert last["MotorEnable"]["Motor_Enable"] == 0
+    # and the robot was really moving before: the stop is not vacuous
+    assert any(abs(v["W1_SpeedCmd"]) > 10 for _, n, v in recs if n == "MotorCmdA")
+    assert any(v["Motor_Enable"] == 1 for _, n, v in recs if n == "MotorEnable")
+
+
+def wait_running(out_err: subprocess.Popen[str], seconds: float) -> None:
+    time.sleep(seconds)
+    assert out_err.poll() is None, out_err.communicate()[1]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_leaves_zero_setpoints_and_disable(tables_path: Path, tmp_path: Path,
+                                                  sig: signal.Signals) -> None:
+    out = tmp_path / "frames.json"
+    child = start_child(tables_path, out)
+    wait_running(child, 2.5)
+    child.send_signal(sig)
+    _, err = child.communicate(timeout=30)
+    assert child.returncode == 0, err
+    assert "stopped at tick" in err
+    assert_safe_stop(records(out))
+    assert out.with_suffix(".csv").exists()            # the black box was written
+
+
+def test_exception_leaves_zero_setpoints_and_disable(tables_path: Path, tmp_path: Path) -> None:
+    out = tmp_path / "frames.json"
+    child = start_child(tables_path, out, "150")        # 1.5 s in: running
+    _, err = child.communicate(timeout=60)
+    assert child.returncode != 0
+    assert "injected failure in the tick" in err
+    assert_safe_stop(records(out))
+
+
+def test_run_without_tables_names_the_bake_command(cli, tmp_path: Path) -> None:
+    res = cli("run", "-i", "virtual", "-c", "x", "--tables", str(tmp_path / "none.omrt"))
+    assert res.code == 3
+    assert "omr-fw bake-tables" in res.err
+    assert "none.omrt" in res.err
+
+
+def test_run_with_default_tables_missing(cli, tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("OMR_FW_TABLES", str(tmp_path / "default.omrt"))
+    res = cli("run", "-i", "virtual", "-c", "x")
+    assert res.code == 3
+    assert "omr-fw bake-tables" in res.err
+
+
+def test_run_refuses_tables_for_another_rate(cli, tables_path: Path) -> None:
+    res = cli("run", "-i", "virtual", "-c", "x", "--tables", str(tables_path),
+              "--set", "controller.rate_hz=50")
+    assert res.code == 3
+    assert "100 Hz" in res.err
+    assert "50 Hz" in res.err
+
+
+def test_run_on_socketcan_without_af_can_is_a_clear_error(cli, tables_path: Path) -> None:
+    import socket
+    if hasattr(socket, "AF_CAN"):
+        try:
+            s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+            s.close()
+            pytest.skip("this machine has SocketCAN")
+        except OSError:
+            pass
+    res = cli("run", "--bus", "vcan0", "--tables", str(tables_path))
+    assert res.code == 5
+    assert res.err.startswith("error: ")
+    assert "vcan0" in res.err
+    assert "Traceback" not in res.err
+
+
+def test_bad_duration_flag(cli, tables_path: Path) -> None:
+    res = cli("run", "-i", "virtual", "-c", "x", "--tables", str(tables_path), "--duration=-1")
+    assert res.code == 2
+    assert "--duration" in res.err

@@ -103,7 +103,8 @@ def _hint(settings: BusSettings, exc: BaseException) -> str:
             return ("this machine has no SocketCAN (AF_CAN); use a serial adapter (-i slcan -c "
                     "/dev/ttyACM0) or -i virtual for an in-process bus")
         if code in (errno.EPERM, errno.EACCES):
-            return "permission denied: run with CAP_NET_RAW or as a member of the right group"
+            return ("permission denied: raw SocketCAN sockets need no group or capability, so a "
+                    "security policy or sandbox refuses them (SELinux, AppArmor, seccomp)")
         if chan.startswith("vcan"):
             return (f"is {chan} up? sudo ip link add dev {chan} type vcan && "
                     f"sudo ip link set up {chan}")

@@ -13,14 +13,24 @@ import importlib
 import pkgutil
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from omr_fw import __version__, commands
 from omr_fw.errors import OmrError
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with the project's error format: ``error: <what>, <command>`` and exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print the usage, then one ``error:`` line naming the command, and exit 2."""
+        self.print_usage(sys.stderr)
+        self.exit(2, f"error: {message}, {self.prog}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every sub-command found in :mod:`omr_fw.commands`."""
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="omr-fw",
         description="Firmware for a four-wheel mecanum robot tracking a Bézier trajectory with "
                     "an LTV state-feedback controller over CAN.")

@@ -167,6 +167,28 @@ class BusConfig:
 
 
 @dataclass(frozen=True)
+class MonitorConfig:
+    """Fault monitors of the running firmware and the host link's protection."""
+
+    runaway_tolerance_rad_s: float = spec(5.0, "rad/s", "a wheel measured this much faster "
+                                          "than commanded (or turning while disabled) runs "
+                                          "away", gt=0.0)
+    runaway_time_s: float = spec(0.2, "s", "for this long before it is a MotorRunaway fault",
+                                 gt=0.0)
+    slip_tolerance_m_s: float = spec(0.05, "m/s", "wheel odometry and pose velocities "
+                                     "disagreeing by more than this is slip", gt=0.0)
+    slip_time_s: float = spec(0.5, "s", "for this long before it is a WheelSlip fault",
+                              gt=0.0)
+    send_error_ticks: int = spec(3, "ticks", "consecutive ticks whose sends failed before a "
+                                 "SendError fault", gt=0)
+    host_command_interval_s: float = spec(0.1, "s", "host commands closer than this are "
+                                          "dropped (EmergencyStop never is)", ge=0.0)
+    host_heartbeat_timeout_s: float = spec(0.0, "s", "while running, no host frame for this "
+                                           "long is a HostTimeout fault; 0 = not required",
+                                           ge=0.0)
+
+
+@dataclass(frozen=True)
 class RuntimeConfig:
     """How the loop runs on the target: deployment options, black box, arming."""
 
@@ -199,6 +221,7 @@ class Config:
     timeouts: TimeoutsConfig = TimeoutsConfig()
     start: StartConfig = StartConfig()
     bus: BusConfig = BusConfig()
+    monitor: MonitorConfig = MonitorConfig()
     runtime: RuntimeConfig = RuntimeConfig()
 
     @property

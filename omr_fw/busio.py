@@ -63,7 +63,15 @@ def python_can_config() -> dict[str, Any]:
     except (ValueError, TypeError) as exc:
         raise BusError(f"python-can configuration is invalid ({exc})",
                        "CAN_* environment variables or can.conf") from None
-    return {k: v for k, v in cfg.items() if v is not None}
+    return {k: _cast_bool(v) for k, v in cfg.items() if v is not None}
+
+
+def _cast_bool(value: Any) -> Any:
+    """``"True"``/``"false"`` from a config file as a bool: python-can 4.1 leaves them strings
+    (4.6 casts them), and a string ``"False"`` would be truthy in the interface."""
+    if isinstance(value, str) and value.strip().lower() in ("true", "false"):
+        return value.strip().lower() == "true"
+    return value
 
 
 def resolve_bus(interface: str | None, channel: str | None, bitrate: int | None,

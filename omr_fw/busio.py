@@ -67,8 +67,11 @@ def python_can_config() -> dict[str, Any]:
 
 
 def _cast_bool(value: Any) -> Any:
-    """``"True"``/``"false"`` from a config file as a bool: python-can 4.1 leaves them strings
-    (4.6 casts them), and a string ``"False"`` would be truthy in the interface."""
+    """``"True"``/``"false"`` from a config file as a bool.
+
+    python-can 4.1 leaves them strings (4.6 casts them), and a string ``"False"`` would be
+    truthy in the interface.
+    """
     if isinstance(value, str) and value.strip().lower() in ("true", "false"):
         return value.strip().lower() == "true"
     return value

@@ -152,8 +152,15 @@ def test_killed_firmware_robot_stops_by_the_motor_timeout() -> None:
 
 def test_realtime_two_threads_on_the_real_clock() -> None:
     """Firmware and emulator each on its own thread, real clock, 1.5 s: it arms, runs and
-    follows the path; stopping leaves zero setpoints and a disable as the last commands."""
-    cfg, tables = paper(50.0)
+    follows the path; stopping leaves zero setpoints and a disable as the last commands.
+
+    Watchdogs get a second: on a shared machine a thread can stall for tens of milliseconds,
+    and their timing is tested on the simulated clock, not here.
+    """
+    cfg = load_config(None, ["controller.rate_hz=50", "timeouts.pose_timeout_s=1.0",
+                             "timeouts.feedback_timeout_s=1.0",
+                             "timeouts.motor_cmd_timeout_s=1.0"])
+    tables = paper(50.0)[1]
     ch = f"rt-{next(_chan)}"
     bus_fw = can.Bus(interface="virtual", channel=ch)
     bus_emu = can.Bus(interface="virtual", channel=ch)
@@ -172,7 +179,7 @@ def test_realtime_two_threads_on_the_real_clock() -> None:
         t_end = time.monotonic() + 1.5
         while time.monotonic() < t_end:
             fw.tick(clock.wait_next())
-        assert fw.sm.state == State.RUNNING
+        assert fw.sm.state == State.RUNNING, (fw.sm.state, fw.sm.fault, fw.sm.refusal)
         assert fw.row > 30
         tr = emu.truth
         assert math.hypot(tr.x_m - x0, tr.y_m - y0) > 0.2      # it moved along the path

@@ -36,8 +36,12 @@ def run() -> int:
     robot = FakeRobot("run-child", pose=(0.0, 0.0, 0.0)).start()
     code = 99
     try:
+        # Second-long watchdogs: a stalled thread on a shared machine must not fault the run;
+        # watchdog timing is tested on the simulated clock.
         code = main(["run", "-i", "virtual", "-c", "run-child", "--tables", tables,
-                     "--autostart", "--blackbox", str(Path(out).with_suffix(".csv"))])
+                     "--autostart", "--blackbox", str(Path(out).with_suffix(".csv")),
+                     "--set", "timeouts.pose_timeout_s=1.0",
+                     "--set", "timeouts.feedback_timeout_s=1.0"])
     finally:
         robot.stop()
         Path(out).write_text(json.dumps([[r.t_s, r.name, r.values] for r in robot.records]))

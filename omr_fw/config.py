@@ -7,6 +7,11 @@ Every key is typed and bounded (:mod:`omr_fw.schema`); cross-field contradiction
 Wheel numbering is the paper's (eq. 1): 1 = rear-left, 2 = rear-right, 3 = front-right,
 4 = front-left for rollers in the X arrangement. A motor mounted mirrored is fixed with
 ``direction = -1`` in its ``[wheels.wN]`` table, not in code.
+
+``controller.design`` (``paper``, the default, or ``improved``) is a preset: the design's
+feature keys left automatic (None) are resolved by :func:`effective`, and ``controller.zeta``
+takes the design's value when left out (:data:`DESIGN_PRESETS`). Each feature stays a key of its
+own, so a user can also mix (the paper's gains with a speed profile, say).
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from omr_fw.errors import ConfigError
 from omr_fw.schema import apply_overrides, build_section, load_toml, spec, to_toml
@@ -85,30 +90,78 @@ class LimitsConfig:
                                               "speed; 0 = off (the paper's design)", ge=0.0)
 
 
+#: The controller designs ``controller.design`` selects (see :func:`effective`).
+DESIGNS = ("paper", "improved")
+#: How the robot's heading is chosen along the path (``trajectory.heading_mode``).
+HEADING_MODES = ("tangent", "constant", "scheduled")
+#: How the curve parameter maps to time (``trajectory.time_scaling``).
+TIME_SCALINGS = ("uniform", "profile")
+
+
 @dataclass(frozen=True)
 class TrajectoryConfig:
-    """The reference path: a Bézier curve and how it is timed."""
+    """The reference path: a Bézier curve, the robot's heading along it and how it is timed."""
 
     control_points_m: tuple[tuple[float, float], ...] = spec(
         PAPER_CONTROL_POINTS_M, "m", "Bézier control points [[x, y], ...] (Table 1)")
     speed_limit_m_s: float = spec(0.6, "m/s", "Vdmax: largest path speed", gt=0.0)
-    heading_mode: str = spec("tangent", "", "heading along the path (paper: tangent)",
-                             choices=("tangent",))
-    time_scaling: str = spec("uniform", "", "how the curve parameter maps to time (paper: "
-                             "uniform, u = t/T)", choices=("uniform",))
+    heading_mode: str = spec("tangent", "", "tangent: face along the path (the paper's eq. 15); "
+                             "constant: keep trajectory.heading_deg while driving the path "
+                             "(Vyd != 0); scheduled: follow trajectory.heading_schedule",
+                             choices=HEADING_MODES)
+    heading_deg: float | None = spec(None, "deg", "the heading of heading_mode = constant, "
+                                     "counter-clockwise from +x; automatic = the path's tangent "
+                                     "at its start")
+    heading_schedule: tuple[tuple[float, float], ...] = spec(
+        (), "", "heading_mode = scheduled: [[path fraction, heading deg], ...], the fraction of "
+        "the path's length from 0 to 1, increasing; blended by smoothstep between knots (the "
+        "yaw rate is continuous and zero at each knot), held before the first and after the "
+        "last; headings are not wrapped (0 then 350 turns 350° counter-clockwise)")
+    time_scaling: str | None = spec(None, "", "uniform: u = t/T, the paper's (starts and ends "
+                                    "at speed); profile: from rest to rest within the speed, "
+                                    "acceleration and wheel limits; automatic = the design's",
+                                    choices=TIME_SCALINGS)
+    accel_limit_m_s2: float = spec(0.5, "m/s^2", "profile: largest tangential acceleration",
+                                   gt=0.0)
+    decel_limit_m_s2: float = spec(0.5, "m/s^2", "profile: largest tangential deceleration",
+                                   gt=0.0)
+    lateral_accel_limit_m_s2: float = spec(0.5, "m/s^2", "profile: largest lateral "
+                                           "(centripetal) acceleration V²κ", gt=0.0)
 
     def __post_init__(self) -> None:
         if len(self.control_points_m) < 2:
             raise ConfigError(
                 f"need at least two control points, got {len(self.control_points_m)}")
+        previous = -math.inf
+        for i, (fraction, _) in enumerate(self.heading_schedule):
+            if not 0.0 <= fraction <= 1.0:
+                raise ConfigError(f"heading_schedule knot {i}: the path fraction must be in "
+                                  f"[0, 1], got {fraction:g}")
+            if not fraction > previous:
+                raise ConfigError(f"heading_schedule knot {i}: path fractions must increase, "
+                                  f"got {fraction:g} after {previous:g}")
+            previous = fraction
+        if self.heading_mode == "scheduled" and not self.heading_schedule:
+            raise ConfigError("heading_mode = \"scheduled\" needs at least one [fraction, "
+                              "deg] knot in heading_schedule")
 
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """The LTV state-feedback controller (eqs. 9, 18-20) and its loop."""
+    """The LTV state-feedback controller (eqs. 9, 18-20) and its loop.
+
+    ``design`` is a preset: the keys left automatic (None) follow it (:func:`effective`), and
+    ``zeta``, which everything reads as a number, takes the design's value when the file and
+    the overrides leave it out (:func:`config_from_dict`; :func:`with_design` in code).
+    """
 
     rate_hz: float = spec(100.0, "Hz", "control loop rate", gt=0.0, le=10000.0)
-    zeta: float = spec(0.19, "", "damping ratio ζ of the closed-loop error poles", gt=0.0)
+    design: str = spec("paper", "", "paper: the paper's design, reproduced; improved: a speed "
+                       "profile from rest, lag and pose-delay compensation, gains that "
+                       "correct at any speed; the keys left automatic follow it",
+                       choices=DESIGNS)
+    zeta: float = spec(0.19, "", "damping ratio ζ of the closed-loop error poles (when left "
+                       "out: 0.19 in the paper design, 1.0 in the improved one)", gt=0.0)
     g: float = spec(3e-5, "1/m^2", "gain scale g in ωn = sqrt(Ωd² + g V²)",
                     gt=0.0)
     gain_fallback: str = spec("none", "", "where eq. 19's radicand is negative: none = refuse "
@@ -116,6 +169,23 @@ class ControllerConfig:
     feedforward: str = spec("rotated", "", "rotated: the paper's input u = Q(e_φ) q̇_d − q̇ "
                             "(eqs. 6, 8), feedforward turned by the heading error; linear: "
                             "its first-order form Vxd + K1 e_xr", choices=("rotated", "linear"))
+    omega_n_floor_1_s: float | None = spec(
+        None, "1/s", "lower bound on ωn, so the gains correct at standstill and on straight "
+        "segments (eq. 19 in its general form, K1 K2 = ωn² − Ωd²); automatic: 0 in the paper "
+        "design, 4 in the improved one (chosen with omr-fw tune on the default plant)",
+        ge=0.0)
+    lag_compensation_s: float | None = spec(
+        None, "s", "time constant τ of the motors' speed loops that the feedforward "
+        "compensates (w + τ dw/dt, baked); automatic: 0 in the paper design, 0.05 in the "
+        "improved one (an assumption: measure your motors)", ge=0.0, le=1.0)
+    pose_delay_s: float | None = spec(
+        None, "s", "known delay of the pose estimate: the error is taken against the "
+        "reference that long ago (baked); automatic: 0 in the paper design; in the improved "
+        "one 0.01 with pose.source = pose_frame (an assumption: measure your pose source), 0 "
+        "with odometry or both (their estimate is already current)", ge=0.0, le=1.0)
+    hold_compensation: bool | None = spec(
+        None, "", "take the feedforward half a period ahead, the zero-order hold's mean delay "
+        "(baked); automatic: off in the paper design, on in the improved one")
 
 
 @dataclass(frozen=True)
@@ -168,24 +238,30 @@ class BusConfig:
 
 @dataclass(frozen=True)
 class MonitorConfig:
-    """Fault monitors of the running firmware and the host link's protection."""
+    """Fault monitors of the running firmware and the host link's protection.
+
+    Speeds are at the motor shaft as on the bus; the prediction a wheel is compared with is its
+    command through ``limits.wheel_accel_limit_rad_s2`` (see ``omr_fw.runtime.monitors``).
+    """
 
     runaway_tolerance_rad_s: float = spec(5.0, "rad/s", "a wheel measured this much faster "
                                           "than commanded (or turning while disabled) runs "
-                                          "away", gt=0.0)
-    runaway_time_s: float = spec(0.2, "s", "for this long before it is a MotorRunaway fault",
-                                 gt=0.0)
+                                          "away; this much slower is stuck (MotorFault)",
+                                          gt=0.0)
+    runaway_time_s: float = spec(0.2, "s", "for this long before it is a MotorRunaway (or "
+                                 "MotorFault) fault", gt=0.0)
     slip_tolerance_m_s: float = spec(0.05, "m/s", "wheel odometry and pose velocities "
                                      "disagreeing by more than this is slip", gt=0.0)
     slip_time_s: float = spec(0.5, "s", "for this long before it is a WheelSlip fault",
                               gt=0.0)
-    send_error_ticks: int = spec(3, "ticks", "consecutive ticks whose sends failed before a "
+    send_error_ticks: int = spec(3, "ticks", "consecutive ticks with a failed send before a "
                                  "SendError fault", gt=0)
-    host_command_interval_s: float = spec(0.1, "s", "host commands closer than this are "
-                                          "dropped (EmergencyStop never is)", ge=0.0)
-    host_heartbeat_timeout_s: float = spec(0.0, "s", "while running, no host frame for this "
-                                           "long is a HostTimeout fault; 0 = not required",
-                                           ge=0.0)
+    host_command_interval_s: float = spec(0.1, "s", "a Start or Reset closer than this to the "
+                                          "previous one is dropped (Stop, EmergencyStop and "
+                                          "Heartbeat never are)", ge=0.0)
+    host_heartbeat_timeout_s: float = spec(0.0, "s", "while arming, running or stopping, no "
+                                           "valid host frame for this long is a HostTimeout "
+                                           "fault; 0 = not required", ge=0.0)
 
 
 @dataclass(frozen=True)
@@ -302,18 +378,117 @@ def cross_check(cfg: Config, cycles: SourceCycles) -> list[Problem]:
     return problems
 
 
+#: Keys whose value, when the file and the overrides leave them out, is the design's. They
+#: stay plain numbers (everything reads them as such); the keys that are None when automatic
+#: are resolved by :func:`effective` instead.
+DESIGN_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "paper": {"controller": {"zeta": 0.19}},
+    "improved": {"controller": {"zeta": 1.0}},
+}
+
+#: The improved design's automatic values. The motor lag and the pose delay are assumptions
+#: about the robot (they are the emulator's default plant, which the firmware cannot know):
+#: set ``controller.lag_compensation_s`` and ``controller.pose_delay_s`` to what yours measure.
+IMPROVED_OMEGA_N_FLOOR_1_S = 4.0
+IMPROVED_LAG_COMPENSATION_S = 0.05
+IMPROVED_POSE_DELAY_S = 0.01
+
+
+@dataclass(frozen=True)
+class Effective:
+    """The design in force: every automatic key resolved (what the bake uses and records)."""
+
+    design: str
+    time_scaling: str
+    omega_n_floor_1_s: float
+    lag_compensation_s: float
+    pose_delay_s: float
+    hold_compensation: bool
+
+
+def effective(cfg: Config) -> Effective:
+    """Resolve the keys left automatic from ``controller.design``.
+
+    The improved design's pose delay applies to the pose frame only: with ``odometry`` or
+    ``both`` the estimator's pose is already current (``both`` carries the delayed sample
+    forward by odometry), so compensating it again would be wrong.
+    """
+    ctl = cfg.controller
+    improved = ctl.design == "improved"
+    auto_delay = IMPROVED_POSE_DELAY_S if improved and cfg.pose.source == "pose_frame" else 0.0
+    return Effective(
+        design=ctl.design,
+        time_scaling=_pick(cfg.trajectory.time_scaling, "profile" if improved else "uniform"),
+        omega_n_floor_1_s=_pick(ctl.omega_n_floor_1_s,
+                                IMPROVED_OMEGA_N_FLOOR_1_S if improved else 0.0),
+        lag_compensation_s=_pick(ctl.lag_compensation_s,
+                                 IMPROVED_LAG_COMPENSATION_S if improved else 0.0),
+        pose_delay_s=_pick(ctl.pose_delay_s, auto_delay),
+        hold_compensation=_pick(ctl.hold_compensation, improved),
+    )
+
+
+_T = TypeVar("_T")
+
+
+def _pick(value: _T | None, automatic: _T) -> _T:
+    return automatic if value is None else value
+
+
+def with_design(cfg: Config, design: str) -> Config:
+    """``cfg`` with ``controller.design`` switched to ``design``, for code (the CLI reloads).
+
+    Preset keys (:data:`DESIGN_PRESETS`) still at the old design's value follow the new
+    design; a value set to anything else is kept. Automatic keys follow by themselves.
+    """
+    if design not in DESIGN_PRESETS:
+        raise ConfigError(f"must be one of {', '.join(DESIGNS)}, got {design!r}",
+                          "controller.design")
+    old = DESIGN_PRESETS[cfg.controller.design]
+    new = DESIGN_PRESETS[design]
+    out = replace(cfg, "controller", design=design)
+    for section, keys in new.items():
+        changes = {k: v for k, v in keys.items()
+                   if getattr(getattr(cfg, section), k) == old.get(section, {}).get(k)}
+        if changes:
+            out = replace(out, section, **changes)
+    return out
+
+
 def config_from_dict(raw: dict[str, Any], source: str) -> Config:
-    """Build and validate a :class:`Config` from parsed TOML; ``source`` names its origin."""
+    """Build and validate a :class:`Config` from parsed TOML; ``source`` names its origin.
+
+    The design's preset values (:data:`DESIGN_PRESETS`) fill the keys the table leaves out.
+    """
+    controller = raw.get("controller", {})
+    design = controller.get("design", "paper") if isinstance(controller, dict) else None
+    # A bad design or a section that is not a table: build_section names the key and why.
+    preset = DESIGN_PRESETS.get(design) if isinstance(design, str) else None
+    if preset is not None:
+        raw = dict(raw)
+        for section, keys in preset.items():
+            table = raw.get(section, {})
+            if isinstance(table, dict):
+                raw[section] = {**keys, **table}
     return build_section(Config, raw, source)
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None,
+                design: str | None = None) -> Config:
     """Load ``path`` (None = the paper's defaults) with ``SECTION.KEY=VALUE`` overrides.
 
-    Overrides of the ``plant`` section are ignored here: the emulator's schema owns them.
+    ``design`` (the ``--design`` flag) sets ``controller.design`` after the file and before
+    the overrides. Overrides of the ``plant`` section are ignored here: the emulator's schema
+    owns them.
     """
     raw: dict[str, Any] = load_toml(str(path)) if path is not None else {}
     where = str(path) if path is not None else "defaults"
+    if design is not None:
+        if design not in DESIGNS:
+            raise ConfigError(f"must be one of {', '.join(DESIGNS)}, got {design!r}",
+                              "--design")
+        raw = apply_overrides(raw, [f"controller.design={design}"])
+        where = f"{where} with --design"
     if overrides:
         raw = apply_overrides(raw, overrides, skip_first="plant")
         where = f"{where} with --set"
@@ -330,6 +505,17 @@ def render(cfg: Config, cycles: SourceCycles | None = None) -> str:
             "timeouts.feedback_timeout_s": f"{tmo.feedback_s:g} s = {tmo.feedback_ticks} ticks",
             "timeouts.motor_cmd_timeout_s": f"{tmo.motor_cmd_s:g} s",
         }
+    eff = effective(cfg)
+    by = f"{eff.design} design"
+    resolved.update({
+        "trajectory.time_scaling": f"{eff.time_scaling}, {by}",
+        "trajectory.heading_deg": "the path's tangent at its start",
+        "controller.omega_n_floor_1_s": f"{eff.omega_n_floor_1_s:g} 1/s, {by}",
+        "controller.lag_compensation_s": f"{eff.lag_compensation_s:g} s, {by}",
+        "controller.pose_delay_s": f"{eff.pose_delay_s:g} s, {by} with pose.source = "
+                                   f"{cfg.pose.source}",
+        "controller.hold_compensation": f"{'on' if eff.hold_compensation else 'off'}, {by}",
+    })
     return to_toml(cfg, resolved)
 
 

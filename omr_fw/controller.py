@@ -20,6 +20,14 @@ the ideal plant at 10 Hz it gives 1.56 cm instead of 1.46 cm, see the README.)
 then saturation to the wheel-speed limit scales all four together (the direction of motion is
 kept), and an optional rate limit scales the change of all four together.
 
+Compensation (the improved design; baked, so the step is the same arithmetic): when the tables
+carry ``x_delayed_m, y_delayed_m, phi_delayed_rad`` the error is taken against them (the
+reference at the time the delayed pose was sampled), and when they carry ``vx_ff_m_s,
+vy_ff_m_s, omega_ff_rad_s`` those replace (Vxd, Vyd, Ωd) in the feedforward (ahead by the hold's
+lead, plus τ times their rate: what lagging motors must be told). The gains and the row index
+stay those of row k. Choosing the columns once, in the constructor, keeps the step free of
+branches and allocations.
+
 Why it allocates nothing: table columns are strided memoryviews, so ``col[k]`` makes a Python
 float from the float32 (CPython's float free list, no malloc) without integer index arithmetic;
 outputs go into a preallocated list; no tuples, no numpy scalars.
@@ -41,6 +49,14 @@ _TWO_PI = 2.0 * math.pi
 #: Table columns the control law reads, in the order it unpacks them.
 REQUIRED_COLUMNS = ("x_m", "y_m", "phi_rad", "vx_m_s", "vy_m_s", "omega_rad_s",
                     "k1_1_s", "k2_1_s", "k3_1_s")
+#: Optional column groups and the required columns each replaces, all or none of a group
+#: (:data:`omr_fw.tables.DELAYED_POSE_COLUMNS`, :data:`omr_fw.tables.FEEDFORWARD_COLUMNS`).
+COMPENSATION_COLUMNS: dict[str, tuple[tuple[str, str], ...]] = {
+    "pose delay": (("x_m", "x_delayed_m"), ("y_m", "y_delayed_m"),
+                   ("phi_rad", "phi_delayed_rad")),
+    "feedforward": (("vx_m_s", "vx_ff_m_s"), ("vy_m_s", "vy_ff_m_s"),
+                    ("omega_rad_s", "omega_ff_rad_s")),
+}
 
 
 def wrap_angle_rad(angle_rad: float) -> float:
@@ -53,12 +69,13 @@ class LtvController:
 
     After :meth:`step`, ``e_xr_m``, ``e_yr_m``, ``e_phi_rad`` hold the robot-frame error used,
     ``saturated`` whether the speed limit scaled the set, and ``nonfinite`` whether the input was
-    rejected (zero setpoints were returned instead).
+    rejected (zero setpoints were returned instead). ``compensation`` names the optional column
+    groups in use (see the module docstring).
     """
 
     __slots__ = ("_cols", "_inv_gear", "_kin", "_prev", "_rate_limit_per_tick", "_rotated",
-                 "_speed_limit", "body", "e_phi_rad", "e_xr_m", "e_yr_m", "n_rows", "nonfinite",
-                 "out_rad_s", "saturated")
+                 "_speed_limit", "body", "compensation", "e_phi_rad", "e_xr_m", "e_yr_m",
+                 "n_rows", "nonfinite", "out_rad_s", "saturated")
 
     def __init__(self, data: np.ndarray, columns: tuple[str, ...], kinematics: MecanumKinematics,
                  *, wheel_speed_limit_rad_s: float, setpoint_accel_limit_rad_s2: float,
@@ -74,7 +91,21 @@ class LtvController:
             raise TablesError("tables contain non-finite values", "tables")
         if feedforward not in ("linear", "rotated"):
             raise ValueError(f"unknown feedforward {feedforward!r}")
-        self._cols = [memoryview(cast(Any, data[:, columns.index(c)])) for c in REQUIRED_COLUMNS]
+        source = {c: c for c in REQUIRED_COLUMNS}
+        used: list[str] = []
+        for group, pairs in COMPENSATION_COLUMNS.items():
+            present = [alt for _, alt in pairs if alt in columns]
+            if present and len(present) != len(pairs):
+                absent = [alt for _, alt in pairs if alt not in columns]
+                raise TablesError(f"tables have {', '.join(present)} but lack "
+                                  f"{', '.join(absent)} ({group} compensation needs all of "
+                                  f"them)", "tables")
+            if present:
+                source.update(pairs)
+                used.append(group)
+        self.compensation: tuple[str, ...] = tuple(used)
+        self._cols = [memoryview(cast(Any, data[:, columns.index(source[c])]))
+                      for c in REQUIRED_COLUMNS]
         self.n_rows = int(data.shape[0])
         self._kin = kinematics
         self._inv_gear = [1.0 / g for g in kinematics.motor_per_wheel]

@@ -11,6 +11,18 @@ with the largest admissible g, never computed with the square root of a negative
 path with a straight segment or an inflection (ρ = ∞, Ωd = 0) admits no g > 0 with ζ < 1; the
 ways out are ζ ≥ 1 or ``gain_fallback = "critical"``, which sets ``K1 = K2 = ζωn`` on the rows
 where the radicand is negative (still stable: poles −ζωn ± jΩd; eq. 18 is then not exact).
+
+A floor on ωn (``controller.omega_n_floor_1_s``, the improved design's way to correct errors at
+standstill and on straight segments, where ``sqrt(Ωd² + g V²)`` is 0 or tiny) keeps the same
+pole placement with ``ωn = max(floor, sqrt(Ωd² + g V²))``: matching the polynomial in general
+gives ``K1 + K2 = 2ζωn`` and ``K1 K2 = ωn² − Ωd²``, so
+
+    K1,2 = ζωn ± sqrt(ζ²ωn² − ωn² + Ωd²)
+
+which is eq. 19 where the floor is not active. With ζ = 1 the radicand is Ωd² >= 0 on every
+row (K1,2 = ωn ± |Ωd|): no fallback and no bound on g is needed, whatever the heading mode.
+With ζ < 1 and a floor it is negative wherever |Ωd| < ωn sqrt(1 − ζ²), so that is refused
+unless the critical fallback is chosen.
 """
 
 from __future__ import annotations
@@ -49,35 +61,46 @@ class Gains:
 
 
 def ltv_gains(speed_m_s: FloatArray, omega_rad_s: FloatArray, *, zeta: float, g: float,
-              fallback: str = "none", where: str = "controller.g") -> Gains:
-    """Eq. 19 on every row; V = 0 rows get K = 0 (no correction at standstill).
+              fallback: str = "none", where: str = "controller.g",
+              omega_n_floor_1_s: float = 0.0) -> Gains:
+    """Eq. 19 on every row; V = 0 rows get K = 0 (no correction at standstill) unless floored.
 
     Rows whose radicand is negative beyond rounding get ``K1 = K2 = ζωn`` with
     ``fallback="critical"``; with ``"none"`` they raise :class:`DesignError` at ``where``
     (callers check eq. 20 first, see :func:`check_design`, so this names a row only when the
-    per-row velocities break the bound the path's geometry satisfies).
+    per-row velocities break the bound the path's geometry satisfies). ``omega_n_floor_1_s``
+    > 0 uses the general form of the module docstring (the paper's arithmetic is kept as it is
+    when it is 0, so the paper's tables stay bit for bit the same).
     """
     if fallback not in FALLBACKS:
         raise DesignError(f"unknown gain fallback {fallback!r} (known: {', '.join(FALLBACKS)})",
                           "controller.gain_fallback")
     v2 = speed_m_s * speed_m_s
     w2 = omega_rad_s * omega_rad_s
-    wn = np.sqrt(w2 + g * v2)
+    if omega_n_floor_1_s > 0.0:
+        wn = np.maximum(omega_n_floor_1_s, np.sqrt(w2 + g * v2))
+        product = np.maximum(wn * wn - w2, 0.0)            # K1 K2
+        radicand = zeta * zeta * wn * wn - product
+        scale = zeta * zeta * wn * wn + product
+    else:
+        wn = np.sqrt(w2 + g * v2)
+        product = g * v2
+        radicand = zeta * zeta * w2 + g * v2 * (zeta * zeta - 1.0)
+        scale = zeta * zeta * w2 + g * v2
     zw = zeta * wn
-    radicand = zeta * zeta * w2 + g * v2 * (zeta * zeta - 1.0)
-    scale = zeta * zeta * w2 + g * v2
     negative = radicand < -RADICAND_ROUNDING_REL * scale
     if np.any(negative) and fallback == "none":
         k = int(np.argmax(negative))
+        floor = (f", ωn floor {omega_n_floor_1_s:g} 1/s" if omega_n_floor_1_s > 0.0 else "")
         raise DesignError(
             f"eq. 19's radicand is negative on row {k} (V = {speed_m_s[k]:.6g} m/s, "
-            f"Ωd = {omega_rad_s[k]:.6g} rad/s, ζ = {zeta:g}, g = {g:g}); lower g, raise ζ to 1 "
-            f"or set controller.gain_fallback = \"critical\"", where)
+            f"Ωd = {omega_rad_s[k]:.6g} rad/s, ζ = {zeta:g}, g = {g:g}{floor}); lower g, raise "
+            f"ζ to 1 or set controller.gain_fallback = \"critical\"", where)
     root = np.sqrt(np.where(negative, 0.0, np.maximum(radicand, 0.0)))
     k1 = zw + root
     # K2 = ζωn − root loses every digit when gV² ≪ ζ²Ωd²; K1 K2 = gV² gives it exactly
     # (the stable root of the quadratic). Fallback rows: K1 = K2 = ζωn.
-    k2 = np.divide(g * v2, k1, out=np.zeros_like(k1), where=k1 > 0.0)
+    k2 = np.divide(product, k1, out=np.zeros_like(k1), where=k1 > 0.0)
     k2 = np.where(negative, zw, k2)
     return Gains(k1_1_s=k1, k2_1_s=k2, k3_1_s=2.0 * zw,
                  fallback_rows=int(np.count_nonzero(negative)))
@@ -91,15 +114,32 @@ def ways_out(zeta: float) -> str:
 
 
 def check_design(*, zeta: float, g: float, rho_max_m: float, fallback: str,
-                 inflection: str | None, where_g: str, where_zeta: str) -> float:
+                 inflection: str | None, where_g: str, where_zeta: str,
+                 omega_n_floor_1_s: float = 0.0, still_heading: str | None = None) -> float:
     """Check eq. 20 before any gain is computed; returns the g bound [1/m²].
 
     ``inflection`` describes where the path has zero curvature (None if nowhere). With
-    ``fallback="critical"`` nothing is refused: negative radicands become fallback rows.
+    ``fallback="critical"`` nothing is refused: negative radicands become fallback rows. A
+    floor on ωn with ζ < 1 is refused: the radicand is then negative wherever the floor is
+    active and |Ωd| < ωn sqrt(1 − ζ²) (at standstill and on straight segments at least).
+    ``still_heading`` describes moving rows whose heading does not turn (Ωd = 0 with a constant
+    or scheduled heading, whatever the path's curvature), None if there are none.
     """
     bound = g_bound(zeta, rho_max_m)
     if fallback == "critical" or zeta >= 1.0:
         return bound
+    if still_heading is not None:
+        raise DesignError(
+            f"{still_heading}: there Ωd = 0 while V > 0, so eq. 19's radicand gV²(ζ² − 1) is "
+            f"negative for ζ = {zeta:g} < 1 whatever g; ways out: {ways_out(zeta)}, or the "
+            f"improved design (controller.design = \"improved\": ζ = 1 with a floor on ωn)",
+            where_zeta)
+    if omega_n_floor_1_s > 0.0:
+        raise DesignError(
+            f"a floor on ωn (controller.omega_n_floor_1_s = {omega_n_floor_1_s:g} 1/s) with "
+            f"ζ = {zeta:g} < 1 makes eq. 19's radicand ζ²ωn² − ωn² + Ωd² negative wherever "
+            f"|Ωd| < ωn sqrt(1 − ζ²), at standstill and on straight segments at least; ways "
+            f"out: {ways_out(zeta)}, or no floor", where_zeta)
     if inflection is not None:
         raise DesignError(
             f"the path has a straight segment or an inflection point ({inflection}): there "

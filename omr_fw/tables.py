@@ -19,6 +19,10 @@ The header names the columns and their units in storage order (``columns``), the
 the rate, the parameters the tables were baked from (``design``), their hash
 (``config_hash``, see :func:`bake_hash`) and the summary figures of the bake. Time is not
 stored: row k is at t = k / rate_hz.
+
+Every file has the :data:`COLUMNS`; the improved design adds optional groups after them
+(:data:`DELAYED_POSE_COLUMNS`, :data:`FEEDFORWARD_COLUMNS`). Columns are found by name, so
+adding some needs no new format version: an older reader that does not know them ignores them.
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ import numpy as np
 import numpy.typing as npt
 
 from omr_fw import __version__
-from omr_fw.config import Config
+from omr_fw.config import Config, effective
 from omr_fw.errors import TablesError
 
 MAGIC = b"\x89OMRTBL\n"
@@ -71,15 +75,35 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
 )
 COLUMN_NAMES: tuple[str, ...] = tuple(c[0] for c in COLUMNS)
 
+#: Optional columns (after the base ones, named in the header like them): the reference a
+#: delayed pose estimate is compared with. Baked when ``controller.pose_delay_s`` is in force;
+#: the controller uses them for its error when present.
+DELAYED_POSE_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("x_delayed_m", "m", "desired x at t − pose delay, what the delayed pose is compared with"),
+    ("y_delayed_m", "m", "desired y at t − pose delay"),
+    ("phi_delayed_rad", "rad", "desired heading at t − pose delay, unwrapped"),
+)
+#: Optional columns: the feedforward body velocity for lagging motors, q̇_d(t + lead) +
+#: τ q̈_d(t + lead). Baked when lag or hold compensation is in force; the controller uses them
+#: in place of the desired velocities in its feedforward when present.
+FEEDFORWARD_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("vx_ff_m_s", "m/s", "feedforward Vx: Vxd ahead by the hold's lead, plus τ dVxd/dt"),
+    ("vy_ff_m_s", "m/s", "feedforward Vy: Vyd ahead by the hold's lead, plus τ dVyd/dt"),
+    ("omega_ff_rad_s", "rad/s", "feedforward Ω: Ωd ahead by the hold's lead, plus τ dΩd/dt"),
+)
+
 #: The configuration keys the tables depend on (a section name = all of its keys). The bus,
 #: timeouts, pose and start sections and the encoder resolution only matter at run time and
 #: do not change the hash. The wheel-speed limit is included: the bake checked the
-#: feed-forward wheel speeds against it.
+#: feed-forward wheel speeds against it. The design's automatic keys enter as their resolved
+#: values (:func:`bake_params`, ``effective``), so a key set to what the design would choose
+#: anyway does not refuse the tables, and one that changes the bake does.
 BAKE_KEYS: tuple[str, ...] = (
     "robot.wheel_radius_m", "robot.wheelbase_m", "robot.track_width_m",
     "wheels",
     "trajectory",
-    "controller.rate_hz", "controller.zeta", "controller.g", "controller.gain_fallback",
+    "controller.rate_hz", "controller.design", "controller.zeta", "controller.g",
+    "controller.gain_fallback",
     "limits.wheel_speed_limit_rad_s",
 )
 #: The geometry keys :func:`check_tables_match` names one by one.
@@ -262,7 +286,11 @@ def default_tables_path() -> Path:
 
 
 def bake_params(cfg: Config) -> dict[str, Any]:
-    """The bake-relevant configuration (:data:`BAKE_KEYS`) as JSON-ready nested dicts."""
+    """The bake-relevant configuration as JSON-ready nested dicts.
+
+    :data:`BAKE_KEYS` as configured, and under ``effective`` the design in force
+    (:func:`omr_fw.config.effective`) with what it makes bake-relevant.
+    """
     out: dict[str, Any] = {}
     for key in BAKE_KEYS:
         node: Any = cfg
@@ -274,6 +302,11 @@ def bake_params(cfg: Config) -> dict[str, Any]:
             out.setdefault(section, {})[leaf] = value
         else:
             out[section] = value
+    eff = effective(cfg)
+    out["effective"] = dataclasses.asdict(eff)
+    if eff.time_scaling == "profile":
+        # The profile respects the wheels' acceleration: only then does the bake depend on it.
+        out["effective"]["wheel_accel_limit_rad_s2"] = cfg.limits.wheel_accel_limit_rad_s2
     result: dict[str, Any] = json.loads(json.dumps(out, allow_nan=False))  # tuples -> lists
     return result
 
@@ -296,6 +329,10 @@ def check_tables_match(tables: Tables, cfg: Config, where: str) -> None:
         raise TablesError(f"tables baked at {tables.rate_hz:g} Hz, config runs at {rate:g} Hz; "
                           f"bake them again with `omr-fw bake-tables --rate {rate:g}`", where)
     baked = tables.header.get("design")
+    if isinstance(baked, dict) and "effective" not in baked:
+        raise TablesError(f"tables baked by omr-fw {tables.header.get('tool_version', '?')} "
+                          f"before controller.design existed (their header has no resolved "
+                          f"design): bake them again with `omr-fw bake-tables`", where)
     if isinstance(baked, dict):
         diffs = _differences(_leaves(baked), _leaves(bake_params(cfg)))
         diffs.sort(key=lambda d: not d[0].startswith(_GEOMETRY_PREFIXES))
@@ -328,7 +365,9 @@ def summarize(t: Tables) -> dict[str, Any]:
                 "speed_max_m_s", "zeta", "g", "g_bound", "gain_fallback", "fallback_rows",
                 "rho_min_m", "rho_max_m", "max_wheel_speed_rad_s", "max_motor_speed_rad_s",
                 "wheel_speed_limit_rad_s",
-                "heading_mode", "time_scaling", "config_hash", "tool_version", "created"):
+                "heading_mode", "time_scaling", "controller_design", "omega_n_floor_1_s",
+                "lag_compensation_s", "pose_delay_s", "hold_compensation",
+                "config_hash", "tool_version", "created"):
         out[key] = h.get(key)
     for name, key in (("k1_1_s", "k1"), ("k2_1_s", "k2"), ("k3_1_s", "k3")):
         col = t.column(name)
@@ -357,6 +396,14 @@ def describe(s: dict[str, Any]) -> str:
         (f"max wheel speed {_num(s.get('max_wheel_speed_rad_s'), '.4g')} rad/s (limit "
          f"{_num(s.get('wheel_speed_limit_rad_s'), 'g')})"),
     ]
+    if s.get("controller_design") not in (None, "paper") or s.get("time_scaling") == "profile":
+        parts.append(
+            f"{s.get('controller_design')} design: {s.get('time_scaling')} timing, "
+            f"{s.get('heading_mode')} heading, ωn floor "
+            f"{_num(s.get('omega_n_floor_1_s'), 'g')} 1/s, lag compensation "
+            f"{_num(s.get('lag_compensation_s'), 'g')} s, pose delay "
+            f"{_num(s.get('pose_delay_s'), 'g')} s, hold compensation "
+            f"{'on' if s.get('hold_compensation') else 'off'}")
     return "; ".join(parts) + "."
 
 

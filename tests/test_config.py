@@ -89,6 +89,17 @@ BAD = [
      "two loop periods"),
     ("[controller]\nrate_hz = 3000\n", "controller.rate_hz", "highest rate that fits"),
     ("[robot\n", "", "not valid TOML"),
+    ("[controller]\ndesign = \"fancy\"\n", "controller.design", "one of paper, improved"),
+    ("[controller]\nlag_compensation_s = -0.1\n", "controller.lag_compensation_s",
+     "at least 0"),
+    ("[controller]\nhold_compensation = 1\n", "controller.hold_compensation",
+     "expected true or false"),
+    ("[trajectory]\ntime_scaling = \"warp\"\n", "trajectory.time_scaling", "one of"),
+    ("[trajectory]\naccel_limit_m_s2 = 0\n", "trajectory.accel_limit_m_s2", "greater than 0"),
+    ("[trajectory]\nheading_schedule = [[0.5, 0], [0.2, 10]]\n", "trajectory",
+     "path fractions must increase"),
+    ("[trajectory]\nheading_schedule = [[1.5, 0]]\n", "trajectory", "must be in [0, 1]"),
+    ("[trajectory]\nheading_mode = \"scheduled\"\n", "trajectory", "at least one"),
 ]
 
 

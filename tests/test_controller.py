@@ -12,9 +12,14 @@ from hypothesis import strategies as st
 
 from omr_fw.config import Config
 from omr_fw.controller import REQUIRED_COLUMNS, LtvController, wrap_angle_rad
+from omr_fw.errors import TablesError
 from omr_fw.kinematics import MecanumKinematics
+from omr_fw.tables import DELAYED_POSE_COLUMNS, FEEDFORWARD_COLUMNS
 
 KIN = MecanumKinematics.from_config(Config())
+#: The base columns, then the improved design's compensation columns (delayed pose, feedforward).
+COMPENSATED_COLUMNS = (*REQUIRED_COLUMNS, *(c[0] for c in DELAYED_POSE_COLUMNS),
+                       *(c[0] for c in FEEDFORWARD_COLUMNS))
 
 
 def random_table(n: int, seed: int = 1) -> np.ndarray:
@@ -28,18 +33,37 @@ def random_table(n: int, seed: int = 1) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
+def compensated_table(n: int, seed: int = 2) -> np.ndarray:
+    """Base columns, then a delayed pose and a feedforward that differ from them (so a
+    controller that read the wrong ones would fail the float64 reference)."""
+    base = random_table(n, seed)
+    rng = np.random.default_rng(seed + 100)
+    delayed = base[:, 0:3] + rng.normal(0.0, 0.05, (n, 3))
+    ff = base[:, 3:6] + rng.normal(0.0, 0.05, (n, 3))
+    return np.concatenate((base, delayed, ff), axis=1)
+
+
 def make(table64: np.ndarray, feedforward: str = "rotated", **kw: float) -> LtvController:
     opts = {"wheel_speed_limit_rad_s": 1e9, "setpoint_accel_limit_rad_s2": 0.0,
             "period_s": 0.01}
     opts.update(kw)
-    return LtvController(table64.astype(np.float32), REQUIRED_COLUMNS, KIN,
+    columns = REQUIRED_COLUMNS if table64.shape[1] == len(REQUIRED_COLUMNS) \
+        else COMPENSATED_COLUMNS
+    return LtvController(table64.astype(np.float32), columns, KIN,
                          feedforward=feedforward, **opts)
 
 
 def reference_step(row: np.ndarray, x: float, y: float, phi: float,
                    feedforward: str) -> np.ndarray:
-    """Eqs. 4, 6, 8, 9 of paper-notes.md in float64 numpy, written independently."""
-    xd, yd, phid, vxd, vyd, omd, k1, k2, k3 = row
+    """Eqs. 4, 6, 8, 9 of paper-notes.md in float64 numpy, written independently.
+
+    A compensated row (15 values) takes its error against the delayed pose (columns 9-11) and
+    its feedforward from columns 12-14; the gains are the row's.
+    """
+    xd, yd, phid, vxd, vyd, omd, k1, k2, k3 = row[:9]
+    if row.size == 15:
+        xd, yd, phid = row[9:12]
+        vxd, vyd, omd = row[12:15]
     rot_t = np.array([[np.cos(phi), np.sin(phi)], [-np.sin(phi), np.cos(phi)]])
     exr, eyr = rot_t @ np.array([xd - x, yd - y])
     eph = math.remainder(phid - phi, 2 * math.pi)
@@ -64,6 +88,35 @@ def test_matches_float64_reference(feedforward: str, k: int, dx: float, dy: floa
     out = ctrl.step(k, x, y, phi)
     np.testing.assert_allclose(out, reference_step(table[k], x, y, phi, feedforward),
                                atol=1e-4, rtol=0)
+
+
+@pytest.mark.parametrize("feedforward", ["rotated", "linear"])
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 199), st.floats(-0.3, 0.3), st.floats(-0.3, 0.3),
+       st.floats(-3.1, 3.1))
+def test_compensated_step_matches_float64_reference(feedforward: str, k: int, dx: float,
+                                                    dy: float, dphi: float) -> None:
+    """The improved design's columns: error against the delayed pose, compensated feedforward."""
+    table = compensated_table(200)
+    ctrl = make(table, feedforward)
+    assert ctrl.compensation == ("pose delay", "feedforward")
+    x, y, phi = table[k, 9] + dx, table[k, 10] + dy, table[k, 11] + dphi
+    out = ctrl.step(k, x, y, phi)
+    np.testing.assert_allclose(out, reference_step(table[k], x, y, phi, feedforward),
+                               atol=1e-4, rtol=0)
+
+
+def test_a_partial_compensation_group_is_refused() -> None:
+    table = compensated_table(5).astype(np.float32)
+    with pytest.raises(TablesError, match="lack y_delayed_m, phi_delayed_rad"):
+        LtvController(table[:, :10], COMPENSATED_COLUMNS[:10], KIN,
+                      wheel_speed_limit_rad_s=30, setpoint_accel_limit_rad_s2=0,
+                      period_s=0.01)
+    ctrl = LtvController(table[:, [*range(9), 12, 13, 14]],
+                         (*REQUIRED_COLUMNS, *COMPENSATED_COLUMNS[12:]), KIN,
+                         wheel_speed_limit_rad_s=30, setpoint_accel_limit_rad_s2=0,
+                         period_s=0.01)
+    assert ctrl.compensation == ("feedforward",)
 
 
 def test_on_the_path_it_is_pure_feedforward() -> None:
@@ -149,7 +202,6 @@ def test_non_finite_input_gives_zero_and_flags(bad: float, which: int) -> None:
 
 
 def test_rejects_tables_with_missing_columns_or_nan() -> None:
-    from omr_fw.errors import TablesError
     t = random_table(3).astype(np.float32)
     with pytest.raises(TablesError, match="lack column"):
         LtvController(t[:, :8], REQUIRED_COLUMNS[:8], KIN, wheel_speed_limit_rad_s=30,
@@ -202,6 +254,14 @@ def allocation_profile(ctrl: LtvController, n_steps: int) -> tuple[int, int]:
 
 def test_step_allocates_nothing() -> None:
     table = random_table(20000, seed=3)  # row indices above 256: no small-int cache help
+    worst, growth = allocation_profile(make(table, wheel_speed_limit_rad_s=30.0,
+                                            setpoint_accel_limit_rad_s2=50.0), 10_000)
+    assert worst <= 64, f"a step allocated {worst} bytes transiently"
+    assert growth <= 0, f"omr_fw/ grew by {growth} bytes over 10,000 steps"
+
+
+def test_compensated_step_allocates_nothing() -> None:
+    table = compensated_table(20000, seed=3)
     worst, growth = allocation_profile(make(table, wheel_speed_limit_rad_s=30.0,
                                             setpoint_accel_limit_rad_s2=50.0), 10_000)
     assert worst <= 64, f"a step allocated {worst} bytes transiently"

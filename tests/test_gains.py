@@ -132,3 +132,64 @@ def test_inflection_check_offers_the_ways_out() -> None:
 def test_unknown_fallback_is_refused() -> None:
     with pytest.raises(DesignError, match="unknown gain fallback"):
         ltv_gains(np.array([1.0]), np.array([1.0]), zeta=0.5, g=1.0, fallback="magic")
+
+
+# --------------------------------------------------------------------------- floor on ωn
+@given(st.floats(0.0, 3.0), st.floats(-1.0, 1.0), st.floats(1.0, 3.0), st.floats(1e-6, 1.0),
+       st.floats(0.1, 8.0))
+def test_floored_gains_place_the_poles_of_eq18(v: float, om: float, zeta: float, g: float,
+                                               floor: float) -> None:
+    """ωn = max(floor, sqrt(Ωd² + gV²)): the characteristic polynomial is still
+    (s + 2ζωn)(s² + 2ζωn s + ωn²), at standstill and with Ωd = 0 too."""
+    with np.errstate(invalid="raise", divide="raise"):
+        gains = ltv_gains(np.array([v]), np.array([om]), zeta=zeta, g=g,
+                          omega_n_floor_1_s=floor)
+    k1, k2, k3 = _row(gains)
+    wn = max(floor, math.sqrt(om**2 + g * v**2))
+    assert gains.fallback_rows == 0
+    assert k1 + k2 == pytest.approx(2 * zeta * wn, rel=1e-12)
+    assert k1 * k2 == pytest.approx(wn**2 - om**2, rel=1e-9, abs=1e-12)
+    assert k3 == pytest.approx(2 * zeta * wn, rel=1e-15)
+    closed = _a_matrix(v, 0.0, om) - np.diag([k1, k2, k3])
+    want = np.polymul([1.0, 2 * zeta * wn], [1.0, 2 * zeta * wn, wn**2])
+    np.testing.assert_allclose(np.poly(closed), want, rtol=1e-9, atol=1e-9 * (1 + wn**3))
+    assert float(np.max(np.linalg.eigvals(closed).real)) < 0.0
+
+
+def test_floor_at_zeta_one_is_omega_n_plus_minus_omega_d() -> None:
+    gains = ltv_gains(np.array([0.0, 0.6, 0.6]), np.array([0.0, 0.0, 0.2]), zeta=1.0, g=3e-5,
+                      omega_n_floor_1_s=4.0)
+    np.testing.assert_allclose(gains.k1_1_s, [4.0, 4.0, 4.2])
+    np.testing.assert_allclose(gains.k2_1_s, [4.0, 4.0, 3.8])
+    np.testing.assert_allclose(gains.k3_1_s, [8.0, 8.0, 8.0])
+
+
+def test_a_floor_below_the_paper_omega_n_changes_nothing() -> None:
+    """Where sqrt(Ωd² + gV²) is above the floor, the floored form is eq. 19."""
+    v, om = np.array([0.5, 0.3]), np.array([0.1, -0.05])
+    plain = ltv_gains(v, om, zeta=1.2, g=0.5)
+    floored = ltv_gains(v, om, zeta=1.2, g=0.5, omega_n_floor_1_s=1e-3)
+    for a, b in ((plain.k1_1_s, floored.k1_1_s), (plain.k2_1_s, floored.k2_1_s),
+                 (plain.k3_1_s, floored.k3_1_s)):
+        np.testing.assert_allclose(a, b, rtol=1e-12)
+
+
+def test_a_floor_with_zeta_below_one_is_refused_or_falls_back() -> None:
+    with pytest.raises(DesignError, match="floor on ωn") as info:
+        check_design(zeta=0.7, g=3e-5, rho_max_m=14.6, fallback="none", inflection=None,
+                     where_g="g", where_zeta="cfg: controller.zeta", omega_n_floor_1_s=2.0)
+    assert info.value.where == "cfg: controller.zeta"
+    assert "ζ >= 1" in info.value.what
+    gains = ltv_gains(np.array([0.0, 0.5]), np.array([0.0, 0.0]), zeta=0.7, g=3e-5,
+                      fallback="critical", omega_n_floor_1_s=2.0)
+    assert gains.fallback_rows == 2
+    np.testing.assert_allclose(gains.k1_1_s, [1.4, 1.4])
+
+
+def test_a_still_heading_with_zeta_below_one_is_refused() -> None:
+    with pytest.raises(DesignError, match="Ωd = 0 while V > 0") as info:
+        check_design(zeta=0.19, g=3e-5, rho_max_m=14.6, fallback="none", inflection=None,
+                     where_g="g", where_zeta="z", still_heading="the constant heading holds")
+    assert "improved design" in info.value.what
+    assert check_design(zeta=1.0, g=3e-5, rho_max_m=14.6, fallback="none", inflection=None,
+                        where_g="g", where_zeta="z", still_heading="x") == math.inf

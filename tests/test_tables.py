@@ -225,7 +225,11 @@ BAKE_RELEVANT = ["robot.wheel_radius_m=0.05", "robot.wheelbase_m=0.4",
                  "wheels.w3.gear_ratio=2.0", "trajectory.speed_limit_m_s=0.5",
                  "trajectory.control_points_m=[[0, 0], [1, 1], [2, 0]]",
                  "controller.rate_hz=50", "controller.zeta=0.5", "controller.g=1e-5",
-                 "controller.gain_fallback=critical", "limits.wheel_speed_limit_rad_s=40"]
+                 "controller.gain_fallback=critical", "limits.wheel_speed_limit_rad_s=40",
+                 "controller.design=improved", "trajectory.heading_mode=constant",
+                 "trajectory.time_scaling=profile", "controller.omega_n_floor_1_s=1",
+                 "controller.lag_compensation_s=0.02", "controller.pose_delay_s=0.01",
+                 "controller.hold_compensation=true"]
 
 
 @pytest.mark.parametrize("override", RUNTIME_ONLY)

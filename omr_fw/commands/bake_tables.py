@@ -1,5 +1,8 @@
 """``omr-fw bake-tables``: compute the reference and the gains, write the tables file.
 
+``--design paper|improved`` selects the controller design (``controller.design``) after the
+config file and before ``--set``, as ``omr-fw sim --design`` does.
+
 The offline maths (:mod:`omr_fw.bake`) is imported when the command runs, not when the CLI
 lists its commands: ``omr-fw run`` on the robot builds the same parser and must not load it.
 """
@@ -12,8 +15,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from omr_fw.commands._common import add_config_args, config_from_args
-from omr_fw.config import Config, replace
+from omr_fw.commands._common import add_config_args
+from omr_fw.config import DESIGNS, Config, load_config, replace
 from omr_fw.config_check import check_config
 from omr_fw.errors import ConfigError, UsageError
 from omr_fw.protocol.dbc import load_dbc
@@ -37,6 +40,11 @@ def add_subparser(subparsers: Any) -> None:
                     f"a CRC. Default output: ${TABLES_ENV}, else "
                     "$XDG_DATA_HOME/omr-fw/tables.omrt (~/.local/share when unset).")
     add_config_args(parser)
+    parser.add_argument("--design", choices=DESIGNS,
+                        help="controller design (controller.design; applied after --config, "
+                             "before --set): paper reproduces the paper, improved adds a speed "
+                             "profile from rest, lag and pose-delay compensation and gains "
+                             "that correct at any speed")
     parser.add_argument("--rate", metavar="HZ", help="loop rate (controller.rate_hz)")
     parser.add_argument("--zeta", metavar="Z", help="damping ratio ζ (controller.zeta)")
     parser.add_argument("--g", metavar="G", help="gain scale g [1/m²] (controller.g)")
@@ -67,9 +75,9 @@ def _flag_number(text: str, flag: str, cfg: Config, section: str, key: str) -> f
 def _run(args: argparse.Namespace) -> int:
     from omr_fw.bake import bake_report
 
-    cfg = config_from_args(args)
+    cfg = load_config(args.config, list(args.overrides), design=args.design)
     source = (args.config or "defaults") + (" with --set" if args.overrides else "")
-    flagged: dict[str, str] = {}
+    flagged: dict[str, str] = {"controller.design": "--design"} if args.design else {}
     for flag, (dest, section, key) in FLAGS.items():
         text = getattr(args, dest)
         if text is None:

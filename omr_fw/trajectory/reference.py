@@ -3,7 +3,9 @@
 Heading mode ``tangent`` (the paper's mapping T, eq. 15): the robot faces along the path, so
 ``Vxd = V``, ``Vyd = 0``, ``Ωd = V κ`` and ``φd`` is the tangent direction, unwrapped (continuous
 over the whole path, never wrapped to ±π: the controller subtracts headings, and a wrap inside a
-table would read as a 2π error).
+table would read as a 2π error). Modes ``constant`` and ``scheduled``
+(:mod:`~omr_fw.trajectory.heading`) drop into the same model: with δ = θ − φd the angle between
+the path's direction θ and the heading, ``Vxd = V cos δ``, ``Vyd = V sin δ``, ``Ωd = dφd/dt``.
 
 Where the path speed is zero the tangent is undefined and the heading is held: the last defined
 tangent, or at the start the first defined one. The curvature is stored signed and exactly zero
@@ -20,10 +22,15 @@ import numpy as np
 import numpy.typing as npt
 
 from omr_fw.errors import DesignError
+from omr_fw.trajectory.arclength import ArcLength
 from omr_fw.trajectory.bezier import BezierCurve, FloatArray, refine_extremum
+from omr_fw.trajectory.heading import (
+    HEADING_MODES,
+    Heading,
+    scheduled_heading,
+    start_tangent_rad,
+)
 from omr_fw.trajectory.timing import DENSE_SAMPLES, Timing
-
-HEADING_MODES = ("tangent",)
 
 #: |B'| below this fraction of its bound (the largest derivative control point) is "not moving".
 ZERO_SPEED_REL = 1e-12
@@ -178,22 +185,48 @@ def _held_heading(tangent: FloatArray, moving: npt.NDArray[np.bool_]) -> FloatAr
 
 def reference(curve: BezierCurve, timing: Timing, t_s: npt.ArrayLike,
               heading_mode: str = "tangent",
-              where: str = "trajectory.control_points_m") -> Reference:
-    """The reference at times ``t_s`` (sorted) for ``heading_mode``.
+              where: str = "trajectory.control_points_m", *, heading: Heading | None = None,
+              arc: ArcLength | None = None) -> Reference:
+    """The reference at times ``t_s`` (sorted) for ``heading`` (default: ``heading_mode``).
 
-    Raises :class:`DesignError` at ``where`` for a path that never moves or whose tangent
-    heading jumps between rows (the path stops and reverses: a tangent heading would have to
-    turn about 180° in no time).
+    ``arc`` is the curve's arc length, needed by a scheduled heading (built when not given).
+    Raises :class:`DesignError` at ``where`` for a path that never moves or, in tangent mode,
+    whose heading jumps between rows (the path stops and reverses: a tangent heading would
+    have to turn about 180° in no time; a constant or scheduled heading does not care).
     """
-    if heading_mode not in HEADING_MODES:
-        raise DesignError(f"heading mode {heading_mode!r} is not implemented (known: "
+    spec = heading if heading is not None else Heading(heading_mode)
+    if spec.mode not in HEADING_MODES:
+        raise DesignError(f"heading mode {spec.mode!r} is not implemented (known: "
                           f"{', '.join(HEADING_MODES)})", "trajectory.heading_mode")
     t = np.asarray(t_s, dtype=np.float64).reshape(-1)
     u = timing.u(t)
     geo = geometry(curve, u)
     if not np.any(geo.moving):
         raise DesignError("all control points coincide: the path has zero length", where)
-    phi = _held_heading(geo.tangent_m, geo.moving)
+    theta = _held_heading(geo.tangent_m, geo.moving)
+    speed = np.where(geo.moving, geo.speed_m * timing.du_dt_1_s(t), 0.0)
+    common = {"t_s": t, "u": u, "x_m": geo.point_m[:, 0].copy(),
+              "y_m": geo.point_m[:, 1].copy(), "speed_m_s": speed,
+              "curvature_1_m": geo.curvature_1_m}
+    if spec.mode == "tangent":
+        _check_heading_steps(theta, t, geo, where)
+        return Reference(phi_rad=theta, vx_m_s=speed, vy_m_s=np.zeros_like(speed),
+                         omega_rad_s=speed * geo.curvature_1_m, **common)
+    if spec.mode == "constant":
+        phi0 = spec.constant_rad if spec.constant_rad is not None else start_tangent_rad(curve)
+        phi = np.full_like(speed, phi0)
+        omega = np.zeros_like(speed)
+    else:
+        lengths = arc if arc is not None else ArcLength(curve)
+        fraction = lengths.s_of_u(u) / lengths.length_m
+        phi, dphi_dfrac = scheduled_heading(fraction, spec.schedule)
+        omega = speed * dphi_dfrac / lengths.length_m
+    delta = theta - phi
+    return Reference(phi_rad=phi, vx_m_s=speed * np.cos(delta), vy_m_s=speed * np.sin(delta),
+                     omega_rad_s=omega, **common)
+
+
+def _check_heading_steps(phi: FloatArray, t: FloatArray, geo: Geometry, where: str) -> None:
     steps = np.abs(np.diff(phi))
     if steps.size and float(np.max(steps)) > MAX_HEADING_STEP_RAD:
         k = int(np.argmax(steps))
@@ -201,9 +234,5 @@ def reference(curve: BezierCurve, timing: Timing, t_s: npt.ArrayLike,
             f"the tangent heading turns {math.degrees(float(steps[k])):.0f}° between rows "
             f"{k} and {k + 1} (t = {t[k]:.3f} s, at x = {geo.point_m[k, 0]:.3f} m, y = "
             f"{geo.point_m[k, 1]:.3f} m): the path stops and reverses there, or the rate is "
-            f"too low for its turns; move the control points or raise controller.rate_hz", where)
-    speed = np.where(geo.moving, geo.speed_m * timing.du_dt_1_s(t), 0.0)
-    return Reference(
-        t_s=t, u=u, x_m=geo.point_m[:, 0].copy(), y_m=geo.point_m[:, 1].copy(), phi_rad=phi,
-        vx_m_s=speed, vy_m_s=np.zeros_like(speed), omega_rad_s=speed * geo.curvature_1_m,
-        speed_m_s=speed, curvature_1_m=geo.curvature_1_m)
+            f"too low for its turns; move the control points or raise controller.rate_hz, or "
+            f"use a constant or scheduled trajectory.heading_mode", where)

@@ -1,0 +1,145 @@
+"""``omr-fw tune``: sweep the gains through the lockstep SIL, the paper's figs. 6 and 7 redone.
+
+By default (paper design) it sweeps ζ over [0.01, 0.99] with g at the eq. 20 bound for the
+smallest ζ, and g over [1e-5, 3e-5] at ζ = 0.19, as the paper does; the improved design sweeps
+its floor on ωn instead. Any plant (``--plant``, ``--set plant.KEY=VALUE``) and any criterion.
+Points run on two worker processes by default (both cores of a Raspberry Pi-class machine).
+The SIL harness and matplotlib load only when the command runs (:mod:`omr_fw.tuning`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+from omr_fw.commands._common import add_config_args
+from omr_fw.config import DESIGNS, Config, load_config, replace
+from omr_fw.errors import UsageError
+
+
+def add_subparser(subparsers: Any) -> None:
+    """Register ``tune``."""
+    parser = subparsers.add_parser(
+        "tune", help="sweep ζ, g (or the ωn floor) through the SIL and tabulate the errors",
+        description="Reproduce the paper's tuning: run the whole mission through firmware and "
+                    "emulator for every point of each sweep and report the tracking errors. "
+                    "Sweeps: zeta (g at the eq. 20 bound for the smallest ζ), g (at "
+                    "--zeta-at, default 0.19), floor (controller.omega_n_floor_1_s).")
+    add_config_args(parser)
+    parser.add_argument("--design", choices=DESIGNS,
+                        help="controller design (sets controller.design; default: the config's)")
+    parser.add_argument("--plant", default="ideal", metavar="ideal|default|FILE",
+                        help="plant: a named one or a TOML file with a [plant] table "
+                             "(default: ideal, the paper's); knobs also as --set plant.KEY=VALUE")
+    parser.add_argument("--rate", type=float, metavar="HZ",
+                        help="loop rate (overrides controller.rate_hz)")
+    parser.add_argument("--sweep", metavar="LIST",
+                        help="comma-separated sweeps among zeta, g, floor (default: zeta,g for "
+                             "the paper design, floor for the improved one)")
+    parser.add_argument("--zetas", metavar="LIST", help="ζ values of the zeta sweep "
+                        "(default 0.01,0.05,0.1,0.19,0.3,0.5,0.7,0.9,0.99)")
+    parser.add_argument("--gs", metavar="LIST",
+                        help="g values [1/m²] of the g sweep (default 1e-5,1.5e-5,...,3e-5)")
+    parser.add_argument("--floors", metavar="LIST",
+                        help="ωn floors [1/s] of the floor sweep (default 0.5,1,1.5,2,3,4,6)")
+    parser.add_argument("--g-at", metavar="G",
+                        help="g of the zeta sweep (default: the eq. 20 bound for its "
+                             "smallest ζ)")
+    parser.add_argument("--zeta-at", metavar="Z", help="ζ of the g sweep (default 0.19)")
+    parser.add_argument("--criterion", default="max_pos",
+                        choices=("max_pos", "rms_pos", "max_heading", "rms_heading"),
+                        help="what 'best' minimises (default max_pos: the max position error)")
+    parser.add_argument("--workers", type=int, default=2, metavar="N",
+                        help="worker processes (default 2; 1 = run in this process)")
+    parser.add_argument("--seed", type=int, default=0, metavar="N",
+                        help="seed of the plant's noise (default 0)")
+    parser.add_argument("--json", action="store_true",
+                        help="print the result as one JSON object on one line of stdout")
+    parser.add_argument("--plot", metavar="FILE.png",
+                        help="write a PNG of the criterion against each swept parameter")
+    parser.set_defaults(func=_tune)
+
+
+def _numbers(text: str | None, flag: str, *, low: float = 0.0,
+             high: float = math.inf) -> tuple[float, ...] | None:
+    """A comma-separated list of finite numbers in (low, high], or None when not given."""
+    if text is None:
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise UsageError(f"expected comma-separated numbers, got {text!r}", flag) from None
+    if not values:
+        raise UsageError("expected at least one number", flag)
+    bad = [v for v in values if not (math.isfinite(v) and low < v <= high)]
+    if bad:
+        raise UsageError(f"{bad[0]:g} is outside ({low:g}, {high:g}]", flag)
+    return values
+
+
+def _one(text: str | None, flag: str) -> float | None:
+    values = _numbers(text, flag)
+    if values is not None and len(values) != 1:
+        raise UsageError(f"expected one number, got {text!r}", flag)
+    return None if values is None else values[0]
+
+
+def _config(args: argparse.Namespace) -> Config:
+    cfg = load_config(args.config, list(args.overrides), design=args.design)
+    if args.rate is not None:
+        if not (math.isfinite(args.rate) and args.rate > 0):
+            raise UsageError(f"must be a positive number of Hz, got {args.rate}", "--rate")
+        cfg = replace(cfg, "controller", rate_hz=float(args.rate))
+    return cfg
+
+
+def _tune(args: argparse.Namespace) -> int:
+    from hil.plant_config import load_plant, validate_plant
+    from omr_fw import tuning
+
+    if args.workers < 1:
+        raise UsageError(f"must be at least 1, got {args.workers}", "--workers")
+    cfg = _config(args)
+    plant = load_plant(args.plant, list(args.overrides))
+    validate_plant(plant, cfg.controller.rate_hz, cfg=cfg)
+    names = (tuple(n.strip() for n in args.sweep.split(",") if n.strip()) if args.sweep
+             else tuning.default_sweeps(cfg))
+    if args.plot:
+        try:
+            import matplotlib as mpl  # noqa: F401
+        except ImportError:
+            raise UsageError("plots need matplotlib: pip install 'omr-fw[plot]'", "--plot") \
+                from None
+    sweeps = tuning.plan(
+        cfg, names,
+        zetas=_numbers(args.zetas, "--zetas") or tuning.DEFAULT_ZETAS,
+        gs=_numbers(args.gs, "--gs") or tuning.DEFAULT_GS,
+        floors=_numbers(args.floors, "--floors", low=-1e-300) or tuning.DEFAULT_FLOORS,
+        g_at=_one(args.g_at, "--g-at"),
+        zeta_at=_one(args.zeta_at, "--zeta-at") or tuning.PAPER_ZETA)
+    progress = _progress_bar() if sys.stderr.isatty() and not args.json else None
+    result = tuning.run(cfg, plant, sweeps, criterion=args.criterion, workers=args.workers,
+                        seed=args.seed, plant_name=str(args.plant), progress=progress)
+    if args.plot:
+        written = tuning.write_plot(result, args.plot)
+        print(f"wrote {written}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(result, sort_keys=True, allow_nan=False))
+    else:
+        print(tuning.format_result(result))
+    return 0
+
+
+def _progress_bar() -> Any:
+    def show(done: int, total: int) -> None:
+        width = 40
+        filled = round(width * done / max(1, total))
+        sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} points")
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    return show

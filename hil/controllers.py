@@ -23,6 +23,7 @@ for the four, with a status per wheel.
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -84,6 +85,9 @@ class MotorControllers:
         self.setpoints_shaft_rad_s: Vec4 = (0.0, 0.0, 0.0, 0.0)
         self._pending_a: tuple[int, float, float] | None = None
         self._pending_b: tuple[int, float, float] | None = None
+        #: Called with (t_ns, counter, shaft speeds) for every set applied: lets a test check
+        #: that only genuine sets, in order, ever reach the drives. None = no observer.
+        self.on_apply: Callable[[int, int, Vec4], None] | None = None
 
     def handles(self, frame_id: int) -> bool:
         """Whether a frame with this (standard) ID is a command to the motors."""
@@ -161,9 +165,9 @@ class MotorControllers:
         if other is not None and other[0] == counter:
             self._pending_a = self._pending_b = None
             if is_a:
-                self._apply(t_ns, (v1, v2, other[1], other[2]))
+                self._apply(t_ns, counter, (v1, v2, other[1], other[2]))
             else:
-                self._apply(t_ns, (other[1], other[2], v1, v2))
+                self._apply(t_ns, counter, (other[1], other[2], v1, v2))
             return
         mine = self._pending_a if is_a else self._pending_b
         dropped = (other is not None) + (mine is not None)
@@ -173,13 +177,15 @@ class MotorControllers:
         else:
             self._pending_a, self._pending_b = None, (counter, v1, v2)
 
-    def _apply(self, t_ns: int, shaft_rad_s: Vec4) -> None:
+    def _apply(self, t_ns: int, counter: int, shaft_rad_s: Vec4) -> None:
         if not self.enabled:
             self.stats.sets_ignored_disabled += 1
             return
         self.setpoints_shaft_rad_s = shaft_rad_s
         self.last_set_ns = t_ns
         self.stats.sets_applied += 1
+        if self.on_apply is not None:
+            self.on_apply(t_ns, counter, shaft_rad_s)
         for drive, value, factor in zip(self.drives, shaft_rad_s, self.shaft_factors,
                                         strict=True):
             drive.set_target(value / factor)

@@ -15,6 +15,10 @@ delay (the paper's figures need exactly this order).
 Events at one instant are handled in this order: delayed commands taking effect, the command
 watchdog, pose samples, then frames. Cycle times come from the DBC (``GenMsgCycleTime``), not
 the loop rate. No wall clock is read here: the real-time runner is :mod:`hil.realtime`.
+
+Fault hooks for :mod:`hil.faults` (plant-side faults; the bus-side ones wrap the bus instead):
+:meth:`Emulator.jam_wheel`, :meth:`Emulator.run_away`, :meth:`Emulator.set_slip`, and
+:meth:`Emulator.place` for a soak that carries the robot back to its start.
 """
 
 from __future__ import annotations
@@ -168,6 +172,73 @@ class Emulator:
                 self._delayed.append((self._plant.t_ns + self._latency_ns, fid, data))
             else:
                 self._controllers.on_frame(self._plant.t_ns, fid, data)
+
+    # -- fault hooks -------------------------------------------------------------------------
+
+    def jam_wheel(self, wheel: int, jammed: bool) -> None:
+        """Wheel ``wheel`` (1..4) stands still at once whatever it is told (a jam), or is free."""
+        drive = self._drive(wheel)
+        if jammed:
+            drive.force(0.0, ignore_brake=True, instant=True)
+        else:
+            drive.release()
+
+    def run_away(self, wheel: int, speed_rad_s: float | None, *, obey_disable: bool) -> None:
+        """Wheel ``wheel``'s speed loop runs away toward ``speed_rad_s`` [rad/s at the wheel].
+
+        ``obey_disable``: disabling (or the command timeout) still brakes it; False models a
+        drive whose enable input is broken too. ``None`` ends the runaway.
+        """
+        drive = self._drive(wheel)
+        if speed_rad_s is None:
+            drive.release()
+        else:
+            drive.force(speed_rad_s, ignore_brake=not obey_disable)
+
+    def set_slip(self, wheel: int, slip: float) -> None:
+        """Extra slip of wheel ``wheel`` (0..1, fraction of its surface speed lost); 0 ends it."""
+        self._drive(wheel)
+        self._plant.set_extra_slip(wheel - 1, slip)
+
+    def place(self, pose: tuple[float, float, float]) -> None:
+        """Put the robot at ``pose`` (x [m], y [m], φ [rad]), as an operator would carry it."""
+        self._plant.place(pose)
+
+    @property
+    def on_set_applied(self) -> Callable[[int, int, tuple[float, float, float, float]],
+                                         None] | None:
+        """Observer of every applied set: (t_ns, counter, motor-shaft speeds [rad/s])."""
+        return self._controllers.on_apply
+
+    @on_set_applied.setter
+    def on_set_applied(self, callback: Callable[[int, int, tuple[float, float, float, float]],
+                                                None] | None) -> None:
+        self._controllers.on_apply = callback
+
+    @property
+    def rejected_total(self) -> int:
+        """Command frames rejected so far, every reason (cheaper than :attr:`stats`)."""
+        return sum(self._controllers.stats.rejected.values())
+
+    @property
+    def halves_dropped(self) -> int:
+        """Setpoint halves dropped without their partner so far."""
+        return self._controllers.stats.halves_dropped
+
+    @property
+    def watchdog_trips(self) -> int:
+        """Command timeouts of the motor controllers so far."""
+        return self._controllers.stats.timeouts
+
+    @property
+    def frames_received(self) -> int:
+        """Every frame taken off the bus so far (commands and others)."""
+        return self._controllers.stats.received + self._other_frames
+
+    def _drive(self, wheel: int) -> Any:
+        if wheel not in (1, 2, 3, 4):
+            raise ValueError(f"wheels are 1..4, got {wheel}")
+        return self._plant.drives[wheel - 1]
 
     @property
     def truth(self) -> Truth:

@@ -13,6 +13,11 @@ no acceleration limit.
 
 Braking (disabled or command timeout) ramps to zero at exactly ``a``, as a controller's
 deceleration ramp does; with no acceleration limit it follows the lag to zero instead.
+
+Injected faults (:mod:`hil.faults`) override what the drive is told with :meth:`WheelDrive.force`:
+a runaway speed loop drives toward a speed of its own (and, if its enable input is broken, keeps
+doing so when braked), a jammed wheel stands still at once. :meth:`WheelDrive.release` gives the
+drive back to the last request it received, as if nothing had happened.
 """
 
 from __future__ import annotations
@@ -27,7 +32,8 @@ SETTLE_RAD_S = 1e-12
 class WheelDrive:
     """Speed ``omega_rad_s`` and angle ``angle_rad`` of one wheel, driven toward ``target``."""
 
-    __slots__ = ("_decay_h", "_decay_value", "accel_limit_rad_s2", "angle_rad", "braking",
+    __slots__ = ("_decay_h", "_decay_value", "_force_ignores_brake", "_req_braking",
+                 "_req_rad_s", "accel_limit_rad_s2", "angle_rad", "braking", "forced_rad_s",
                  "lag_s", "omega_rad_s", "speed_limit_rad_s", "target_rad_s")
 
     def __init__(self, lag_s: float, accel_limit_rad_s2: float, speed_limit_rad_s: float) -> None:
@@ -40,6 +46,11 @@ class WheelDrive:
         self.braking = False
         self._decay_h = -1.0
         self._decay_value = 0.0
+        #: Speed an injected fault makes the drive go to, whatever it is told (None = healthy).
+        self.forced_rad_s: float | None = None
+        self._force_ignores_brake = False
+        self._req_rad_s = 0.0
+        self._req_braking = False
 
     def set_target(self, wheel_rad_s: float) -> None:
         """Track a new setpoint (clamped to the speed limit); ends braking.
@@ -49,6 +60,10 @@ class WheelDrive:
         lim = self.speed_limit_rad_s
         if lim > 0.0:
             wheel_rad_s = min(lim, max(-lim, wheel_rad_s))
+        self._req_rad_s = wheel_rad_s
+        self._req_braking = False
+        if self.forced_rad_s is not None:
+            wheel_rad_s = self.forced_rad_s
         self.target_rad_s = wheel_rad_s
         self.braking = False
         if self.lag_s == 0.0 and self.accel_limit_rad_s2 == 0.0:
@@ -56,10 +71,42 @@ class WheelDrive:
 
     def brake(self) -> None:
         """Ramp to zero at the acceleration limit (disabled, or command timeout)."""
+        self._req_rad_s = 0.0
+        self._req_braking = True
+        if self.forced_rad_s is not None and self._force_ignores_brake:
+            return
         self.target_rad_s = 0.0
         self.braking = True
         if self.lag_s == 0.0 and self.accel_limit_rad_s2 == 0.0:
             self.omega_rad_s = 0.0
+
+    def force(self, wheel_rad_s: float, *, ignore_brake: bool, instant: bool = False) -> None:
+        """An injected fault: drive toward ``wheel_rad_s`` whatever the controller says.
+
+        ``ignore_brake``: braking (disable, command timeout) does not stop it either (a drive
+        whose enable input is broken). ``instant``: the speed is there at once (a jam).
+        """
+        lim = self.speed_limit_rad_s
+        if lim > 0.0:
+            wheel_rad_s = min(lim, max(-lim, wheel_rad_s))
+        self.forced_rad_s = wheel_rad_s
+        self._force_ignores_brake = ignore_brake
+        if instant:
+            self.omega_rad_s = wheel_rad_s
+        if self._req_braking and not ignore_brake:
+            self.target_rad_s = 0.0
+            self.braking = True
+        else:
+            self.target_rad_s = wheel_rad_s
+            self.braking = False
+
+    def release(self) -> None:
+        """End an injected fault: follow the last request again."""
+        self.forced_rad_s = None
+        if self._req_braking:
+            self.brake()
+        else:
+            self.set_target(self._req_rad_s)
 
     @property
     def settled(self) -> bool:

@@ -9,7 +9,8 @@ O(h³) per step (below a micrometre over the whole trajectory at 1 ms).
 
 Slip model: ``wheel_slip`` is the fraction of a wheel's surface speed lost to the floor, so wheel
 i moves the ground by ``r·scale_i·(1 − slip_i)`` per radian; the body velocity is the
-least-squares fit of the four.
+least-squares fit of the four. An injected slip (:meth:`Plant.set_extra_slip`, a wet patch)
+multiplies in: ``1 − slip = (1 − slip_plant)(1 − slip_injected)``.
 """
 
 from __future__ import annotations
@@ -46,8 +47,9 @@ class Plant:
         r = cfg.robot.wheel_radius_m
         scale = plant.per_wheel("wheel_radius_scale")
         slip = plant.per_wheel("wheel_slip")
+        self._base_m_per_rad = tuple(r * scale[i] * (1.0 - slip[i]) for i in range(4))
         #: Ground travel per wheel radian [m/rad], wheels 1..4.
-        self.ground_m_per_rad = tuple(r * scale[i] * (1.0 - slip[i]) for i in range(4))
+        self.ground_m_per_rad = self._base_m_per_rad
         self.drives = tuple(WheelDrive(plant.motor_lag_s, plant.wheel_accel_limit_rad_s2,
                                        plant.wheel_speed_limit_rad_s) for _ in range(4))
         self.step_ns = max(1, round(plant.integration_step_s * 1e9))
@@ -74,6 +76,18 @@ class Plant:
                 p1[0] * s0 + p1[1] * s1 + p1[2] * s2 + p1[3] * s3,
                 p2[0] * s0 + p2[1] * s1 + p2[2] * s2 + p2[3] * s3)
             self.t_ns += h_ns
+
+    def set_extra_slip(self, wheel_index: int, slip: float) -> None:
+        """Injected slip of wheel ``wheel_index`` (0..3) on top of the plant's; 0 ends it."""
+        if not 0.0 <= slip < 1.0:
+            raise ValueError(f"slip must be in [0, 1), got {slip}")
+        g = list(self.ground_m_per_rad)
+        g[wheel_index] = self._base_m_per_rad[wheel_index] * (1.0 - slip)
+        self.ground_m_per_rad = (g[0], g[1], g[2], g[3])
+
+    def place(self, pose: tuple[float, float, float]) -> None:
+        """Put the body at ``pose`` (x [m], y [m], φ [rad]): an operator carrying it back."""
+        self.x_m, self.y_m, self.phi_rad = (float(v) for v in pose)
 
     def truth(self) -> Truth:
         """Ground truth now (body velocity from the wheels' instantaneous speeds)."""

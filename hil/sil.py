@@ -11,15 +11,26 @@ Errors are measured against the ground truth (not the firmware's belief) and aga
 row the firmware used, from the tick it starts running (time spent arming is not tracking
 error). The same config, plant and seed give identical frames: the report carries a SHA-256 over
 every frame on the bus, in order.
+
+Faults (``inject``, :mod:`hil.faults`) sit between the firmware and its side of the bus
+(:class:`~hil.faults.FaultBus`), in a third node on the bus, in the emulator's hooks, or in the
+loop itself (skipped ticks). Each injection gets an entry in the report's ``faults`` list:
+when it started and ended, when anything first noticed (``detected_by``: the firmware or the
+motor controllers), the firmware's fault, the reaction seen, the time until the ground-truth
+robot speed fell below :data:`STOP_SPEED_M_S` (``stop_latency_s``; null where the fault needs
+no stop and none came), and whether that matches the fault's expected reaction. The report's
+``frames`` block accounts for every frame: what each node sent is what the others received,
+plus what the faults dropped or still hold.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -27,9 +38,10 @@ import can
 import numpy as np
 
 from hil.emulator import Emulator
-from hil.plant_config import PlantConfig, validate_plant
+from hil.faults import Context, Env, Expectation, FaultBus, FaultRunner, Injection, InjectorNode
+from hil.plant_config import PlantConfig, resolve_motor_timeout_s, validate_plant
 from omr_fw.config import Config
-from omr_fw.protocol.dbc import load_dbc
+from omr_fw.protocol.dbc import load_dbc, source_cycles
 from omr_fw.runtime.firmware import Firmware
 from omr_fw.runtime.states import State
 from omr_fw.tables import Tables
@@ -38,6 +50,11 @@ from omr_fw.tables import Tables
 SETTLE_POS_ERR_M = 0.01
 #: Ticks simulated after the mission ends, to see the robot stop.
 TAIL_S = 1.0
+#: The robot counts as stopped below this speed [m/s]: its centre's speed plus its yaw rate
+#: times half its wheelbase-plus-track, a bound on the speed of any wheel's contact point.
+STOP_SPEED_M_S = 0.01
+#: A firmware fault this long after an injection ended is no longer attributed to it [s].
+ATTRIBUTION_S = 1.0
 
 _channels = itertools.count()
 
@@ -103,55 +120,362 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+class Rig:
+    """Firmware, emulator, fault machinery and buses on one simulated clock, one tick a step.
+
+    One tick k (see the module docstring): faults switched for t_k, the emulator publishes up
+    to t_k, the firmware ticks (unless an overrun makes it skip), frames held by faults are
+    released, the third node hears and sends, the emulator takes the commands.
+    """
+
+    def __init__(self, cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
+                 logger: Any = None, inject: Sequence[Injection] = (),
+                 with_node: bool = False) -> None:
+        """Build everything; ``with_node`` adds the third node even without node faults."""
+        self.cfg = cfg
+        self.plant = plant
+        self.db = db = load_dbc()
+        rate_hz = cfg.controller.rate_hz
+        validate_plant(plant, rate_hz, cfg=cfg, db=db)
+        self.period_ns = round(1e9 / rate_hz)
+        channel = f"omr-sil-{next(_channels)}"
+        self.digest = hashlib.sha256()
+        self.bus_fw = _HashingBus(can.Bus(interface="virtual", channel=channel), self.digest)
+        self.bus_emu = _HashingBus(can.Bus(interface="virtual", channel=channel), self.digest)
+        self.fault_bus = FaultBus(self.bus_fw)
+        self.bus_node: _HashingBus | None = None
+        self.node: InjectorNode | None = None
+        try:
+            self.cols = {name: tables.column(name).astype(np.float64) for name in (
+                "x_m", "y_m", "phi_rad", "speed_m_s", "omega_rad_s", "k1_1_s", "k2_1_s",
+                "k3_1_s")}
+            self.start_pose = (float(self.cols["x_m"][0]), float(self.cols["y_m"][0]),
+                               float(self.cols["phi_rad"][0]))
+            self.fw = Firmware(cfg, tables, self.fault_bus, db=db, logger=logger)
+            self.emu = Emulator(cfg, plant, self.bus_emu, rate_hz=rate_hz,
+                                initial_pose=self.start_pose, seed=seed, db=db)
+            if with_node or any(_by_node(i) for i in inject):
+                self.bus_node = _HashingBus(can.Bus(interface="virtual", channel=channel),
+                                            self.digest)
+                self.node = InjectorNode(self.bus_node)
+            self.env = Env(self.emu, db, self.period_ns, cfg.bus.bitrate, seed, self.fault_bus,
+                           self.node)
+            self.runner = FaultRunner(inject, self.env)
+        except BaseException:
+            self.shutdown()
+            raise
+        self._skip_until = 0
+        self.fw_ticks = 0
+        robot = cfg.robot
+        self._half_span_m = 0.5 * (robot.wheelbase_m + robot.track_width_m)
+
+    def step(self, k: int) -> list[int]:
+        """Simulate tick ``k``; returns the indices of the injections that started now."""
+        t_ns = k * self.period_ns
+        started = self.runner.begin_tick(k, t_ns)
+        self.emu.run_until(t_ns)
+        if k >= self._skip_until:
+            self.fw.tick(k)
+            self.fw_ticks += 1
+            skip = self.runner.skip_ticks()
+            if skip:
+                self._skip_until = k + 1 + skip
+                self.fw.overruns += skip        # as the real-time clock counts them
+        self.runner.end_tick()
+        self.emu.receive()
+        return started
+
+    def robot_speed_m_s(self) -> float:
+        """Ground-truth speed bound of the robot (see :data:`STOP_SPEED_M_S`)."""
+        tr = self.emu.truth
+        return math.hypot(tr.vx_m_s, tr.vy_m_s) + abs(tr.omega_rad_s) * self._half_span_m
+
+    def context(self) -> Context:
+        """What the faults' expected reactions depend on, from this setup."""
+        cfg = self.cfg
+        fw = self.fw
+        mon = cfg.monitor
+        accel = self.plant.wheel_accel_limit_rad_s2 or cfg.limits.wheel_accel_limit_rad_s2
+        cycles = source_cycles(self.db)
+        return Context(
+            period_s=cfg.period_s, pose_needed=cfg.pose.source != "odometry",
+            pose_timeout_s=fw.timeouts.pose_s, feedback_timeout_s=fw.timeouts.feedback_s,
+            motor_timeout_s=resolve_motor_timeout_s(self.plant, cfg.controller.rate_hz, cfg),
+            motor_max_delta=self.plant.max_delta, send_error_ticks=mon.send_error_ticks,
+            runaway_tolerance_rad_s=mon.runaway_tolerance_rad_s,
+            runaway_time_s=mon.runaway_time_s, slip_time_s=mon.slip_time_s,
+            overrun_limit_ticks=fw.overrun_limit_ticks, jump_margin_m=cfg.pose.jump_margin_m,
+            ramp_s=cfg.limits.wheel_speed_limit_rad_s / accel,
+            accel_rad_s2=self.plant.wheel_accel_limit_rad_s2,
+            source_cycle_s=max(cycles.pose_s, cycles.feedback_s),
+            wheel_radius_m=cfg.robot.wheel_radius_m)
+
+    def frames(self) -> dict[str, Any]:
+        """Every frame accounted for (``balanced``).
+
+        What each node sent is what the others received, plus what the faults dropped or still
+        hold, plus what is still unread in a queue (read and counted here).
+        """
+        fb = self.fault_bus
+        fw = self.fw
+        emu = self.emu
+        node_sent = self.bus_node.sent if self.bus_node is not None else 0
+        fw_unread = _drain(self.bus_fw)
+        emu_unread = _drain(self.bus_emu)
+        node_unread = _drain(self.bus_node) if self.bus_node is not None else 0
+        fw_received = fw.inbox.accepted_total + fw.inbox.rejected_total
+        emu_received = emu.frames_received
+        to_fw = emu.stats.frames_sent + node_sent
+        to_emu = fb.forwarded + node_sent
+        out = {
+            "firmware_sent": fw.frames_tx,
+            "firmware_send_raised": fb.send_raised,
+            "fault_dropped_tx": fb.tx_dropped,
+            "fault_added_tx": fb.tx_added,
+            "fault_held_tx": fb.held,
+            "on_bus_from_firmware": fb.forwarded,
+            "emulator_sent": emu.stats.frames_sent,
+            "node_sent": node_sent,
+            "firmware_received": fw_received,
+            "fault_dropped_rx": fb.rx_dropped,
+            "firmware_unread": fw_unread,
+            "emulator_received": emu_received,
+            "emulator_unread": emu_unread,
+            "node_received": (self.node.received if self.node is not None else 0) + node_unread,
+        }
+        balanced = (
+            fw.frames_tx == fb.sent_by_firmware
+            and fb.sent_by_firmware == fb.forwarded - fb.tx_added + fb.tx_dropped + fb.held
+            and to_fw == fw_received + fb.rx_dropped + fw_unread
+            and to_emu == emu_received + emu_unread
+            and (self.node is None
+                 or fb.forwarded + emu.stats.frames_sent == out["node_received"]))
+        out["balanced"] = balanced
+        return out
+
+    def shutdown(self) -> None:
+        """Close every bus (safe to call twice)."""
+        for bus in (self.fault_bus, self.bus_emu, self.bus_node):
+            if bus is not None:
+                bus.shutdown()
+
+
+def _by_node(inj: Injection) -> bool:
+    """Whether an injection needs the third node (garbage; a replay seen by everyone)."""
+    return inj.name == "garbage" or (inj.name == "cmd-replay" and int(inj.params["seen"]) == 1)
+
+
+def _drain(bus: can.BusABC) -> int:
+    """Frames still queued for ``bus`` (read and counted, not used)."""
+    n = 0
+    inner = getattr(bus, "_inner", bus)
+    while inner.recv(0.0) is not None:
+        n += 1
+    return n
+
+
+class FaultTracker:
+    """What one injection caused: first evidence, the firmware's fault, the stop."""
+
+    def __init__(self, rig: Rig, inj: Injection, tick: int, ctx: Context) -> None:
+        """Snapshot the counters at the tick the injection started."""
+        self.inj = inj
+        self.rig = rig
+        self.start_tick = tick
+        self.period_s = rig.cfg.period_s
+        fw = rig.fw
+        per = fw.kin.motor_per_wheel
+        w = [fw.cmd_rad_s[i] / per[i] for i in range(4)]
+        ctx = dataclasses.replace(ctx, wheel_rad_s=(w[0], w[1], w[2], w[3]))
+        self.expectation: Expectation = inj.spec.expectation(inj.params, inj.for_s, ctx)
+        self._fw0 = self._fw_evidence()
+        self._mot0 = self._motor_evidence()
+        self._base = self._counts()
+        self.counts: dict[str, int] | None = None
+        self.was_faulted = rig.fw.sm.state in (State.FAULT, State.EMERGENCY_STOP)
+        self.detected_tick: int | None = None
+        self.detected_by: str | None = None
+        self.fault: str | None = None
+        self.fault_tick: int | None = None
+        self.stop_tick: int | None = None
+        self.motor_timeout_tick: int | None = None
+        self.end_tick = tick + max(1, round(inj.for_s / self.period_s))
+        self.done = False
+
+    def _fw_evidence(self) -> int:
+        fw = self.rig.fw
+        return (fw.inbox.rejected_total + fw.est.jumps_rejected + fw.own_id_frames
+                + fw.send_errors + fw.ticks_skipped + fw.host_rx.rate_limited)
+
+    def _motor_evidence(self) -> int:
+        emu = self.rig.emu
+        return emu.rejected_total + emu.halves_dropped + emu.watchdog_trips
+
+    def _counts(self) -> dict[str, int]:
+        fw = self.rig.fw
+        emu = self.rig.emu
+        fb = self.rig.fault_bus
+        return {"firmware_rejected": fw.inbox.rejected_total,
+                "pose_jumps_rejected": fw.est.jumps_rejected,
+                "own_id_frames": fw.own_id_frames, "send_errors": fw.send_errors,
+                "ticks_skipped": fw.ticks_skipped, "motor_rejected": emu.rejected_total,
+                "motor_halves_dropped": emu.halves_dropped,
+                "motor_timeouts": emu.watchdog_trips, "dropped_rx": fb.rx_dropped,
+                "dropped_tx": fb.tx_dropped}
+
+    def update(self, k: int) -> None:
+        """Look at tick ``k`` (after it ran)."""
+        if self.done:
+            return
+        rig = self.rig
+        if self.detected_tick is None:
+            if self._fw_evidence() != self._fw0 or (
+                    not self.was_faulted and rig.fw.sm.state == State.FAULT):
+                self.detected_tick, self.detected_by = k, "firmware"
+            elif self._motor_evidence() != self._mot0:
+                self.detected_tick, self.detected_by = k, "motors"
+        if self.motor_timeout_tick is None and rig.emu.watchdog_trips != self._base[
+                "motor_timeouts"]:
+            self.motor_timeout_tick = k
+        attributable = k <= self.end_tick + round(ATTRIBUTION_S / self.period_s)
+        if (self.fault_tick is None and not self.was_faulted and attributable
+                and rig.fw.sm.state == State.FAULT):
+            self.fault_tick = k
+            self.fault = rig.fw.sm.fault.name.lower()
+        # A stop is looked for while the fault may still cause one, or after a fault it caused
+        # (a drive that ignores disable stops only when its fault ends).
+        wants_stop = (self.expectation.stop and attributable) or self.fault_tick is not None
+        if self.stop_tick is None and wants_stop and rig.robot_speed_m_s() < STOP_SPEED_M_S:
+            self.stop_tick = k
+        if not attributable and self.counts is None:
+            self.counts = self._delta()
+        if not attributable and (self.stop_tick is not None or not wants_stop):
+            self.done = True
+
+    def _delta(self) -> dict[str, int]:
+        now = self._counts()
+        return {key: now[key] - self._base[key] for key in now}
+
+    def entry(self) -> dict[str, Any]:
+        """The report's entry for this injection."""
+        ts = self.period_s
+        inj = self.inj
+        exp = self.expectation
+
+        def at(tick: int | None) -> float | None:
+            return None if tick is None else round(tick * ts, 9)
+
+        def since(tick: int | None) -> float | None:
+            return None if tick is None else round((tick - self.start_tick) * ts, 9)
+
+        stop_latency = since(self.stop_tick)
+        counts = self.counts if self.counts is not None else self._delta()
+        as_expected: bool | None = None
+        if exp.judged:
+            as_expected = self.fault == exp.fault
+            if exp.stop:
+                as_expected &= (stop_latency is not None and exp.stop_within_s is not None
+                                and stop_latency <= exp.stop_within_s)
+            else:
+                as_expected &= stop_latency is None or stop_latency > inj.for_s
+        return {
+            "name": inj.name,
+            "injection": inj.canonical(),
+            "params": dict(inj.params),
+            "injected_at_s": at(self.start_tick),
+            "cleared_at_s": at(self.end_tick),
+            "detected_at_s": at(self.detected_tick),
+            "detected_by": self.detected_by,
+            "detection_latency_s": since(self.detected_tick),
+            "fault": self.fault,
+            "fault_at_s": at(self.fault_tick),
+            "motor_timeout_at_s": at(self.motor_timeout_tick),
+            "reaction": self._reaction(counts),
+            "stop_latency_s": stop_latency,
+            "expected": inj.spec.reaction,
+            "expected_fault": exp.fault,
+            "expected_stop": exp.stop,
+            "expected_stop_within_s": exp.stop_within_s,
+            "as_expected": as_expected,
+            "counts": counts,
+        }
+
+    def _reaction(self, counts: dict[str, int]) -> str:
+        parts: list[str] = []
+        ts = self.period_s
+        if self.fault_tick is not None:
+            parts.append(f"firmware: {self.fault} fault at {self.fault_tick * ts:.3f} s, zero "
+                         f"setpoints and disable")
+        if self.motor_timeout_tick is not None:
+            parts.append(f"motors: command timeout at {self.motor_timeout_tick * ts:.3f} s, "
+                         f"stopped by themselves")
+        counted = [f"{key} {value}" for key, value in counts.items()
+                   if value and key not in ("motor_timeouts",)]
+        if counted:
+            parts.append("counted: " + ", ".join(counted))
+        if self.stop_tick is not None:
+            parts.append(f"robot stopped at {self.stop_tick * ts:.3f} s")
+        return "; ".join(parts) if parts else "none observed"
+
+
 def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             plant_name: str = "custom", logger: Any = None, record_series: bool = False,
-            progress: Callable[[float], None] | None = None) -> SilResult:
+            progress: Callable[[float], None] | None = None,
+            inject: Sequence[Injection] = (),
+            observer: Callable[[int, Firmware, Emulator], None] | None = None,
+            stop_after_s: float | None = None) -> SilResult:
     """Run the whole mission through firmware and emulator; returns the report.
 
     The firmware starts itself (``--autostart``) as soon as pose and feedback are fresh; the
-    run ends ``TAIL_S`` after the firmware leaves the running state, or when it never gets
-    there within the arming allowance.
+    run ends ``TAIL_S`` after the firmware leaves the running state (and after the last
+    injection ended), or when it never gets there within the arming allowance. ``inject``:
+    faults (:func:`hil.faults.parse_injection`); ``observer(k, fw, emu)`` is called after
+    every tick (tests watch the firmware tick by tick with it); ``stop_after_s`` ends the run
+    at that simulated time at the latest (a fault test need not fly the whole mission).
     """
-    db = load_dbc()
-    rate_hz = cfg.controller.rate_hz
-    validate_plant(plant, rate_hz, cfg=cfg, db=db)
-    period_ns = round(1e9 / rate_hz)
-    channel = f"omr-sil-{next(_channels)}"
-    digest = hashlib.sha256()
-    bus_fw = _HashingBus(can.Bus(interface="virtual", channel=channel), digest)
-    bus_emu = _HashingBus(can.Bus(interface="virtual", channel=channel), digest)
-    cols = {name: tables.column(name).astype(np.float64) for name in (
-        "x_m", "y_m", "phi_rad", "speed_m_s", "omega_rad_s", "k1_1_s", "k2_1_s", "k3_1_s")}
-    start_pose = (float(cols["x_m"][0]), float(cols["y_m"][0]), float(cols["phi_rad"][0]))
+    rig = Rig(cfg, plant, tables, seed=seed, logger=logger, inject=inject)
     try:
-        fw = Firmware(cfg, tables, bus_fw, db=db, logger=logger)
+        fw, emu = rig.fw, rig.emu
         fw.request_autostart()
-        emu = Emulator(cfg, plant, bus_emu, rate_hz=rate_hz, initial_pose=start_pose,
-                       seed=seed, db=db)
+        ctx = rig.context()
+        injections = rig.runner.injections
+        trackers: list[FaultTracker | None] = [None] * len(injections)
         series = Series() if record_series else None
         wall0 = time.perf_counter()
         stats = _Stats()
-        arming_ticks = round((cfg.runtime.arming_timeout_s + 1.0) / cfg.period_s)
-        max_ticks = arming_ticks + tables.n_rows + round(TAIL_S / cfg.period_s)
-        tail_left = round(TAIL_S / cfg.period_s)
+        period_s = cfg.period_s
+        tail_ticks = round(TAIL_S / period_s)
+        arming_ticks = round((cfg.runtime.arming_timeout_s + 1.0) / period_s)
+        inject_end_tick = math.ceil(rig.runner.end_ns / rig.period_ns) + tail_ticks \
+            if inject else 0
+        max_ticks = max(arming_ticks + tables.n_rows + tail_ticks, inject_end_tick) + tail_ticks
+        if stop_after_s is not None:
+            max_ticks = min(max_ticks, round(stop_after_s / period_s) + 1)
+        left_tick: int | None = None
         was_running = False
         k = 0
         for k in range(max_ticks):
-            emu.run_until(k * period_ns)
-            fw.tick(k)
-            emu.receive()
+            for i in rig.step(k):
+                trackers[i] = FaultTracker(rig, injections[i], k, ctx)
+            for tracker in trackers:
+                if tracker is not None:
+                    tracker.update(k)
+            if observer is not None:
+                observer(k, fw, emu)
             state = fw.sm.state
             if state == State.RUNNING:
                 if not was_running:
                     stats.start_tick = k
                 was_running = True
-                _measure(stats, series, fw, emu, cols)
+                left_tick = None
+                _measure(stats, series, fw, emu, rig.cols)
             elif was_running:
-                tail_left -= 1
+                if left_tick is None:
+                    left_tick = k
                 stats.measure_stop(emu)
-                if tail_left <= 0:
+                if k - left_tick + 1 >= tail_ticks and k >= inject_end_tick:
                     break
-            elif k > arming_ticks:
+            elif k > arming_ticks and k >= inject_end_tick:
                 break
             if progress is not None and k % 500 == 0:
                 progress(min(1.0, k / max_ticks))
@@ -159,11 +483,35 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
         if progress is not None:
             progress(1.0)
         report = _report(cfg, fw, emu, stats, plant_name=plant_name, seed=seed, ticks=k + 1,
-                         wall_s=wall_s, buses=(bus_fw, bus_emu), frames_sha256=digest.hexdigest())
+                         wall_s=wall_s, buses=(rig.bus_fw, rig.bus_emu),
+                         frames_sha256=rig.digest.hexdigest())
+        report["faults"] = [t.entry() if t is not None else _never_started(inj)
+                            for t, inj in zip(trackers, injections, strict=True)]
+        report["frames"] = rig.frames()
+        report["monitors"] = {
+            "motor_worst_rad_s": fw.motor_mon.worst_rad_s,
+            "slip_worst_m_s": fw.slip_mon.worst_m_s,
+            "own_id_frames": fw.own_id_frames,
+            "ticks_skipped": fw.ticks_skipped,
+            "pose_jumps_rejected": fw.est.jumps_rejected,
+            "host_rate_limited": fw.host_rx.rate_limited,
+            "send_errors": fw.send_errors,
+        }
     finally:
-        bus_fw.shutdown()
-        bus_emu.shutdown()
+        rig.shutdown()
     return SilResult(report=report, series=series)
+
+
+def _never_started(inj: Injection) -> dict[str, Any]:
+    """The entry of an injection the run ended before (its start lies beyond the run)."""
+    return {"name": inj.name, "injection": inj.canonical(), "params": dict(inj.params),
+            "injected_at_s": None, "cleared_at_s": None, "detected_at_s": None,
+            "detected_by": None, "detection_latency_s": None, "fault": None,
+            "fault_at_s": None, "motor_timeout_at_s": None,
+            "reaction": "not injected: the run ended first",
+            "stop_latency_s": None, "expected": inj.spec.reaction, "expected_fault": None,
+            "expected_stop": None, "expected_stop_within_s": None, "as_expected": None,
+            "counts": {}}
 
 
 @dataclass

@@ -14,6 +14,15 @@ Where each setting comes from, first match wins:
 Every failure to open becomes a :class:`~omr_fw.errors.BusError` naming the interface and
 channel, with a hint (is the link up, does this machine have SocketCAN at all, is the serial
 adapter there).
+
+**Receive filters** (``omr-fw run --kernel-filter``): :func:`firmware_rx_filters` turns the IDs
+the DBC addresses to the ``Firmware`` node into python-can ``can_filters``, which
+:func:`open_bus` passes to ``can.Bus`` so they are in force from the first frame. On SocketCAN
+python-can installs them in the kernel (``CAN_RAW_FILTER``): a busy shared bus (``can0`` with
+other ECUs on it) then costs the loop nothing, and foreign frames never reach the firmware's
+rejection counters. Other interfaces apply the same filters in python-can (user space) unless
+their driver filters in hardware. Error frames are not affected (python-can subscribes to them
+with ``CAN_RAW_ERR_FILTER``, apart from the ID filters).
 """
 
 from __future__ import annotations
@@ -25,10 +34,14 @@ from typing import Any
 import can
 
 from omr_fw.config import BusConfig
-from omr_fw.errors import BusError
+from omr_fw.errors import BusError, ProtocolError
 
 DEFAULT_INTERFACE = "socketcan"
 _CORE_KEYS = ("interface", "channel", "bitrate")
+#: The firmware's node name in the DBC (``BU_``): the receiver of the frames it consumes.
+FIRMWARE_NODE = "Firmware"
+#: Mask of an 11-bit identifier: every bit must match.
+_SFF_MASK = 0x7FF
 
 
 @dataclass(frozen=True)
@@ -131,18 +144,64 @@ def _hint(settings: BusSettings, exc: BaseException) -> str:
     return "check the interface name, the channel and the adapter"
 
 
+def firmware_rx_ids(db: Any) -> tuple[int, ...]:
+    """Standard IDs of the frames the DBC addresses to the firmware, ascending.
+
+    The DBC is the one source of truth for who receives what: these are the messages with a
+    signal whose receivers include :data:`FIRMWARE_NODE` (wheel feedback, pose, host command).
+    A :class:`~omr_fw.errors.ProtocolError` when there are none (a DBC without the node would
+    otherwise filter out everything, silently).
+    """
+    ids = sorted(int(m.frame_id) for m in db.messages
+                 if not m.is_extended_frame and FIRMWARE_NODE in m.receivers)
+    if not ids:
+        raise ProtocolError(f"no standard frame is received by node {FIRMWARE_NODE}; a receive "
+                            "filter would drop every frame", "DBC")
+    return tuple(ids)
+
+
+def firmware_rx_filters(db: Any) -> list[dict[str, Any]]:
+    """python-can ``can_filters`` passing exactly :func:`firmware_rx_ids`.
+
+    One exact-match filter per ID, 11-bit only (``"extended": False`` makes python-can add the
+    EFF flag to the kernel's mask, so a 29-bit frame with the same low bits is dropped too).
+    """
+    return [{"can_id": fid, "can_mask": _SFF_MASK, "extended": False}
+            for fid in firmware_rx_ids(db)]
+
+
+def describe_filters(bus: can.BusABC, filters: list[dict[str, Any]]) -> str:
+    """``7 IDs (0x010, 0x181, ...), in the kernel``: what ``--kernel-filter`` put in force.
+
+    Where it is applied is python-can's own record (``_is_filtered`` is set by an interface
+    whose kernel or hardware filters; python-can filters in user space otherwise).
+    """
+    ids = ", ".join(f"0x{int(f['can_id']):03X}" for f in filters)
+    where = ("in the kernel/driver" if getattr(bus, "_is_filtered", False)
+             else "in python-can (user space)")
+    return f"{len(filters)} IDs ({ids}), {where}"
+
+
 def open_bus(interface: str | None, channel: str | None, bitrate: int | None,
-             cfg_bus: BusConfig) -> can.BusABC:
-    """Open the bus (a ``can.BusABC``); any failure is a :class:`BusError` with a hint."""
+             cfg_bus: BusConfig, filters: list[dict[str, Any]] | None = None) -> can.BusABC:
+    """Open the bus (a ``can.BusABC``); any failure is a :class:`BusError` with a hint.
+
+    ``filters`` (python-can ``can_filters``, e.g. :func:`firmware_rx_filters`) are in force from
+    the moment the bus is open; None receives everything.
+    """
     settings = resolve_bus(interface, channel, bitrate, cfg_bus)
-    return open_settings(settings)
+    return open_settings(settings, filters)
 
 
-def open_settings(settings: BusSettings) -> can.BusABC:
+def open_settings(settings: BusSettings,
+                  filters: list[dict[str, Any]] | None = None) -> can.BusABC:
     """Open a resolved :class:`BusSettings` (see :func:`open_bus`)."""
+    kwargs = dict(settings.extra)
+    if filters is not None:
+        kwargs["can_filters"] = filters
     try:
         return can.Bus(interface=settings.interface, channel=settings.channel,
-                       bitrate=settings.bitrate, **settings.extra)
+                       bitrate=settings.bitrate, **kwargs)
     except Exception as exc:  # python-can raises OSError, CanError, ValueError, ImportError...
         raise BusError(f"cannot open the CAN bus ({exc}); {_hint(settings, exc)}",
                        settings.where) from exc

@@ -41,7 +41,9 @@ def run() -> int:
         code = main(["run", "-i", "virtual", "-c", "run-child", "--tables", tables,
                      "--autostart", "--blackbox", str(Path(out).with_suffix(".csv")),
                      "--set", "timeouts.pose_timeout_s=1.0",
-                     "--set", "timeouts.feedback_timeout_s=1.0"])
+                     "--set", "timeouts.feedback_timeout_s=1.0",
+                     # the fake robot turns its wheels but keeps its pose: not slip
+                     "--set", "monitor.slip_tolerance_m_s=100"])
     finally:
         robot.stop()
         Path(out).write_text(json.dumps([[r.t_s, r.name, r.values] for r in robot.records]))

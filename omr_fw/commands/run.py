@@ -50,6 +50,11 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--blackbox", metavar="FILE",
                         help="black-box file (default: [runtime] blackbox_dir/"
                              "blackbox-<time>.csv)")
+    parser.add_argument("--kernel-filter", action=argparse.BooleanOptionalAction, default=False,
+                        help="receive only the frames the DBC addresses to the firmware (wheel "
+                             "feedback, pose, host command): filtered in the kernel on "
+                             "SocketCAN, in python-can elsewhere; foreign frames then never "
+                             "reach the rejection counters (default: off)")
     parser.set_defaults(func=_run)
 
 
@@ -99,7 +104,7 @@ def _startup_report(cfg: Config, tables: Any, path: Path, db: Any, *, interface:
 def _run(args: argparse.Namespace) -> int:
     import can
 
-    from omr_fw.busio import open_bus
+    from omr_fw.busio import describe_filters, firmware_rx_filters, open_bus
     from omr_fw.runtime.deploy_opts import apply_deploy_options
     from omr_fw.runtime.firmware import Firmware
 
@@ -116,13 +121,16 @@ def _run(args: argparse.Namespace) -> int:
     if need > limit:
         raise ConfigError(f"the tables need {need:.2f} rad/s but the wheel-speed limit is "
                           f"{limit:g} rad/s", "limits.wheel_speed_limit_rad_s")
-    bus = open_bus(args.interface, args.channel, args.bitrate, cfg.bus)
+    filters = firmware_rx_filters(db) if args.kernel_filter else None
+    bus = open_bus(args.interface, args.channel, args.bitrate, cfg.bus, filters)
     interface = str(getattr(bus, "_omr_interface", args.interface or cfg.bus.interface or "?"))
     channel = str(getattr(bus, "channel_info", args.channel or cfg.bus.channel))
     logger = None
     try:
         _startup_report(cfg, tables, path, db, interface=interface, channel=channel,
                         bitrate=args.bitrate or cfg.bus.bitrate)
+        print(f"  receive filter: {describe_filters(bus, filters) if filters else 'none'}",
+              file=sys.stderr)
         if args.log:
             try:
                 logger = can.Logger(args.log)

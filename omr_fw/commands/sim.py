@@ -4,6 +4,8 @@ The one sub-command that loads the SIL harness (``hil``), lazily, as cantools lo
 sub-commands: the firmware core never imports it. It bakes the tables in memory from the
 effective configuration (or loads ``--tables``, refusing ones baked for another rate or config),
 runs the trajectory on a named or custom plant and prints the paper's figures beside this run's.
+Faults are injected by name (``--inject``, ``--list-faults``: :mod:`hil.faults`); the report's
+``faults`` list says what each one caused.
 """
 
 from __future__ import annotations
@@ -51,6 +53,13 @@ def add_subparser(subparsers: Any) -> None:
                         help="print the report as one JSON object on one line of stdout")
     parser.add_argument("--list-plant", action="store_true",
                         help="list every plant knob with unit, default and meaning, and exit")
+    parser.add_argument("--inject", action="append", default=[],
+                        metavar="NAME[:at=S,for=S,KEY=VALUE,...]",
+                        help="inject a fault (repeatable); the report's faults list says what "
+                             "it caused; see --list-faults")
+    parser.add_argument("--list-faults", action="store_true",
+                        help="list every fault with its parameters and expected reaction, and "
+                             "exit")
     parser.set_defaults(func=_sim)
 
 
@@ -69,6 +78,12 @@ def _sim(args: argparse.Namespace) -> int:
     if args.list_plant:
         print(describe_knobs())
         return 0
+    from hil.faults import describe_faults, parse_injection
+
+    if args.list_faults:
+        print(describe_faults())
+        return 0
+    inject = [parse_injection(text) for text in args.inject]
     cfg = _effective_config(args)
     plant = load_plant(args.plant, list(args.overrides))
     tables = _tables(args, cfg)
@@ -80,7 +95,8 @@ def _sim(args: argparse.Namespace) -> int:
 
     try:
         result = run_sil(cfg, plant, tables, seed=args.seed, plant_name=str(args.plant),
-                         logger=logger, record_series=bool(args.plot), progress=progress)
+                         logger=logger, record_series=bool(args.plot), progress=progress,
+                         inject=inject)
     finally:
         if logger is not None:
             logger.stop()
@@ -171,4 +187,12 @@ def format_report(r: dict[str, Any]) -> str:
         (f"simulated {r['sim_time_s']:.2f} s in {r['wall_s']:.2f} s of wall time "
         f"(real-time factor {r['realtime_factor']:.1f})"),
     ]
+    for f in r.get("faults", []):
+        verdict = {True: "as expected", False: "NOT AS EXPECTED", None: "not judged"}[
+            f["as_expected"]]
+        lines.append(f"fault {f['injection']}: detected {fmt(f['detection_latency_s'], 's')} "
+                     f"after ({f['detected_by'] or 'nobody'}), firmware fault "
+                     f"{f['fault'] or 'none'}, stopped {fmt(f['stop_latency_s'], 's')} after; "
+                     f"{verdict}")
+        lines.append(f"  {f['reaction']}")
     return "\n".join(lines)

@@ -19,6 +19,15 @@ A sender that sends several commands within the gap (a supervisor's heartbeat st
 counts +1 per frame. Two senders interleaving within the gap can collide on a counter; the
 colliding frame is rejected as REPEATED, which is why ``omr-fw host estop`` sends its frame twice
 with consecutive counters by default.
+
+**Rate limit** (``monitor.host_command_interval_s``). A Start or Reset closer than the interval
+to the previous Start or Reset that was let through is dropped and counted in
+:attr:`HostCommandReceiver.rate_limited`: a host script stuck in a loop must not restart a robot
+that keeps faulting, nor clear its faults faster than a person can look. Commands that only make
+the robot safer or carry nothing (Stop, EmergencyStop, Heartbeat) are never limited. A dropped
+command's frame was E2E-valid, so it is an accepted *frame* (the inbox counts it as such) whose
+*command* the policy refused. No host frame carries a wheel speed: the only thing a host can ask
+for is one of the DBC's command codes.
 """
 
 from __future__ import annotations
@@ -88,13 +97,30 @@ class HostCommandReceiver:
     """
 
     def __init__(self, db: Any, codecs: dict[str, MessageCodec] | None = None, *,
-                 period_s: float = 0.01, session_gap_s: float = DEFAULT_SESSION_GAP_S) -> None:
-        """``period_s``: the loop period [s] (``cfg.period_s``), to count the gap in ticks."""
+                 period_s: float = 0.01, session_gap_s: float = DEFAULT_SESSION_GAP_S,
+                 min_interval_s: float = 0.0) -> None:
+        """Locate the signals; count the session gap and the rate limit in loop ticks.
+
+        ``period_s`` is the loop period [s] (``cfg.period_s``); ``min_interval_s`` the rate
+        limit of Start/Reset [s] (0 = none).
+        """
         codecs = codecs if codecs is not None else build_codecs(db)
         self._codec = _codec(codecs, COMMAND_MESSAGE)
         self._idx = self._codec.index("Host_Command")
         self._scratch = self._codec.new_values()
         self.codes = HostCommandCodes.from_codec(self._codec)
+        if not (math.isfinite(min_interval_s) and min_interval_s >= 0.0):
+            raise ValueError(f"min_interval_s must be >= 0, got {min_interval_s}")
+        #: Ticks a Start/Reset must be from the previous one let through (0 = no limit).
+        self.min_interval_ticks = (math.ceil(min_interval_s / period_s - 1e-9)
+                                   if min_interval_s > 0.0 else 0)
+        self._limited = frozenset((self.codes.start, self.codes.reset))
+        self._limited_tick = -1
+        #: Start/Reset commands dropped by the rate limit.
+        self.rate_limited = 0
+        #: Tick of the last frame that passed CRC and counter (-1 = never): the host is alive,
+        #: whatever the rate limit did with its command.
+        self.alive_tick = -1
         #: Ticks without a valid HostCommand frame that end a sender session.
         self.session_gap_ticks = session_gap_ticks_for(period_s, session_gap_s)
         self.check = CounterCheck(max_delta=COUNTER_MODULUS - 1,
@@ -122,6 +148,13 @@ class HostCommandReceiver:
         if status:
             return status
         code = int(self._scratch[self._idx])
+        self.alive_tick = tick
+        if code in self._limited:
+            last = self._limited_tick
+            if last >= 0 and tick - last < self.min_interval_ticks:
+                self.rate_limited += 1
+                return RxStatus.OK
+            self._limited_tick = tick
         self.command = code
         self.command_tick = tick
         self.sequence += 1

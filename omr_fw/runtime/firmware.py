@@ -6,7 +6,8 @@ delay triples the tracking error, so the frames sampled at t_k must be used at t
 1. drain the bus (at most ``runtime.max_frames_per_tick`` frames) into the receivers; every bad
    frame is counted and dropped, none raises;
 2. offer a newly completed pose sample to the estimator, integrate one tick of odometry;
-3. judge freshness by the loop's own receive tick (never ``msg.timestamp``);
+3. judge freshness by the loop's own receive tick (never ``msg.timestamp``), and run the
+   monitors (:mod:`omr_fw.runtime.monitors`: runaway/stuck motors, slip, host heartbeat);
 4. run the state machine on the host command and the faults;
 5. step the controller on table row ``tick − start tick`` while running (zero otherwise), replace
    a non-finite result by zero and latch a fault;
@@ -16,6 +17,27 @@ delay triples the tracking error, so the frames sampled at t_k must be used at t
 
 :meth:`shutdown` is the exit path of every way the loop ends (signal, exception, end of run):
 zero setpoints and disable go out before anything else is closed.
+
+Faults, in the order they are judged (the first one found is the one reported; the state
+machine latches it only while arming, running or stopping):
+
+* **Overrun**: the tick index jumped by more ticks than the shorter freshness timeout (a late
+  real-time loop skips the ticks it missed and uses the row for *now*; frames that waited in the
+  socket during the stall would otherwise look fresh). A shorter jump is only counted
+  (:attr:`Firmware.ticks_skipped`).
+* **PoseTimeout** / **PoseJump**: no pose sample accepted for the pose timeout; PoseJump when
+  samples did arrive but were rejected as physically impossible jumps.
+* **FeedbackTimeout**: a wheel's feedback older than its timeout.
+* **SendError**: ``monitor.send_error_ticks`` consecutive ticks with a failed send.
+* **BadFrames**: an E2E-valid frame on an ID this firmware transmits, sent by another node (a
+  replay, a second firmware, a spoofer): the motor controllers cannot tell it from ours.
+* **MotorFault**: a motor not Enabled while it should be, or a wheel that does not turn as
+  commanded (stuck); **MotorRunaway**: a wheel faster than commanded or turning while disabled.
+* **WheelSlip**: pose and wheel odometry disagree.
+* **HostTimeout**: no valid host frame for ``monitor.host_heartbeat_timeout_s`` (when set).
+
+Every reaction is the same: zero setpoints and disable in the same tick. A motor that ignores
+disable cannot be stopped by this firmware: that needs a hardware safe-torque-off.
 """
 
 from __future__ import annotations
@@ -28,22 +50,23 @@ import can
 
 from omr_fw.config import Config, resolve_timeouts
 from omr_fw.controller import LtvController
+from omr_fw.errors import TablesError
 from omr_fw.kinematics import MecanumKinematics
-from omr_fw.protocol.codec import build_codecs
+from omr_fw.protocol.codec import MessageCodec, build_codecs
 from omr_fw.protocol.dbc import cycle_time_s, load_dbc, source_cycles
+from omr_fw.protocol.e2e import RxStatus
 from omr_fw.protocol.host_link import HostCommandReceiver, StatusTransmitter
 from omr_fw.protocol.inbox import Inbox
 from omr_fw.protocol.omr_motors import OmrMotorLink
 from omr_fw.protocol.pose_rx import PoseReceiver
 from omr_fw.runtime.blackbox import BlackBox
 from omr_fw.runtime.estimator import PoseEstimator
-from omr_fw.runtime.states import Command, Fault, State, StateMachine, TickInputs
+from omr_fw.runtime.monitors import MOTOR_RUNAWAY, MOTOR_STUCK, MotorMonitor, SlipMonitor
+from omr_fw.runtime.states import MOTION_STATES, Command, Fault, State, StateMachine, TickInputs
 from omr_fw.tables import Tables
 
 #: W*_Status value of an enabled motor controller (DBC value table).
 MOTOR_ENABLED = 1
-#: Consecutive ticks whose sends all failed before a SendError fault.
-SEND_FAIL_TICKS = 3
 
 
 class Firmware:
@@ -51,11 +74,18 @@ class Firmware:
 
     def __init__(self, cfg: Config, tables: Tables, bus: can.BusABC, *, db: Any = None,
                  logger: Any = None, blackbox_path: str | Path | None = None) -> None:
-        """Build every part once; nothing is allocated per tick beyond frames and ints."""
+        """Build every part once; nothing is allocated per tick beyond frames and ints.
+
+        Tables baked for another loop rate are refused here too (the commands check the whole
+        bake first): row k must be tick k, or the robot runs the path at the wrong speed.
+        """
         self.cfg = cfg
         self.db = db if db is not None else load_dbc()
         self.bus = bus
         self.period_s = cfg.period_s
+        if tables.rate_hz != cfg.controller.rate_hz:
+            raise TablesError(f"tables baked at {tables.rate_hz:g} Hz, config runs at "
+                              f"{cfg.controller.rate_hz:g} Hz", "tables")
         self.tables = tables
         self.kin = MecanumKinematics.from_config(cfg)
         self.ctrl = LtvController(
@@ -67,7 +97,9 @@ class Firmware:
         codecs = build_codecs(self.db)
         self.motors = OmrMotorLink(self.db, codecs)
         self.pose_rx = PoseReceiver(self.db, codecs, period_s=self.period_s)
-        self.host_rx = HostCommandReceiver(self.db, codecs, period_s=self.period_s)
+        mon = cfg.monitor
+        self.host_rx = HostCommandReceiver(self.db, codecs, period_s=self.period_s,
+                                           min_interval_s=mon.host_command_interval_s)
         self.status_tx = StatusTransmitter(self.db, codecs)
         self.inbox = Inbox(self.db, self.motors, self.pose_rx, self.host_rx)
         r = cfg.robot.wheel_radius_m
@@ -81,6 +113,25 @@ class Firmware:
             stale_after_ticks=self.timeouts.pose_ticks)
         self.sm = StateMachine(arming_timeout_ticks=max(
             1, round(cfg.runtime.arming_timeout_s / self.period_s)))
+        self.motor_mon = MotorMonitor(
+            self.kin, self.period_s, wheel_accel_limit_rad_s2=cfg.limits.wheel_accel_limit_rad_s2,
+            tolerance_rad_s=mon.runaway_tolerance_rad_s, time_s=mon.runaway_time_s)
+        self.slip_mon = SlipMonitor(
+            self.kin, self.period_s, tolerance_m_s=mon.slip_tolerance_m_s, time_s=mon.slip_time_s,
+            pose_cycle_s=cycle_time_s(self.db, "PoseA") or self.period_s,
+            max_age_s=cfg.pose.max_age_s,
+            half_diagonal_m=0.5 * math.hypot(cfg.robot.wheelbase_m, cfg.robot.track_width_m))
+        self._send_error_ticks = mon.send_error_ticks
+        self._heartbeat_ticks = (math.ceil(mon.host_heartbeat_timeout_s / self.period_s - 1e-9)
+                                 if mon.host_heartbeat_timeout_s > 0.0 else 0)
+        self._needs_pose = cfg.pose.source != "odometry"
+        #: A tick-index jump longer than this is an Overrun fault (see the module docstring).
+        self.overrun_limit_ticks = (min(self.timeouts.pose_ticks, self.timeouts.feedback_ticks)
+                                    if self._needs_pose else self.timeouts.feedback_ticks)
+        # IDs this firmware sends: the same ID E2E-valid from elsewhere is another node's frame.
+        self._own_codecs: dict[int, MessageCodec] = {
+            c.frame_id: c for c in codecs.values()
+            if c.frame_id in (*self.motors.tx_frame_ids, *self.status_tx.tx_frame_ids)}
         self.blackbox = BlackBox(max(1, round(cfg.runtime.blackbox_s / self.period_s)))
         self.blackbox_path = Path(blackbox_path) if blackbox_path is not None else None
         self._logger = logger
@@ -100,7 +151,16 @@ class Firmware:
         self.send_errors = 0
         self._send_fail_ticks = 0
         self._stopped = False
+        #: Deadline overruns as the loop shell's clock counts them (sent in FwTelemetry).
         self.overruns = 0
+        #: Ticks the loop skipped, as this firmware sees them in its tick index.
+        self.ticks_skipped = 0
+        #: E2E-valid frames on this firmware's own IDs that another node sent.
+        self.own_id_frames = 0
+        self._own_id_seen = False
+        self._jumps_at_accept = 0
+        self._motion_since_tick = -1
+        self._clear_motor_fault = False
         x0, y0, phi0 = tables.column("x_m")[0], tables.column("y_m")[0], tables.column(
             "phi_rad")[0]
         self._start_pose = (float(x0), float(y0), float(phi0))
@@ -108,6 +168,11 @@ class Firmware:
         self._tol_rad = math.radians(cfg.start.heading_tolerance_deg)
         self.blackbox_written: Path | None = None
         self._autostart = False
+
+    @property
+    def enable_sent(self) -> bool:
+        """Whether the last MotorEnable frame sent asked for enabled motors."""
+        return bool(self._enabled_sent)
 
     def request_autostart(self) -> None:
         """Issue one Start by itself as soon as pose and feedback are fresh (``--autostart``)."""
@@ -120,28 +185,34 @@ class Firmware:
     # ------------------------------------------------------------------ the tick
     def tick(self, k: int) -> None:
         """One control period at loop tick ``k`` (see the module docstring for the order)."""
+        gap = k - self.tick_index - 1 if self.tick_index >= 0 else 0
+        if gap > 0:
+            self.ticks_skipped += gap
         self.tick_index = k
         self._receive(k)
         est = self.est
-        est.on_tick(self.motors.speed_rad_s, k)    # odometry up to t_k first, then fuse
+        speeds = self.motors.speed_rad_s
+        est.on_tick(speeds, k)    # odometry up to t_k first, then fuse
+        self.slip_mon.on_tick(speeds, est.phi_rad, k)
+        # Staleness is judged before this tick's sample: the estimator re-acquires a stale
+        # pose with whatever sample comes next (a jump included), so judged after it a pose
+        # that jumped for longer than the timeout would never look stale.
+        pose_stale = self._needs_pose and not est.pose_fresh(k)
+        jumped = est.jumps_rejected > self._jumps_at_accept
         pose_rx = self.pose_rx
         if pose_rx.samples != self._pose_samples_seen:
             self._pose_samples_seen = pose_rx.samples
-            if pose_rx.valid:
-                est.on_pose_sample(pose_rx.x_m, pose_rx.y_m, pose_rx.phi_rad, pose_rx.age_s, k)
+            if pose_rx.valid and est.on_pose_sample(pose_rx.x_m, pose_rx.y_m, pose_rx.phi_rad,
+                                                    pose_rx.age_s, k):
+                self._jumps_at_accept = est.jumps_rejected
+                self.slip_mon.on_pose(pose_rx.x_m, pose_rx.y_m, pose_rx.phi_rad, pose_rx.age_s,
+                                      k)
 
         fb_fresh = self._feedback_fresh(k)
-        needs_pose = self.cfg.pose.source != "odometry"
+        needs_pose = self._needs_pose
         pose_fresh = est.pose_fresh(k) if needs_pose else fb_fresh
-        fault = Fault.NONE
-        if needs_pose and not pose_fresh:
-            fault = Fault.POSE_TIMEOUT
-        elif not fb_fresh:
-            fault = Fault.FEEDBACK_TIMEOUT
-        elif self._send_fail_ticks >= SEND_FAIL_TICKS:
-            fault = Fault.SEND_ERROR
-        elif self.sm.state in (State.RUNNING, State.STOPPING) and not self._motors_enabled():
-            fault = Fault.MOTOR_FAULT
+        fault = self._judge(k, gap, fb_fresh=fb_fresh, pose_fresh=pose_fresh and not pose_stale,
+                            jumped=jumped)
 
         sm = self.sm
         running = sm.state == State.RUNNING
@@ -167,16 +238,54 @@ class Firmware:
         if sm.entered_running:
             self._start_tick = k
             self.ctrl.reset()
+        if sm.changed and state == State.ARMED:
+            self._motion_since_tick = k
+        if command == Command.RESET and state in (State.IDLE, State.FINISHED):
+            self._clear_motor_fault = True      # also clears the motors' latched CmdTimeout
+            self.motor_mon.reset()
+            self.slip_mon.reset()
         self._compute_outputs(k, state)
         self._publish(k)
+        self.motor_mon.advance(self.cmd_rad_s, enabled=bool(self._enabled_sent))
         self._record_tick(k)
         if sm.changed and sm.state in (State.FAULT, State.EMERGENCY_STOP):
             self.write_blackbox()
+
+    def _judge(self, k: int, gap: int, *, fb_fresh: bool, pose_fresh: bool,
+               jumped: bool) -> Fault:
+        """The fault of tick ``k`` (module docstring order); every monitor runs every tick."""
+        motor = self.motor_mon.check(self.motors.speed_rad_s, fb_fresh)
+        own_id = self._own_id_seen
+        self._own_id_seen = False
+        fault = Fault.NONE
+        if gap > self.overrun_limit_ticks:
+            fault = Fault.OVERRUN
+        elif self._needs_pose and not pose_fresh:
+            fault = Fault.POSE_JUMP if jumped else Fault.POSE_TIMEOUT
+        elif not fb_fresh:
+            fault = Fault.FEEDBACK_TIMEOUT
+        elif self._send_fail_ticks >= self._send_error_ticks:
+            fault = Fault.SEND_ERROR
+        elif own_id:
+            fault = Fault.BAD_FRAMES
+        elif self.sm.state in (State.RUNNING, State.STOPPING) and not self._motors_enabled():
+            fault = Fault.MOTOR_FAULT
+        elif motor == MOTOR_RUNAWAY:
+            fault = Fault.MOTOR_RUNAWAY
+        elif motor == MOTOR_STUCK:
+            fault = Fault.MOTOR_FAULT
+        elif self.slip_mon.tripped:
+            fault = Fault.WHEEL_SLIP
+        elif self._heartbeat_ticks and self.sm.state in MOTION_STATES and k - max(
+                self.host_rx.alive_tick, self._motion_since_tick) > self._heartbeat_ticks:
+            fault = Fault.HOST_TIMEOUT
+        return fault
 
     def _receive(self, k: int) -> None:
         bus = self.bus
         inbox = self.inbox
         log = self._logger
+        own = self._own_codecs
         for _ in range(self.cfg.runtime.max_frames_per_tick):
             try:
                 msg = bus.recv(0.0)
@@ -185,7 +294,11 @@ class Firmware:
                 return
             if msg is None:
                 return
-            inbox.feed(msg, k)
+            if inbox.feed(msg, k) == RxStatus.UNHANDLED_ID:
+                codec = own.get(msg.arbitration_id)
+                if codec is not None and codec.crc_ok(msg.data):
+                    self.own_id_frames += 1
+                    self._own_id_seen = True
             if log is not None:
                 log.on_message_received(msg)
 
@@ -247,9 +360,11 @@ class Firmware:
         ok &= self._send(*a)
         ok &= self._send(*b)
         want = self.sm.motors_should_be_enabled
-        if want != self._enabled_sent or k % self._enable_every == 0:
-            ok &= self._send(*self.motors.enable_frame(enabled=want))
+        clear = self._clear_motor_fault
+        if want != self._enabled_sent or k % self._enable_every == 0 or clear:
+            ok &= self._send(*self.motors.enable_frame(enabled=want, clear_fault=clear))
             self._enabled_sent = want
+            self._clear_motor_fault = False
         if self.sm.changed or k % self._status_every == 0:
             ok &= self._send(*self.status_tx.status_frame(
                 int(self.sm.state), int(self.sm.fault), int(self.sm.refusal), k))

@@ -1,0 +1,172 @@
+"""A full firmware tick on python-can's virtual bus, on the SIL's own frames.
+
+Why a replay: the tick must read real feedback and pose frames (E2E-valid, counters in
+sequence), step on the row the SIL would use, pack, protect and send. The 100 Hz SIL capture
+gives exactly those frames per tick. Before each tick the frames the emulator sent in that tick
+are put on the bus from a second virtual bus (untimed); then only ``Firmware.tick(k)`` is timed
+(drain the bus into the receivers, estimator, state machine, step, pack + E2E, send, black box);
+afterwards the frames it sent are drained (untimed) and checked **bit-exact** against the frames
+the firmware sent in the SIL. The firmware is deterministic, so replaying its inputs reproduces
+its outputs: a mismatch means the replay is not measuring the SIL's tick, and the bench fails.
+
+The headline figures are over the ticks in the ``running`` state (the ones that step the
+controller); all ticks are reported too. Two more figures separate the firmware from python-can:
+the cost of the firmware side's bus calls alone on the same frames (no work done), and the same
+replay on :class:`~bench.common.LockstepBus`, a deque bus without python-can's per-frame
+``deepcopy`` and locked queues.
+"""
+
+from __future__ import annotations
+
+import gc
+import time
+import tracemalloc
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+
+from bench.common import Capture, LockstepBus, fresh_channel, messages_of, paper, us_stats
+from omr_fw.runtime.firmware import Firmware
+from omr_fw.runtime.states import State
+
+
+@dataclass
+class Replay:
+    """Per-tick outcome of one replay: time, state, row, setpoints and estimated pose."""
+
+    tick_ns: list[int] = field(default_factory=list)
+    running: list[bool] = field(default_factory=list)
+    row: list[int] = field(default_factory=list)
+    cmd_rad_s: list[tuple[float, float, float, float]] = field(default_factory=list)
+    pose: list[tuple[float, float, float]] = field(default_factory=list)
+
+
+def _buses(kind: str, channel: str) -> tuple[can.BusABC, can.BusABC]:
+    """Two buses on one channel: python-can's ``virtual`` or the bench's deque bus."""
+    if kind == "lockstep":
+        return LockstepBus(channel=channel), LockstepBus(channel=channel)
+    return (can.Bus(interface="virtual", channel=channel),
+            can.Bus(interface="virtual", channel=channel))
+
+
+def replay(cap: Capture, *, check: bool = True, trace_alloc: bool = False,
+           max_ticks: int | None = None, bus: str = "virtual") -> Replay:
+    """Feed the captured rx frames to a fresh Firmware tick by tick, timing each tick.
+
+    With ``trace_alloc`` the ticks run under tracemalloc and ``tick_ns`` holds each tick's
+    transient allocation peak in bytes instead of its time. ``max_ticks`` stops early.
+    ``bus="lockstep"`` runs on :class:`~bench.common.LockstepBus` instead of python-can's
+    virtual bus (same frames, checked bit-exact the same way).
+    """
+    cfg, tables = paper(cap.rate_hz)
+    bus_fw, feeder = _buses(bus, fresh_channel("bench-tick"))
+    out = Replay()
+    ticks = cap.ticks if max_ticks is None else cap.ticks[:max_ticks]
+    try:
+        fw = Firmware(cfg, tables, bus_fw)
+        fw.request_autostart()
+        rx_msgs = [messages_of(t.rx) for t in ticks]
+        pc = time.perf_counter_ns
+        gc.collect()
+        if trace_alloc:
+            tracemalloc.start()
+        for k, frames in enumerate(ticks):
+            for msg in rx_msgs[k]:
+                feeder.send(msg)
+            if trace_alloc:
+                base = tracemalloc.get_traced_memory()[0]
+                tracemalloc.reset_peak()
+                fw.tick(k)
+                dt = tracemalloc.get_traced_memory()[1] - base
+            else:
+                t0 = pc()
+                fw.tick(k)
+                dt = pc() - t0
+            sent = []
+            while (m := feeder.recv(0.0)) is not None:
+                sent.append((m.arbitration_id, bytes(m.data)))
+            if check:
+                assert sent == frames.tx, (f"tick {k}: the firmware sent other frames than "
+                                           f"in the SIL ({sent} vs {frames.tx})")
+            out.tick_ns.append(dt)
+            out.running.append(fw.sm.state == State.RUNNING)
+            out.row.append(fw.row)
+            c = fw.cmd_rad_s
+            out.cmd_rad_s.append((c[0], c[1], c[2], c[3]))
+            est = fw.est
+            out.pose.append((est.x_m, est.y_m, est.phi_rad))
+    finally:
+        if trace_alloc:
+            tracemalloc.stop()
+        bus_fw.shutdown()
+        feeder.shutdown()
+    return out
+
+
+def python_can_share(cap: Capture) -> dict[str, float]:
+    """What the firmware's side of python-can's virtual bus costs per tick, with no work [µs].
+
+    Per tick, the tick's rx frames are queued (untimed); then the firmware side's drain with
+    ``recv(0.0)`` until empty and its sends of the tick's tx frames are timed: the part of
+    :func:`replay`'s tick that is python-can's, not the firmware's.
+    """
+    channel = fresh_channel("bench-tick-floor")
+    fw_side = can.Bus(interface="virtual", channel=channel)
+    feeder = can.Bus(interface="virtual", channel=channel)
+    plan = [(messages_of(t.rx), messages_of(t.tx)) for t in cap.ticks]
+    ns: list[int] = []
+    pc = time.perf_counter_ns
+    try:
+        gc.collect()
+        for rx, tx in plan:
+            for m in rx:
+                feeder.send(m)
+            t0 = pc()
+            while fw_side.recv(0.0) is not None:
+                pass
+            for m in tx:
+                fw_side.send(m)
+            ns.append(pc() - t0)
+            while feeder.recv(0.0) is not None:
+                pass
+    finally:
+        fw_side.shutdown()
+        feeder.shutdown()
+    return us_stats(ns)
+
+
+def bench_tick(cap: Capture, passes: int) -> tuple[dict[str, Any], Replay]:
+    """Tick times over ``passes`` replays (each bit-exact against the SIL), and the first replay.
+
+    Also the largest transient allocation of one running tick (tracemalloc, informative: the
+    tick builds ``can.Message`` copies inside python-can and a small ``TickInputs``).
+    """
+    first: Replay | None = None
+    run_ns: list[int] = []
+    all_ns: list[int] = []
+    for _ in range(passes):
+        r = replay(cap)
+        if first is None:
+            first = r
+        run_ns += [t for t, on in zip(r.tick_ns, r.running, strict=True) if on]
+        all_ns += r.tick_ns
+    assert first is not None
+    lock = replay(cap, bus="lockstep")
+    lock_ns = [t for t, on in zip(lock.tick_ns, lock.running, strict=True) if on]
+    alloc = replay(cap, trace_alloc=True, max_ticks=2000)
+    alloc_peaks = [b for b, on in zip(alloc.tick_ns, alloc.running, strict=True) if on]
+    frames_in = sum(len(t.rx) for t in cap.ticks) / len(cap.ticks)
+    frames_out = sum(len(t.tx) for t in cap.ticks) / len(cap.ticks)
+    return {
+        "running": us_stats(run_ns),
+        "all": us_stats(all_ns),
+        "running_lockstep_bus": us_stats(lock_ns),
+        "python_can_per_tick": python_can_share(cap),
+        "passes": passes,
+        "ticks_per_pass": len(cap.ticks),
+        "frames_in_per_tick": frames_in,
+        "frames_out_per_tick": frames_out,
+        "tick_alloc_peak_bytes": max(alloc_peaks[10:]) if len(alloc_peaks) > 10 else None,
+        "bit_exact": True,
+    }, first

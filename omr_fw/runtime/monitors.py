@@ -1,0 +1,295 @@
+"""Fault monitors of the running firmware: motors that do not do what they are told, slip.
+
+Freshness (a source that stops) is judged by the loop itself; these monitors catch sources that
+keep talking but lie, or a plant that does not follow. Both are fed once per tick by the loop
+shell and allocate nothing after construction (preallocated lists and rings, ints and floats).
+
+* :class:`MotorMonitor` predicts each wheel's speed from what the firmware commanded, through
+  the acceleration limit the motors can deliver (``limits.wheel_accel_limit_rad_s2``; disabled
+  motors brake at that limit), and compares it with the measured speed in the feedback frames.
+  Measured faster than predicted (or in the other direction) by more than
+  ``monitor.runaway_tolerance_rad_s`` for ``monitor.runaway_time_s`` is a **runaway**; slower
+  by as much for as long (a jammed wheel, a power stage that does not drive) is **stuck**. The
+  prediction ignores the motors' small speed-loop lag on purpose: the tolerance covers it, and a
+  model of the lag would be one more thing to get wrong in the monitor that catches wrong models.
+* :class:`SlipMonitor` compares the robot's displacement seen by two independent sensors over a
+  short window: the pose frames, and wheel odometry (the measured wheel speeds through the
+  forward kinematics, rotated by the estimated heading, integrated by the trapezoidal rule).
+  They disagree when a wheel slips, when a wheel's radius is not the configured one, or when the
+  pose source is stuck while the wheels turn; a disagreement above
+  ``monitor.slip_tolerance_m_s`` for ``monitor.slip_time_s`` trips it. The monitor cannot tell
+  which side is wrong, only that the robot is not where both say it is.
+
+Units: speeds at the motor shaft [rad/s] as on the bus (``direction × gear_ratio × wheel
+speed``), displacements [m], time in loop ticks.
+"""
+
+from __future__ import annotations
+
+import math
+
+from omr_fw.kinematics import MecanumKinematics
+
+#: What :meth:`MotorMonitor.check` reports (no allocation: plain ints).
+MOTOR_OK = 0
+MOTOR_RUNAWAY = 1
+MOTOR_STUCK = 2
+
+#: Length of the slip monitor's comparison window [s]: long enough that a millimetre of pose
+#: noise differentiates to a few mm/s (σ·√2 / window), short against the trip time.
+SLIP_WINDOW_S = 0.25
+
+
+class MotorMonitor:
+    """Runaway and stuck detection from commanded vs measured motor speeds (see module doc)."""
+
+    __slots__ = (
+        "_out_ticks",
+        "_rate",
+        "_target",
+        "_tol",
+        "_trip_ticks",
+        "predicted_rad_s",
+        "tripped_wheel",
+        "worst_rad_s",
+    )
+
+    def __init__(self, kinematics: MecanumKinematics, period_s: float, *,
+                 wheel_accel_limit_rad_s2: float, tolerance_rad_s: float,
+                 time_s: float) -> None:
+        """``tolerance_rad_s`` at the motor shaft; ``time_s`` is rounded up to whole ticks."""
+        self._rate = [wheel_accel_limit_rad_s2 * m * period_s for m in kinematics.motor_per_wheel]
+        self._tol = tolerance_rad_s
+        self._trip_ticks = max(1, math.ceil(time_s / period_s - 1e-9))
+        #: Speed each motor should have now if it follows its commands [rad/s].
+        self.predicted_rad_s = [0.0, 0.0, 0.0, 0.0]
+        self._target = [0.0, 0.0, 0.0, 0.0]
+        self._out_ticks = [0, 0, 0, 0]
+        #: Wheel index (0..3) of the last trip, -1 = none.
+        self.tripped_wheel = -1
+        #: Largest distance outside the expected band since the last reset [rad/s].
+        self.worst_rad_s = 0.0
+
+    def check(self, measured_rad_s: list[float], fresh: bool) -> int:
+        """Compare this tick's measured speeds with the expected band; MOTOR_OK/RUNAWAY/STUCK.
+
+        The band of wheel i is [min, max] of its predicted speed and its last command, widened
+        by the tolerance: a motor faster than the model (an ideal speed loop) is fine while it
+        does not overshoot its command. A wheel outside its band for the trip time is judged by
+        where it is then: between the band and zero (within the tolerance of zero) it is stuck,
+        beyond the band or on the other side of zero it runs away.
+
+        Call before :meth:`advance` of the same tick: the feedback sampled at t_k answers the
+        commands sent up to tick k − 1. Stale feedback (``fresh`` False) judges nothing and
+        restarts the persistence counts (the loop's freshness check owns that case).
+        """
+        out = self._out_ticks
+        if not fresh:
+            for i in range(4):
+                out[i] = 0
+            return MOTOR_OK
+        pred = self.predicted_rad_s
+        target = self._target
+        tol = self._tol
+        trip = self._trip_ticks
+        result = MOTOR_OK
+        for i in range(4):
+            m = measured_rad_s[i]
+            p = pred[i]
+            t = target[i]
+            lo, hi = (p, t) if p <= t else (t, p)
+            if m > hi + tol:
+                dev = m - hi
+                slower = hi < 0.0 and m < tol        # above a negative band, toward zero
+            elif m < lo - tol:
+                dev = lo - m
+                slower = lo > 0.0 and m > -tol       # below a positive band, toward zero
+            else:
+                out[i] = 0
+                continue
+            self.worst_rad_s = max(self.worst_rad_s, dev)
+            out[i] += 1
+            if out[i] >= trip:
+                self.tripped_wheel = i
+                if not slower:
+                    result = MOTOR_RUNAWAY           # a runaway outranks a stuck wheel
+                elif result == MOTOR_OK:
+                    result = MOTOR_STUCK
+        return result
+
+    def advance(self, cmd_rad_s: list[float], *, enabled: bool) -> None:
+        """Move the prediction over one tick toward this tick's command (0 when disabled)."""
+        pred = self.predicted_rad_s
+        rate = self._rate
+        tgt = self._target
+        for i in range(4):
+            target = cmd_rad_s[i] if enabled else 0.0
+            tgt[i] = target
+            p = pred[i]
+            step = rate[i]
+            if target > p + step:
+                pred[i] = p + step
+            elif target < p - step:
+                pred[i] = p - step
+            else:
+                pred[i] = target
+
+    def reset(self) -> None:
+        """Forget persistence counts and the diagnostics (after a host Reset)."""
+        for i in range(4):
+            self._out_ticks[i] = 0
+        self.tripped_wheel = -1
+        self.worst_rad_s = 0.0
+
+
+class SlipMonitor:
+    """Pose vs wheel-odometry disagreement over :data:`SLIP_WINDOW_S` (see module doc).
+
+    The disagreement is a speed at the wheels: the translation the two sensors disagree on plus
+    the rotation they disagree on times the half diagonal of the wheel rectangle (a bound on the
+    disagreement at any wheel), over the window, per second. A slipping wheel shows in both: it
+    moves the robot less and turns it.
+    """
+
+    __slots__ = ("_body", "_cum_phi", "_cum_x", "_cum_y", "_first_above", "_kin", "_last_om",
+                 "_last_vx", "_last_vy", "_lever_m", "_mask", "_n_samples", "_next_sample",
+                 "_ring", "_s_phi", "_s_tick", "_s_x", "_s_y", "_tick", "_tol", "_trip_ticks",
+                 "_ts", "_window_ticks", "disagreement_m_s", "tripped", "worst_m_s")
+
+    def __init__(self, kinematics: MecanumKinematics, period_s: float, *,
+                 tolerance_m_s: float, time_s: float, pose_cycle_s: float,
+                 max_age_s: float, half_diagonal_m: float) -> None:
+        """Size the rings for the window, the pose cycle and the largest pose age.
+
+        ``half_diagonal_m``: from the robot's centre to a wheel, sqrt((L/2)² + (d/2)²).
+        """
+        self._kin = kinematics
+        self._ts = period_s
+        self._tol = tolerance_m_s
+        self._lever_m = half_diagonal_m
+        self._trip_ticks = max(1, math.ceil(time_s / period_s - 1e-9))
+        self._window_ticks = max(1, round(SLIP_WINDOW_S / period_s))
+        span = 3 * self._window_ticks + math.ceil(max_age_s / period_s) + 4
+        size = 1 << max(4, (span - 1).bit_length())
+        self._ring = size
+        self._mask = size - 1
+        # Cumulative odometry displacement at each tick, world frame [m] and heading [rad].
+        self._cum_x = [0.0] * size
+        self._cum_y = [0.0] * size
+        self._cum_phi = [0.0] * size
+        self._tick = -1
+        self._last_vx = 0.0
+        self._last_vy = 0.0
+        self._last_om = 0.0
+        self._body = [0.0, 0.0, 0.0]
+        # Recent pose samples: their sampling tick, position and heading.
+        samples = max(4, 3 * math.ceil(SLIP_WINDOW_S / min(pose_cycle_s, period_s)) + 4)
+        self._n_samples = samples
+        self._s_tick = [-1] * samples
+        self._s_x = [0.0] * samples
+        self._s_y = [0.0] * samples
+        self._s_phi = [0.0] * samples
+        self._next_sample = 0
+        self._first_above = -1
+        #: Latest disagreement [m/s] (-1 = not judged yet), and the largest since reset.
+        self.disagreement_m_s = -1.0
+        self.worst_m_s = 0.0
+        #: The disagreement has stayed above the tolerance for the trip time (not latched: the
+        #: state machine latches the fault).
+        self.tripped = False
+
+    def on_tick(self, motor_rad_s: list[float], phi_rad: float, tick: int) -> None:
+        """Integrate one tick of odometry in the world frame (call every tick, before poses)."""
+        body = self._body
+        self._kin.forward_into(motor_rad_s, body)
+        c = math.cos(phi_rad)
+        s = math.sin(phi_rad)
+        vx = c * body[0] - s * body[1]
+        vy = s * body[0] + c * body[1]
+        om = body[2]
+        mask = self._mask
+        prev = self._tick
+        if prev < 0 or tick - prev >= self._ring:
+            x = y = phi = 0.0
+            self.restart()
+        else:
+            # Trapezoid over every tick since the last call (a skipped tick is an overrun).
+            h = 0.5 * self._ts
+            x = self._cum_x[prev & mask]
+            y = self._cum_y[prev & mask]
+            phi = self._cum_phi[prev & mask]
+            for t in range(prev + 1, tick + 1):
+                x += h * (self._last_vx + vx)
+                y += h * (self._last_vy + vy)
+                phi += h * (self._last_om + om)
+                self._cum_x[t & mask] = x
+                self._cum_y[t & mask] = y
+                self._cum_phi[t & mask] = phi
+        self._cum_x[tick & mask] = x
+        self._cum_y[tick & mask] = y
+        self._cum_phi[tick & mask] = phi
+        self._last_vx = vx
+        self._last_vy = vy
+        self._last_om = om
+        self._tick = tick
+
+    def on_pose(self, x_m: float, y_m: float, phi_rad: float, age_s: float, tick: int) -> None:
+        """An accepted pose sample this tick, taken ``age_s`` ago; judge the window."""
+        ts = tick - max(0, round(age_s / self._ts))
+        if self._tick < 0 or tick - ts >= self._ring - 3 * self._window_ticks - 2:
+            return
+        n = self._n_samples
+        # Newest earlier sample at least one window older than this one.
+        ref = -1
+        j = self._next_sample
+        for _ in range(n):
+            j = j - 1 if j > 0 else n - 1
+            st = self._s_tick[j]
+            if st < 0 or st > ts:
+                break
+            if ts - st >= self._window_ticks:
+                ref = j
+                break
+        i = self._next_sample
+        self._s_tick[i] = ts
+        self._s_x[i] = x_m
+        self._s_y[i] = y_m
+        self._s_phi[i] = phi_rad
+        self._next_sample = i + 1 if i + 1 < n else 0
+        if ref < 0:
+            return
+        r_tick = self._s_tick[ref]
+        dt_ticks = ts - r_tick
+        if dt_ticks > 3 * self._window_ticks or self._tick - r_tick >= self._ring:
+            self._first_above = -1       # a gap in the samples: judge the next window afresh
+            self.tripped = False
+            return
+        mask = self._mask
+        a = r_tick & mask
+        b = ts & mask
+        ex = (x_m - self._s_x[ref]) - (self._cum_x[b] - self._cum_x[a])
+        ey = (y_m - self._s_y[ref]) - (self._cum_y[b] - self._cum_y[a])
+        dphi = (phi_rad - self._s_phi[ref] + math.pi) % (2.0 * math.pi) - math.pi
+        ephi = dphi - (self._cum_phi[b] - self._cum_phi[a])
+        d = (math.hypot(ex, ey) + abs(ephi) * self._lever_m) / (dt_ticks * self._ts)
+        self.disagreement_m_s = d
+        self.worst_m_s = max(self.worst_m_s, d)
+        if d <= self._tol:
+            self._first_above = -1
+        elif self._first_above < 0:
+            self._first_above = tick
+        self.tripped = self._first_above >= 0 and tick - self._first_above >= self._trip_ticks
+
+    def restart(self) -> None:
+        """Forget the pose samples and the persistence (a gap; odometry keeps integrating)."""
+        for i in range(self._n_samples):
+            self._s_tick[i] = -1
+        self._next_sample = 0
+        self._first_above = -1
+        self.tripped = False
+
+    def reset(self) -> None:
+        """Clear the diagnostics too (after a host Reset)."""
+        self.restart()
+        self.disagreement_m_s = -1.0
+        self.worst_m_s = 0.0

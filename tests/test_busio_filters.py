@@ -1,0 +1,103 @@
+"""Receive filters of ``omr-fw run --kernel-filter``: which IDs, and that python-can applies them.
+
+The kernel side (SocketCAN's ``CAN_RAW_FILTER``) is tested on vcan0 in ``test_socketcan.py``;
+here the filter list itself and python-can's user-space filtering on the virtual bus.
+"""
+
+from __future__ import annotations
+
+import uuid
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import can
+import pytest
+
+from omr_fw.bake import bake
+from omr_fw.busio import describe_filters, firmware_rx_filters, firmware_rx_ids, open_bus
+from omr_fw.config import Config, load_config
+from omr_fw.errors import ProtocolError
+from omr_fw.protocol.dbc import load_dbc
+from omr_fw.runtime.firmware import Firmware
+
+
+def test_the_filter_passes_exactly_what_the_dbc_addresses_to_the_firmware() -> None:
+    ids = firmware_rx_ids(load_dbc())
+    assert ids == (0x010, 0x181, 0x182, 0x183, 0x184, 0x191, 0x192)  # HostCommand, WheelFb, Pose
+    assert firmware_rx_filters(load_dbc()) == [
+        {"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
+
+
+def test_the_filter_ids_are_the_ids_the_firmware_consumes() -> None:
+    """The DBC's receivers and the firmware's receivers agree: a new motor protocol module
+    consuming other IDs would have to be reflected in the DBC (or this filter drops its
+    feedback)."""
+    cfg = load_config(None, ["controller.rate_hz=10"])
+    bus = can.Bus(interface="virtual", channel=f"flt-{uuid.uuid4().hex}")
+    try:
+        fw = Firmware(cfg, bake(cfg), bus)
+        consumed = {*fw.motors.frame_ids, *fw.pose_rx.frame_ids, *fw.host_rx.frame_ids}
+    finally:
+        bus.shutdown()
+    assert consumed == set(firmware_rx_ids(fw.db))
+
+
+def test_a_dbc_without_firmware_receivers_is_refused() -> None:
+    msg = SimpleNamespace(frame_id=0x100, is_extended_frame=False, receivers={"MC1"})
+    with pytest.raises(ProtocolError, match="no standard frame is received by node Firmware"):
+        firmware_rx_ids(SimpleNamespace(messages=[msg]))
+
+
+def test_open_bus_applies_the_filters_from_the_first_frame() -> None:
+    channel = f"flt-{uuid.uuid4().hex}"
+    sender = can.Bus(interface="virtual", channel=channel)
+    filters = firmware_rx_filters(load_dbc())
+    bus = open_bus("virtual", channel, None, Config().bus, filters)
+    try:
+        for fid, ext in ((0x123, False), (0x181, True), (0x300, False), (0x181, False),
+                         (0x010, False)):
+            sender.send(can.Message(arbitration_id=fid, is_extended_id=ext, data=bytes(8)))
+        got = []
+        while (m := bus.recv(timeout=0.05)) is not None:
+            got.append((m.arbitration_id, m.is_extended_id))
+        assert got == [(0x181, False), (0x010, False)]
+        assert describe_filters(bus, filters) == (
+            "7 IDs (0x010, 0x181, 0x182, 0x183, 0x184, 0x191, 0x192), in python-can (user space)")
+    finally:
+        bus.shutdown()
+        sender.shutdown()
+
+
+def test_open_bus_without_filters_receives_everything() -> None:
+    channel = f"flt-{uuid.uuid4().hex}"
+    sender = can.Bus(interface="virtual", channel=channel)
+    bus = open_bus("virtual", channel, None, Config().bus)
+    try:
+        sender.send(can.Message(arbitration_id=0x123, is_extended_id=False, data=bytes(8)))
+        m = bus.recv(timeout=1.0)
+        assert m is not None
+        assert m.arbitration_id == 0x123
+    finally:
+        bus.shutdown()
+        sender.shutdown()
+
+
+@pytest.fixture(scope="module")
+def tables(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from omr_fw.cli import main
+    path = tmp_path_factory.mktemp("tables") / "t.omrt"
+    assert main(["bake-tables", "-o", str(path)]) == 0
+    return path
+
+
+@pytest.mark.parametrize(("flag", "expected"), [
+    ("--kernel-filter", ("receive filter: 7 IDs (0x010, 0x181, 0x182, 0x183, 0x184, 0x191, "
+                         "0x192), in python-can (user space)")),
+    ("--no-kernel-filter", "receive filter: none")])
+def test_run_reports_the_receive_filter(cli: Any, tables: Path, tmp_path: Path, flag: str,
+                                        expected: str) -> None:
+    res = cli("run", "-i", "virtual", "-c", f"flt-{uuid.uuid4().hex}", "--tables", str(tables),
+              "--duration", "0.05", "--blackbox", str(tmp_path / "bb.csv"), flag)
+    assert res.code == 0, res.err
+    assert [ln.strip() for ln in res.err.splitlines() if "receive filter" in ln] == [expected]

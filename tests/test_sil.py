@@ -199,3 +199,21 @@ def test_realtime_two_threads_on_the_real_clock() -> None:
     assert last[0x101][2:] == bytes(6)
     assert last[0x102][2:] == bytes(6)
     assert last[0x100][1] & 0x10 == 0                                   # Motor_Enable = 0
+
+
+def test_sim_design_flag_and_compare(cli) -> None:
+    res = cli("sim", "--plant", "ideal", "--rate", "10", "--design", "improved",
+              "--set", "controller.lag_compensation_s=0", "--set", "controller.pose_delay_s=0",
+              "--json")
+    assert res.code == 0, res.err
+    improved = json.loads(res.out)
+    assert improved["max_pos_err_m"] < 0.005      # the paper's design gives 1.46 cm here
+    assert "bus load at 10 Hz" in res.err
+    res = cli("sim", "--plant", "ideal", "--rate", "10", "--compare")
+    assert res.code == 0, res.err
+    assert "paper design" in res.out
+    assert "improved design" in res.out
+    assert "1.464" in res.out                      # the paper's design, as paper-notes
+    res = cli("sim", "--compare", "--plot", "x")
+    assert res.code == 2
+    assert "--compare" in res.err

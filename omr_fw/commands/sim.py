@@ -16,8 +16,8 @@ import math
 import sys
 from typing import Any
 
-from omr_fw.commands._common import add_config_args, config_from_args
-from omr_fw.config import Config, replace
+from omr_fw.commands._common import add_config_args
+from omr_fw.config import DESIGNS, Config, load_config, replace
 from omr_fw.errors import UsageError
 
 #: What the paper reports (section "Simulation results", Ts not stated), paper-notes.md.
@@ -57,6 +57,12 @@ def add_subparser(subparsers: Any) -> None:
                         metavar="NAME[:at=S,for=S,KEY=VALUE,...]",
                         help="inject a fault (repeatable); the report's faults list says what "
                              "it caused; see --list-faults")
+    parser.add_argument("--design", choices=DESIGNS,
+                        help="controller design (controller.design; applied after --config, "
+                             "before --set)")
+    parser.add_argument("--compare", action="store_true",
+                        help="run the paper's and the improved design on the same plant and "
+                             "print them side by side with the paper's reported figures")
     parser.add_argument("--list-faults", action="store_true",
                         help="list every fault with its parameters and expected reaction, and "
                              "exit")
@@ -64,7 +70,7 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _effective_config(args: argparse.Namespace) -> Config:
-    cfg = config_from_args(args)
+    cfg = load_config(args.config, list(args.overrides), design=args.design)
     if args.rate is not None:
         if not (math.isfinite(args.rate) and args.rate > 0):
             raise UsageError(f"must be a positive number of Hz, got {args.rate}", "--rate")
@@ -86,7 +92,17 @@ def _sim(args: argparse.Namespace) -> int:
     inject = [parse_injection(text) for text in args.inject]
     cfg = _effective_config(args)
     plant = load_plant(args.plant, list(args.overrides))
+    if args.compare:
+        if args.tables or args.plot or args.log or inject:
+            raise UsageError("bakes and runs both designs itself: no --tables, --plot, --log "
+                             "or --inject with it", "--compare")
+        from hil.compare import compare, format_compare
+
+        both = compare(cfg, plant, seed=args.seed, plant_name=str(args.plant))
+        print(json.dumps(both, sort_keys=True) if args.json else format_compare(both))
+        return 0
     tables = _tables(args, cfg)
+    _print_bus_load(cfg)
     if args.plot:
         _check_matplotlib()
     logger = _logger(args.log)
@@ -123,6 +139,20 @@ def _tables(args: argparse.Namespace, cfg: Config) -> Any:
     from omr_fw.bake import bake
 
     return bake(cfg)
+
+
+def _print_bus_load(cfg: Config) -> None:
+    """The load this loop rate would put on the configured real bus.
+
+    Reported, not enforced: the simulation itself runs on python-can's virtual bus.
+    """
+    from omr_fw.protocol.busload import bus_load
+    from omr_fw.protocol.dbc import load_dbc
+
+    load = bus_load(load_dbc(), cfg.controller.rate_hz, cfg.bus.bitrate)
+    print(f"bus load at {cfg.controller.rate_hz:g} Hz on {cfg.bus.bitrate} bit/s: "
+          f"{load.fraction:.1%} ({load.frames_per_s:.0f} frames/s, worst-case stuffing; "
+          "virtual bus here, reported only)", file=sys.stderr)
 
 
 def _check_matplotlib() -> None:

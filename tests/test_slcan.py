@@ -288,9 +288,9 @@ def test_python_can_recv_returns_none_at_each_answer_line() -> None:
     try:
         host = can.Bus(interface="slcan", channel=adapter.tty_path, bitrate=BITRATE,
                        sleep_after_open=0)
-        adapter.recv(timeout=0)          # serve C, S6, the empty line, O, O: 4 CRs and a BEL
-        wait_in_waiting(host, 5)
-        host.flush()
+        adapter.recv(timeout=0)          # serve python-can's opening: C, S6, O, ...
+        wait_quiet(host)                 # its answers (one byte each) arrive, then drop them:
+        host.flush()                     # python-can versions open with other command counts
         host.send(frame(0x101, bytes(8)))
         adapter.recv(timeout=0)          # answers z + CR
         adapter.send(frame(0x181, bytes(8)))
@@ -303,6 +303,19 @@ def test_python_can_recv_returns_none_at_each_answer_line() -> None:
         if host is not None:
             host.shutdown()
         adapter.shutdown()
+
+
+def wait_quiet(host: Any, quiet_s: float = 0.1) -> None:
+    """Until the host's tty has received nothing new for ``quiet_s`` (at most 5 s)."""
+    end = time.monotonic() + 5
+    seen, since = -1, time.monotonic()
+    while time.monotonic() < end:
+        now_waiting = host.serialPortOrig.in_waiting
+        if now_waiting != seen:
+            seen, since = now_waiting, time.monotonic()
+        elif time.monotonic() - since >= quiet_s:
+            return
+        time.sleep(0.001)
 
 
 def wait_in_waiting(host: Any, n_bytes: int) -> None:

@@ -14,7 +14,9 @@ anything happened (under qemu's emulated CPU a second of Python may take a minut
   the emulator's final state (motors disabled, setpoints in force zero).
 
 The loop rate is 20 Hz and every freshness/command timeout and monitor time is 2 s ("timeouts
-in seconds"), so that Python's pauses on a slow machine do not trip the watchdogs; the
+in seconds"), so that Python's pauses on a slow machine do not trip the watchdogs. The slip
+monitor's tolerance is 0.3 m/s: it compares the firmware's tick clock with the emulator's
+simulated time, and on an emulated CPU those drift apart by more than real slip would; the
 emulator steps every 20 ms (its frames still go out at their DBC cycle, sampled at their own
 times) so that its loop keeps up with wall time on an emulated CPU. Waits are for states (the
 robot moved, the process printed its banner) with limits that only bound a hang: five times
@@ -47,7 +49,7 @@ RATE_HZ = 20
 OVERRIDES = (f"controller.rate_hz={RATE_HZ}", "timeouts.pose_timeout_s=2",
              "timeouts.feedback_timeout_s=2", "timeouts.motor_cmd_timeout_s=2",
              "runtime.arming_timeout_s=10", "monitor.runaway_time_s=2",
-             "monitor.slip_time_s=2")
+             "monitor.slip_time_s=2", "monitor.slip_tolerance_m_s=0.3")
 #: The emulator's real-time step [s] in these runs.
 EMULATOR_STEP_S = 0.02
 #: Upper bounds of the waits [s]: they end a hang, they are not performance requirements
@@ -133,15 +135,57 @@ class Proc:
             self.popen.wait()
             raise AssertionError(f"{self.name} did not exit within {limit_s:g} s of signal "
                                  f"{sig}\n{self.text()}") from None
+        self.join_output()
+        return code
+
+    def join_output(self) -> None:
+        """Wait until everything the (exited) process printed is collected."""
         for t in self._threads:
             t.join(timeout=10)
-        return code
 
     def kill(self) -> None:
         """Cleanup of a failed test: no process outlives it."""
         if self.alive():
             self.popen.kill()
             self.popen.wait()
+
+
+class Processes:
+    """The processes of one run: on the way out every one is stopped, none outlives the test.
+
+    When the run fails, each still running process gets SIGTERM first (so the firmware and the
+    emulator print their last words: stop line, run summary, final state) and the failure is
+    raised again with everything every process printed.
+    """
+
+    def __init__(self) -> None:
+        self.procs: list[Proc] = []
+
+    def add(self, proc: Proc) -> Proc:
+        self.procs.append(proc)
+        return proc
+
+    def __enter__(self) -> Processes:
+        return self
+
+    def __exit__(self, kind: Any, exc: BaseException | None, tb: Any) -> None:
+        if exc is None:
+            for p in self.procs:
+                p.kill()
+            return
+        for p in self.procs:
+            if p.alive():
+                p.popen.send_signal(signal.SIGTERM)
+        for p in self.procs:
+            try:
+                p.popen.wait(timeout=STOP_LIMIT_S)
+            except subprocess.TimeoutExpired:
+                p.kill()
+            p.join_output()
+        if not isinstance(exc, AssertionError):
+            return
+        outputs = "\n".join(p.text() for p in self.procs)
+        raise AssertionError(f"{exc}\n--- what the processes printed ---\n{outputs}") from None
 
 
 def wait_for(what: str, condition: Callable[[], bool], procs: Sequence[Proc],
@@ -272,7 +316,8 @@ def tracking(follower: TruthFollower, tables_path: Path) -> Tracking:
 # -- the capture --------------------------------------------------------------------------------
 
 _DECODED = re.compile(r"^\((?P<ts>[\d.]+)\)\s+\S+\s+(?P<id>[0-9A-Fa-f]+)#(?P<data>[0-9A-Fa-f]*)"
-                      r"(?:\s+[RT])?\s+::\s+(?P<name>\w+)\((?P<signals>.*)\)$")
+                      r"\s+::\s+(?P<name>\w+)\((?P<signals>.*)\)$")
+_DIRECTION = re.compile(r"\s+[RT]$")
 
 
 @dataclass
@@ -296,8 +341,13 @@ class Capture:
 
 
 def decode_capture(path: Path) -> Capture:
-    """Run ``cantools decode dbc/omr.dbc`` on the capture; fail on any line it cannot decode."""
-    raw = path.read_text().splitlines()
+    """Run ``cantools decode dbc/omr.dbc`` on the capture; fail on any line it cannot decode.
+
+    python-can's ``.log`` writer appends a direction flag (`` R``/`` T``) to ``candump -L``'s
+    line format, which cantools 39 (the lowest version supported) does not read: it is dropped
+    before decoding.
+    """
+    raw = [_DIRECTION.sub("", line) for line in path.read_text().splitlines()]
     assert raw, f"the capture {path} is empty"
     proc = subprocess.run([script("cantools"), "decode", "--single-line", "--no-decode-choices",
                            str(DBC)], input="\n".join(raw) + "\n", capture_output=True,

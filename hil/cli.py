@@ -48,8 +48,9 @@ from hil.soak import add_arguments as add_soak_arguments
 from hil.soak import run_from_args as run_soak_from_args
 from hil.truth_log import TruthLog
 from omr_fw import __version__
+from omr_fw.cli import run_parser
 from omr_fw.config import Config, load_config
-from omr_fw.errors import BusError, ConfigError, OmrError, UsageError
+from omr_fw.errors import BusError, ConfigError, UsageError
 
 
 def nominal_start_pose(cfg: Config) -> tuple[float, float, float]:
@@ -360,25 +361,8 @@ def _print_final(emulator: Emulator) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``omr-hil``; returns the process exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help(sys.stderr)
-        return 2
-    try:
-        result: int = args.func(args)
-    except OmrError as exc:
-        if args.debug:
-            raise
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    except KeyboardInterrupt:
-        return 130
-    except BrokenPipeError:
-        sys.stderr.close()
-        return 0
-    return result
+    """Run ``omr-hil``; returns the process exit code (errors as ``omr-fw`` reports them)."""
+    return run_parser(build_parser(), argv)
 
 
 if __name__ == "__main__":

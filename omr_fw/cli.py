@@ -46,9 +46,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``omr-fw``; returns the process exit code."""
-    parser = build_parser()
+def run_parser(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
+    """Parse ``argv`` and run the chosen sub-command with the project's error handling.
+
+    Shared by ``omr-fw`` and ``omr-hil``: an :class:`OmrError` prints ``error: <what>, <where>``
+    and returns its exit code (``--debug`` re-raises it), Ctrl-C returns 130, a closed stdout
+    is not an error.
+    """
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
@@ -67,6 +71,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.close()
         return 0
     return result
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``omr-fw``; returns the process exit code."""
+    return run_parser(build_parser(), argv)
 
 
 if __name__ == "__main__":

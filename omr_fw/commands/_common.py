@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import math
 
-from omr_fw.config import Config, load_config
+from omr_fw.config import Config, load_config, replace
+from omr_fw.errors import UsageError
 
 
 def add_config_args(parser: argparse.ArgumentParser) -> None:
@@ -31,3 +33,13 @@ def add_bus_args(parser: argparse.ArgumentParser) -> None:
                         help="channel, e.g. vcan0, can0, /dev/ttyACM0; default: [bus] channel")
     parser.add_argument("-b", "--bitrate", type=int, metavar="BITRATE",
                         help="bitrate in bit/s; default: [bus] bitrate")
+
+
+def config_with_design_and_rate(args: argparse.Namespace) -> Config:
+    """``--config``, then ``--design``, then ``--set``, then ``--rate`` (for sim and tune)."""
+    cfg = load_config(args.config, list(args.overrides), design=args.design)
+    if args.rate is not None:
+        if not (math.isfinite(args.rate) and args.rate > 0):
+            raise UsageError(f"must be a positive number of Hz, got {args.rate}", "--rate")
+        cfg = replace(cfg, "controller", rate_hz=float(args.rate))
+    return cfg

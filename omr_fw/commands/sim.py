@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from typing import Any
 
-from omr_fw.commands._common import add_config_args
-from omr_fw.config import DESIGNS, Config, load_config, replace
+from omr_fw.commands._common import add_config_args, config_with_design_and_rate
+from omr_fw.config import DESIGNS, Config
 from omr_fw.errors import UsageError
 
 #: What the paper reports (section "Simulation results", Ts not stated), paper-notes.md.
@@ -69,15 +68,6 @@ def add_subparser(subparsers: Any) -> None:
     parser.set_defaults(func=_sim)
 
 
-def _effective_config(args: argparse.Namespace) -> Config:
-    cfg = load_config(args.config, list(args.overrides), design=args.design)
-    if args.rate is not None:
-        if not (math.isfinite(args.rate) and args.rate > 0):
-            raise UsageError(f"must be a positive number of Hz, got {args.rate}", "--rate")
-        cfg = replace(cfg, "controller", rate_hz=float(args.rate))
-    return cfg
-
-
 def _sim(args: argparse.Namespace) -> int:
     from hil.plant_config import describe_knobs, load_plant
 
@@ -90,7 +80,7 @@ def _sim(args: argparse.Namespace) -> int:
         print(describe_faults())
         return 0
     inject = [parse_injection(text) for text in args.inject]
-    cfg = _effective_config(args)
+    cfg = config_with_design_and_rate(args)
     plant = load_plant(args.plant, list(args.overrides))
     if args.compare:
         if args.tables or args.plot or args.log or inject:

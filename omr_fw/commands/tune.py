@@ -15,8 +15,8 @@ import math
 import sys
 from typing import Any
 
-from omr_fw.commands._common import add_config_args
-from omr_fw.config import DESIGNS, Config, load_config, replace
+from omr_fw.commands._common import add_config_args, config_with_design_and_rate
+from omr_fw.config import DESIGNS
 from omr_fw.errors import UsageError
 
 
@@ -87,22 +87,13 @@ def _one(text: str | None, flag: str) -> float | None:
     return None if values is None else values[0]
 
 
-def _config(args: argparse.Namespace) -> Config:
-    cfg = load_config(args.config, list(args.overrides), design=args.design)
-    if args.rate is not None:
-        if not (math.isfinite(args.rate) and args.rate > 0):
-            raise UsageError(f"must be a positive number of Hz, got {args.rate}", "--rate")
-        cfg = replace(cfg, "controller", rate_hz=float(args.rate))
-    return cfg
-
-
 def _tune(args: argparse.Namespace) -> int:
     from hil.plant_config import load_plant, validate_plant
     from omr_fw import tuning
 
     if args.workers < 1:
         raise UsageError(f"must be at least 1, got {args.workers}", "--workers")
-    cfg = _config(args)
+    cfg = config_with_design_and_rate(args)
     plant = load_plant(args.plant, list(args.overrides))
     validate_plant(plant, cfg.controller.rate_hz, cfg=cfg)
     names = (tuple(n.strip() for n in args.sweep.split(",") if n.strip()) if args.sweep

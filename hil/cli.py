@@ -3,7 +3,8 @@
     omr-hil emulate [-i INTERFACE] --bus CHANNEL [-b BITRATE] [--config FILE]
                     [--plant ideal|default|FILE] [--set plant.KEY=VALUE ...] [--seed N]
                     [--truth-log FILE.csv] [--duration S]
-    omr-hil slcan [--link PATH] [--frame-log FILE.log] [same options as emulate, no bus]
+    omr-hil slcan [--link PATH] [--frame-log FILE.log] [--dialect canable|lawicel]
+                  [the options of emulate but the bus ones]
     omr-hil plant [--plant ...] [--set ...] [--list]
     omr-hil soak [--hours H | --minutes M] [--rate HZ] [--seed N] [--json]
 

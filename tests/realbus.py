@@ -59,11 +59,14 @@ START_LIMIT_S = 60.0 * _SLOWDOWN
 MOVE_LIMIT_S = 60.0 * _SLOWDOWN
 STOP_LIMIT_S = 30.0 * _SLOWDOWN
 #: The stretch of the mission each run covers: until the robot is this far from its start.
-MOVE_TARGET_M = 1.5
-#: Largest distance of the robot (truth) from the baked path over that stretch [m]: the
-#: paper's controller keeps it to a few cm (measured: 23 mm here, 39 mm in the VM, where the
-#: loop overruns); a robot driving off the path leaves it by far more within 1.5 m.
-PATH_TOLERANCE_M = 0.10
+MOVE_TARGET_M = 2.5
+#: Largest distance of the robot (truth) from the baked path over that stretch [m] for it to
+#: count as having moved *along the path*. The paper's controller keeps it to a few cm (22 mm
+#: measured on a workstation and in the VM); going straight from the start would leave the path
+#: by 0.40 m within 2.5 m. The bound is loose on purpose: how well the robot tracks depends on
+#: how punctual both processes are, which an emulated CPU does not promise (the figure is
+#: reported, not judged).
+PATH_TOLERANCE_M = 0.20
 FIRMWARE_FRAMES = ("MotorEnable", "MotorCmdA", "MotorCmdB", "FwStatus", "FwTelemetry")
 EMULATOR_FRAMES = ("WheelFb1", "WheelFb2", "WheelFb3", "WheelFb4", "PoseA", "PoseB")
 STATE_RUNNING = 2

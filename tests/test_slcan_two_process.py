@@ -23,6 +23,7 @@ from tests.realbus import (
     START_LIMIT_S,
     STOP_LIMIT_S,
     Proc,
+    Processes,
     TruthFollower,
     bake_tables,
     check_e2e,
@@ -47,31 +48,27 @@ def tables20(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_firmware_drives_the_emulated_robot_through_a_serial_adapter(
         tables20: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     truth, capture = tmp_path / "truth.csv", tmp_path / "adapter.log"
-    emu = Proc("omr-hil slcan", [script("omr-hil"), "slcan", "--frame-log", str(capture),
-                                 "--truth-log", str(truth), "--step", str(EMULATOR_STEP_S),
-                                 *set_args()])
-    procs = [emu]
-    try:
-        wait_for("terminal path from omr-hil slcan", lambda: bool(emu.out), procs,
+    with Processes() as run:
+        emu = run.add(Proc("omr-hil slcan", [
+            script("omr-hil"), "slcan", "--frame-log", str(capture), "--truth-log", str(truth),
+            "--step", str(EMULATOR_STEP_S), *set_args()]))
+        wait_for("terminal path from omr-hil slcan", lambda: bool(emu.out), run.procs,
                  START_LIMIT_S)
         pty = emu.out[0]
         assert pty.startswith("/dev/pts/"), emu.text()
-        fw = Proc("omr-fw run", [script("omr-fw"), "run", "-i", "slcan", "-c", pty,
-                                 "--autostart", "--tables", str(tables20),
-                                 "--blackbox", str(tmp_path / "blackbox.csv"), *set_args()])
-        procs.append(fw)
+        fw = run.add(Proc("omr-fw run", [
+            script("omr-fw"), "run", "-i", "slcan", "-c", pty, "--autostart",
+            "--tables", str(tables20), "--blackbox", str(tmp_path / "blackbox.csv"),
+            *set_args()]))
         follower = TruthFollower(truth)
         wait_for(f"robot {MOVE_TARGET_M} m from its start",
-                 lambda: follower.distance_from_start_m() >= MOVE_TARGET_M, procs,
+                 lambda: follower.distance_from_start_m() >= MOVE_TARGET_M, run.procs,
                  START_LIMIT_S + MOVE_LIMIT_S)
         assert fw.signal_and_wait() == 0, fw.text()
         rows_at_stop = len(follower.poll())
         wait_for("robot at rest after the stop", lambda: follower.at_rest_after(rows_at_stop),
                  [emu], STOP_LIMIT_S)
         assert emu.signal_and_wait() == 0, emu.text()
-    finally:
-        for p in procs:
-            p.kill()
 
     stop = firmware_stop_line(fw)
     assert (stop["state"], stop["fault"], stop["rejected"]) == ("RUNNING", "NONE", "0"), stop
@@ -84,8 +81,9 @@ def test_firmware_drives_the_emulated_robot_through_a_serial_adapter(
     check_safe_stop_on_the_wire(cap)
     n_e2e = check_e2e(cap, FIRMWARE_FRAMES)
     track = tracking(follower, tables20)
-    assert track.progress_m >= 0.8 * MOVE_TARGET_M, track
-    assert track.max_path_dist_m < PATH_TOLERANCE_M, track
+    context = f"{track}; {emulator_pace(emu)}; firmware {stop}"
+    assert track.progress_m >= 0.8 * MOVE_TARGET_M, context
+    assert track.max_path_dist_m < PATH_TOLERANCE_M, context
     counts = ", ".join(f"{n} {cap.count(n)}" for n in (*FIRMWARE_FRAMES, *EMULATOR_FRAMES))
     report(capsys, f"slcan {pty}: {track}; {cap.lines} frames through the adapter, all decode "
                    f"with cantools ({counts}); {n_e2e} firmware frames E2E-valid; firmware "

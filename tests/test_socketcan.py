@@ -35,8 +35,10 @@ from tests.realbus import (
     MOVE_TARGET_M,
     PATH_TOLERANCE_M,
     START_LIMIT_S,
+    STATUS_ENABLED,
     STOP_LIMIT_S,
     Proc,
+    Processes,
     TruthFollower,
     bake_tables,
     check_e2e,
@@ -107,6 +109,8 @@ class FwStatusWatch:
 
     def drain(self) -> None:
         while (m := self.bus.recv(timeout=0)) is not None:
+            if m.arbitration_id != FW_STATUS_ID or m.is_error_frame or m.is_extended_id:
+                continue     # queued between the socket's bind and its filter (python-can)
             v = self.db.decode_message(m.arbitration_id, bytes(m.data), decode_choices=False)
             self.states.append((int(v["Fw_State"]), int(v["Fw_FaultCode"])))
 
@@ -124,38 +128,36 @@ class FwStatusWatch:
 def test_firmware_and_emulator_as_two_processes_on_vcan0(
         tables20: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     truth, capture = tmp_path / "truth.csv", tmp_path / "candump.log"
-    procs: list[Proc] = []
-    dump: subprocess.Popen[bytes] | None = None
     watch = FwStatusWatch(cantools.database.load_file(str(DBC)))
+    dump: subprocess.Popen[bytes] | None = None
     try:
-        emu = Proc("omr-hil emulate", [script("omr-hil"), "emulate", "--bus", CHANNEL,
-                                       "--truth-log", str(truth), "--step", str(EMULATOR_STEP_S),
-                                       *set_args()])
-        fw = Proc("omr-fw run", [script("omr-fw"), "run", "--bus", CHANNEL, "--autostart",
-                                 "--tables", str(tables20),
-                                 "--blackbox", str(tmp_path / "blackbox.csv"), *set_args()])
-        procs += [emu, fw]
-        # Record from the firmware's first ticks on (not the emulator's start-up: under qemu
-        # that is a minute of frames nobody needs).
-        wait_for("omr-fw run's loop", has_line(fw, "running;"), procs, START_LIMIT_S)
-        with capture.open("wb") as out:
-            dump = subprocess.Popen([candump(), "-L", CHANNEL], stdout=out)
-        follower = TruthFollower(truth)
-        wait_for(f"robot {MOVE_TARGET_M} m from its start",
-                 lambda: follower.distance_from_start_m() >= MOVE_TARGET_M, procs,
-                 START_LIMIT_S + MOVE_LIMIT_S, check=watch.no_fault)
-        watch.no_fault()
-        assert fw.signal_and_wait() == 0, fw.text()
-        rows_at_stop = len(follower.poll())
-        wait_for("robot at rest after the stop", lambda: follower.at_rest_after(rows_at_stop),
-                 [emu], STOP_LIMIT_S)
-        dump.terminate()
-        dump.wait(timeout=STOP_LIMIT_S)
-        assert emu.signal_and_wait() == 0, emu.text()
+        with Processes() as run:
+            emu = run.add(Proc("omr-hil emulate", [
+                script("omr-hil"), "emulate", "--bus", CHANNEL, "--truth-log", str(truth),
+                "--step", str(EMULATOR_STEP_S), *set_args()]))
+            fw = run.add(Proc("omr-fw run", [
+                script("omr-fw"), "run", "--bus", CHANNEL, "--autostart",
+                "--tables", str(tables20), "--blackbox", str(tmp_path / "blackbox.csv"),
+                *set_args()]))
+            # Record from the firmware's first ticks on (not the emulator's start-up: under
+            # qemu that is a minute of frames nobody needs).
+            wait_for("omr-fw run's loop", has_line(fw, "running;"), run.procs, START_LIMIT_S)
+            with capture.open("wb") as out:
+                dump = subprocess.Popen([candump(), "-L", CHANNEL], stdout=out)
+            follower = TruthFollower(truth)
+            wait_for(f"robot {MOVE_TARGET_M} m from its start",
+                     lambda: follower.distance_from_start_m() >= MOVE_TARGET_M, run.procs,
+                     START_LIMIT_S + MOVE_LIMIT_S, check=watch.no_fault)
+            watch.no_fault()
+            assert fw.signal_and_wait() == 0, fw.text()
+            rows_at_stop = len(follower.poll())
+            wait_for("robot at rest after the stop",
+                     lambda: follower.at_rest_after(rows_at_stop), [emu], STOP_LIMIT_S)
+            dump.terminate()
+            dump.wait(timeout=STOP_LIMIT_S)
+            assert emu.signal_and_wait() == 0, emu.text()
     finally:
         watch.close()
-        for p in procs:
-            p.kill()
         if dump is not None and dump.poll() is None:
             dump.kill()
             dump.wait()
@@ -168,21 +170,24 @@ def test_firmware_and_emulator_as_two_processes_on_vcan0(
     cap = decode_capture(capture)
     check_safe_stop_on_the_wire(cap)
     n_e2e = check_e2e(cap, FIRMWARE_FRAMES)
-    # The motor controllers' own word: after the last disable, every feedback says not Enabled.
+    # The motor controllers' own word: after the last disable, each one's last feedback says
+    # it is not Enabled (the first few after it may still: the emulator applies a command at
+    # the end of its step).
     after = cap.frames[cap.index_of_last("MotorEnable") + 1:]
-    statuses = [v[f"W{n[-1]}_Status"] for n, _, v in after if n.startswith("WheelFb")]
-    assert statuses, "no wheel feedback after the disable in the capture"
-    assert all(s != 1 for s in statuses[-4:]), statuses[-8:]
+    last_status = {n: v[f"W{n[-1]}_Status"] for n, _, v in after if n.startswith("WheelFb")}
+    assert sorted(last_status) == [f"WheelFb{i}" for i in range(1, 5)], last_status
+    assert all(s != STATUS_ENABLED for s in last_status.values()), last_status
     track = tracking(follower, tables20)
-    assert track.progress_m >= 0.8 * MOVE_TARGET_M, track
-    assert track.max_path_dist_m < PATH_TOLERANCE_M, track
+    context = f"{track}; {emulator_pace(emu)}; firmware {stop}"
+    assert track.progress_m >= 0.8 * MOVE_TARGET_M, context
+    assert track.max_path_dist_m < PATH_TOLERANCE_M, context
     counts = ", ".join(f"{n} {cap.count(n)}" for n in (*FIRMWARE_FRAMES, *EMULATOR_FRAMES))
     report(capsys, f"vcan0: {track}; candump captured {cap.lines} frames, all decode with "
                    f"cantools ({counts}); {n_e2e} firmware frames E2E-valid; firmware stopped "
                    f"at tick {stop['tick']} ({stop['sent']} sent, 0 rejected, {stop['overruns']} "
                    f"overruns); {emulator_pace(emu)}; last MotorCmdA/B 0 rad/s, last "
-                   f"MotorEnable 0, then W*_Status {int(statuses[-1])}; emulator "
-                   f"{emulator_final(emu)}")
+                   f"MotorEnable 0, then W1..4_Status {sorted(set(last_status.values()))}; "
+                   f"emulator {emulator_final(emu)}")
 
 
 def test_the_receive_filter_is_installed_in_the_kernel() -> None:
@@ -216,12 +221,12 @@ def test_kernel_filter_keeps_foreign_frames_from_the_firmware(
     EmergencyStop is the marker: once the firmware reports it, it has read every frame before
     it. With the filter only the corrupt frame reaches its counters; without, all do."""
     rx_log = tmp_path / "firmware.log"
-    fw = Proc("omr-fw run", [script("omr-fw"), "run", "--bus", CHANNEL, "--tables",
-                             str(tables20), "--log", str(rx_log),
-                             "--blackbox", str(tmp_path / "blackbox.csv"), *set_args(),
-                             "--kernel-filter" if kernel_filter else "--no-kernel-filter"])
     db: Any = cantools.database.load_file(str(DBC))
-    try:
+    with Processes() as run:
+        fw = run.add(Proc("omr-fw run", [
+            script("omr-fw"), "run", "--bus", CHANNEL, "--tables", str(tables20),
+            "--log", str(rx_log), "--blackbox", str(tmp_path / "blackbox.csv"), *set_args(),
+            "--kernel-filter" if kernel_filter else "--no-kernel-filter"]))
         wait_for("omr-fw run's loop", has_line(fw, "running;"), [fw], START_LIMIT_S)
         bus = can.Bus(interface="socketcan", channel=CHANNEL,
                       can_filters=[{"can_id": FW_STATUS_ID, "can_mask": 0x7FF,
@@ -246,8 +251,6 @@ def test_kernel_filter_keeps_foreign_frames_from_the_firmware(
         finally:
             bus.shutdown()
         assert fw.signal_and_wait() == 0, fw.text()
-    finally:
-        fw.kill()
 
     stop = firmware_stop_line(fw)
     expected = 1 if kernel_filter else 2 * N_FOREIGN + 1
@@ -268,6 +271,8 @@ def test_kernel_filter_keeps_foreign_frames_from_the_firmware(
 
 def _reports_estop(bus: can.BusABC, db: Any) -> bool:
     while (m := bus.recv(timeout=0.1)) is not None:
+        if m.arbitration_id != FW_STATUS_ID or m.is_error_frame or m.is_extended_id:
+            continue         # queued between the socket's bind and its filter (python-can)
         values = db.decode_message(m.arbitration_id, bytes(m.data), decode_choices=False)
         if values["Fw_State"] == STATE_EMERGENCY_STOP:
             return True

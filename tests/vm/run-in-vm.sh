@@ -1,0 +1,28 @@
+#!/bin/sh
+# Runs inside the virtme-ng VM that tests/test_socketcan_vm.py boots: brings up vcan0, runs the
+# given command in the checkout with a VM-local scratch folder, then copies that folder to the
+# host-shared one. Any failure here fails the VM leg (set -e, and the harness requires every
+# SocketCAN test to have passed, so a broken vcan0 can never turn into skipped tests).
+#
+# usage: run-in-vm.sh CHECKOUT SCRATCH SHARED COMMAND [ARG ...]
+#   SCRATCH  a folder on the VM's own tmpfs (fast; gone with the VM), created here
+#   SHARED   a folder shared read-write with the host (vng --rwdir): SCRATCH is copied into it
+set -eu
+checkout=$1 scratch=$2 shared=$3
+shift 3
+modprobe vcan
+ip link add dev vcan0 type vcan
+ip link set up vcan0
+echo "omr-vm: vcan0 up, kernel $(uname -r), $(nproc) CPUs"
+mkdir -p "$scratch"
+cd "$checkout"
+# The host's root is shared read-only: no bytecode caches can be written (nor are they needed).
+export PYTHONDONTWRITEBYTECODE=1
+# Tells the tests they run on an emulated CPU: their hang bounds (never assertions) grow.
+export OMR_VM=1
+# Hypothesis keeps its example database under the checkout by default (read-only here).
+export HYPOTHESIS_STORAGE_DIRECTORY="$scratch/hypothesis"
+rc=0
+"$@" || rc=$?
+cp -r "$scratch/." "$shared/" || echo "omr-vm: could not copy $scratch to $shared" >&2
+exit "$rc"

@@ -12,6 +12,8 @@ from typing import Any
 
 import can
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hil.faults import parse_injection
 from hil.plant_config import load_plant
@@ -151,6 +153,50 @@ def test_a_disagreement_trips_after_the_window_and_the_slip_time() -> None:
     window = round(SLIP_WINDOW_S / TS)
     assert first == window + 50                             # judged from the first window
     assert mon.disagreement_m_s == pytest.approx(0.1)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 3), st.integers(0, 4) | st.just(0)), min_size=10,
+                max_size=300),
+       st.sampled_from([0.05, 0.1]))
+def test_the_fast_reference_search_finds_the_walks_slot(steps: list[tuple[int, int]],
+                                                         pose_cycle_s: float) -> None:
+    """_find_ref (O(1) on in-order samples) == _scan_ref (the definition) before every sample.
+
+    Streams mix in-order samples, ages that jump back and forth (out-of-order sample ticks),
+    pauses and ticks with no sample. A 50 ms loop makes the window 5 ticks, so short streams
+    reach it and the ring wraps many times.
+    """
+    period_s = 0.05
+    mon = SlipMonitor(KIN, period_s, tolerance_m_s=0.05, time_s=0.5,
+                      pose_cycle_s=pose_cycle_s, max_age_s=0.2, half_diagonal_m=0.208)
+    speeds = forward_speeds(0.3)
+    k = 0
+    for advance, age_ticks in steps:
+        for _ in range(advance):
+            k += 1
+            mon.on_tick(speeds, 0.0, k)
+        if k == 0:
+            mon.on_tick(speeds, 0.0, k)
+        ts = k - age_ticks
+        assert mon._find_ref(ts) == mon._scan_ref(ts), (k, age_ticks)
+        mon.on_pose(0.3 * ts * period_s, 0.0, 0.0, age_ticks * period_s, k)
+
+
+def test_the_reference_is_never_the_slot_about_to_be_overwritten() -> None:
+    """One old sample, then a ring's worth at one later tick: the old one is no reference."""
+    mon = slip_monitor()
+    speeds = forward_speeds(0.0)
+    window = round(SLIP_WINDOW_S / TS)
+    for k in range(window + 1):
+        mon.on_tick(speeds, 0.0, k)
+        if k == 0:
+            mon.on_pose(0.0, 0.0, 0.0, 0.0, 0)
+    for _ in range(mon._n_samples):
+        ts = window
+        assert mon._find_ref(ts) == mon._scan_ref(ts)
+        mon.on_pose(0.0, 0.0, 0.0, 0.0, window)
+    assert mon._scan_ref(window) == -1
 
 
 def test_rotation_counts_at_the_wheels() -> None:

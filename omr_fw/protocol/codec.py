@@ -23,10 +23,16 @@ checked at start-up); a value-table signal must carry one of its listed values.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from math import isnan
 from typing import Any
 
 from omr_fw.errors import ProtocolError
+from omr_fw.protocol.codegen import (
+    CheckedUnpacker,
+    Packer,
+    build_checked_unpacker,
+    build_packer,
+    build_unpacker,
+)
 from omr_fw.protocol.e2e import CounterCheck, RxStatus, crc8_profile2, data_ids_of
 
 __all__ = ["MessageCodec", "RxStatus", "build_codecs"]
@@ -36,8 +42,10 @@ CRC_LAYOUT = (0, 8)
 COUNTER_LAYOUT = (8, 4)
 
 Bytes = bytes | bytearray | memoryview
-#: Statuses of a frame that is not from the message's sender at all (counter untouched).
-E2E_FAILURES = (RxStatus.BAD_LENGTH, RxStatus.BAD_CRC)
+# Members the per-frame methods return, as module globals (a class-attribute read of an enum
+# member costs ~70 ns in CPython 3.11).
+_RX_BAD_LENGTH = RxStatus.BAD_LENGTH
+_RX_BAD_CRC = RxStatus.BAD_CRC
 
 
 def _sequential_start(signal: Any) -> int:
@@ -80,10 +88,13 @@ class MessageCodec:
     ``signals`` are the payload signals in DBC order, without ``<Msg>_CRC`` and
     ``<Msg>_Counter``; value sequences are in that order. The per-call methods build no
     containers (only the ints/floats of the arithmetic and encoding's one ``int.to_bytes``).
+    Their bodies are generated from the layout at construction (:mod:`omr_fw.protocol.codegen`:
+    straight-line code with the shifts and limits as constants, no per-signal loop).
     """
 
-    __slots__ = ("_be", "_dec", "_enc", "choices", "data_ids", "frame_id", "length",
-                 "maxima", "message", "minima", "name", "nonfinite_count", "signals", "units")
+    __slots__ = ("_dec", "_enc", "_nan_count", "_unpack", "choices", "data_ids",
+                 "decode_checked", "frame_id", "length", "maxima", "message", "minima", "name",
+                 "pack", "signals", "units")
 
     def __init__(self, message: Any) -> None:
         """Derive the layout from ``message`` (a cantools ``Message``); ProtocolError if unfit."""
@@ -130,10 +141,19 @@ class MessageCodec:
             maxima.append(phys_hi)
         self._enc = tuple(enc)
         self._dec = tuple(dec)
-        self._be = any(e[1] for e in enc)
+        label = f"{self.name} 0x{self.frame_id:03X}"
+        self._nan_count = [0]
+        #: :meth:`encode_into` as a plain function ``(values, counter, out)``: the generated
+        #: code itself, for transmitters on the tick path (one call less per frame).
+        self.pack: Packer = build_packer(self._enc, self.length, self.data_ids, label,
+                                         self._nan_count)
+        self._unpack = build_unpacker(self._dec, label)
+        #: :meth:`decode_checked_into` as a plain function ``(data, check, out) -> status``:
+        #: the generated code itself, for receivers on the tick path (one call less per frame).
+        self.decode_checked: CheckedUnpacker = build_checked_unpacker(
+            self._dec, self.length, self.data_ids, label)
         self.minima: tuple[float, ...] = tuple(minima)
         self.maxima: tuple[float, ...] = tuple(maxima)
-        self.nonfinite_count = 0
 
     def _check_e2e_layout(self, message: Any, where: str) -> None:
         for suffix, (start, length) in (("CRC", CRC_LAYOUT), ("Counter", COUNTER_LAYOUT)):
@@ -149,6 +169,11 @@ class MessageCodec:
                                     f"(1,0) for E2E profile 2", where)
         if self.length < 2:
             raise ProtocolError("E2E profile 2 needs at least 2 bytes", where)
+
+    @property
+    def nonfinite_count(self) -> int:
+        """NaN values encoded (as the in-range value nearest 0) since construction."""
+        return self._nan_count[0]
 
     def index(self, signal: str) -> int:
         """Position of a payload signal in :attr:`signals` (ProtocolError when absent)."""
@@ -167,28 +192,7 @@ class MessageCodec:
         be a bytearray of exactly :attr:`length` bytes; it is overwritten, counter nibble and CRC
         included.
         """
-        counter &= 0x0F
-        word = counter << 8
-        be_word = 0
-        for idx, big, shift, mask, lo, hi, zero, offset, scale in self._enc:
-            v = values[idx]
-            if v < lo:
-                v = lo
-            elif v > hi:
-                v = hi
-            elif isnan(v):  # NaN passes both comparisons
-                v = zero
-                self.nonfinite_count += 1
-            raw = round((v - offset) / scale)
-            if big:
-                be_word |= (raw & mask) << shift
-            else:
-                word |= (raw & mask) << shift
-        n = self.length
-        if self._be:
-            word |= int.from_bytes(be_word.to_bytes(n, "big"), "little")
-        out[0:n] = word.to_bytes(n, "little")
-        out[0] = crc8_profile2(out, self.data_ids[counter])
+        self.pack(values, counter, out)
 
     def encode(self, values: Sequence[float], counter: int) -> bytearray:
         """A new frame payload; see :meth:`encode_into` (allocates: not for the tick path)."""
@@ -217,9 +221,9 @@ class MessageCodec:
         :meth:`decode_checked_into`).
         """
         if len(data) != self.length:
-            return RxStatus.BAD_LENGTH
+            return _RX_BAD_LENGTH
         if crc8_profile2(data, self.data_ids[data[1] & 0x0F]) != data[0]:
-            return RxStatus.BAD_CRC
+            return _RX_BAD_CRC
         return self.unpack_into(data, out)
 
     def decode_checked_into(self, data: Bytes, check: CounterCheck, out: list[float]) -> int:
@@ -229,11 +233,7 @@ class MessageCodec:
         (``check.check``, a :class:`~omr_fw.protocol.e2e.CounterCheck`), then the values: an
         E2E-valid frame with an implausible value still advances the sequence.
         """
-        status = self.decode_into(data, out)
-        if status in E2E_FAILURES:
-            return status
-        seq = check.check(data[1] & 0x0F)
-        return seq if seq else status
+        return self.decode_checked(data, check, out)
 
     def unpack_into(self, data: Bytes, out: list[float]) -> int:
         """Unpack physical values without length or CRC checks; OK or OUT_OF_RANGE.
@@ -241,21 +241,7 @@ class MessageCodec:
         ``data`` must have :attr:`length` bytes. Values are ``raw * factor + offset`` as
         cantools' ``decode(..., decode_choices=False)`` gives them (ints for factor-1 signals).
         """
-        word = int.from_bytes(data, "little")
-        be_word = int.from_bytes(data, "big") if self._be else 0
-        status: int = RxStatus.OK
-        for idx, big, shift, mask, sign_bit, raw_lo, raw_hi, scale, offset, allowed \
-                in self._dec:
-            raw = ((be_word if big else word) >> shift) & mask
-            if raw & sign_bit:
-                raw -= sign_bit << 1
-            if allowed is not None:
-                if raw not in allowed:
-                    status = RxStatus.OUT_OF_RANGE
-            elif raw < raw_lo or raw > raw_hi:
-                status = RxStatus.OUT_OF_RANGE
-            out[idx] = raw * scale + offset
-        return status
+        return self._unpack(data, out)
 
     def new_values(self) -> list[float]:
         """A value list of the right size (all zeros), for callers to preallocate."""

@@ -75,6 +75,16 @@ def _crc8_table(poly: int) -> bytes:
 
 
 _TABLE = _crc8_table(CRC8_AUTOSAR_POLY)
+#: Two bytes per lookup: ``_TABLE2[(c << 8) | b] == _TABLE[_TABLE[c] ^ b]`` (64 KiB), so the
+#: CRC of an 8-byte frame is four lookups instead of eight.
+_TABLE2 = bytes(_TABLE[_TABLE[c] ^ b] for c in range(256) for b in range(256))
+
+# RxStatus members the per-frame code returns, as module globals (an enum member read as a
+# class attribute costs ~70 ns in CPython 3.11; every frame of the tick pays several).
+_RX_OK = RxStatus.OK
+_RX_REPEATED = RxStatus.REPEATED
+_RX_WRONG_SEQUENCE = RxStatus.WRONG_SEQUENCE
+_RX_SYNCING = RxStatus.SYNCING
 
 
 def crc8_profile2(data: bytes | bytearray | memoryview, data_id: int) -> int:
@@ -89,11 +99,22 @@ def crc8_profile2(data: bytes | bytearray | memoryview, data_id: int) -> int:
     if n < 2 or not 0 <= data_id <= 0xFF:
         raise ValueError(f"profile 2 needs >= 2 bytes and a data ID 0..255, got {n} bytes, "
                          f"data ID {data_id}")
+    if n == 8:  # every frame of this bus: bytes 1..7 and the data ID, two at a time
+        t2 = _TABLE2
+        crc = t2[((0xFF ^ data[1]) << 8) | data[2]]
+        crc = t2[((crc ^ data[3]) << 8) | data[4]]
+        crc = t2[((crc ^ data[5]) << 8) | data[6]]
+        return t2[((crc ^ data[7]) << 8) | data_id] ^ 0xFF
     table = _TABLE
     crc = 0xFF
     for i in range(1, n):
         crc = table[crc ^ data[i]]
     return table[crc ^ data_id] ^ 0xFF
+
+
+def crc_table2() -> bytes:
+    """The two-bytes-per-lookup CRC table (for code that inlines :func:`crc8_profile2`)."""
+    return _TABLE2
 
 
 def parse_data_ids(text: str, where: str) -> tuple[int, ...]:
@@ -198,21 +219,22 @@ class CounterCheck:
     def check(self, counter: int) -> int:
         """Check one received counter (0..15); returns RxStatus.OK or the rejection reason."""
         counter &= 0x0F
-        if self._last < 0:
+        last = self._last
+        if last < 0:
             self._last = counter
-            return RxStatus.OK
-        delta = (counter - self._last) & 0x0F
+            return _RX_OK
+        delta = (counter - last) & 0x0F
         if delta == 0:
-            return self._bad(RxStatus.REPEATED)
+            return self._bad(_RX_REPEATED)
         self._last = counter
         if delta > self.max_delta:
             self._sync_left = self.sync_frames
-            return self._bad(RxStatus.WRONG_SEQUENCE)
+            return self._bad(_RX_WRONG_SEQUENCE)
         if self._sync_left > 0:
             self._sync_left -= 1
-            return RxStatus.SYNCING
+            return _RX_SYNCING
         self.bad_in_row = 0
-        return RxStatus.OK
+        return _RX_OK
 
     def _bad(self, status: RxStatus) -> int:
         self.bad_in_row += 1

@@ -9,6 +9,7 @@ reported apart, as ``counters["incomplete_pair"]`` (the receivers' ``incomplete_
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import can
@@ -17,6 +18,11 @@ from omr_fw.errors import ProtocolError
 from omr_fw.protocol.e2e import RxStatus
 
 Bytes = bytes | bytearray | memoryview
+Accept = Callable[[int, Bytes, int], int]
+
+_RX_INTERNAL_ERROR = RxStatus.INTERNAL_ERROR   # module globals: cheaper than enum attributes
+_RX_UNHANDLED_ID = RxStatus.UNHANDLED_ID
+_RX_UNKNOWN_ID = RxStatus.UNKNOWN_ID
 
 
 class Receiver(Protocol):
@@ -57,6 +63,10 @@ class Inbox:
                 self._by_id[fid] = rx
         self._known = frozenset(known)
         self._pair_receivers = tuple(rx for rx in receivers if hasattr(rx, "incomplete_pairs"))
+        # Per ID: the receiver, its bound accept (one lookup per frame instead of two plus a
+        # method binding) and whether it pairs halves (its incomplete-pair count is refreshed).
+        self._route: dict[int, tuple[Receiver, Accept, bool]] = {
+            fid: (rx, rx.accept, rx in self._pair_receivers) for fid, rx in self._by_id.items()}
         self._names = tuple(s.name.lower() for s in RxStatus)
         self.counters: dict[str, int] = {}
         self.accepted_total = 0
@@ -69,40 +79,47 @@ class Inbox:
 
     def feed(self, msg: can.Message, tick: int) -> int:
         """Classify and dispatch one received ``can.Message``; its RxStatus. Never raises."""
-        if msg.is_error_frame:
-            status: int = RxStatus.ERROR_FRAME
-        elif msg.is_remote_frame:
-            status = RxStatus.REMOTE_FRAME
-        elif msg.is_fd:
-            status = RxStatus.FD_FRAME
-        elif msg.is_extended_id:
-            status = RxStatus.EXTENDED_ID
+        status: int
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_fd or msg.is_extended_id:
+            status = self._kind_status(msg)
         else:
             fid = msg.arbitration_id
-            rx = self._by_id.get(fid)
-            if rx is not None:
+            route = self._route.get(fid)
+            if route is not None:
+                rx, accept, pairs = route
                 try:
-                    status = rx.accept(fid, msg.data, tick)
+                    status = accept(fid, msg.data, tick)
                 except Exception as exc:  # a receiver bug must not stop the loop: count it
-                    status = RxStatus.INTERNAL_ERROR
+                    status = _RX_INTERNAL_ERROR
                     self.last_error = f"{type(rx).__name__}: {exc!r}"
-                if rx in self._pair_receivers:
+                if pairs:
                     self.counters["incomplete_pair"] = self.incomplete_pairs - self._pairs_base
             elif fid in self._known:
-                status = RxStatus.UNHANDLED_ID
+                status = _RX_UNHANDLED_ID
             else:
-                status = RxStatus.UNKNOWN_ID
-        if not 0 <= status < len(self._names):
-            status = RxStatus.INTERNAL_ERROR
-        if status:
-            self.counters[self._names[status]] += 1
-            self.rejected_total += 1
-            self.last_rejected_id = msg.arbitration_id
-            self.last_rejected_status = status
-            self.last_rejected_tick = tick
-        else:
+                status = _RX_UNKNOWN_ID
+        if status == 0:
             self.accepted_total += 1
+            return status
+        if not isinstance(status, int) or not 0 < status < len(self._names):
+            status = _RX_INTERNAL_ERROR     # a receiver returned something else: a bug
+        self.counters[self._names[status]] += 1
+        self.rejected_total += 1
+        self.last_rejected_id = msg.arbitration_id
+        self.last_rejected_status = status
+        self.last_rejected_tick = tick
         return status
+
+    @staticmethod
+    def _kind_status(msg: can.Message) -> int:
+        """The rejection of a frame this bus never carries (error, remote, FD, 29-bit)."""
+        if msg.is_error_frame:
+            return RxStatus.ERROR_FRAME
+        if msg.is_remote_frame:
+            return RxStatus.REMOTE_FRAME
+        if msg.is_fd:
+            return RxStatus.FD_FRAME
+        return RxStatus.EXTENDED_ID
 
     @property
     def incomplete_pairs(self) -> int:

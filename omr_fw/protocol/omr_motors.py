@@ -29,6 +29,8 @@ from omr_fw.protocol.e2e import (
 )
 
 WHEELS = (1, 2, 3, 4)
+_RX_OK = RxStatus.OK                # module globals: cheaper than enum class attributes
+_RX_UNKNOWN_ID = RxStatus.UNKNOWN_ID
 #: The two frames of one setpoint set, in the order they are sent.
 SETPOINT_MESSAGES = ("MotorCmdA", "MotorCmdB")
 ENABLE_MESSAGE = "MotorEnable"
@@ -63,7 +65,7 @@ class OmrMotorLink:
             fb = [codecs[name] for name in FEEDBACK_MESSAGES]
         except KeyError as exc:
             raise ProtocolError(f"DBC has no message {exc.args[0]!r}", "DBC") from None
-        self._cmd_codecs = tuple(cmd)
+        self._pack_a, self._pack_b = cmd[0].pack, cmd[1].pack
         # Wheel i -> (frame of the set, index of its signal in that frame).
         slots: list[tuple[int, int]] = []
         for n in WHEELS:
@@ -96,8 +98,11 @@ class OmrMotorLink:
         self._fb_codecs = tuple(fb)
         self._fb_slots = tuple((c.index(f"W{n}_Speed"), c.index(f"W{n}_Position"),
                                 c.index(f"W{n}_Status")) for n, c in zip(WHEELS, fb, strict=True))
-        self._wheel_of = {c.frame_id: i for i, c in enumerate(fb)}
         self._scratch = [c.new_values() for c in fb]
+        # Per feedback ID, what accept needs, in one lookup: wheel, decoder, scratch, slots.
+        self._rx_route = {
+            c.frame_id: (i, c.decode_checked, self._scratch[i], *self._fb_slots[i])
+            for i, c in enumerate(fb)}
         #: Arbitration IDs this link consumes (the four feedback frames).
         self.frame_ids: tuple[int, ...] = tuple(c.frame_id for c in fb)
         #: Setpoint/enable IDs this link sends.
@@ -127,13 +132,15 @@ class OmrMotorLink:
         to the DBC range. Returns ``((id_A, data_A), (id_B, data_B))``, reused by the next call.
         """
         values = self._cmd_values
-        for i, (k, j) in enumerate(self._cmd_slots):
-            values[k][j] = w_rad_s[i]
+        (k0, j0), (k1, j1), (k2, j2), (k3, j3) = self._cmd_slots
+        values[k0][j0] = w_rad_s[0]
+        values[k1][j1] = w_rad_s[1]
+        values[k2][j2] = w_rad_s[2]
+        values[k3][j3] = w_rad_s[3]
         counter = self._cmd_counter
-        codecs = self._cmd_codecs
         frames = self._cmd_frames
-        codecs[0].encode_into(values[0], counter, frames[0][1])
-        codecs[1].encode_into(values[1], counter, frames[1][1])
+        self._pack_a(values[0], counter, frames[0][1])
+        self._pack_b(values[1], counter, frames[1][1])
         self._cmd_counter = (counter + 1) & 0x0F
         return frames
 
@@ -154,19 +161,18 @@ class OmrMotorLink:
 
         The wheel's state changes only when the frame is accepted (status 0).
         """
-        wheel = self._wheel_of.get(frame_id)
-        if wheel is None:
-            return RxStatus.UNKNOWN_ID
-        scratch = self._scratch[wheel]
-        status = self._fb_codecs[wheel].decode_checked_into(data, self.checks[wheel], scratch)
+        route = self._rx_route.get(frame_id)
+        if route is None:
+            return _RX_UNKNOWN_ID
+        wheel, decode, scratch, i_speed, i_pos, i_status = route
+        status = decode(data, self.checks[wheel], scratch)
         if status:
             return status
-        i_speed, i_pos, i_status = self._fb_slots[wheel]
         self.speed_rad_s[wheel] = scratch[i_speed]
         self.position_counts[wheel] = int(scratch[i_pos])
         self.status[wheel] = int(scratch[i_status])
         self.rx_tick[wheel] = tick
-        return RxStatus.OK
+        return _RX_OK
 
     def all_enabled(self) -> bool:
         """True when every wheel has reported, and its last accepted status is Enabled.

@@ -16,7 +16,7 @@ import math
 from typing import Any
 
 from omr_fw.errors import ProtocolError
-from omr_fw.protocol.codec import E2E_FAILURES, MessageCodec, build_codecs, choice_code
+from omr_fw.protocol.codec import MessageCodec, build_codecs, choice_code
 from omr_fw.protocol.dbc import cycle_time_s
 from omr_fw.protocol.e2e import (
     DEFAULT_MAX_BAD_IN_ROW,
@@ -27,6 +27,9 @@ from omr_fw.protocol.e2e import (
 )
 
 POSE_MESSAGES = ("PoseA", "PoseB")
+_RX_OK = RxStatus.OK                # module globals: cheaper than enum class attributes
+#: Statuses of a frame not from the pose source at all (its counter and pairing untouched).
+_E2E_FAILURES = (RxStatus.BAD_LENGTH, RxStatus.BAD_CRC)
 
 
 def pair_window_ticks_for(db: Any, period_s: float) -> int:
@@ -98,8 +101,8 @@ class PoseReceiver:
             return RxStatus.UNKNOWN_ID
         codec = self._b if slot else self._a
         scratch = self._scratch[slot]
-        status = codec.decode_checked_into(data, self.checks[slot], scratch)
-        if status in E2E_FAILURES:
+        status = codec.decode_checked(data, self.checks[slot], scratch)
+        if status in _E2E_FAILURES:
             return status  # not from the pose source: changes nothing
         other = 1 - slot
         partner = self._half_counter[other]
@@ -119,12 +122,12 @@ class PoseReceiver:
                     self._complete(scratch, self._half[1], tick)
                 else:
                     self._complete(self._half[0], scratch, tick)
-                return RxStatus.OK
+                return _RX_OK
             self.incomplete_pairs += 1  # the partner of the pending half is lost
         self._half[slot][:] = scratch
         self._half_counter[slot] = counter
         self._half_tick[slot] = tick
-        return RxStatus.OK
+        return _RX_OK
 
     def _complete(self, a: list[float], b: list[float], tick: int) -> None:
         self.valid = int(a[self._ia_valid]) == self._valid_code

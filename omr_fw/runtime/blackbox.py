@@ -1,8 +1,9 @@
 """A black-box recorder: the last N seconds of inputs, state and outputs, one row per tick.
 
-Preallocated at start-up (one ``array('d')`` ring per field), so recording a tick writes floats
-into existing slots and allocates nothing; the ring is written to a CSV file on a fault and on
-exit, oldest row first, so the seconds before an incident are kept whatever happened after.
+Preallocated at start-up (one ``array('d')`` of ``capacity × len(FIELDS)`` slots, a row per
+tick), so recording a tick is one slice assignment into existing slots and allocates nothing;
+the ring is written to a CSV file on a fault and on exit, oldest row first, so the seconds before
+an incident are kept whatever happened after.
 """
 
 from __future__ import annotations
@@ -26,16 +27,28 @@ class BlackBox:
     def __init__(self, capacity: int) -> None:
         """``capacity`` ticks are kept (e.g. 10 s × rate)."""
         self.capacity = max(1, capacity)
-        self._rings = [array("d", bytes(8 * self.capacity)) for _ in FIELDS]
+        self.width = len(FIELDS)
+        self._ring = array("d", bytes(8 * self.width * self.capacity))
         self._next = 0
         self.count = 0
 
-    def record(self, values: list[float]) -> None:
-        """Store one tick (``values`` in :data:`FIELDS` order)."""
+    def new_row(self) -> array[float]:
+        """A row buffer of the right width for :meth:`record` (the caller fills and reuses it)."""
+        return array("d", bytes(8 * self.width))
+
+    def record(self, values: array[float] | list[float]) -> None:
+        """Store one tick (``values`` in :data:`FIELDS` order).
+
+        An ``array('d')`` row (:meth:`new_row`) is copied with one slice assignment, the tick
+        path's way; a list is accepted too, converted first (allocates: tests, tools).
+        """
+        if not isinstance(values, array):
+            values = array("d", values)
+        if len(values) != self.width:
+            raise ValueError(f"a black-box row has {self.width} fields, got {len(values)}")
         i = self._next
-        rings = self._rings
-        for j in range(len(rings)):
-            rings[j][i] = values[j]
+        start = i * self.width
+        self._ring[start:start + self.width] = values
         i += 1
         self._next = 0 if i == self.capacity else i
         if self.count < self.capacity:
@@ -43,9 +56,14 @@ class BlackBox:
 
     def rows(self) -> list[list[float]]:
         """The recorded ticks, oldest first."""
-        start = (self._next - self.count) % self.capacity
-        return [[ring[(start + n) % self.capacity] for ring in self._rings]
-                for n in range(self.count)]
+        w = self.width
+        ring = self._ring
+        first = (self._next - self.count) % self.capacity
+        out = []
+        for n in range(self.count):
+            start = ((first + n) % self.capacity) * w
+            out.append(ring[start:start + w].tolist())
+        return out
 
     def dump(self, path: str | Path) -> Path:
         """Write the ring as CSV (header row = :data:`FIELDS`); returns the path."""

@@ -68,6 +68,17 @@ from omr_fw.tables import Tables
 #: W*_Status value of an enabled motor controller (DBC value table).
 MOTOR_ENABLED = 1
 
+# Enum members the tick compares against, as module globals (a class-attribute read of an enum
+# member costs ~70 ns in CPython 3.11; the tick does dozens).
+_IDLE, _ARMED, _RUNNING, _STOPPING = State.IDLE, State.ARMED, State.RUNNING, State.STOPPING
+_STARTABLE_STATES = (State.IDLE, State.FINISHED)
+_LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
+_DRIVING_STATES = (State.RUNNING, State.STOPPING)
+_CMD_NONE, _CMD_START, _CMD_RESET = Command.NONE, Command.START, Command.RESET
+_NO_FAULT = Fault.NONE
+#: Command member by code (the DBC's Host_Command values are 0..n-1).
+_COMMAND_OF: tuple[Command, ...] = tuple(Command(i) for i in range(len(Command)))
+
 
 class Firmware:
     """The on-target firmware: one instance per bus, driven by a clock via :meth:`tick`."""
@@ -138,10 +149,18 @@ class Firmware:
         self._enable_every = self._ticks_of("MotorEnable")
         self._status_every = self._ticks_of("FwStatus")
         self._telemetry_every = self._ticks_of("FwTelemetry")
-        self._tx_msgs: dict[int, can.Message] = {}
+        # One reusable can.Message per transmitted ID (python-can copies or serialises at send).
+        self._tx_msgs: dict[int, can.Message] = {
+            c.frame_id: can.Message(arbitration_id=c.frame_id, is_extended_id=False,
+                                    data=bytearray(c.length))
+            for c in codecs.values()
+            if c.frame_id in (*self.motors.tx_frame_ids, *self.status_tx.tx_frame_ids)}
         self.cmd_rad_s = [0.0, 0.0, 0.0, 0.0]
         self._zero = [0.0, 0.0, 0.0, 0.0]
-        self._record = [0.0] * 21
+        self._record = self.blackbox.new_row()
+        self._inputs = TickInputs()
+        self._feedback_limit_ticks = self.timeouts.feedback_ticks
+        self._max_frames_per_tick = cfg.runtime.max_frames_per_tick
         self._pose_samples_seen = 0
         self._enabled_sent: bool | None = None
         self._start_tick = 0
@@ -194,10 +213,11 @@ class Firmware:
         speeds = self.motors.speed_rad_s
         est.on_tick(speeds, k)    # odometry up to t_k first, then fuse
         self.slip_mon.on_tick(speeds, est.phi_rad, k)
+        needs_pose = self._needs_pose
         # Staleness is judged before this tick's sample: the estimator re-acquires a stale
         # pose with whatever sample comes next (a jump included), so judged after it a pose
         # that jumped for longer than the timeout would never look stale.
-        pose_stale = self._needs_pose and not est.pose_fresh(k)
+        pose_stale = needs_pose and not est.pose_fresh(k)
         jumped = est.jumps_rejected > self._jumps_at_accept
         pose_rx = self.pose_rx
         if pose_rx.samples != self._pose_samples_seen:
@@ -209,38 +229,37 @@ class Firmware:
                                       k)
 
         fb_fresh = self._feedback_fresh(k)
-        needs_pose = self._needs_pose
         pose_fresh = est.pose_fresh(k) if needs_pose else fb_fresh
+        motors_enabled = self._motors_enabled()
         fault = self._judge(k, gap, fb_fresh=fb_fresh, pose_fresh=pose_fresh and not pose_stale,
-                            jumped=jumped)
+                            jumped=jumped, motors_enabled=motors_enabled)
 
         sm = self.sm
-        running = sm.state == State.RUNNING
+        before = sm.state
         command = self._take_command(k)
-        if command == Command.NONE and self._autostart and sm.state == State.IDLE \
+        if command == _CMD_NONE and self._autostart and before == _IDLE \
                 and pose_fresh and fb_fresh:
-            command = Command.START
+            command = _CMD_START
             self._autostart = False
-        inputs = TickInputs(
-            command=command,
-            fault=fault,
-            pose_fresh=pose_fresh,
-            feedback_fresh=fb_fresh,
-            near_start=self._near_start(),
-            motors_enabled=self._motors_enabled(),
-            trajectory_done=running and k - self._start_tick >= self.ctrl.n_rows,
-            stopped=self._stopped,
-        )
-        if inputs.command == Command.START and sm.state in (State.IDLE, State.FINISHED) \
-                and self.cfg.pose.source == "odometry" and not est.pose_fresh(k):
+        inputs = self._inputs
+        inputs.command = command
+        inputs.fault = fault
+        inputs.pose_fresh = pose_fresh
+        inputs.feedback_fresh = fb_fresh
+        inputs.near_start = self._near_start()
+        inputs.motors_enabled = motors_enabled
+        inputs.trajectory_done = before == _RUNNING and k - self._start_tick >= self.ctrl.n_rows
+        inputs.stopped = self._stopped
+        if command == _CMD_START and before in _STARTABLE_STATES and not needs_pose \
+                and not est.pose_fresh(k):
             est.seed(*self._start_pose)
         state = sm.step(inputs)
         if sm.entered_running:
             self._start_tick = k
             self.ctrl.reset()
-        if sm.changed and state == State.ARMED:
+        if sm.changed and state == _ARMED:
             self._motion_since_tick = k
-        if command == Command.RESET and state in (State.IDLE, State.FINISHED):
+        if command == _CMD_RESET and state in _STARTABLE_STATES:
             self._clear_motor_fault = True      # also clears the motors' latched CmdTimeout
             self.motor_mon.reset()
             self.slip_mon.reset()
@@ -248,16 +267,16 @@ class Firmware:
         self._publish(k)
         self.motor_mon.advance(self.cmd_rad_s, enabled=bool(self._enabled_sent))
         self._record_tick(k)
-        if sm.changed and sm.state in (State.FAULT, State.EMERGENCY_STOP):
+        if sm.changed and sm.state in _LATCHED_STATES:
             self.write_blackbox()
 
     def _judge(self, k: int, gap: int, *, fb_fresh: bool, pose_fresh: bool,
-               jumped: bool) -> Fault:
+               jumped: bool, motors_enabled: bool) -> Fault:
         """The fault of tick ``k`` (module docstring order); every monitor runs every tick."""
         motor = self.motor_mon.check(self.motors.speed_rad_s, fb_fresh)
         own_id = self._own_id_seen
         self._own_id_seen = False
-        fault = Fault.NONE
+        fault = _NO_FAULT
         if gap > self.overrun_limit_ticks:
             fault = Fault.OVERRUN
         elif self._needs_pose and not pose_fresh:
@@ -268,7 +287,7 @@ class Firmware:
             fault = Fault.SEND_ERROR
         elif own_id:
             fault = Fault.BAD_FRAMES
-        elif self.sm.state in (State.RUNNING, State.STOPPING) and not self._motors_enabled():
+        elif not motors_enabled and self.sm.state in _DRIVING_STATES:
             fault = Fault.MOTOR_FAULT
         elif motor == MOTOR_RUNAWAY:
             fault = Fault.MOTOR_RUNAWAY
@@ -286,7 +305,7 @@ class Firmware:
         inbox = self.inbox
         log = self._logger
         own = self._own_codecs
-        for _ in range(self.cfg.runtime.max_frames_per_tick):
+        for _ in range(self._max_frames_per_tick):
             try:
                 msg = bus.recv(0.0)
             except (can.CanError, OSError):
@@ -304,14 +323,22 @@ class Firmware:
 
     def _take_command(self, k: int) -> Command:
         """The host command accepted this tick; an emergency stop wins over anything else."""
-        return Command(self.host_rx.take(k))
+        code = self.host_rx.take(k)
+        return _COMMAND_OF[code] if 0 <= code < len(_COMMAND_OF) else Command(code)
 
     def _feedback_fresh(self, k: int) -> bool:
-        limit = self.timeouts.feedback_ticks
-        return all(t >= 0 and k - t <= limit for t in self.motors.rx_tick)
+        """Every wheel's last accepted feedback within the feedback timeout (unrolled: hot)."""
+        limit = self._feedback_limit_ticks
+        t = self.motors.rx_tick
+        t0, t1, t2, t3 = t[0], t[1], t[2], t[3]
+        return (t0 >= 0 and t1 >= 0 and t2 >= 0 and t3 >= 0 and k - t0 <= limit
+                and k - t1 <= limit and k - t2 <= limit and k - t3 <= limit)
 
     def _motors_enabled(self) -> bool:
-        return all(s == MOTOR_ENABLED for s in self.motors.status)
+        """Every motor's last accepted status is Enabled (unrolled: hot)."""
+        s = self.motors.status
+        return (s[0] == MOTOR_ENABLED and s[1] == MOTOR_ENABLED and s[2] == MOTOR_ENABLED
+                and s[3] == MOTOR_ENABLED)
 
     def _near_start(self) -> bool:
         x0, y0, phi0 = self._start_pose
@@ -355,10 +382,9 @@ class Firmware:
 
     # ------------------------------------------------------------------ output
     def _publish(self, k: int) -> None:
-        ok = True
         a, b = self.motors.setpoint_frames(self.cmd_rad_s)
-        ok &= self._send(*a)
-        ok &= self._send(*b)
+        ok = self._send(a[0], a[1])
+        ok &= self._send(b[0], b[1])
         want = self.sm.motors_should_be_enabled
         clear = self._clear_motor_fault
         if want != self._enabled_sent or k % self._enable_every == 0 or clear:
@@ -381,10 +407,7 @@ class Firmware:
         self._send_fail_ticks = 0 if ok else self._send_fail_ticks + 1
 
     def _send(self, frame_id: int, data: bytearray) -> bool:
-        msg = self._tx_msgs.get(frame_id)
-        if msg is None:
-            msg = can.Message(arbitration_id=frame_id, is_extended_id=False, data=bytes(8))
-            self._tx_msgs[frame_id] = msg
+        msg = self._tx_msgs[frame_id]
         msg.data = data
         msg.dlc = len(data)
         try:
@@ -404,8 +427,8 @@ class Firmware:
         ctrl = self.ctrl
         est = self.est
         r[0] = k
-        r[1] = int(self.sm.state)
-        r[2] = int(self.sm.fault)
+        r[1] = self.sm.state
+        r[2] = self.sm.fault
         r[3] = self.row
         r[4] = est.x_m
         r[5] = est.y_m

@@ -152,9 +152,10 @@ class SlipMonitor:
     """
 
     __slots__ = ("_body", "_cum_phi", "_cum_x", "_cum_y", "_first_above", "_kin", "_last_om",
-                 "_last_vx", "_last_vy", "_lever_m", "_mask", "_n_samples", "_next_sample",
-                 "_ring", "_s_phi", "_s_tick", "_s_x", "_s_y", "_tick", "_tol", "_trip_ticks",
-                 "_ts", "_window_ticks", "disagreement_m_s", "tripped", "worst_m_s")
+                 "_last_vx", "_last_vy", "_lever_m", "_mask", "_n_samples", "_newest_ts",
+                 "_next_sample", "_ref_slot", "_ring", "_run", "_s_phi", "_s_tick", "_s_x",
+                 "_s_y", "_tick", "_tol", "_trip_ticks", "_ts", "_window_ticks",
+                 "disagreement_m_s", "tripped", "worst_m_s")
 
     def __init__(self, kinematics: MecanumKinematics, period_s: float, *,
                  tolerance_m_s: float, time_s: float, pose_cycle_s: float,
@@ -190,6 +191,11 @@ class SlipMonitor:
         self._s_y = [0.0] * samples
         self._s_phi = [0.0] * samples
         self._next_sample = 0
+        # The last reference slot found, and the run of in-order samples ending at the newest
+        # (length, newest sample tick) that lets _find_ref skip the walk.
+        self._ref_slot = -1
+        self._run = 0
+        self._newest_ts = -1
         self._first_above = -1
         #: Latest disagreement [m/s] (-1 = not judged yet), and the largest since reset.
         self.disagreement_m_s = -1.0
@@ -239,23 +245,21 @@ class SlipMonitor:
         if self._tick < 0 or tick - ts >= self._ring - 3 * self._window_ticks - 2:
             return
         n = self._n_samples
-        # Newest earlier sample at least one window older than this one.
-        ref = -1
-        j = self._next_sample
-        for _ in range(n):
-            j = j - 1 if j > 0 else n - 1
-            st = self._s_tick[j]
-            if st < 0 or st > ts:
-                break
-            if ts - st >= self._window_ticks:
-                ref = j
-                break
+        ref = self._find_ref(ts)
+        self._ref_slot = ref
         i = self._next_sample
         self._s_tick[i] = ts
         self._s_x[i] = x_m
         self._s_y[i] = y_m
         self._s_phi[i] = phi_rad
         self._next_sample = i + 1 if i + 1 < n else 0
+        if ts < 0:
+            self._run = 0
+        elif ts >= self._newest_ts:
+            self._run += 1
+        else:
+            self._run = 1
+        self._newest_ts = ts
         if ref < 0:
             return
         r_tick = self._s_tick[ref]
@@ -280,11 +284,57 @@ class SlipMonitor:
             self._first_above = tick
         self.tripped = self._first_above >= 0 and tick - self._first_above >= self._trip_ticks
 
+    def _scan_ref(self, ts: int) -> int:
+        """Slot of the newest stored sample at least one window older than ``ts`` (-1: none).
+
+        The definition: walk from the newest sample back (never to the slot the next sample
+        overwrites); a slot never written or a sample newer than ``ts`` ends the walk empty.
+        """
+        n = self._n_samples
+        j = self._next_sample
+        s_tick = self._s_tick
+        old_enough = ts - self._window_ticks
+        for _ in range(n - 1):
+            j = j - 1 if j > 0 else n - 1
+            st = s_tick[j]
+            if st <= old_enough:
+                return j if st >= 0 else -1
+            if st > ts or st < 0:
+                return -1
+        return -1
+
+    def _find_ref(self, ts: int) -> int:
+        """:meth:`_scan_ref`, in O(1) while the samples come in time order (the usual case).
+
+        When the previous reference and every newer sample are one run of non-decreasing,
+        non-negative sample ticks and ``ts`` continues it, the walk back would stop in that run
+        at its last sample <= ts - window, which lies at or after the previous reference: walk
+        forward from there instead. Anything else takes the full walk. A property test checks
+        both give the same slot on random streams, out-of-order samples included.
+        """
+        ref = self._ref_slot
+        n = self._n_samples
+        nxt_free = self._next_sample
+        newest = nxt_free - 1 if nxt_free > 0 else n - 1
+        if ref < 0 or ref == nxt_free or ts < self._newest_ts \
+                or (newest - ref) % n >= self._run:
+            return self._scan_ref(ts)
+        s_tick = self._s_tick
+        old_enough = ts - self._window_ticks
+        j = ref + 1 if ref + 1 < n else 0
+        while j != nxt_free and s_tick[j] <= old_enough:
+            ref = j
+            j = j + 1 if j + 1 < n else 0
+        return ref
+
     def restart(self) -> None:
         """Forget the pose samples and the persistence (a gap; odometry keeps integrating)."""
         for i in range(self._n_samples):
             self._s_tick[i] = -1
         self._next_sample = 0
+        self._ref_slot = -1
+        self._run = 0
+        self._newest_ts = -1
         self._first_above = -1
         self.tripped = False
 

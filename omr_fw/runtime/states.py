@@ -77,10 +77,26 @@ class Command(IntEnum):
 
 MOTION_STATES = frozenset({State.ARMED, State.RUNNING, State.STOPPING})
 
+# Module-level aliases of the members the per-tick code compares against: reading an enum
+# member as a class attribute costs ~70 ns in CPython 3.11, a module global ~15 ns, and the
+# state machine runs every tick.
+_IDLE, _ARMED, _RUNNING, _FINISHED, _STOPPING, _FAULT, _ESTOP = (
+    State.IDLE, State.ARMED, State.RUNNING, State.FINISHED, State.STOPPING, State.FAULT,
+    State.EMERGENCY_STOP)
+_LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
+_STARTABLE_STATES = (State.IDLE, State.FINISHED)
+_RESETTABLE_STATES = (State.FAULT, State.EMERGENCY_STOP, State.FINISHED)
+_CMD_START, _CMD_STOP, _CMD_ESTOP, _CMD_RESET = (
+    Command.START, Command.STOP, Command.EMERGENCY_STOP, Command.RESET)
+_NO_FAULT = Fault.NONE
 
-@dataclass
+
+@dataclass(slots=True)
 class TickInputs:
-    """What the state machine needs to know about one tick."""
+    """What the state machine needs to know about one tick.
+
+    The loop shell keeps one instance and overwrites its fields every tick (no allocation).
+    """
 
     command: Command = Command.NONE
     fault: Fault = Fault.NONE
@@ -107,34 +123,34 @@ class StateMachine:
 
     def step(self, inp: TickInputs) -> State:
         """Apply one tick's inputs; returns the new state (``changed`` tells if it moved)."""
-        before = self.state
+        before = state = self.state
         self.entered_running = False
         cmd = inp.command
-        if cmd == Command.EMERGENCY_STOP:
-            self.state = State.EMERGENCY_STOP
-        elif self.state in MOTION_STATES and inp.fault != Fault.NONE:
-            self.state = State.FAULT
+        if cmd == _CMD_ESTOP:
+            self.state = _ESTOP
+        elif state in MOTION_STATES and inp.fault != _NO_FAULT:
+            self.state = _FAULT
             self.fault = inp.fault
-        elif cmd == Command.RESET:
-            if self.state in (State.FAULT, State.EMERGENCY_STOP, State.FINISHED):
-                self.state = State.IDLE
+        elif cmd == _CMD_RESET:
+            if state in _RESETTABLE_STATES:
+                self.state = _IDLE
                 self.fault = Fault.NONE
                 self.refusal = Refusal.NONE
-        elif cmd == Command.START:
+        elif cmd == _CMD_START:
             self._start(inp)
-        elif cmd == Command.STOP:
-            if self.state == State.ARMED:
-                self.state = State.IDLE
-            elif self.state == State.RUNNING:
-                self.state = State.STOPPING
+        elif cmd == _CMD_STOP:
+            if state == _ARMED:
+                self.state = _IDLE
+            elif state == _RUNNING:
+                self.state = _STOPPING
         self._advance(inp)
         self.changed = self.state != before
         return self.state
 
     def _start(self, inp: TickInputs) -> None:
-        if self.state in (State.FAULT, State.EMERGENCY_STOP):
+        if self.state in _LATCHED_STATES:
             self.refusal = Refusal.FAULT_LATCHED
-        elif self.state not in (State.IDLE, State.FINISHED):
+        elif self.state not in _STARTABLE_STATES:
             self.refusal = Refusal.NOT_IDLE
         elif not inp.pose_fresh:
             self.refusal = Refusal.NO_POSE
@@ -144,29 +160,31 @@ class StateMachine:
             self.refusal = Refusal.FAR_FROM_START
         else:
             self.refusal = Refusal.NONE
-            self.state = State.ARMED
+            self.state = _ARMED
             self._armed_ticks = 0
 
     def _advance(self, inp: TickInputs) -> None:
         """Transitions that need no command: arming done, trajectory done, stop done."""
-        if self.state == State.ARMED:
+        state = self.state
+        if state == _RUNNING:
+            if inp.trajectory_done:
+                self.state = _FINISHED
+        elif state == _ARMED:
             if inp.motors_enabled:
-                self.state = State.RUNNING
+                self.state = _RUNNING
                 self.entered_running = True
             else:
                 self._armed_ticks += 1
                 if self._armed_ticks > self.arming_timeout_ticks:
-                    self.state = State.IDLE
+                    self.state = _IDLE
                     self.refusal = Refusal.MOTORS_NOT_ENABLED
-        elif self.state == State.RUNNING and inp.trajectory_done:
-            self.state = State.FINISHED
-        elif self.state == State.STOPPING and inp.stopped:
-            self.state = State.IDLE
+        elif state == _STOPPING and inp.stopped:
+            self.state = _IDLE
 
     def latch_fault(self, fault: Fault) -> None:
         """A fault found after this tick's step (e.g. a non-finite controller output)."""
         if self.state in MOTION_STATES:
-            self.state = State.FAULT
+            self.state = _FAULT
             self.fault = fault
             self.changed = True
 

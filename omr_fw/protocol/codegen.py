@@ -1,0 +1,161 @@
+"""Straight-line Python for one message's pack and unpack, generated from its signal layout.
+
+Why generate code: the per-tick path packs two frames and unpacks six every control period, and a
+loop over per-signal tuples pays the tuple unpacking, the branch on byte order and the generic
+range test for every signal of every frame (~200 ns a signal on CPython 3.11). The layout is
+known when the DBC is read, so :class:`~omr_fw.protocol.codec.MessageCodec` turns it once into a
+function whose body has the shifts, masks and limits as constants, the way ``cantools
+generate_c_source`` turns a DBC into C and ``dataclasses`` turns fields into an ``__init__``.
+
+The functions compute exactly what the layout tuples describe (the module docstring of
+:mod:`omr_fw.protocol.codec` says what that is); the codec's Hypothesis tests compare them with
+cantools bit for bit. Only numbers and names produced here go into the source: no DBC text (a
+signal name, a comment) is ever pasted into it, so a hostile DBC cannot inject code. Constants
+are passed in the function's namespace, not printed, so every float is the DBC's float exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from omr_fw.protocol.e2e import RxStatus, crc8_profile2, crc_table2
+
+#: (index, big endian?, shift, mask, physical min, physical max, NaN value, offset, factor)
+EncField = tuple[int, bool, int, int, float, float, float, float, float]
+#: (index, big endian?, shift, mask, sign bit, raw min, raw max, factor, offset, allowed raws)
+DecField = tuple[int, bool, int, int, int, int, int, Any, Any, "frozenset[int] | None"]
+
+Packer = Callable[[Sequence[float], int, bytearray], None]
+Unpacker = Callable[[Any, list[float]], int]
+CheckedUnpacker = Callable[[Any, Any, list[float]], int]
+
+
+def _compile(name: str, lines: list[str], namespace: dict[str, Any], label: str) -> Any:
+    """Compile one generated function; ``label`` names it in tracebacks."""
+    code = compile("\n".join(lines) + "\n", f"<omr-fw codec {label}>", "exec")
+    exec(code, namespace)  # noqa: S102 -- source built from integers and fixed text only
+    return namespace[name]
+
+
+def _crc_lines(buf: str, length: int, data_id: str) -> list[str]:
+    """Lines that leave the profile 2 CRC of ``buf`` (``length`` bytes) in ``crc``."""
+    if length != 8:
+        return [f"    crc = crc8_profile2({buf}, {data_id})"]
+    return [
+        f"    crc = t2[((0xFF ^ {buf}[1]) << 8) | {buf}[2]]",
+        f"    crc = t2[((crc ^ {buf}[3]) << 8) | {buf}[4]]",
+        f"    crc = t2[((crc ^ {buf}[5]) << 8) | {buf}[6]]",
+        f"    crc = t2[((crc ^ {buf}[7]) << 8) | {data_id}] ^ 0xFF",
+    ]
+
+
+def build_packer(fields: Sequence[EncField], length: int, data_ids: Sequence[int],
+                 label: str, nan_count: list[int]) -> Packer:
+    """``pack(values, counter, out)``: clamp, scale, round, place, counter, CRC.
+
+    Counts a NaN replaced by its in-range value in ``nan_count[0]``.
+    """
+    ns: dict[str, Any] = {"crc8_profile2": crc8_profile2, "t2": crc_table2(),
+                          "IDS": tuple(data_ids), "NAN": nan_count}
+    big_any = any(f[1] for f in fields)
+    lines = ["def pack(values, counter, out):",
+             "    counter &= 0x0F",
+             "    word = counter << 8"]
+    if big_any:
+        lines.append("    be_word = 0")
+    for n, (idx, big, shift, mask, lo, hi, zero, offset, scale) in enumerate(fields):
+        ns[f"LO{n}"], ns[f"HI{n}"], ns[f"Z{n}"] = lo, hi, zero
+        ns[f"OF{n}"], ns[f"SC{n}"] = offset, scale
+        target = "be_word" if big else "word"
+        # v - 0 is v for every float (and -0.0, and NaN), so a zero offset is left out.
+        shifted = "v" if offset == 0 else f"(v - OF{n})"
+        lines += [
+            f"    v = values[{int(idx)}]",
+            f"    if v < LO{n}:",
+            f"        v = LO{n}",
+            f"    elif v > HI{n}:",
+            f"        v = HI{n}",
+            "    elif v != v:",
+            f"        v = Z{n}",
+            "        NAN[0] += 1",
+            f"    {target} |= (round({shifted} / SC{n}) & {int(mask)}) << {int(shift)}",
+        ]
+    if big_any:
+        lines.append(f"    word |= int.from_bytes(be_word.to_bytes({int(length)}, 'big'), "
+                     f"'little')")
+    lines.append(f"    out[0:{int(length)}] = word.to_bytes({int(length)}, 'little')")
+    lines += _crc_lines("out", length, "IDS[counter]")
+    lines.append("    out[0] = crc")
+    packer: Packer = _compile("pack", lines, ns, label)
+    return packer
+
+
+def _unpack_body(fields: Sequence[DecField], ns: dict[str, Any]) -> list[str]:
+    """Lines that unpack ``data`` into ``out`` and leave OK/OUT_OF_RANGE in ``status``."""
+    lines = ["    word = int.from_bytes(data, 'little')"]
+    if any(f[1] for f in fields):
+        lines.append("    be_word = int.from_bytes(data, 'big')")
+    lines.append("    status = OK")
+    for n, (idx, big, shift, mask, sign_bit, raw_lo, raw_hi, scale, offset, allowed) \
+            in enumerate(fields):
+        source = "be_word" if big else "word"
+        lines.append(f"    raw = ({source} >> {int(shift)}) & {int(mask)}")
+        if sign_bit:
+            lines += [f"    if raw & {int(sign_bit)}:",
+                      f"        raw -= {int(sign_bit) << 1}"]
+        if allowed is not None:
+            ns[f"A{n}"] = allowed
+            lines += [f"    if raw not in A{n}:",
+                      "        status = OUT_OF_RANGE"]
+        else:
+            bit_lo = -int(sign_bit) if sign_bit else 0
+            bit_hi = (int(sign_bit) - 1) if sign_bit else int(mask)
+            tests = ([f"raw < {int(raw_lo)}"] if raw_lo > bit_lo else []) + \
+                ([f"raw > {int(raw_hi)}"] if raw_hi < bit_hi else [])
+            if tests:  # a range that is all the bits can hold cannot be left
+                lines += [f"    if {' or '.join(tests)}:",
+                          "        status = OUT_OF_RANGE"]
+        if type(scale) is int and type(offset) is int and scale == 1 and offset == 0:
+            lines.append(f"    out[{int(idx)}] = raw")
+        elif offset == 0 and scale > 0:  # raw * scale is never -0.0 here: + 0 changes nothing
+            ns[f"SC{n}"] = scale
+            lines.append(f"    out[{int(idx)}] = raw * SC{n}")
+        else:
+            ns[f"SC{n}"], ns[f"OF{n}"] = scale, offset
+            lines.append(f"    out[{int(idx)}] = raw * SC{n} + OF{n}")
+    return lines
+
+
+def build_unpacker(fields: Sequence[DecField], label: str) -> Unpacker:
+    """``unpack(data, out)``: values into ``out``; OK or OUT_OF_RANGE (no length/CRC check)."""
+    ns: dict[str, Any] = {"OK": RxStatus.OK, "OUT_OF_RANGE": RxStatus.OUT_OF_RANGE}
+    lines = ["def unpack(data, out):", *_unpack_body(fields, ns), "    return status"]
+    unpacker: Unpacker = _compile("unpack", lines, ns, label)
+    return unpacker
+
+
+def build_checked_unpacker(fields: Sequence[DecField], length: int, data_ids: Sequence[int],
+                           label: str) -> CheckedUnpacker:
+    """``decode(data, check, out)``: length, CRC, values, then ``check.check(counter)``.
+
+    The order of :meth:`MessageCodec.decode_checked_into
+    <omr_fw.protocol.codec.MessageCodec.decode_checked_into>`: a corrupt frame returns before
+    the counter moves; an E2E-valid frame with an implausible value still advances it.
+    """
+    ns: dict[str, Any] = {"OK": RxStatus.OK, "OUT_OF_RANGE": RxStatus.OUT_OF_RANGE,
+                          "BAD_CRC": RxStatus.BAD_CRC,
+                          "BAD_LENGTH": RxStatus.BAD_LENGTH, "crc8_profile2": crc8_profile2,
+                          "t2": crc_table2(), "IDS": tuple(data_ids)}
+    lines = ["def decode(data, check, out):",
+             f"    if len(data) != {int(length)}:",
+             "        return BAD_LENGTH",
+             "    counter = data[1] & 0x0F",
+             *_crc_lines("data", length, "IDS[counter]"),
+             "    if crc != data[0]:",
+             "        return BAD_CRC",
+             *_unpack_body(fields, ns),
+             "    seq = check.check(counter)",
+             "    return seq if seq else status"]
+    decoder: CheckedUnpacker = _compile("decode", lines, ns, label)
+    return decoder

@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from omr_fw.errors import ProtocolError
 from omr_fw.protocol.codec import MessageCodec, RxStatus, build_codecs, choice_code
 from omr_fw.protocol.dbc import load_dbc
+from omr_fw.protocol.e2e import CounterCheck, crc8_profile2
 
 DB = load_dbc()
 CODECS = build_codecs(DB)
@@ -43,9 +44,23 @@ BA_ "E2E_DataIDs" BO_ 100 "1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,200";
 VAL_ 100 Flag 1 "On" 0 "Off" ;
 '''
 MIXED_DB: Any = cantools.database.load_string(MIXED_DBC, database_format="dbc", strict=True)
+# Intel signals that start and end inside bytes and span several: the generated code's
+# whole-word path (byte-aligned ones are read byte by byte).
+UNALIGNED_DBC = MIXED_DBC.replace("BO_ 100 Mixed: 8 A", "BO_ 101 Odd: 8 A").split(
+    " SG_ Flag")[0].replace("Mixed_", "Odd_") + \
+    ''' SG_ Odd_A : 13|11@1+ (0.1,-50) [-50|154.7] "" B
+ SG_ Odd_B : 24|21@1- (0.001,0) [-1048.576|1048.575] "" B
+ SG_ Odd_C : 45|19@1+ (1,0) [0|524287] "" B
+BA_DEF_ BO_ "E2E_DataIDs" STRING ;
+BA_DEF_DEF_ "E2E_DataIDs" "";
+BA_ "E2E_DataIDs" BO_ 101 "1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,201";
+'''
+UNALIGNED_DB: Any = cantools.database.load_string(UNALIGNED_DBC, database_format="dbc",
+                                                  strict=True)
 ALL: dict[str, tuple[Any, MessageCodec]] = {
     **{name: (DB.get_message_by_name(name), CODECS[name]) for name in NAMES},
     "Mixed": (MIXED_DB.get_message_by_name("Mixed"), MessageCodec(MIXED_DB.messages[0])),
+    "Odd": (UNALIGNED_DB.get_message_by_name("Odd"), MessageCodec(UNALIGNED_DB.messages[0])),
 }
 
 
@@ -120,6 +135,13 @@ def test_unpack_is_bit_exact_against_cantools(name: str) -> None:
                 tol = abs(sig.scale) * 1e-6
                 in_range &= sig.minimum - tol <= expected[s] <= sig.maximum + tol
         assert status == (RxStatus.OK if in_range else RxStatus.OUT_OF_RANGE)
+        # The same payload with its CRC set, through the full receive path (its own code).
+        framed = bytearray(payload)
+        framed[0] = crc8_profile2(framed, codec.data_ids[framed[1] & 0x0F])
+        out_checked = codec.new_values()
+        assert codec.decode_checked_into(framed, CounterCheck(), out_checked) == status
+        expected_framed = message.decode(bytes(framed), decode_choices=False)
+        assert out_checked == [expected_framed[s] for s in codec.signals]
 
     check()
 

@@ -34,6 +34,7 @@ from omr_fw.protocol.codegen import (
     build_unpacker,
 )
 from omr_fw.protocol.e2e import CounterCheck, RxStatus, crc8_profile2, data_ids_of
+from omr_fw.protocol.frame_buffer import FrameBuffer
 
 __all__ = ["MessageCodec", "RxStatus", "build_codecs"]
 
@@ -196,7 +197,7 @@ class MessageCodec:
 
     def encode(self, values: Sequence[float], counter: int) -> bytearray:
         """A new frame payload; see :meth:`encode_into` (allocates: not for the tick path)."""
-        out = bytearray(self.length)
+        out = FrameBuffer(self.length)
         self.encode_into(values, counter, out)
         return out
 

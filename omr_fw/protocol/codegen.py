@@ -91,16 +91,38 @@ def build_packer(fields: Sequence[EncField], length: int, data_ids: Sequence[int
     return packer
 
 
+def _raw_read(big: bool, shift: int, mask: int) -> str:
+    """The expression of one signal's raw bits (unsigned).
+
+    An Intel signal inside one byte, or one that starts and ends on byte boundaries, is read
+    from the bytes: small ints, where shifting a 64-bit word makes multi-digit ones. Any
+    other signal comes out of the payload's little- (Intel) or big-endian (Motorola) word.
+    """
+    length = mask.bit_length()
+    first, last = shift // 8, (shift + length - 1) // 8
+    if big:
+        return f"(be_word >> {int(shift)}) & {int(mask)}"
+    if first == last:
+        inner = f"data[{first}] >> {shift % 8}" if shift % 8 else f"data[{first}]"
+        return inner if shift % 8 + length == 8 else f"({inner}) & {int(mask)}"
+    if shift % 8 == 0 and length % 8 == 0:
+        return " | ".join(f"data[{b}]" if b == first else f"(data[{b}] << {8 * (b - first)})"
+                          for b in range(first, last + 1))
+    return f"(word >> {int(shift)}) & {int(mask)}"
+
+
 def _unpack_body(fields: Sequence[DecField], ns: dict[str, Any]) -> list[str]:
     """Lines that unpack ``data`` into ``out`` and leave OK/OUT_OF_RANGE in ``status``."""
-    lines = ["    word = int.from_bytes(data, 'little')"]
-    if any(f[1] for f in fields):
+    reads = [_raw_read(big, shift, mask) for _, big, shift, mask, *_ in fields]
+    lines = []
+    if any(r.startswith("(word") for r in reads):
+        lines.append("    word = int.from_bytes(data, 'little')")
+    if any(r.startswith("(be_word") for r in reads):
         lines.append("    be_word = int.from_bytes(data, 'big')")
     lines.append("    status = OK")
-    for n, (idx, big, shift, mask, sign_bit, raw_lo, raw_hi, scale, offset, allowed) \
+    for n, (idx, _big, _shift, mask, sign_bit, raw_lo, raw_hi, scale, offset, allowed) \
             in enumerate(fields):
-        source = "be_word" if big else "word"
-        lines.append(f"    raw = ({source} >> {int(shift)}) & {int(mask)}")
+        lines.append(f"    raw = {reads[n]}")
         if sign_bit:
             lines += [f"    if raw & {int(sign_bit)}:",
                       f"        raw -= {int(sign_bit) << 1}"]

@@ -40,6 +40,7 @@ from omr_fw.errors import ProtocolError
 from omr_fw.protocol.codec import MessageCodec, build_codecs, choice_code
 from omr_fw.protocol.dbc import dbc_version
 from omr_fw.protocol.e2e import COUNTER_MODULUS, CounterCheck, RxStatus
+from omr_fw.protocol.frame_buffer import FrameBuffer
 
 COMMAND_MESSAGE = "HostCommand"
 STATUS_MESSAGE = "FwStatus"
@@ -229,8 +230,8 @@ class StatusTransmitter:
         self._tm_values = tm.new_values()
         self._i_pos, self._i_heading = tm.index("Fw_PosErr"), tm.index("Fw_HeadingErr")
         self._i_progress, self._i_overruns = tm.index("Fw_Progress"), tm.index("Fw_Overruns")
-        self._st_frame = (st.frame_id, bytearray(st.length))
-        self._tm_frame = (tm.frame_id, bytearray(tm.length))
+        self._st_frame = (st.frame_id, FrameBuffer(st.length))
+        self._tm_frame = (tm.frame_id, FrameBuffer(tm.length))
         self._st_counter = 0
         self._tm_counter = 0
         #: Arbitration IDs this transmitter sends.

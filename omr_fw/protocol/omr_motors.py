@@ -27,6 +27,7 @@ from omr_fw.protocol.e2e import (
     CounterCheck,
     RxStatus,
 )
+from omr_fw.protocol.frame_buffer import FrameBuffer
 
 WHEELS = (1, 2, 3, 4)
 _RX_OK = RxStatus.OK                # module globals: cheaper than enum class attributes
@@ -84,15 +85,15 @@ class OmrMotorLink:
                                     f"DBC message {c.name}")
         self._cmd_values = tuple(c.new_values() for c in cmd)
         self._cmd_frames: tuple[Frame, Frame] = (
-            (cmd[0].frame_id, bytearray(cmd[0].length)),
-            (cmd[1].frame_id, bytearray(cmd[1].length)))
+            (cmd[0].frame_id, FrameBuffer(cmd[0].length)),
+            (cmd[1].frame_id, FrameBuffer(cmd[1].length)))
         self._cmd_counter = 0
 
         ec = self._enable_codec
         self._enable_idx = ec.index("Motor_Enable")
         self._clear_idx = ec.index("Motor_ClearFault")
         self._enable_values = ec.new_values()
-        self._enable_frame: Frame = (ec.frame_id, bytearray(ec.length))
+        self._enable_frame: Frame = (ec.frame_id, FrameBuffer(ec.length))
         self._enable_counter = 0
 
         self._fb_codecs = tuple(fb)

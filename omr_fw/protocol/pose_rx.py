@@ -73,13 +73,15 @@ class PoseReceiver:
         self._scratch = a.new_values(), b.new_values()
         self._half_counter = [-1, -1]  # -1 = no pending half
         self._half_tick = [0, 0]
-        self._slot = {a.frame_id: 0, b.frame_id: 1}
         #: Largest tick distance between the halves of one sample.
         self.pair_window_ticks = pair_window_ticks_for(db, period_s)
         #: Arbitration IDs this receiver consumes.
         self.frame_ids: tuple[int, ...] = (a.frame_id, b.frame_id)
         self.checks = (CounterCheck(max_delta, max_bad_in_row, sync_frames),
                        CounterCheck(max_delta, max_bad_in_row, sync_frames))
+        # Per ID, what accept needs in one lookup: slot, decoder, counter check, scratch.
+        self._route = {c.frame_id: (i, c.decode_checked, self.checks[i], self._scratch[i])
+                       for i, c in enumerate((a, b))}
         self.x_m = 0.0
         self.y_m = 0.0
         self.phi_rad = 0.0
@@ -96,12 +98,11 @@ class PoseReceiver:
         of that message (another counter, or one the counter check rejects) means its partner
         was lost, and it is dropped.
         """
-        slot = self._slot.get(frame_id)
-        if slot is None:
+        route = self._route.get(frame_id)
+        if route is None:
             return RxStatus.UNKNOWN_ID
-        codec = self._b if slot else self._a
-        scratch = self._scratch[slot]
-        status = codec.decode_checked(data, self.checks[slot], scratch)
+        slot, decode, check, scratch = route
+        status = decode(data, check, scratch)
         if status in _E2E_FAILURES:
             return status  # not from the pose source: changes nothing
         other = 1 - slot

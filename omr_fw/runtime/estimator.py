@@ -52,7 +52,9 @@ class PoseEstimator:
         self.last_sample_tick = -1
         self.jumps_rejected = 0
         self.samples_accepted = 0
-        self._body = [0.0, 0.0, 0.0]
+        #: Body velocity [vx m/s, vy m/s, Ω rad/s] of the last :meth:`on_tick` (the slip monitor
+        #: reads it instead of solving the same kinematics again).
+        self.body = [0.0, 0.0, 0.0]
         # Odometry: a pose integrated from feedback since start-up, and its recent history.
         self.odom_x_m = 0.0
         self.odom_y_m = 0.0
@@ -116,7 +118,7 @@ class PoseEstimator:
         Call once per tick, before :meth:`on_pose_sample` of the same tick: the odometry pose
         stored for ``tick`` is then the one a sample of age 0 at that tick is paired with.
         """
-        body = self._body
+        body = self.body
         self._kin.forward_into(motor_rad_s, body)
         vx, vy, om = body[0], body[1], body[2]
         ts = self._ts

@@ -55,6 +55,7 @@ from omr_fw.kinematics import MecanumKinematics
 from omr_fw.protocol.codec import MessageCodec, build_codecs
 from omr_fw.protocol.dbc import cycle_time_s, load_dbc, source_cycles
 from omr_fw.protocol.e2e import RxStatus
+from omr_fw.protocol.frame_buffer import FrameBuffer
 from omr_fw.protocol.host_link import HostCommandReceiver, StatusTransmitter
 from omr_fw.protocol.inbox import Inbox
 from omr_fw.protocol.omr_motors import OmrMotorLink
@@ -76,6 +77,7 @@ _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
 _DRIVING_STATES = (State.RUNNING, State.STOPPING)
 _CMD_NONE, _CMD_START, _CMD_RESET = Command.NONE, Command.START, Command.RESET
 _NO_FAULT = Fault.NONE
+_RX_UNHANDLED_ID = RxStatus.UNHANDLED_ID
 #: Command member by code (the DBC's Host_Command values are 0..n-1).
 _COMMAND_OF: tuple[Command, ...] = tuple(Command(i) for i in range(len(Command)))
 
@@ -152,7 +154,7 @@ class Firmware:
         # One reusable can.Message per transmitted ID (python-can copies or serialises at send).
         self._tx_msgs: dict[int, can.Message] = {
             c.frame_id: can.Message(arbitration_id=c.frame_id, is_extended_id=False,
-                                    data=bytearray(c.length))
+                                    data=FrameBuffer(c.length))
             for c in codecs.values()
             if c.frame_id in (*self.motors.tx_frame_ids, *self.status_tx.tx_frame_ids)}
         self.cmd_rad_s = [0.0, 0.0, 0.0, 0.0]
@@ -212,7 +214,7 @@ class Firmware:
         est = self.est
         speeds = self.motors.speed_rad_s
         est.on_tick(speeds, k)    # odometry up to t_k first, then fuse
-        self.slip_mon.on_tick(speeds, est.phi_rad, k)
+        self.slip_mon.on_tick_body(est.body, est.phi_rad, k)   # the same speeds' body velocity
         needs_pose = self._needs_pose
         # Staleness is judged before this tick's sample: the estimator re-acquires a stale
         # pose with whatever sample comes next (a jump included), so judged after it a pose
@@ -231,8 +233,8 @@ class Firmware:
         fb_fresh = self._feedback_fresh(k)
         pose_fresh = est.pose_fresh(k) if needs_pose else fb_fresh
         motors_enabled = self._motors_enabled()
-        fault = self._judge(k, gap, fb_fresh=fb_fresh, pose_fresh=pose_fresh and not pose_stale,
-                            jumped=jumped, motors_enabled=motors_enabled)
+        fault = self._judge(k, gap, fb_fresh, pose_fresh and not pose_stale, jumped=jumped,
+                            motors_enabled=motors_enabled)
 
         sm = self.sm
         before = sm.state
@@ -246,7 +248,9 @@ class Firmware:
         inputs.fault = fault
         inputs.pose_fresh = pose_fresh
         inputs.feedback_fresh = fb_fresh
-        inputs.near_start = self._near_start()
+        # Only a Start is judged by the distance to the path's start (the state machine reads
+        # near_start nowhere else), so the distance is computed only then.
+        inputs.near_start = command == _CMD_START and self._near_start()
         inputs.motors_enabled = motors_enabled
         inputs.trajectory_done = before == _RUNNING and k - self._start_tick >= self.ctrl.n_rows
         inputs.stopped = self._stopped
@@ -270,7 +274,7 @@ class Firmware:
         if sm.changed and sm.state in _LATCHED_STATES:
             self.write_blackbox()
 
-    def _judge(self, k: int, gap: int, *, fb_fresh: bool, pose_fresh: bool,
+    def _judge(self, k: int, gap: int, fb_fresh: bool, pose_fresh: bool, *,
                jumped: bool, motors_enabled: bool) -> Fault:
         """The fault of tick ``k`` (module docstring order); every monitor runs every tick."""
         motor = self.motor_mon.check(self.motors.speed_rad_s, fb_fresh)
@@ -313,7 +317,7 @@ class Firmware:
                 return
             if msg is None:
                 return
-            if inbox.feed(msg, k) == RxStatus.UNHANDLED_ID:
+            if inbox.feed(msg, k) == _RX_UNHANDLED_ID:
                 codec = own.get(msg.arbitration_id)
                 if codec is not None and codec.crc_ok(msg.data):
                     self.own_id_frames += 1
@@ -350,17 +354,17 @@ class Firmware:
 
     def _compute_outputs(self, k: int, state: State) -> None:
         cmd = self.cmd_rad_s
-        if state == State.RUNNING:
+        if state == _RUNNING:
             self.row = k - self._start_tick
             out = self.ctrl.step(self.row, self.est.x_m, self.est.y_m, self.est.phi_rad)
             if self.ctrl.nonfinite:
                 self.sm.latch_fault(Fault.NON_FINITE)
                 self.write_blackbox()
             cmd[0], cmd[1], cmd[2], cmd[3] = out[0], out[1], out[2], out[3]
-            if self.sm.state != State.RUNNING:
+            if self.sm.state != _RUNNING:
                 cmd[0] = cmd[1] = cmd[2] = cmd[3] = 0.0
             self._stopped = False
-        elif state == State.STOPPING:
+        elif state == _STOPPING:
             self._ramp_down(cmd)
         else:
             cmd[0] = cmd[1] = cmd[2] = cmd[3] = 0.0
@@ -408,8 +412,7 @@ class Firmware:
 
     def _send(self, frame_id: int, data: bytearray) -> bool:
         msg = self._tx_msgs[frame_id]
-        msg.data = data
-        msg.dlc = len(data)
+        msg.data = data      # same length as the buffer the message was built with: dlc holds
         try:
             self.bus.send(msg)
         except (can.CanError, OSError):

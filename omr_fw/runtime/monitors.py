@@ -97,7 +97,12 @@ class MotorMonitor:
             m = measured_rad_s[i]
             p = pred[i]
             t = target[i]
-            lo, hi = (p, t) if p <= t else (t, p)
+            if p <= t:
+                lo = p
+                hi = t
+            else:
+                lo = t
+                hi = p
             if m > hi + tol:
                 dev = m - hi
                 slower = hi < 0.0 and m < tol        # above a negative band, toward zero
@@ -208,6 +213,10 @@ class SlipMonitor:
         """Integrate one tick of odometry in the world frame (call every tick, before poses)."""
         body = self._body
         self._kin.forward_into(motor_rad_s, body)
+        self.on_tick_body(body, phi_rad, tick)
+
+    def on_tick_body(self, body: list[float], phi_rad: float, tick: int) -> None:
+        """:meth:`on_tick` from the body velocity of these speeds, already solved elsewhere."""
         c = math.cos(phi_rad)
         s = math.sin(phi_rad)
         vx = c * body[0] - s * body[1]
@@ -241,7 +250,8 @@ class SlipMonitor:
 
     def on_pose(self, x_m: float, y_m: float, phi_rad: float, age_s: float, tick: int) -> None:
         """An accepted pose sample this tick, taken ``age_s`` ago; judge the window."""
-        ts = tick - max(0, round(age_s / self._ts))
+        back = round(age_s / self._ts)
+        ts = tick - back if back > 0 else tick
         if self._tick < 0 or tick - ts >= self._ring - 3 * self._window_ticks - 2:
             return
         n = self._n_samples

@@ -43,7 +43,6 @@ elif str(_HERE.parent) not in sys.path:
     sys.path.insert(0, str(_HERE.parent))
 
 import can  # noqa: E402
-import numpy as np  # noqa: E402
 
 from bench.common import (  # noqa: E402
     Capture,
@@ -201,7 +200,7 @@ def sectioned_sil(rate_hz: float, plant_name: str = "default") -> dict[str, Any]
     """A replica of ``run_sil``'s loop with each phase timed per tick [s totals]."""
     from hil.emulator import Emulator  # noqa: PLC0415
     from hil.plant_config import load_plant  # noqa: PLC0415
-    from hil.sil import TAIL_S, _HashingBus, _measure, _Stats  # noqa: PLC0415
+    from hil.sil import TAIL_S, _HashingBus, _measure, _Stats, reference_columns  # noqa: PLC0415
     from omr_fw.protocol.dbc import load_dbc  # noqa: PLC0415
     from omr_fw.runtime.firmware import Firmware  # noqa: PLC0415
     from omr_fw.runtime.states import State  # noqa: PLC0415
@@ -214,9 +213,8 @@ def sectioned_sil(rate_hz: float, plant_name: str = "default") -> dict[str, Any]
     digest = hashlib.sha256()
     bus_fw = _HashingBus(can.Bus(interface="virtual", channel=channel), digest)
     bus_emu = _HashingBus(can.Bus(interface="virtual", channel=channel), digest)
-    cols = {name: tables.column(name).astype(np.float64) for name in (
-        "x_m", "y_m", "phi_rad", "speed_m_s", "omega_rad_s", "k1_1_s", "k2_1_s", "k3_1_s")}
-    start_pose = (float(cols["x_m"][0]), float(cols["y_m"][0]), float(cols["phi_rad"][0]))
+    cols = reference_columns(tables)
+    start_pose = (cols["x_m"][0], cols["y_m"][0], cols["phi_rad"][0])
     acc = {"emu_run_until": 0, "fw_tick": 0, "emu_receive": 0, "measure": 0, "plant": 0}
     try:
         fw = Firmware(cfg, tables, bus_fw, db=db)
@@ -333,15 +331,16 @@ def micro(cap: Capture) -> list[tuple[str, float]]:
         digest = hashlib.sha256()
         ids = {msg.arbitration_id: msg.arbitration_id.to_bytes(4, "little")}
 
-        def sil_hash() -> None:
+        def two_updates() -> None:
             digest.update(msg.arbitration_id.to_bytes(4, "little"))
             digest.update(bytes(msg.data))
 
         def one_update() -> None:
             digest.update(ids[msg.arbitration_id] + msg.data)
 
-        out.append(("hil.sil _HashingBus: two updates + bytes() per frame", _ns(sil_hash)))
-        out.append(("  one update of cached id bytes + data", _ns(one_update)))
+        out.append(("hil.sil _HashingBus: one update of cached id bytes + data",
+                    _ns(one_update)))
+        out.append(("  two updates + bytes() per frame instead", _ns(two_updates)))
         fw = Firmware(cfg, tables, a)
         row = [float(i) for i in range(len(FIELDS))]
         bb = BlackBox(1000)
@@ -411,30 +410,6 @@ def no_hash() -> Iterator[None]:
     real = sil._HashingBus.send
 
     def send(self: Any, msg: can.Message, timeout: float | None = None) -> None:
-        self.sent += 1
-        self._inner.send(msg, timeout)
-
-    sil._HashingBus.send = send  # type: ignore[method-assign]
-    try:
-        yield
-    finally:
-        sil._HashingBus.send = real  # type: ignore[method-assign]
-
-
-@contextlib.contextmanager
-def one_update_hash() -> Iterator[None]:
-    """The SIL's hash with one ``update`` of cached ID bytes + data: the same digest, cheaper."""
-    from hil import sil  # noqa: PLC0415
-
-    real = sil._HashingBus.send
-    ids: dict[int, bytes] = {}
-
-    def send(self: Any, msg: can.Message, timeout: float | None = None) -> None:
-        fid = msg.arbitration_id
-        key = ids.get(fid)
-        if key is None:
-            key = ids[fid] = fid.to_bytes(4, "little")
-        self._digest.update(key + msg.data)
         self.sent += 1
         self._inner.send(msg, timeout)
 
@@ -564,17 +539,10 @@ def main(argv: list[str] | None = None) -> int:
     progress("what-if runs")
     print(f"\n## What-if run_sil wall times (cases interleaved, best of {args.runs} each)")
 
-    @contextlib.contextmanager
-    def copy_and_hash() -> Iterator[None]:
-        with no_deepcopy(), one_update_hash():
-            yield
-
     cases: list[tuple[str, dict[str, Any]]] = [
         ("baseline (as committed)", {}),
         ("python-can deepcopy -> direct can.Message copy", {"ctx": no_deepcopy}),
         ("no SHA-256 in the SIL's hashing wrapper", {"ctx": no_hash}),
-        ("SHA-256 as one update of cached id bytes + data", {"ctx": one_update_hash}),
-        ("direct copy + one-update hash", {"ctx": copy_and_hash}),
         ("deque lockstep bus instead of python-can virtual", {"ctx": lockstep_bus}),
         ("plant integration_step_s = 2 ms", {"step_s": 0.002}),
         ("plant integration_step_s = 5 ms", {"step_s": 0.005}),

@@ -86,6 +86,7 @@ class FrameCodec:
         self.length: int = int(message.length)
         self.data_ids = data_ids(message)
         self.counter_shift: int = int(counter.start)
+        self._counter_bits = tuple(c << self.counter_shift for c in range(COUNTER_MODULO))
         self.fields = tuple(SignalField.from_signal(by_name[n], where) for n in signals)
         self._packed = tuple((f.shift, f.scale, f.offset, f.raw_min, f.raw_max, f.mask)
                              for f in self.fields)
@@ -93,18 +94,33 @@ class FrameCodec:
                                 1 << f.length, f.scale, f.offset) for f in self.fields)
 
     def encode(self, counter: int, values: Sequence[float]) -> bytearray:
-        """The frame's payload with counter and CRC applied."""
+        """The frame's payload with counter and CRC applied (``seal`` of every ``bits``)."""
+        if len(values) != len(self._packed):
+            raise ValueError(f"{self.name}: {len(self._packed)} values expected, got "
+                             f"{len(values)}")
+        word = 0
+        for index, value in enumerate(values):
+            word |= self.bits(index, value)
+        return self.seal(counter, word)
+
+    def bits(self, index: int, value: float) -> int:
+        """Signal ``index`` (of ``signals``) at ``value``, in place in the payload word.
+
+        Rounded like cantools and saturated at the DBC range. With :meth:`seal` this lets a
+        frame that is sent every cycle keep the bits of a signal that seldom changes.
+        """
+        shift, scale, offset, lo, hi, mask = self._packed[index]
+        raw = round((value - offset) / scale)
+        if raw < lo:
+            raw = lo
+        elif raw > hi:
+            raw = hi
+        return (raw & mask) << shift
+
+    def seal(self, counter: int, word: int) -> bytearray:
+        """The payload of ``word`` (the OR of :meth:`bits`), with counter and CRC applied."""
         counter &= COUNTER_MODULO - 1
-        word = counter << self.counter_shift
-        for (shift, scale, offset, lo, hi, mask), value in zip(self._packed, values,
-                                                               strict=True):
-            raw = round((value - offset) / scale)
-            if raw < lo:
-                raw = lo
-            elif raw > hi:
-                raw = hi
-            word |= (raw & mask) << shift
-        data = bytearray(word.to_bytes(self.length, "little"))
+        data = bytearray((word | self._counter_bits[counter]).to_bytes(self.length, "little"))
         data[0] = crc8_profile2(data, self.data_ids[counter])
         return data
 
@@ -112,10 +128,21 @@ class FrameCodec:
         """The alive counter of a payload."""
         return (int.from_bytes(data, "little") >> self.counter_shift) & (COUNTER_MODULO - 1)
 
+    def checked_counter(self, data: bytes | bytearray) -> int | None:
+        """The payload's alive counter if its length and CRC are right, else None.
+
+        One call for both, since every command frame the motors receive needs both.
+        """
+        if len(data) != self.length:
+            return None
+        counter = (int.from_bytes(data, "little") >> self.counter_shift) & (COUNTER_MODULO - 1)
+        if data[0] != crc8_profile2(data, self.data_ids[counter]):
+            return None
+        return counter
+
     def crc_ok(self, data: bytes | bytearray) -> bool:
         """Whether byte 0 is the profile 2 CRC of the rest for the payload's own counter."""
-        return len(data) == self.length and data[0] == crc8_profile2(
-            data, self.data_ids[self.counter_of(data)])
+        return self.checked_counter(data) is not None
 
     def decode(self, data: bytes | bytearray) -> tuple[float, ...]:
         """Physical values of ``signals`` (no E2E check: see :meth:`crc_ok`)."""

@@ -35,6 +35,8 @@ from hil.motors import WheelDrive
 #: Why a command frame is rejected (keys of :attr:`CommandStats.rejected`).
 REJECT_REASONS = ("length", "crc", "repeated", "wrong_sequence")
 
+_OK = CounterVerdict.OK     # an enum member read per frame costs a class attribute lookup
+
 
 class MotorStatus(enum.Enum):
     """State of a motor controller; the values are the DBC's names of ``W*_Status``."""
@@ -43,6 +45,12 @@ class MotorStatus(enum.Enum):
     ENABLED = "Enabled"
     CMD_TIMEOUT = "CmdTimeout"
     FAULT = "Fault"
+
+
+# Read four times per SIL tick: module constants, not enum class attribute lookups.
+_CMD_TIMEOUT = MotorStatus.CMD_TIMEOUT
+_ENABLED = MotorStatus.ENABLED
+_DISABLED = MotorStatus.DISABLED
 
 
 @dataclass
@@ -78,6 +86,8 @@ class MotorControllers:
                                       ("W3_SpeedCmd", "W4_SpeedCmd"))
         self._checks = {c.frame_id: (c, AliveCounterCheck(max_delta))
                         for c in (self.enable_codec, self.cmd_a_codec, self.cmd_b_codec)}
+        #: The (standard) IDs of the command frames (:meth:`handles`, as a set to test inline).
+        self.frame_ids = frozenset(self._checks)
         self.enabled = False
         self.latched = False
         self.last_set_ns = 0
@@ -91,14 +101,14 @@ class MotorControllers:
 
     def handles(self, frame_id: int) -> bool:
         """Whether a frame with this (standard) ID is a command to the motors."""
-        return frame_id in self._checks
+        return frame_id in self.frame_ids
 
     @property
     def status(self) -> MotorStatus:
         """State of every controller."""
         if self.latched:
-            return MotorStatus.CMD_TIMEOUT
-        return MotorStatus.ENABLED if self.enabled else MotorStatus.DISABLED
+            return _CMD_TIMEOUT
+        return _ENABLED if self.enabled else _DISABLED
 
     @property
     def watchdog_deadline_ns(self) -> int | None:
@@ -113,12 +123,12 @@ class MotorControllers:
         if len(data) != codec.length:
             st.rejected["length"] += 1
             return
-        if not codec.crc_ok(data):
+        counter = codec.checked_counter(data)
+        if counter is None:
             st.rejected["crc"] += 1
             return
-        counter = codec.counter_of(data)
         verdict = check.check(counter)
-        if verdict is not CounterVerdict.OK:
+        if verdict is not _OK:
             st.rejected[verdict.value] += 1
             return
         st.accepted += 1
@@ -186,6 +196,9 @@ class MotorControllers:
         self.stats.sets_applied += 1
         if self.on_apply is not None:
             self.on_apply(t_ns, counter, shaft_rad_s)
-        for drive, value, factor in zip(self.drives, shaft_rad_s, self.shaft_factors,
-                                        strict=True):
-            drive.set_target(value / factor)
+        d = self.drives
+        f = self.shaft_factors
+        d[0].set_target(shaft_rad_s[0] / f[0])
+        d[1].set_target(shaft_rad_s[1] / f[1])
+        d[2].set_target(shaft_rad_s[2] / f[2])
+        d[3].set_target(shaft_rad_s[3] / f[3])

@@ -42,7 +42,9 @@ def crc8_profile2(payload: bytes | bytearray, data_id: int) -> int:
     """Profile 2 CRC of ``payload`` (its byte 0 is the CRC slot and is not covered)."""
     table = CRC8_TABLE
     crc = CRC8_INIT
-    for byte in payload[1:]:
+    rest = iter(payload)
+    next(rest, None)        # skip byte 0 without copying the rest (a slice would)
+    for byte in rest:
         crc = table[crc ^ byte]
     return table[crc ^ (data_id & 0xFF)] ^ CRC8_XOR_OUT
 
@@ -72,6 +74,12 @@ class CounterVerdict(enum.Enum):
     WRONG_SEQUENCE = "wrong_sequence"  # delta above max_delta: too many lost, or a jump
 
 
+# Returned for every command frame: module constants, not enum class attribute lookups.
+_OK = CounterVerdict.OK
+_REPEATED = CounterVerdict.REPEATED
+_WRONG_SEQUENCE = CounterVerdict.WRONG_SEQUENCE
+
+
 class AliveCounterCheck:
     """Profile 2 alive-counter check of one message stream.
 
@@ -95,10 +103,10 @@ class AliveCounterCheck:
         last = self._last
         self._last = counter
         if last is None:
-            return CounterVerdict.OK
+            return _OK
         delta = (counter - last) % COUNTER_MODULO
         if delta == 0:
-            return CounterVerdict.REPEATED
+            return _REPEATED
         if delta <= self.max_delta:
-            return CounterVerdict.OK
-        return CounterVerdict.WRONG_SEQUENCE
+            return _OK
+        return _WRONG_SEQUENCE

@@ -16,6 +16,11 @@ Events at one instant are handled in this order: delayed commands taking effect,
 watchdog, pose samples, then frames. Cycle times come from the DBC (``GenMsgCycleTime``), not
 the loop rate. No wall clock is read here: the real-time runner is :mod:`hil.realtime`.
 
+Each periodic frame ID has one ``can.Message`` that is refilled and sent again every cycle (the
+SIL publishes six frames a tick, and building a Message each time is measurable). So the bus's
+``send`` must copy or serialise the frame before it returns, as python-can's interfaces do (the
+virtual bus deep-copies it for each receiver).
+
 Fault hooks for :mod:`hil.faults` (plant-side faults; the bus-side ones wrap the bus instead):
 :meth:`Emulator.jam_wheel`, :meth:`Emulator.run_away`, :meth:`Emulator.set_slip`, and
 :meth:`Emulator.place` for a soak that carries the robot back to its start.
@@ -33,6 +38,7 @@ from typing import Any
 
 import can
 
+from hil.codec import FrameCodec
 from hil.controllers import CommandStats, MotorControllers, MotorStatus
 from hil.mecanum import shaft_factors
 from hil.noise import streams
@@ -68,14 +74,26 @@ class EmulatorStats:
     other_frames: int
 
 
-@dataclass
+@dataclass(eq=False)
 class _Publisher:
-    """A periodic frame source: next due time, period, and what it sends."""
+    """A periodic frame source: next due time, period, and what it sends.
+
+    ``publish(timestamp_s)`` sends its frame (or frames) stamped with the due time [s].
+    """
 
     frame_id: int
     due_ns: int
     period_ns: int
-    publish: Callable[[int], None]
+    publish: Callable[[float], None]
+
+
+def _message(codec: FrameCodec) -> can.Message:
+    """The reusable Message of one periodic frame: data and timestamp are set at every send.
+
+    The payload length, hence ``dlc``, is the codec's and never changes.
+    """
+    return can.Message(arbitration_id=codec.frame_id, is_extended_id=False,
+                       data=bytearray(codec.length))
 
 
 def _cycle_ns(db: Any, name: str) -> int:
@@ -126,8 +144,10 @@ class Emulator:
         pubs = [_Publisher(fb.codec.frame_id, 0, _cycle_ns(self.db, fb.codec.name),
                            self._feedback_publisher(fb)) for fb in self._feedback]
         pubs.append(_Publisher(self._pose.codec_a.frame_id, 0, self._pose.cycle_ns,
-                               self._publish_pose))
+                               self._pose_publisher()))
         self._publishers = sorted(pubs, key=lambda p: p.frame_id)
+        #: The earliest due time of any publisher (kept up to date by :meth:`_publish_due`).
+        self._next_publish_ns = min(p.due_ns for p in self._publishers)
         for p in self._publishers:
             self._sent_by_name.setdefault(self._name_of(p.frame_id), 0)
         self._sent_by_name.setdefault(self._pose.codec_b.name, 0)
@@ -145,33 +165,38 @@ class Emulator:
         ``t_ns`` must be an integer (a float would bring back the drift integer time avoids).
         """
         t_ns = operator.index(t_ns)
-        if t_ns < self._plant.t_ns:
-            raise ValueError(f"time runs forward: {t_ns} ns is before {self._plant.t_ns} ns")
+        plant = self._plant
+        if t_ns < plant.t_ns:
+            raise ValueError(f"time runs forward: {t_ns} ns is before {plant.t_ns} ns")
         while True:
             t_event = self._next_event_ns()
             if t_event > t_ns:
                 break
-            self._plant.advance_to(t_event)
+            plant.advance_to(t_event)
             self._handle_events(t_event)
-        self._plant.advance_to(t_ns)
+            if t_event == t_ns:     # handled: every next event is later (the usual case)
+                return
+        plant.advance_to(t_ns)
 
     def receive(self) -> None:
         """Drain the bus without blocking; apply command frames now (or after the latency)."""
         recv = self.bus.recv
+        controllers = self._controllers
+        ids = controllers.frame_ids
         while True:
             msg = recv(timeout=0)
             if msg is None:
                 return
             fid = msg.arbitration_id
             if (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame
-                    or not self._controllers.handles(fid)):
+                    or fid not in ids):
                 self._other_frames += 1
                 continue
-            data = bytes(msg.data)
-            if self._latency_ns:
-                self._delayed.append((self._plant.t_ns + self._latency_ns, fid, data))
+            if self._latency_ns:    # kept for later: a copy nobody else can change
+                self._delayed.append((self._plant.t_ns + self._latency_ns, fid,
+                                      bytes(msg.data)))
             else:
-                self._controllers.on_frame(self._plant.t_ns, fid, data)
+                controllers.on_frame(self._plant.t_ns, fid, msg.data)
 
     # -- fault hooks -------------------------------------------------------------------------
 
@@ -245,6 +270,15 @@ class Emulator:
         """Ground truth now: pose, body velocity, wheel speeds at the wheel."""
         return self._plant.truth()
 
+    def pose_and_velocity(self) -> tuple[float, float, float, float, float, float]:
+        """Ground truth now as (x [m], y [m], φ [rad], vx [m/s], vy [m/s], Ω [rad/s]).
+
+        The :attr:`truth` the SIL measures every tick, without building the record.
+        """
+        p = self._plant
+        vx, vy, om = p.body_velocity()
+        return p.x_m, p.y_m, p.phi_rad, vx, vy, om
+
     @property
     def motor_status(self) -> tuple[MotorStatus, MotorStatus, MotorStatus, MotorStatus]:
         """Status of motor controllers 1..4 (what ``W*_Status`` reports)."""
@@ -281,13 +315,13 @@ class Emulator:
         return str(self.db.get_message_by_frame_id(frame_id).name)
 
     def _next_event_ns(self) -> int:
-        t = min(p.due_ns for p in self._publishers)
-        t = min(t, self._pose.next_sample_ns)
-        if self._delayed:
-            t = min(t, self._delayed[0][0])
+        t = min(self._next_publish_ns, self._pose.next_sample_ns)
+        delayed = self._delayed
+        if delayed and delayed[0][0] < t:
+            t = delayed[0][0]
         deadline = self._controllers.watchdog_deadline_ns
-        if deadline is not None:
-            t = min(t, deadline)
+        if deadline is not None and deadline < t:
+            t = deadline
         return t
 
     def _handle_events(self, t_ns: int) -> None:
@@ -300,25 +334,45 @@ class Emulator:
         while pose.next_sample_ns <= t_ns:
             p = self._plant
             pose.take_sample(p.x_m, p.y_m, p.phi_rad)
-        for pub in self._publishers:
-            if pub.due_ns == t_ns:
-                pub.publish(t_ns)
-                pub.due_ns += pub.period_ns
+        if self._next_publish_ns <= t_ns:
+            self._publish_due(t_ns)
 
-    def _feedback_publisher(self, fb: WheelFeedback) -> Callable[[int], None]:
-        def publish(t_ns: int) -> None:
-            self._send(t_ns, fb.codec.frame_id, fb.codec.name,
-                       fb.frame(self._controllers.status))
+    def _publish_due(self, t_ns: int) -> None:
+        """Send every frame due at ``t_ns`` (in frame-ID order), then find the next due time."""
+        stamp = t_ns / NS_PER_S
+        publishers = self._publishers
+        for pub in publishers:
+            if pub.due_ns == t_ns:
+                pub.publish(stamp)
+                pub.due_ns += pub.period_ns
+        self._next_publish_ns = min(pub.due_ns for pub in publishers)
+
+    def _feedback_publisher(self, fb: WheelFeedback) -> Callable[[float], None]:
+        msg = _message(fb.codec)
+        name = fb.codec.name
+        controllers = self._controllers
+
+        def publish(stamp: float) -> None:
+            msg.data = fb.frame(controllers.status)
+            msg.timestamp = stamp
+            self._send(msg, name)
         return publish
 
-    def _publish_pose(self, t_ns: int) -> None:
-        a, b = self._pose.frames()
-        self._send(t_ns, self._pose.codec_a.frame_id, self._pose.codec_a.name, a)
-        self._send(t_ns, self._pose.codec_b.frame_id, self._pose.codec_b.name, b)
+    def _pose_publisher(self) -> Callable[[float], None]:
+        pose = self._pose
+        msg_a = _message(pose.codec_a)
+        msg_b = _message(pose.codec_b)
+        name_a = pose.codec_a.name
+        name_b = pose.codec_b.name
 
-    def _send(self, t_ns: int, frame_id: int, name: str, data: bytearray) -> None:
-        msg = can.Message(timestamp=t_ns / NS_PER_S, arbitration_id=frame_id,
-                          is_extended_id=False, data=data)
+        def publish(stamp: float) -> None:
+            msg_a.data, msg_b.data = pose.frames()
+            msg_a.timestamp = msg_b.timestamp = stamp
+            self._send(msg_a, name_a)
+            self._send(msg_b, name_b)
+        return publish
+
+    def _send(self, msg: can.Message, name: str) -> None:
         try:
             self.bus.send(msg)
         except can.CanError:

@@ -59,7 +59,11 @@ class WheelDrive:
         """
         lim = self.speed_limit_rad_s
         if lim > 0.0:
-            wheel_rad_s = min(lim, max(-lim, wheel_rad_s))
+            # min(lim, max(-lim, ω)) without the two builtin calls (same result, NaN included)
+            if not wheel_rad_s > -lim:
+                wheel_rad_s = -lim
+            elif not wheel_rad_s < lim:
+                wheel_rad_s = lim
         self._req_rad_s = wheel_rad_s
         self._req_braking = False
         if self.forced_rad_s is not None:
@@ -138,10 +142,15 @@ class WheelDrive:
                 turned = w * t_ramp + 0.5 * rate * t_ramp * t_ramp
                 w = u - rate * tau
                 h -= t_ramp
+            err = u - w
         if h > 0.0:
             if tau > 0.0:
-                decay = self._decay(h, tau)
-                err = u - w
+                # exp(-h/τ) is cached for the usual fixed sub-step (inline: this runs four
+                # times per sub-step). τ here is always lag_s, so h alone keys the cache.
+                if h != self._decay_h:
+                    self._decay_h = h
+                    self._decay_value = math.exp(-h / tau)
+                decay = self._decay_value
                 turned += u * h - err * tau * (1.0 - decay)
                 w = u - err * decay
             else:
@@ -152,10 +161,3 @@ class WheelDrive:
         self.omega_rad_s = w
         self.angle_rad += turned
         return turned
-
-    def _decay(self, h: float, tau: float) -> float:
-        """``exp(-h/τ)``, cached for the usual fixed sub-step."""
-        if h != self._decay_h:
-            self._decay_h = h
-            self._decay_value = math.exp(-h / tau)
-        return self._decay_value

@@ -15,12 +15,13 @@ multiplies in: ``1 − slip = (1 − slip_plant)(1 − slip_injected)``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-from hil.mecanum import Mecanum
+from hil.mecanum import Mecanum, Vec3
 from hil.motors import WheelDrive
 from hil.plant_config import PlantConfig
-from hil.robot import arc_step
+from hil.robot import SERIES_BELOW_RAD
 from omr_fw.config import Config
 
 
@@ -57,25 +58,56 @@ class Plant:
         self.t_ns = 0
 
     def advance_to(self, t_ns: int) -> None:
-        """Integrate from ``self.t_ns`` to ``t_ns`` (one exact arc when every wheel is settled)."""
+        """Integrate from ``self.t_ns`` to ``t_ns`` (one exact arc when every wheel is settled).
+
+        Each sub-step is :func:`~hil.robot.arc_step` of the wheels' least-squares travel. The
+        SIL runs about ten sub-steps per tick, so the arc is written out here (the same
+        operations in the same order, bit for bit: a test checks it against ``arc_step``) and
+        the pose, the time and the pseudo-inverse stay in locals until the end.
+        """
+        t = self.t_ns
+        if t >= t_ns:
+            return
         d0, d1, d2, d3 = self.drives
         g0, g1, g2, g3 = self.ground_m_per_rad
-        p0, p1, p2 = self.mecanum.pinv
-        while self.t_ns < t_ns:
-            remaining = t_ns - self.t_ns
-            settled = d0.settled and d1.settled and d2.settled and d3.settled
-            h_ns = remaining if settled else min(remaining, self.step_ns)
+        (a0, a1, a2, a3), (b0, b1, b2, b3), (c0, c1, c2, c3) = self.mecanum.pinv
+        step_ns = self.step_ns
+        x, y, phi = self.x_m, self.y_m, self.phi_rad
+        sin, cos = math.sin, math.cos
+        while t < t_ns:
+            remaining = t_ns - t
+            if (d0.omega_rad_s == d0.target_rad_s and d1.omega_rad_s == d1.target_rad_s
+                    and d2.omega_rad_s == d2.target_rad_s
+                    and d3.omega_rad_s == d3.target_rad_s):
+                h_ns = remaining        # every wheel settled: one exact arc
+            else:
+                h_ns = remaining if remaining < step_ns else step_ns
             h = h_ns * 1e-9
             s0 = g0 * d0.advance(h)
             s1 = g1 * d1.advance(h)
             s2 = g2 * d2.advance(h)
             s3 = g3 * d3.advance(h)
-            self.x_m, self.y_m, self.phi_rad = arc_step(
-                (self.x_m, self.y_m, self.phi_rad),
-                p0[0] * s0 + p0[1] * s1 + p0[2] * s2 + p0[3] * s3,
-                p1[0] * s0 + p1[1] * s1 + p1[2] * s2 + p1[3] * s3,
-                p2[0] * s0 + p2[1] * s1 + p2[2] * s2 + p2[3] * s3)
-            self.t_ns += h_ns
+            forward = a0 * s0 + a1 * s1 + a2 * s2 + a3 * s3
+            left = b0 * s0 + b1 * s1 + b2 * s2 + b3 * s3
+            dphi = c0 * s0 + c1 * s1 + c2 * s2 + c3 * s3
+            # arc_step(pose, forward, left, dphi), with arc_factors(dphi) inline
+            if abs(dphi) < SERIES_BELOW_RAD:
+                p2 = dphi * dphi
+                s_f = 1.0 - p2 / 6.0 + p2 * p2 / 120.0
+                c_f = dphi * (0.5 - p2 / 24.0 + p2 * p2 / 720.0)
+            else:
+                half = sin(0.5 * dphi)
+                s_f = sin(dphi) / dphi
+                c_f = 2.0 * half * half / dphi
+            dx_b = s_f * forward - c_f * left
+            dy_b = c_f * forward + s_f * left
+            cos_p = cos(phi)
+            sin_p = sin(phi)
+            x, y, phi = (x + cos_p * dx_b - sin_p * dy_b, y + sin_p * dx_b + cos_p * dy_b,
+                         phi + dphi)
+            t += h_ns
+        self.x_m, self.y_m, self.phi_rad = x, y, phi
+        self.t_ns = t
 
     def set_extra_slip(self, wheel_index: int, slip: float) -> None:
         """Injected slip of wheel ``wheel_index`` (0..3) on top of the plant's; 0 ends it."""
@@ -89,11 +121,18 @@ class Plant:
         """Put the body at ``pose`` (x [m], y [m], φ [rad]): an operator carrying it back."""
         self.x_m, self.y_m, self.phi_rad = (float(v) for v in pose)
 
+    def body_velocity(self) -> Vec3:
+        """Body velocity (vx [m/s], vy [m/s], Ω [rad/s]) from the wheels' speeds now."""
+        d0, d1, d2, d3 = self.drives
+        g0, g1, g2, g3 = self.ground_m_per_rad
+        return self.mecanum.body_velocity((g0 * d0.omega_rad_s, g1 * d1.omega_rad_s,
+                                           g2 * d2.omega_rad_s, g3 * d3.omega_rad_s))
+
     def truth(self) -> Truth:
         """Ground truth now (body velocity from the wheels' instantaneous speeds)."""
-        w = tuple(d.omega_rad_s for d in self.drives)
-        g = self.ground_m_per_rad
-        vx, vy, om = self.mecanum.body_velocity((g[0] * w[0], g[1] * w[1], g[2] * w[2],
-                                                 g[3] * w[3]))
+        d0, d1, d2, d3 = self.drives
+        vx, vy, om = self.body_velocity()
         return Truth(t_ns=self.t_ns, x_m=self.x_m, y_m=self.y_m, phi_rad=self.phi_rad,
-                     vx_m_s=vx, vy_m_s=vy, omega_rad_s=om, wheel_rad_s=(w[0], w[1], w[2], w[3]))
+                     vx_m_s=vx, vy_m_s=vy, omega_rad_s=om,
+                     wheel_rad_s=(d0.omega_rad_s, d1.omega_rad_s, d2.omega_rad_s,
+                                  d3.omega_rad_s))

@@ -22,6 +22,10 @@ from hil.plant_config import PlantConfig
 from hil.robot import wrap_pi
 from omr_fw.errors import ProtocolError
 
+# Indices of the signals in the two codecs.
+_VALID, _X, _Y = 0, 1, 2
+_PHI, _AGE = 0, 1
+
 
 class PoseSource:
     """Samples the truth on schedule and packs the pose frame pair."""
@@ -38,6 +42,9 @@ class PoseSource:
         self.cycle_ns = int(msg_a.cycle_time) * 1_000_000
         self.delay_ns = round(plant.pose_delay_s * 1e9)
         self.age_s = self.delay_ns * 1e-9
+        # The valid flag and the age never change: packed once.
+        self._valid_bits = self.codec_a.bits(_VALID, self.valid_value)
+        self._age_bits = self.codec_b.bits(_AGE, self.age_s)
         self.sigma_m = plant.pose_noise_m
         self.sigma_rad = math.radians(plant.pose_noise_deg)
         self.noise = noise
@@ -45,16 +52,18 @@ class PoseSource:
         self._samples: deque[tuple[float, float, float]] = deque()
         #: Index of the frame whose sample is taken next.
         self._next_sample_k = 0
+        #: When the next sample is due (a plain attribute: the emulator reads it every event).
+        self.next_sample_ns = self._sample_due_ns(0)
 
-    @property
-    def next_sample_ns(self) -> int:
-        """When the next sample is due (for the frame ``delay`` later; never before 0)."""
-        return max(0, self._next_sample_k * self.cycle_ns - self.delay_ns)
+    def _sample_due_ns(self, k: int) -> int:
+        """When frame ``k``'s sample is taken: ``delay`` before the frame, never before 0."""
+        return max(0, k * self.cycle_ns - self.delay_ns)
 
     def take_sample(self, x_m: float, y_m: float, phi_rad: float) -> None:
         """Record the truth for the next frame."""
         self._samples.append((x_m, y_m, phi_rad))
         self._next_sample_k += 1
+        self.next_sample_ns = self._sample_due_ns(self._next_sample_k)
 
     def frames(self) -> tuple[bytearray, bytearray]:
         """The next ``PoseA``/``PoseB`` pair (its sample must have been taken)."""
@@ -66,5 +75,6 @@ class PoseSource:
             phi += self.sigma_rad * self.noise.next()
         c = self.counter
         self.counter = (c + 1) & 0xF
-        return (self.codec_a.encode(c, (self.valid_value, x, y)),
-                self.codec_b.encode(c, (wrap_pi(phi), self.age_s)))
+        a, b = self.codec_a, self.codec_b
+        return (a.seal(c, self._valid_bits | a.bits(_X, x) | a.bits(_Y, y)),
+                b.seal(c, b.bits(_PHI, wrap_pi(phi)) | self._age_bits))

@@ -34,7 +34,8 @@ def arc_step(pose: tuple[float, float, float], forward_m: float, left_m: float,
 
     ``forward_m = vx·h``, ``left_m = vy·h`` and ``dphi_rad = Ω·h`` are the body-frame integrals
     over the interval (for a velocity that varies, their exact integrals give the arc of the
-    mean velocity).
+    mean velocity). :meth:`hil.plant.Plant.advance_to` has this written out for speed; a test
+    keeps the two bit-identical, so change both together.
     """
     x_m, y_m, phi_rad = pose
     s, c = arc_factors(dphi_rad)

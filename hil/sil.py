@@ -59,13 +59,23 @@ ATTRIBUTION_S = 1.0
 _channels = itertools.count()
 
 
+#: The hashed 4-byte little-endian ID of every standard frame ID, built once (the SIL hashes
+#: every frame; other IDs, extended ones from the garbage node, are converted per frame).
+_ID_BYTES = tuple(i.to_bytes(4, "little") for i in range(0x800))
+
+
 class _HashingBus(can.BusABC):
-    """A pass-through wrapper that hashes every frame it sends, for the determinism check."""
+    """A pass-through wrapper that hashes every frame it sends, for the determinism check.
+
+    Each frame adds its ID (4 bytes, little-endian) and its payload to the digest, as one
+    update of the two concatenated (the same digest as two updates, and cheaper).
+    """
 
     def __init__(self, inner: can.BusABC, digest: Any) -> None:
         super().__init__(channel=inner.channel_info)
         self._inner = inner
         self._digest = digest
+        self._update = digest.update
         self.channel_info = inner.channel_info
         self.sent = 0
 
@@ -73,8 +83,12 @@ class _HashingBus(can.BusABC):
         return self._inner.recv(timeout)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self._digest.update(msg.arbitration_id.to_bytes(4, "little"))
-        self._digest.update(bytes(msg.data))
+        fid = msg.arbitration_id
+        prefix = _ID_BYTES[fid] if 0 <= fid < 0x800 else fid.to_bytes(4, "little")
+        try:
+            self._update(prefix + msg.data)
+        except TypeError:           # data given as a list of ints (python-can accepts that)
+            self._update(prefix + bytes(msg.data))
         self.sent += 1
         self._inner.send(msg, timeout)
 
@@ -146,11 +160,9 @@ class Rig:
         self.bus_node: _HashingBus | None = None
         self.node: InjectorNode | None = None
         try:
-            self.cols = {name: tables.column(name).astype(np.float64) for name in (
-                "x_m", "y_m", "phi_rad", "speed_m_s", "omega_rad_s", "k1_1_s", "k2_1_s",
-                "k3_1_s")}
-            self.start_pose = (float(self.cols["x_m"][0]), float(self.cols["y_m"][0]),
-                               float(self.cols["phi_rad"][0]))
+            self.cols = reference_columns(tables)
+            self.start_pose = (self.cols["x_m"][0], self.cols["y_m"][0],
+                               self.cols["phi_rad"][0])
             self.fw = Firmware(cfg, tables, self.fault_bus, db=db, logger=logger)
             self.emu = Emulator(cfg, plant, self.bus_emu, rate_hz=rate_hz,
                                 initial_pose=self.start_pose, seed=seed, db=db)
@@ -258,6 +270,16 @@ class Rig:
         for bus in (self.fault_bus, self.bus_emu, self.bus_node):
             if bus is not None:
                 bus.shutdown()
+
+
+def reference_columns(tables: Tables) -> dict[str, list[float]]:
+    """The table columns the errors are measured against, as lists of Python floats.
+
+    Lists, not arrays: :func:`_measure` reads one row of each every tick, and a numpy scalar
+    is slower to index and to compute with (the values are the same float64 numbers).
+    """
+    return {name: tables.column(name).astype(np.float64).tolist() for name in (
+        "x_m", "y_m", "phi_rad", "speed_m_s", "omega_rad_s", "k1_1_s", "k2_1_s", "k3_1_s")}
 
 
 def _by_node(inj: Injection) -> bool:
@@ -534,15 +556,20 @@ class _Stats:
 
 
 def _measure(st: _Stats, series: Series | None, fw: Firmware, emu: Emulator,
-             cols: dict[str, Any]) -> None:
+             cols: dict[str, list[float]]) -> None:
+    """Add the errors of one running tick against table row ``fw.row``.
+
+    ``cols``: :func:`reference_columns`. It runs every tick, so it reads the truth without
+    building a :class:`~hil.plant.Truth` (the series needs the wheel speeds: it does).
+    """
     row = fw.row
-    tr = emu.truth
+    x, y, phi, vx, vy, omega = emu.pose_and_velocity()
     xd, yd, phid = cols["x_m"][row], cols["y_m"][row], cols["phi_rad"][row]
-    pos = math.hypot(tr.x_m - xd, tr.y_m - yd)
-    head = abs(_wrap(phid - tr.phi_rad))
-    speed = math.hypot(tr.vx_m_s, tr.vy_m_s)
+    pos = math.hypot(x - xd, y - yd)
+    head = abs(_wrap(phid - phi))
+    speed = math.hypot(vx, vy)
     e_speed = abs(speed - cols["speed_m_s"][row])
-    e_yaw = abs(tr.omega_rad_s - cols["omega_rad_s"][row])
+    e_yaw = abs(omega - cols["omega_rad_s"][row])
     st.n += 1
     st.max_pos = max(st.max_pos, pos)
     st.sum_pos2 += pos * pos
@@ -557,23 +584,22 @@ def _measure(st: _Stats, series: Series | None, fw: Firmware, emu: Emulator,
         st.last_above_settle_s = run_t
     if series is not None:
         series.t_s.append(run_t)
-        series.x_m.append(tr.x_m)
-        series.y_m.append(tr.y_m)
-        series.phi_rad.append(tr.phi_rad)
-        series.xd_m.append(float(xd))
-        series.yd_m.append(float(yd))
-        series.phid_rad.append(float(phid))
+        series.x_m.append(x)
+        series.y_m.append(y)
+        series.phi_rad.append(phi)
+        series.xd_m.append(xd)
+        series.yd_m.append(yd)
+        series.phid_rad.append(phid)
         series.speed_m_s.append(speed)
-        series.speed_d_m_s.append(float(cols["speed_m_s"][row]))
-        series.omega_rad_s.append(tr.omega_rad_s)
-        series.omega_d_rad_s.append(float(cols["omega_rad_s"][row]))
+        series.speed_d_m_s.append(cols["speed_m_s"][row])
+        series.omega_rad_s.append(omega)
+        series.omega_d_rad_s.append(cols["omega_rad_s"][row])
         series.pos_err_m.append(pos)
-        series.heading_err_deg.append(math.degrees(_wrap(phid - tr.phi_rad)))
+        series.heading_err_deg.append(math.degrees(_wrap(phid - phi)))
         c = fw.cmd_rad_s
         series.wheel_cmd_rad_s.append((c[0], c[1], c[2], c[3]))
-        series.wheel_rad_s.append(tr.wheel_rad_s)
-        series.k_1_s.append((float(cols["k1_1_s"][row]), float(cols["k2_1_s"][row]),
-                             float(cols["k3_1_s"][row])))
+        series.wheel_rad_s.append(emu.truth.wheel_rad_s)
+        series.k_1_s.append((cols["k1_1_s"][row], cols["k2_1_s"][row], cols["k3_1_s"][row]))
 
 
 def _stop_speed(emu: Emulator) -> float:

@@ -17,6 +17,9 @@ from hil.controllers import MotorStatus
 from hil.motors import WheelDrive
 from hil.noise import NormalStream
 
+# Indices of the frame's signals in its codec.
+_STATUS, _SPEED, _POSITION = 0, 1, 2
+
 
 class WheelFeedback:
     """Builds the feedback frame of wheel ``number`` (1..4) from its drive's state."""
@@ -36,23 +39,32 @@ class WheelFeedback:
         self.exact_encoder = exact_encoder
         self.noise = noise
         self.sigma = speed_noise_rad_s
-        bits = self.codec.fields[2].length
+        bits = self.codec.fields[_POSITION].length
         self._wrap = 1 << bits
         self._half = 1 << (bits - 1)
         self.counter = 0
-
-    def encoder_counts(self) -> int:
-        """The encoder count of the motor shaft now, wrapped into the signed signal."""
-        counts_f = self.shaft_factor * self.drive.angle_rad * self.counts_per_rad
-        counts = round(counts_f) if self.exact_encoder else math.floor(counts_f)
-        return (counts + self._half) % self._wrap - self._half
+        # The status rarely changes: its bits are packed again only when it does.
+        self._status: MotorStatus | None = None
+        self._status_bits = 0
 
     def frame(self, status: MotorStatus) -> bytearray:
-        """The next frame (advances the alive counter)."""
-        speed = self.shaft_factor * self.drive.omega_rad_s
+        """The next frame (advances the alive counter).
+
+        The encoder count is the motor shaft's angle in counts, wrapped into the signed signal.
+        """
+        codec = self.codec
+        drive = self.drive
+        factor = self.shaft_factor
+        speed = factor * drive.omega_rad_s
         if self.sigma > 0.0:
             speed += self.sigma * self.noise.next()
-        data = self.codec.encode(self.counter, (self.status_values[status], speed,
-                                                self.encoder_counts()))
+        if status is not self._status:
+            self._status = status
+            self._status_bits = codec.bits(_STATUS, self.status_values[status])
+        counts_f = factor * drive.angle_rad * self.counts_per_rad
+        counts = round(counts_f) if self.exact_encoder else math.floor(counts_f)
+        half = self._half
+        data = codec.seal(self.counter, self._status_bits | codec.bits(_SPEED, speed)
+                          | codec.bits(_POSITION, (counts + half) % self._wrap - half))
         self.counter = (self.counter + 1) & 0xF
         return data

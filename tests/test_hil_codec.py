@@ -69,6 +69,19 @@ def test_decode_equals_cantools(frame: tuple[str, int, tuple[float, ...]]) -> No
     assert codec.decode(data) == tuple(decoded[n] for n in LAYOUTS[name])
     assert codec.counter_of(data) == counter == decoded[f"{name}_Counter"]
     assert codec.crc_ok(data)
+    assert codec.checked_counter(data) == counter
+
+
+@given(frames())
+def test_bits_of_each_signal_sealed_are_the_encoded_frame(
+        frame: tuple[str, int, tuple[float, ...]]) -> None:
+    """The emulator keeps the bits of signals that seldom change: they must compose."""
+    name, counter, values = frame
+    codec = FrameCodec(DB.get_message_by_name(name), LAYOUTS[name])
+    word = 0
+    for index, value in enumerate(values):
+        word |= codec.bits(index, value)
+    assert codec.seal(counter, word) == codec.encode(counter, values)
 
 
 @given(frames(), st.integers(8, 63))
@@ -79,6 +92,7 @@ def test_any_single_bit_flip_fails_the_crc(frame: tuple[str, int, tuple[float, .
     data = codec.encode(counter, values)
     data[bit // 8] ^= 1 << (bit % 8)
     assert not codec.crc_ok(data)
+    assert codec.checked_counter(data) is None
 
 
 def test_encode_saturates_at_the_dbc_range() -> None:
@@ -93,6 +107,9 @@ def test_encode_saturates_at_the_dbc_range() -> None:
 def test_wrong_length_fails_the_check() -> None:
     codec = FrameCodec(DB.get_message_by_name("MotorCmdA"), LAYOUTS["MotorCmdA"])
     assert not codec.crc_ok(codec.encode(1, (1.0, 2.0))[:7])
+    assert codec.checked_counter(codec.encode(1, (1.0, 2.0))[:7]) is None
+    with pytest.raises(ValueError, match="2 values expected, got 3"):
+        codec.encode(1, (1.0, 2.0, 3.0))
 
 
 def test_status_values_come_from_the_dbc() -> None:

@@ -350,6 +350,24 @@ def test_same_seed_same_frames_other_seed_other_noise() -> None:
     assert first != other
 
 
+def test_frames_received_stay_as_sent_although_the_emulator_reuses_its_messages() -> None:
+    """One Message per frame ID is refilled every cycle: what a receiver got must not move."""
+    with rig(QUIET) as (emu, fw):
+        start(emu, fw)
+        kept: list[tuple[can.Message, bytes, float]] = []
+        for k in range(1, 6):
+            kept.extend((m, bytes(m.data), m.timestamp)
+                        for m in tick(emu, fw, k * 10 * MS, (3.0 + k, 2.0, -1.0, 4.0)))
+        assert len(kept) == 6 * 5
+        assert len({id(m) for m, _, _ in kept}) == len(kept)
+        for m, data, stamp in kept:       # later frames changed nothing received earlier
+            assert (bytes(m.data), m.timestamp, m.dlc) == (data, stamp, 8)
+        counters = [fw.decode(m)["WheelFb1_Counter"] for m, _, _ in kept
+                    if fw.name_of(m) == "WheelFb1"]
+        assert counters == [1, 2, 3, 4, 5]
+        assert emu.stats.frames_sent == 6 * 6
+
+
 def test_mirrored_motors_and_gears_are_handled_at_the_shaft() -> None:
     wheels = WheelsConfig(w2=WheelConfig(corner="rear-right", direction=-1),
                           w3=WheelConfig(corner="front-right", gear_ratio=2.0))

@@ -148,3 +148,40 @@ def test_radius_scale_and_slip_scale_the_motion() -> None:
     # One wheel bigger (wheel 3, front-right): the robot turns left (counter-clockwise).
     one = dataclasses.replace(IDEAL, wheel_radius_scale=(1.0, 1.0, 1.2, 1.0))
     assert _spin_up(one, w, 1_000_000_000).truth().phi_rad > 0
+
+
+def _reference_advance(p: Plant, t_ns: int) -> None:
+    """What ``Plant.advance_to`` does, one :func:`arc_step` per sub-step (its inlined arc)."""
+    pinv = p.mecanum.pinv
+    g = p.ground_m_per_rad
+    while p.t_ns < t_ns:
+        remaining = t_ns - p.t_ns
+        settled = all(d.settled for d in p.drives)
+        h_ns = remaining if settled else min(remaining, p.step_ns)
+        s = [gi * d.advance(h_ns * 1e-9) for gi, d in zip(g, p.drives, strict=True)]
+        body = [row[0] * s[0] + row[1] * s[1] + row[2] * s[2] + row[3] * s[3] for row in pinv]
+        p.x_m, p.y_m, p.phi_rad = arc_step((p.x_m, p.y_m, p.phi_rad), *body)
+        p.t_ns += h_ns
+
+
+@pytest.mark.parametrize("targets", [
+    [(20.0, 22.0, 24.0, 18.0), (5.0, -3.0, 4.0, 1.0), (0.0, 0.0, 0.0, 0.0)],  # big arcs, ramps
+    [(1e-4, 1e-4, 1e-4, 1e-4), (1e-4, 2e-4, 1e-4, 2e-4)],                   # series branch
+])
+def test_plant_sub_steps_are_bit_identical_to_arc_step(
+        targets: list[tuple[float, float, float, float]]) -> None:
+    """The plant writes the arc out for speed: bit for bit the same numbers as ``arc_step``."""
+    plant = dataclasses.replace(PlantConfig(), wheel_slip=(0.0, 0.05, 0.0, 0.1))
+    fast = Plant(Config(), plant, (1.0, -2.0, 0.7))
+    ref = Plant(Config(), plant, (1.0, -2.0, 0.7))
+    t_ns = 0
+    for w in targets:
+        for p in (fast, ref):
+            for drive, target in zip(p.drives, w, strict=True):
+                drive.set_target(target)
+        for _ in range(40):     # 10.5 ms per call: full and partial sub-steps
+            t_ns += 10_500_000
+            fast.advance_to(t_ns)
+            _reference_advance(ref, t_ns)
+            assert (fast.x_m, fast.y_m, fast.phi_rad) == (ref.x_m, ref.y_m, ref.phi_rad)
+    assert fast.truth() == ref.truth()

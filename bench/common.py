@@ -32,6 +32,7 @@ import numpy as np  # noqa: E402
 
 from omr_fw.config import Config, load_config  # noqa: E402
 from omr_fw.protocol.dbc import load_dbc  # noqa: E402
+from omr_fw.protocol.frame_buffer import FrameBuffer  # noqa: E402
 from omr_fw.tables import Tables  # noqa: E402
 
 #: The firmware's per-tick setpoint frame: exactly one per tick, the first the tick sends.
@@ -182,9 +183,22 @@ def capture_sil(rate_hz: float, plant_name: str = "default", seed: int = 0) -> C
     return cap
 
 
+@functools.cache
+def _firmware_ids() -> frozenset[int]:
+    return firmware_tx_ids(load_dbc())
+
+
 def messages_of(frames: Sequence[Frame]) -> list[can.Message]:
-    """Prebuilt ``can.Message`` objects with bytearray data, as both SIL sides send them."""
-    return [can.Message(arbitration_id=fid, is_extended_id=False, data=bytearray(data))
+    """Prebuilt ``can.Message`` objects whose payload has the type its sender gives it.
+
+    The firmware's frames carry a :class:`~omr_fw.protocol.frame_buffer.FrameBuffer` (cheap to
+    deep-copy), the emulator's a plain ``bytearray`` (python-can's virtual bus deep-copies
+    each sent message per receiver, and the two cost differently): a floor built from these
+    messages pays what the SIL's own sends pay.
+    """
+    fw = _firmware_ids()
+    return [can.Message(arbitration_id=fid, is_extended_id=False,
+                        data=FrameBuffer(data) if fid in fw else bytearray(data))
             for fid, data in frames]
 
 

@@ -8,8 +8,9 @@ virtual buses with no work) says how much of the SIL is our own code. The frames
 capture of the same run (:func:`bench.common.capture_sil`, proven identical by SHA-256): per
 tick, the emulator side sends what it sent in that tick and the firmware side drains its queue
 with ``recv(0)`` until empty, as ``Firmware._receive`` does; then the firmware side sends its
-frames and the emulator side drains, as ``Emulator.receive`` does. Payloads are bytearrays, as
-both sides send them (a bytearray costs more to deep-copy than bytes).
+frames and the emulator side drains, as ``Emulator.receive`` does. Payloads have the type each
+side sends (:func:`bench.common.messages_of`: the firmware's deep-copy cheaply, the emulator's are
+plain bytearrays), so the floor pays for each frame what the SIL pays.
 
 The SIL's wall time is its report's ``wall_s`` (the lockstep loop; building firmware and
 emulator is outside it), the median of ``runs`` runs; the call's total is reported too. Each

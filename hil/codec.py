@@ -140,6 +140,27 @@ class FrameCodec:
             return None
         return counter
 
+    def unpack(self, data: bytes | bytearray) -> tuple[int, tuple[float, ...]] | None:
+        """The alive counter and the values of ``signals`` if length and CRC are right, else None.
+
+        :meth:`checked_counter` and :meth:`decode` in one: a receiver needs both for every
+        frame, and this converts the payload to an integer once and makes one call, not three
+        (the emulator's command side runs it twice per SIL tick).
+        """
+        if len(data) != self.length:
+            return None
+        word = int.from_bytes(data, "little")
+        counter = (word >> self.counter_shift) & (COUNTER_MODULO - 1)
+        if data[0] != crc8_profile2(data, self.data_ids[counter]):
+            return None
+        values = []
+        for shift, mask, sign, span, scale, offset in self._unpacked:
+            raw = (word >> shift) & mask
+            if sign and raw & sign:
+                raw -= span
+            values.append(raw * scale + offset)
+        return counter, tuple(values)
+
     def crc_ok(self, data: bytes | bytearray) -> bool:
         """Whether byte 0 is the profile 2 CRC of the rest for the payload's own counter."""
         return self.checked_counter(data) is not None

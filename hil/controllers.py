@@ -37,6 +37,9 @@ REJECT_REASONS = ("length", "crc", "repeated", "wrong_sequence")
 
 _OK = CounterVerdict.OK     # an enum member read per frame costs a class attribute lookup
 
+#: What an accepted command frame does: called with (t_ns, counter, decoded values).
+_Handler = Callable[[int, int, tuple[float, ...]], None]
+
 
 class MotorStatus(enum.Enum):
     """State of a motor controller; the values are the DBC's names of ``W*_Status``."""
@@ -84,15 +87,22 @@ class MotorControllers:
                                       ("W1_SpeedCmd", "W2_SpeedCmd"))
         self.cmd_b_codec = FrameCodec(db.get_message_by_name("MotorCmdB"),
                                       ("W3_SpeedCmd", "W4_SpeedCmd"))
-        self._checks = {c.frame_id: (c, AliveCounterCheck(max_delta))
-                        for c in (self.enable_codec, self.cmd_a_codec, self.cmd_b_codec)}
+        # Per frame ID: its codec, its counter check and what an accepted frame does. The
+        # handler is bound here so :meth:`on_frame` dispatches with one lookup, not a chain of
+        # codec comparisons.
+        self._rx: dict[int, tuple[FrameCodec, AliveCounterCheck, _Handler]] = {
+            codec.frame_id: (codec, AliveCounterCheck(max_delta), handler)
+            for codec, handler in ((self.enable_codec, self._on_enable_frame),
+                                   (self.cmd_a_codec, self._on_half_a),
+                                   (self.cmd_b_codec, self._on_half_b))}
         #: The (standard) IDs of the command frames (:meth:`handles`, as a set to test inline).
-        self.frame_ids = frozenset(self._checks)
+        self.frame_ids = frozenset(self._rx)
         self.enabled = False
         self.latched = False
         self.last_set_ns = 0
         #: The set in force, motor-shaft speeds [rad/s] as on the bus, wheels 1..4.
         self.setpoints_shaft_rad_s: Vec4 = (0.0, 0.0, 0.0, 0.0)
+        # The half waiting for its partner: (counter, its two shaft speeds) or None.
         self._pending_a: tuple[int, float, float] | None = None
         self._pending_b: tuple[int, float, float] | None = None
         #: Called with (t_ns, counter, shaft speeds) for every set applied: lets a test check
@@ -117,28 +127,20 @@ class MotorControllers:
 
     def on_frame(self, t_ns: int, frame_id: int, data: bytes | bytearray) -> None:
         """Check and apply one command frame at ``t_ns``."""
-        codec, check = self._checks[frame_id]
+        codec, check, handler = self._rx[frame_id]
         st = self.stats
         st.received += 1
-        if len(data) != codec.length:
-            st.rejected["length"] += 1
+        unpacked = codec.unpack(data)
+        if unpacked is None:    # the rare path tells the two reasons apart
+            st.rejected["length" if len(data) != codec.length else "crc"] += 1
             return
-        counter = codec.checked_counter(data)
-        if counter is None:
-            st.rejected["crc"] += 1
-            return
+        counter, values = unpacked
         verdict = check.check(counter)
         if verdict is not _OK:
             st.rejected[verdict.value] += 1
             return
         st.accepted += 1
-        values = codec.decode(data)
-        if codec is self.enable_codec:
-            self._on_enable(t_ns, enable=values[0] != 0, clear_fault=values[1] != 0)
-        elif codec is self.cmd_a_codec:
-            self._on_half(t_ns, counter, values[0], values[1], is_a=True)
-        else:
-            self._on_half(t_ns, counter, values[0], values[1], is_a=False)
+        handler(t_ns, counter, values)
 
     def on_watchdog(self, t_ns: int) -> None:
         """Trip the command timeout if it is due at ``t_ns``."""
@@ -150,6 +152,10 @@ class MotorControllers:
         self.stats.timeouts += 1
         for drive in self.drives:
             drive.brake()
+
+    def _on_enable_frame(self, t_ns: int, _counter: int, values: tuple[float, ...]) -> None:
+        """A ``MotorEnable`` frame; its counter only serves the counter check."""
+        self._on_enable(t_ns, enable=values[0] != 0, clear_fault=values[1] != 0)
 
     def _on_enable(self, t_ns: int, *, enable: bool, clear_fault: bool) -> None:
         if clear_fault and self.latched:
@@ -170,22 +176,27 @@ class MotorControllers:
             for drive in self.drives:
                 drive.brake()
 
-    def _on_half(self, t_ns: int, counter: int, v1: float, v2: float, *, is_a: bool) -> None:
-        other = self._pending_b if is_a else self._pending_a
+    def _on_half_a(self, t_ns: int, counter: int, values: tuple[float, ...]) -> None:
+        """A ``MotorCmdA`` half (wheels 1, 2): completes a set with a waiting B of its counter."""
+        v1, v2 = values
+        other = self._pending_b
         if other is not None and other[0] == counter:
-            self._pending_a = self._pending_b = None
-            if is_a:
-                self._apply(t_ns, counter, (v1, v2, other[1], other[2]))
-            else:
-                self._apply(t_ns, counter, (other[1], other[2], v1, v2))
+            self._pending_b = None
+            self._apply(t_ns, counter, (v1, v2, other[1], other[2]))
             return
-        mine = self._pending_a if is_a else self._pending_b
-        dropped = (other is not None) + (mine is not None)
-        self.stats.halves_dropped += dropped
-        if is_a:
-            self._pending_a, self._pending_b = (counter, v1, v2), None
-        else:
-            self._pending_a, self._pending_b = None, (counter, v1, v2)
+        self.stats.halves_dropped += (other is not None) + (self._pending_a is not None)
+        self._pending_a, self._pending_b = (counter, v1, v2), None
+
+    def _on_half_b(self, t_ns: int, counter: int, values: tuple[float, ...]) -> None:
+        """A ``MotorCmdB`` half (wheels 3, 4): completes a set with a waiting A of its counter."""
+        v3, v4 = values
+        other = self._pending_a
+        if other is not None and other[0] == counter:
+            self._pending_a = None
+            self._apply(t_ns, counter, (other[1], other[2], v3, v4))
+            return
+        self.stats.halves_dropped += (other is not None) + (self._pending_b is not None)
+        self._pending_a, self._pending_b = None, (counter, v3, v4)
 
     def _apply(self, t_ns: int, counter: int, shaft_rad_s: Vec4) -> None:
         if not self.enabled:

@@ -70,6 +70,7 @@ def test_decode_equals_cantools(frame: tuple[str, int, tuple[float, ...]]) -> No
     assert codec.counter_of(data) == counter == decoded[f"{name}_Counter"]
     assert codec.crc_ok(data)
     assert codec.checked_counter(data) == counter
+    assert codec.unpack(data) == (counter, codec.decode(data))
 
 
 @given(frames())
@@ -93,6 +94,7 @@ def test_any_single_bit_flip_fails_the_crc(frame: tuple[str, int, tuple[float, .
     data[bit // 8] ^= 1 << (bit % 8)
     assert not codec.crc_ok(data)
     assert codec.checked_counter(data) is None
+    assert codec.unpack(data) is None
 
 
 def test_encode_saturates_at_the_dbc_range() -> None:
@@ -108,6 +110,7 @@ def test_wrong_length_fails_the_check() -> None:
     codec = FrameCodec(DB.get_message_by_name("MotorCmdA"), LAYOUTS["MotorCmdA"])
     assert not codec.crc_ok(codec.encode(1, (1.0, 2.0))[:7])
     assert codec.checked_counter(codec.encode(1, (1.0, 2.0))[:7]) is None
+    assert codec.unpack(codec.encode(1, (1.0, 2.0))[:7]) is None
     with pytest.raises(ValueError, match="2 values expected, got 3"):
         codec.encode(1, (1.0, 2.0, 3.0))
 

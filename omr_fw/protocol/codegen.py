@@ -59,6 +59,8 @@ def build_packer(fields: Sequence[EncField], length: int, data_ids: Sequence[int
     ns: dict[str, Any] = {"crc8_profile2": crc8_profile2, "t2": crc_table2(),
                           "IDS": tuple(data_ids), "NAN": nan_count}
     big_any = any(f[1] for f in fields)
+    if not big_any and length == 8:
+        return _build_bytewise_packer(fields, ns, label)
     lines = ["def pack(values, counter, out):",
              "    counter &= 0x0F",
              "    word = counter << 8"]
@@ -87,6 +89,64 @@ def build_packer(fields: Sequence[EncField], length: int, data_ids: Sequence[int
     lines.append(f"    out[0:{int(length)}] = word.to_bytes({int(length)}, 'little')")
     lines += _crc_lines("out", length, "IDS[counter]")
     lines.append("    out[0] = crc")
+    packer: Packer = _compile("pack", lines, ns, label)
+    return packer
+
+
+def _raw_lines(n: int, field: EncField, ns: dict[str, Any]) -> list[str]:
+    """Lines that leave signal ``n``'s raw bits (clamped, scaled, rounded, masked) in ``r{n}``."""
+    idx, _big, _shift, mask, lo, hi, zero, offset, scale = field
+    ns[f"LO{n}"], ns[f"HI{n}"], ns[f"Z{n}"] = lo, hi, zero
+    ns[f"OF{n}"], ns[f"SC{n}"] = offset, scale
+    # v - 0 is v for every float (and -0.0, and NaN), so a zero offset is left out.
+    shifted = "v" if offset == 0 else f"(v - OF{n})"
+    return [
+        f"    v = values[{int(idx)}]",
+        f"    if v < LO{n}:",
+        f"        v = LO{n}",
+        f"    elif v > HI{n}:",
+        f"        v = HI{n}",
+        "    elif v != v:",
+        f"        v = Z{n}",
+        "        NAN[0] += 1",
+        f"    r{n} = round({shifted} / SC{n}) & {int(mask)}",
+    ]
+
+
+def _build_bytewise_packer(fields: Sequence[EncField], ns: dict[str, Any],
+                           label: str) -> Packer:
+    """The packer of an 8-byte all-Intel message, one byte at a time.
+
+    Each payload byte is the OR of the parts of the signals (and the counter nibble) that fall
+    in it, computed from each signal's raw value: small ints throughout, where placing the
+    signals in one 64-bit word makes CPython shift and mask multi-digit ones. The CRC is then
+    taken over those byte values before they are stored.
+    """
+    lines = ["def pack(values, counter, out):", "    counter &= 0x0F"]
+    spans = [(f"r{n}", int(f[2]), int(f[3]).bit_length()) for n, f in enumerate(fields)]
+    for n, field in enumerate(fields):
+        lines += _raw_lines(n, field, ns)
+    spans.append(("counter", 8, 4))
+    for byte in range(1, 8):
+        parts = []
+        for name, start, bits in spans:
+            lo_bit, hi_bit = max(start, 8 * byte), min(start + bits, 8 * byte + 8)
+            if lo_bit >= hi_bit:
+                continue
+            down = 8 * byte - start
+            part = (f"({name} >> {down})" if down > 0 else
+                    f"({name} << {-down})" if down < 0 else name)
+            if start + bits > 8 * byte + 8:     # the signal goes on past this byte
+                part = f"({part} & 0xFF)"
+            parts.append(part)
+        lines.append(f"    b{byte} = {' | '.join(parts) if parts else '0'}")
+    lines += [
+        "    crc = t2[((0xFF ^ b1) << 8) | b2]",
+        "    crc = t2[((crc ^ b3) << 8) | b4]",
+        "    crc = t2[((crc ^ b5) << 8) | b6]",
+        "    out[0] = t2[((crc ^ b7) << 8) | IDS[counter]] ^ 0xFF",
+        *(f"    out[{byte}] = b{byte}" for byte in range(1, 8)),
+    ]
     packer: Packer = _compile("pack", lines, ns, label)
     return packer
 

@@ -13,12 +13,13 @@ than the signal can carry) and a real sensor saturates too.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from hil.e2e import COUNTER_MODULO, crc8_profile2, data_ids
+from hil.e2e import COUNTER_MODULO, CRC8_TABLE, crc8_profile2, data_ids
 from omr_fw.errors import ProtocolError
 
 
@@ -59,6 +60,24 @@ class SignalField:
         return cls(name=signal.name, shift=int(signal.start), length=n,
                    signed=bool(signal.is_signed), scale=scale, offset=offset, raw_min=lo,
                    raw_max=hi)
+
+
+@functools.cache
+def crc8_pair_table() -> tuple[int, ...]:
+    """CRC-8 steps over two bytes at once: entry ``(crc ^ a) << 8 | b`` is the CRC after ``a, b``.
+
+    For encoders that know a frame's bytes as integers: an 8-byte profile 2 frame then costs
+    four lookups (bytes 1..7 and the data ID) instead of eight iterations of a loop. Built on
+    first use from :data:`hil.e2e.CRC8_TABLE`, the emulator's own table: row ``a`` is
+    ``CRC8_TABLE[CRC8_TABLE[a] ^ b]`` for every ``b``, made as one big-integer XOR and one
+    ``bytes.translate`` per row (65 536 entries in well under a millisecond).
+    """
+    table = bytes(CRC8_TABLE)
+    ones = int.from_bytes(b"\x01" * 256, "big")
+    every_byte = int.from_bytes(bytes(range(256)), "big")
+    rows = ((every_byte ^ (first * ones)).to_bytes(256, "big").translate(table)
+            for first in CRC8_TABLE)
+    return tuple(b"".join(rows))
 
 
 class FrameCodec:
@@ -102,6 +121,18 @@ class FrameCodec:
         for index, value in enumerate(values):
             word |= self.bits(index, value)
         return self.seal(counter, word)
+
+    def byte_span(self, index: int) -> tuple[int, int] | None:
+        """``(first, end)``: the bytes signal ``index`` fills exactly, or None if not aligned.
+
+        A byte-wise encoder (:mod:`hil.wheel_feedback`, :mod:`hil.pose_source`) checks the
+        layout it was written for with this when it is built, so a DBC that moved a signal is
+        refused there instead of being packed wrong.
+        """
+        field = self.fields[index]
+        if field.shift % 8 or field.length % 8:
+            return None
+        return field.shift // 8, (field.shift + field.length) // 8
 
     def bits(self, index: int, value: float) -> int:
         """Signal ``index`` (of ``signals``) at ``value``, in place in the payload word.

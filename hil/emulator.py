@@ -87,13 +87,19 @@ class _Publisher:
     publish: Callable[[float], None]
 
 
-def _message(codec: FrameCodec) -> can.Message:
-    """The reusable Message of one periodic frame: data and timestamp are set at every send.
+def _message(codec: FrameCodec, data: bytearray) -> can.Message:
+    """The reusable Message of one periodic frame, holding the payload ``data`` itself.
 
-    The payload length, hence ``dlc``, is the codec's and never changes.
+    python-can keeps a ``bytearray`` it is given rather than copying it, so the frame's encoder
+    refills the Message's payload in place; only the timestamp is set at every send. The
+    payload length, hence ``dlc``, is the codec's and never changes.
     """
-    return can.Message(arbitration_id=codec.frame_id, is_extended_id=False,
-                       data=bytearray(codec.length))
+    if len(data) != codec.length:
+        raise ValueError(f"{codec.name}: payload of {len(data)} bytes, {codec.length} expected")
+    msg = can.Message(arbitration_id=codec.frame_id, is_extended_id=False, data=data)
+    if msg.data is not data:    # a python-can that copies: refilling would not reach the bus
+        raise RuntimeError("can.Message copied its bytearray payload")
+    return msg
 
 
 def _cycle_ns(db: Any, name: str) -> int:
@@ -340,45 +346,59 @@ class Emulator:
     def _publish_due(self, t_ns: int) -> None:
         """Send every frame due at ``t_ns`` (in frame-ID order), then find the next due time."""
         stamp = t_ns / NS_PER_S
-        publishers = self._publishers
-        for pub in publishers:
-            if pub.due_ns == t_ns:
+        next_ns = -1
+        for pub in self._publishers:
+            due = pub.due_ns
+            if due == t_ns:
                 pub.publish(stamp)
-                pub.due_ns += pub.period_ns
-        self._next_publish_ns = min(pub.due_ns for pub in publishers)
+                due += pub.period_ns
+                pub.due_ns = due
+            if next_ns < 0 or due < next_ns:
+                next_ns = due
+        self._next_publish_ns = next_ns
+
+    # The publishers (six frames a SIL tick): the frame's encoder fills the payload its Message
+    # already holds, then the Message is sent; a bus error is counted, never raised (the
+    # emulator must keep running), and each sent frame is counted by name.
 
     def _feedback_publisher(self, fb: WheelFeedback) -> Callable[[float], None]:
-        msg = _message(fb.codec)
+        msg = _message(fb.codec, fb.data)
         name = fb.codec.name
         controllers = self._controllers
+        update = fb.update
+        sent = self._sent_by_name
 
         def publish(stamp: float) -> None:
-            msg.data = fb.frame(controllers.status)
+            update(controllers.status)
             msg.timestamp = stamp
-            self._send(msg, name)
+            try:
+                self.bus.send(msg)
+            except can.CanError:
+                self._send_errors += 1
+            else:
+                sent[name] += 1
         return publish
 
     def _pose_publisher(self) -> Callable[[float], None]:
         pose = self._pose
-        msg_a = _message(pose.codec_a)
-        msg_b = _message(pose.codec_b)
-        name_a = pose.codec_a.name
-        name_b = pose.codec_b.name
+        msg_a = _message(pose.codec_a, pose.data_a)
+        msg_b = _message(pose.codec_b, pose.data_b)
+        frames = ((msg_a, pose.codec_a.name), (msg_b, pose.codec_b.name))
+        update = pose.update
+        sent = self._sent_by_name
 
         def publish(stamp: float) -> None:
-            msg_a.data, msg_b.data = pose.frames()
+            update()
             msg_a.timestamp = msg_b.timestamp = stamp
-            self._send(msg_a, name_a)
-            self._send(msg_b, name_b)
+            send = self.bus.send
+            for msg, name in frames:
+                try:
+                    send(msg)
+                except can.CanError:
+                    self._send_errors += 1
+                else:
+                    sent[name] += 1
         return publish
-
-    def _send(self, msg: can.Message, name: str) -> None:
-        try:
-            self.bus.send(msg)
-        except can.CanError:
-            self._send_errors += 1
-            return
-        self._sent_by_name[name] += 1
 
 
 def snapshot(stats: EmulatorStats) -> dict[str, Any]:

@@ -631,6 +631,8 @@ class FaultBus(can.BusABC):
         """The next frame that survives the rx effects; None when the bus is empty."""
         del timeout
         inner = self._inner
+        if not self.rx_effects:         # no fault active: nothing to drop (every tick, hot)
+            return inner.recv(0.0)
         while True:
             msg = inner.recv(0.0)
             if msg is None:
@@ -647,6 +649,11 @@ class FaultBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Pass ``msg`` through the tx effects (raise, drop, hold, change) to the bus."""
         del timeout
+        if not self.tx_effects:         # no fault active: count and forward (every frame, hot)
+            self.sent_by_firmware += 1
+            self.forwarded += 1
+            self._inner.send(msg)
+            return
         for effect in self.tx_effects:
             if effect.send_fails():
                 self.send_raised += 1

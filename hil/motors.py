@@ -119,45 +119,75 @@ class WheelDrive:
 
     def advance(self, dt_s: float) -> float:
         """Move ``dt_s`` forward; returns the angle turned [rad] (also added to ``angle_rad``)."""
+        turned: list[float] = []
+        self.advance_steps(dt_s, 1, turned)
+        return turned[0]
+
+    def advance_steps(self, h: float, n: int, turned: list[float], *,
+                      stop_when_settled: bool = False) -> None:
+        """Move ``n`` steps of ``h`` forward, appending each step's angle [rad] to ``turned``.
+
+        The same as ``n`` calls of :meth:`advance` (the same operations on the same numbers,
+        step by step, so bit for bit), in one call: the plant sub-steps four drives about ten
+        times a SIL tick, and a method call and its attribute reads per step cost more than the
+        step's arithmetic. ``stop_when_settled``: stop before a step that starts settled (the
+        plant then integrates the rest in one arc once every drive is).
+        """
         w = self.omega_rad_s
         u = self.target_rad_s
-        if w == u:
-            turned = w * dt_s
-            self.angle_rad += turned
-            return turned
+        angle = self.angle_rad
         a = self.accel_limit_rad_s2
         tau = 0.0 if self.braking and a > 0.0 else self.lag_s
-        turned = 0.0
-        h = dt_s
-        err = u - w
-        if a > 0.0 and abs(err) > a * tau:
-            # Saturated piece: a straight ramp until |u - ω| = aτ.
-            rate = a if err > 0.0 else -a
-            t_ramp = (abs(err) - a * tau) / a
-            if t_ramp >= h:
-                turned = w * h + 0.5 * rate * h * h
-                w += rate * h
-                h = 0.0
-            else:
-                turned = w * t_ramp + 0.5 * rate * t_ramp * t_ramp
-                w = u - rate * tau
-                h -= t_ramp
+        decay_h = self._decay_h
+        decay = self._decay_value
+        append = turned.append
+        for _ in range(n):
+            if w == u:
+                if stop_when_settled:
+                    break
+                step = w * h
+                angle += step
+                append(step)
+                continue
+            step = 0.0
+            rest = h
             err = u - w
-        if h > 0.0:
-            if tau > 0.0:
-                # exp(-h/τ) is cached for the usual fixed sub-step (inline: this runs four
-                # times per sub-step). τ here is always lag_s, so h alone keys the cache.
-                if h != self._decay_h:
-                    self._decay_h = h
-                    self._decay_value = math.exp(-h / tau)
-                decay = self._decay_value
-                turned += u * h - err * tau * (1.0 - decay)
-                w = u - err * decay
-            else:
-                turned += u * h
+            # |err| compared without abs() calls: the same comparisons and the same numbers,
+            # NaN included, so bit-identical results.
+            if a > 0.0 and (err > a * tau or err < -(a * tau)):
+                # Saturated piece: a straight ramp until |u - ω| = aτ.
+                if err > 0.0:
+                    rate = a
+                    t_ramp = (err - a * tau) / a
+                else:
+                    rate = -a
+                    t_ramp = (-err - a * tau) / a
+                if t_ramp >= rest:
+                    step = w * rest + 0.5 * rate * rest * rest
+                    w += rate * rest
+                    rest = 0.0
+                else:
+                    step = w * t_ramp + 0.5 * rate * t_ramp * t_ramp
+                    w = u - rate * tau
+                    rest -= t_ramp
+                err = u - w
+            if rest > 0.0:
+                if tau > 0.0:
+                    # exp(-h/τ) is cached for the usual fixed sub-step. τ here is always
+                    # lag_s, so the interval alone keys the cache.
+                    if rest != decay_h:
+                        decay_h = rest
+                        decay = math.exp(-rest / tau)
+                    step += u * rest - err * tau * (1.0 - decay)
+                    w = u - err * decay
+                else:
+                    step += u * rest
+                    w = u
+            if -SETTLE_RAD_S <= u - w <= SETTLE_RAD_S:
                 w = u
-        if abs(u - w) <= SETTLE_RAD_S:
-            w = u
+            angle += step
+            append(step)
         self.omega_rad_s = w
-        self.angle_rad += turned
-        return turned
+        self.angle_rad = angle
+        self._decay_h = decay_h
+        self._decay_value = decay

@@ -60,6 +60,12 @@ class Plant:
     def advance_to(self, t_ns: int) -> None:
         """Integrate from ``self.t_ns`` to ``t_ns`` (one exact arc when every wheel is settled).
 
+        Sub-steps of ``step_ns`` while any wheel is still changing speed, then whatever is left
+        in one step: the rest of the interval, as one exact arc once every wheel is settled, or
+        the last partial sub-step. Each drive integrates its run of sub-steps in one call
+        (:meth:`~hil.motors.WheelDrive.advance_steps`); a drive that settles before the others
+        keeps turning at its speed, step by step, exactly as a per-step :meth:`advance` would.
+
         Each sub-step is :func:`~hil.robot.arc_step` of the wheels' least-squares travel. The
         SIL runs about ten sub-steps per tick, so the arc is written out here (the same
         operations in the same order, bit for bit: a test checks it against ``arc_step``) and
@@ -68,25 +74,33 @@ class Plant:
         t = self.t_ns
         if t >= t_ns:
             return
-        d0, d1, d2, d3 = self.drives
+        drives = self.drives
+        step_ns = self.step_ns
+        full = (t_ns - t) // step_ns
+        steps: list[list[float]] = [[], [], [], []]
+        taken = 0
+        if full:
+            h = step_ns * 1e-9
+            for d, turned in zip(drives, steps, strict=True):
+                d.advance_steps(h, full, turned, stop_when_settled=True)
+                taken = max(taken, len(turned))
+            for d, turned in zip(drives, steps, strict=True):
+                if len(turned) < taken:  # settled before the others: constant speed
+                    d.advance_steps(h, taken - len(turned), turned)
+        rest_ns = t_ns - t - taken * step_ns
+        if rest_ns:
+            h = rest_ns * 1e-9
+            for d, turned in zip(drives, steps, strict=True):
+                turned.append(d.advance(h))
         g0, g1, g2, g3 = self.ground_m_per_rad
         (a0, a1, a2, a3), (b0, b1, b2, b3), (c0, c1, c2, c3) = self.mecanum.pinv
-        step_ns = self.step_ns
         x, y, phi = self.x_m, self.y_m, self.phi_rad
         sin, cos = math.sin, math.cos
-        while t < t_ns:
-            remaining = t_ns - t
-            if (d0.omega_rad_s == d0.target_rad_s and d1.omega_rad_s == d1.target_rad_s
-                    and d2.omega_rad_s == d2.target_rad_s
-                    and d3.omega_rad_s == d3.target_rad_s):
-                h_ns = remaining        # every wheel settled: one exact arc
-            else:
-                h_ns = remaining if remaining < step_ns else step_ns
-            h = h_ns * 1e-9
-            s0 = g0 * d0.advance(h)
-            s1 = g1 * d1.advance(h)
-            s2 = g2 * d2.advance(h)
-            s3 = g3 * d3.advance(h)
+        for t0, t1, t2, t3 in zip(*steps, strict=True):
+            s0 = g0 * t0
+            s1 = g1 * t1
+            s2 = g2 * t2
+            s3 = g3 * t3
             forward = a0 * s0 + a1 * s1 + a2 * s2 + a3 * s3
             left = b0 * s0 + b1 * s1 + b2 * s2 + b3 * s3
             dphi = c0 * s0 + c1 * s1 + c2 * s2 + c3 * s3
@@ -105,9 +119,8 @@ class Plant:
             sin_p = sin(phi)
             x, y, phi = (x + cos_p * dx_b - sin_p * dy_b, y + sin_p * dx_b + cos_p * dy_b,
                          phi + dphi)
-            t += h_ns
         self.x_m, self.y_m, self.phi_rad = x, y, phi
-        self.t_ns = t
+        self.t_ns = t_ns
 
     def set_extra_slip(self, wheel_index: int, slip: float) -> None:
         """Injected slip of wheel ``wheel_index`` (0..3) on top of the plant's; 0 ends it."""
@@ -136,3 +149,4 @@ class Plant:
                      vx_m_s=vx, vy_m_s=vy, omega_rad_s=om,
                      wheel_rad_s=(d0.omega_rad_s, d1.omega_rad_s, d2.omega_rad_s,
                                   d3.omega_rad_s))
+

@@ -5,24 +5,38 @@ Measured speed is the motor-shaft speed ``direction × gear_ratio × ω`` plus G
 like an incremental encoder, or, with ``encoder_counts_per_rev = 0`` ("exact"), the config's
 resolution rounded to the nearest count (the finest the integer signal can carry). The count
 wraps modulo 2^24 into the signed 24-bit signal, as the DBC says.
+
+Why a byte-wise encoder instead of :meth:`FrameCodec.bits` / :meth:`FrameCodec.seal`: the SIL
+sends four of these frames every tick, and the generic path ORs the signals into a 64-bit word
+(multi-digit integer shifts are slow on CPython) and runs the CRC as a loop. Here each frame is
+written straight into its reused ``bytearray`` as the bytes the DBC layout puts there, and the
+CRC is computed from those same integers two bytes per lookup. The layout is checked against the
+DBC when the encoder is built; packing the same values through ``bits``/``seal`` gives the same
+bytes (a test checks it).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
-from hil.codec import FrameCodec, choice_value
+from hil.codec import FrameCodec, choice_value, crc8_pair_table
 from hil.controllers import MotorStatus
 from hil.motors import WheelDrive
 from hil.noise import NormalStream
+from omr_fw.errors import ProtocolError
 
 # Indices of the frame's signals in its codec.
 _STATUS, _SPEED, _POSITION = 0, 1, 2
 
 
 class WheelFeedback:
-    """Builds the feedback frame of wheel ``number`` (1..4) from its drive's state."""
+    """Builds the feedback frame of wheel ``number`` (1..4) from its drive's state.
+
+    :attr:`data` is the frame's payload, refilled in place by :meth:`update` every cycle (the
+    emulator's ``can.Message`` for the frame holds this very ``bytearray``).
+    """
 
     def __init__(self, db: Any, number: int, drive: WheelDrive, shaft_factor: float,
                  counts_per_rev: int, *, exact_encoder: bool, noise: NormalStream,
@@ -39,32 +53,88 @@ class WheelFeedback:
         self.exact_encoder = exact_encoder
         self.noise = noise
         self.sigma = speed_noise_rad_s
-        bits = self.codec.fields[_POSITION].length
-        self._wrap = 1 << bits
-        self._half = 1 << (bits - 1)
-        self.counter = 0
-        # The status rarely changes: its bits are packed again only when it does.
-        self._status: MotorStatus | None = None
-        self._status_bits = 0
+        self.data = bytearray(self.codec.length)
+        #: Fill :attr:`data` with the next frame for this status (advances the alive counter).
+        self.update: Callable[[MotorStatus], None] = self._build_encoder()
 
-    def frame(self, status: MotorStatus) -> bytearray:
-        """The next frame (advances the alive counter).
-
-        The encoder count is the motor shaft's angle in counts, wrapped into the signed signal.
-        """
+    def _check_layout(self) -> None:
+        """Refuse a DBC whose ``WheelFb`` layout is not the one :meth:`update` writes."""
         codec = self.codec
+        status = codec.fields[_STATUS]
+        position = codec.fields[_POSITION]
+        bits = position.length
+        if (codec.length != 8 or codec.counter_shift != 8
+                or not (status.shift >= 12 and status.shift + status.length <= 16)
+                or codec.byte_span(_SPEED) != (2, 5) or codec.byte_span(_POSITION) != (5, 8)
+                or not position.signed or position.scale != 1.0 or position.offset != 0.0
+                or (position.raw_min, position.raw_max) != (-(1 << (bits - 1)),
+                                                            (1 << (bits - 1)) - 1)):
+            raise ProtocolError("layout differs from the one the emulator writes byte-wise "
+                                "(CRC, counter + status, 24-bit speed, 24-bit signed count)",
+                                f"DBC: {codec.name}")
+
+    def _build_encoder(self) -> Callable[[MotorStatus], None]:
+        """The straight-line encoder of this frame, its constants bound as closure cells.
+
+        The position is the count modulo 2^24, which is the signed wrapped count in two's
+        complement, so it needs neither scaling nor saturation (checked in the layout).
+        """
+        self._check_layout()
+        codec = self.codec
+        speed = codec.fields[_SPEED]
+        sp_scale, sp_offset, sp_lo, sp_hi = speed.scale, speed.offset, speed.raw_min, speed.raw_max
+        sp_mask = speed.mask
+        wrap = 1 << codec.fields[_POSITION].length
+        ids = codec.data_ids
+        t2 = crc8_pair_table()
+        data = self.data
         drive = self.drive
+        noise = self.noise
+        sigma = self.sigma
         factor = self.shaft_factor
-        speed = factor * drive.omega_rad_s
-        if self.sigma > 0.0:
-            speed += self.sigma * self.noise.next()
-        if status is not self._status:
-            self._status = status
-            self._status_bits = codec.bits(_STATUS, self.status_values[status])
-        counts_f = factor * drive.angle_rad * self.counts_per_rad
-        counts = round(counts_f) if self.exact_encoder else math.floor(counts_f)
-        half = self._half
-        data = codec.seal(self.counter, self._status_bits | codec.bits(_SPEED, speed)
-                          | codec.bits(_POSITION, (counts + half) % self._wrap - half))
-        self.counter = (self.counter + 1) & 0xF
-        return data
+        counts_per_rad = self.counts_per_rad
+        exact = self.exact_encoder
+        floor = math.floor
+        status_values = self.status_values
+        counter = 0
+        # The status rarely changes: its bits of byte 1 are packed again only when it does.
+        last_status: MotorStatus | None = None
+        status_bits = 0
+
+        def update(status: MotorStatus) -> None:
+            nonlocal counter, last_status, status_bits
+            value = factor * drive.omega_rad_s
+            if sigma > 0.0:
+                value += sigma * noise.next()
+            if status is not last_status:
+                last_status = status
+                status_bits = codec.bits(_STATUS, status_values[status]) >> 8
+            sp = round((value - sp_offset) / sp_scale)
+            if sp < sp_lo:
+                sp = sp_lo
+            elif sp > sp_hi:
+                sp = sp_hi
+            sp &= sp_mask
+            counts_f = factor * drive.angle_rad * counts_per_rad
+            pos = (round(counts_f) if exact else floor(counts_f)) % wrap
+            c = counter
+            counter = (c + 1) & 0xF
+            b1 = status_bits | c
+            b2 = sp & 0xFF
+            b3 = (sp >> 8) & 0xFF
+            b4 = sp >> 16
+            b5 = pos & 0xFF
+            b6 = (pos >> 8) & 0xFF
+            b7 = pos >> 16
+            crc = t2[((0xFF ^ b1) << 8) | b2]
+            crc = t2[((crc ^ b3) << 8) | b4]
+            crc = t2[((crc ^ b5) << 8) | b6]
+            data[0] = t2[((crc ^ b7) << 8) | ids[c]] ^ 0xFF
+            data[1] = b1
+            data[2] = b2
+            data[3] = b3
+            data[4] = b4
+            data[5] = b5
+            data[6] = b6
+            data[7] = b7
+        return update

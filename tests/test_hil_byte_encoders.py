@@ -1,0 +1,127 @@
+"""The emulator's byte-wise frame encoders write exactly what ``FrameCodec.encode`` packs.
+
+``WheelFeedback.update`` and ``PoseSource.update`` are straight-line encoders for the SIL's hot
+path; ``FrameCodec.encode`` (proven equal to cantools in ``test_hil_codec``) is the reference.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+import can
+import cantools
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from hil.codec import crc8_pair_table
+from hil.controllers import MotorStatus
+from hil.e2e import CRC8_TABLE
+from hil.emulator import Emulator
+from hil.motors import WheelDrive
+from hil.noise import NormalStream
+from hil.plant_config import IDEAL, PlantConfig
+from hil.pose_source import PoseSource
+from hil.robot import wrap_pi
+from hil.wheel_feedback import WheelFeedback
+from omr_fw.config import load_config
+from omr_fw.errors import ProtocolError
+from omr_fw.protocol.dbc import default_dbc_path, load_dbc
+
+DB = load_dbc()
+# Finite floats up to well past every signal's range (saturation), on and off the raw grid.
+VALUES = st.floats(-2e3, 2e3, allow_nan=False) | st.sampled_from(
+    [0.0, -0.0, 5e-6, -5e-6, 1.5e-5, 83.886075, -83.886085, 1e300, -1e300])
+
+
+def _noise() -> NormalStream:
+    return NormalStream(np.random.SeedSequence(0))
+
+
+def test_pair_table_is_two_steps_of_the_byte_table() -> None:
+    t = CRC8_TABLE
+    assert crc8_pair_table() == tuple(t[t[a] ^ b] for a in range(256) for b in range(256))
+
+
+@given(st.integers(1, 4), st.lists(st.tuples(VALUES, st.floats(-1e7, 1e7)), min_size=1,
+                                    max_size=20),
+       st.sampled_from(list(MotorStatus)), st.booleans(), st.sampled_from([0.5, -14.0]))
+def test_wheel_feedback_equals_encode(number: int, states: list[tuple[float, float]],
+                                      status: MotorStatus, exact: bool,
+                                      factor: float) -> None:
+    drive = WheelDrive(0.0, 0.0, 0.0)
+    fb = WheelFeedback(DB, number, drive, factor, 4096, exact_encoder=exact, noise=_noise(),
+                       speed_noise_rad_s=0.0)
+    codec = fb.codec
+    for counter, (omega, angle) in enumerate(states):
+        drive.omega_rad_s, drive.angle_rad = omega, angle
+        counts_f = factor * angle * fb.counts_per_rad
+        counts = round(counts_f) if exact else math.floor(counts_f)
+        wrapped = (counts + (1 << 23)) % (1 << 24) - (1 << 23)
+        fb.update(status)
+        assert fb.data == codec.encode(counter, (fb.status_values[status], factor * omega,
+                                                 wrapped))
+
+
+def test_wheel_feedback_follows_a_status_change() -> None:
+    fb = WheelFeedback(DB, 2, WheelDrive(0.0, 0.0, 0.0), 1.0, 4096, exact_encoder=True,
+                       noise=_noise(), speed_noise_rad_s=0.0)
+    for counter, status in enumerate([MotorStatus.DISABLED, MotorStatus.ENABLED,
+                                      MotorStatus.ENABLED, MotorStatus.FAULT] * 5):
+        fb.update(status)
+        assert fb.data == fb.codec.encode(counter, (fb.status_values[status], 0.0, 0))
+
+
+@given(st.lists(st.tuples(VALUES, VALUES, st.floats(-1e4, 1e4)), min_size=1, max_size=20),
+       st.sampled_from([0.0, 0.02, 0.1234]))
+def test_pose_source_equals_encode(samples: list[tuple[float, float, float]],
+                                   delay_s: float) -> None:
+    plant = dataclasses.replace(IDEAL, pose_delay_s=delay_s)
+    pose = PoseSource(DB, plant, _noise())
+    for counter, (x, y, phi) in enumerate(samples):
+        pose.take_sample(x, y, phi)
+        pose.update()
+        assert pose.data_a == pose.codec_a.encode(counter % 16, (pose.valid_value, x, y))
+        assert pose.data_b == pose.codec_b.encode(counter % 16, (wrap_pi(phi), pose.age_s))
+
+
+def _db_with(old: str, new: str) -> Any:
+    text = Path(default_dbc_path()).read_text()
+    assert old in text
+    return cantools.database.load_string(text.replace(old, new), database_format="dbc",
+                                         strict=False)
+
+
+def test_a_wheel_feedback_layout_it_does_not_write_is_refused() -> None:
+    db = _db_with("SG_ W2_Position : 40|24@1- (1,0)", "SG_ W2_Position : 40|24@1- (2,0)")
+    with pytest.raises(ProtocolError, match="byte-wise") as exc:
+        WheelFeedback(db, 2, WheelDrive(0.0, 0.0, 0.0), 1.0, 4096, exact_encoder=True,
+                      noise=_noise(), speed_noise_rad_s=0.0)
+    assert exc.value.where == "DBC: WheelFb2"
+
+
+def test_a_pose_layout_it_does_not_write_is_refused() -> None:
+    db = _db_with("SG_ Pose_Age : 40|16@1+", "SG_ Pose_Age : 36|16@1+")
+    with pytest.raises(ProtocolError, match="byte-wise"):
+        PoseSource(db, PlantConfig(), _noise())
+
+
+def test_each_message_holds_its_encoders_payload() -> None:
+    """The emulator refills payloads in place: what goes on the bus is the encoder's bytes."""
+    with can.Bus(interface="virtual", channel="byte-enc", preserve_timestamps=True) as bus, \
+            can.Bus(interface="virtual", channel="byte-enc") as rx:
+        emu = Emulator(load_config(), IDEAL, bus, rate_hz=100.0, initial_pose=(1.0, -2.0, 0.5))
+        emu.run_until(0)
+        got = {}
+        while (msg := rx.recv(timeout=0)) is not None:
+            got[msg.arbitration_id] = bytes(msg.data)
+        emu.run_until(10_000_000)
+        for name in ("WheelFb1", "WheelFb4", "PoseA", "PoseB"):
+            codec_id = DB.get_message_by_name(name).frame_id
+            assert got[codec_id][1] & 0x0F == 0    # the first frame, counter 0
+        pa = DB.get_message_by_name("PoseA").decode(got[401], decode_choices=False)
+        assert (pa["Pose_X"], pa["Pose_Y"]) == (1.0, -2.0)

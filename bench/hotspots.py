@@ -279,17 +279,19 @@ def count_substeps(rate_hz: float, plant_name: str = "default") -> dict[str, flo
 
     cfg, tables = paper(rate_hz)
     calls = [0]
-    real = motors.WheelDrive.advance
+    real = motors.WheelDrive.advance_steps
 
-    def counted(self: Any, dt_s: float) -> float:
-        calls[0] += 1
-        return real(self, dt_s)
+    def counted(self: Any, h: float, n: int, turned: list[float], *,
+                stop_when_settled: bool = False) -> None:
+        before = len(turned)
+        real(self, h, n, turned, stop_when_settled=stop_when_settled)
+        calls[0] += len(turned) - before          # the steps actually taken
 
-    motors.WheelDrive.advance = counted  # type: ignore[method-assign]
+    motors.WheelDrive.advance_steps = counted  # type: ignore[method-assign]
     try:
         rep = run_sil(cfg, load_plant(plant_name), tables).report
     finally:
-        motors.WheelDrive.advance = real  # type: ignore[method-assign]
+        motors.WheelDrive.advance_steps = real  # type: ignore[method-assign]
     return {"substeps_per_tick": calls[0] / 4 / rep["ticks"], "ticks": rep["ticks"]}
 
 
@@ -344,16 +346,17 @@ def micro(cap: Capture) -> list[tuple[str, float]]:
         fw = Firmware(cfg, tables, a)
         row = [float(i) for i in range(len(FIELDS))]
         bb = BlackBox(1000)
-        out.append(("BlackBox.record (21 rings, Python loop)", _ns(lambda: bb.record(row))))
         flat = array("d", bytes(8 * len(FIELDS) * 1000))
         row_arr = array("d", row)
         width = len(FIELDS)
-        out.append(("  one array slice assignment per row instead",
+        out.append(("BlackBox.record of an array row (one ring)",
+                    _ns(lambda: bb.record(row_arr))))
+        out.append(("  of which the slice assignment itself",
                     _ns(lambda: flat.__setitem__(slice(7 * width, 8 * width), row_arr))))
-        out.append(("TickInputs(...) per tick (dataclass, 8 fields)", _ns(lambda: TickInputs(
+        out.append(("TickInputs(...) construction (the tick reuses one)", _ns(lambda: TickInputs(
             command=0, fault=0, pose_fresh=True, feedback_fresh=True,  # type: ignore[arg-type]
             near_start=True, motors_enabled=True, trajectory_done=False, stopped=False))))
-        out.append(("Firmware._feedback_fresh (all() over a generator)",
+        out.append(("Firmware._feedback_fresh (unrolled)",
                     _ns(lambda: fw._feedback_fresh(10))))
         rx = fw.motors.rx_tick
 
@@ -363,8 +366,8 @@ def micro(cap: Capture) -> list[tuple[str, float]]:
             return (rx[0] >= 0 and k - rx[0] <= lim and rx[1] >= 0 and k - rx[1] <= lim
                     and rx[2] >= 0 and k - rx[2] <= lim and rx[3] >= 0 and k - rx[3] <= lim)
 
-        out.append(("  unrolled comparisons instead", _ns(unrolled)))
-        out.append(("Firmware._motors_enabled (all() over a generator)",
+        out.append(("  the bare comparisons, for scale", _ns(unrolled)))
+        out.append(("Firmware._motors_enabled (unrolled)",
                     _ns(fw._motors_enabled)))
         codec = fw.motors._fb_codecs[0]
         vals = codec.new_values()

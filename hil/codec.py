@@ -67,10 +67,10 @@ def crc8_pair_table() -> tuple[int, ...]:
     """CRC-8 steps over two bytes at once: entry ``(crc ^ a) << 8 | b`` is the CRC after ``a, b``.
 
     For encoders that know a frame's bytes as integers: an 8-byte profile 2 frame then costs
-    four lookups (bytes 1..7 and the data ID) instead of eight iterations of a loop. Built on
-    first use from :data:`hil.e2e.CRC8_TABLE`, the emulator's own table: row ``a`` is
-    ``CRC8_TABLE[CRC8_TABLE[a] ^ b]`` for every ``b``, made as one big-integer XOR and one
-    ``bytes.translate`` per row (65 536 entries in well under a millisecond).
+    four lookups (bytes 1..7 and the data ID) instead of eight iterations of a loop. Built once
+    (at import, for :func:`seal8`) from :data:`hil.e2e.CRC8_TABLE`, the emulator's own table:
+    row ``a`` is ``CRC8_TABLE[CRC8_TABLE[a] ^ b]`` for every ``b``, made as one big-integer XOR
+    and one ``bytes.translate`` per row (65 536 entries in well under a millisecond).
     """
     table = bytes(CRC8_TABLE)
     ones = int.from_bytes(b"\x01" * 256, "big")
@@ -78,6 +78,21 @@ def crc8_pair_table() -> tuple[int, ...]:
     rows = ((every_byte ^ (first * ones)).to_bytes(256, "big").translate(table)
             for first in CRC8_TABLE)
     return tuple(b"".join(rows))
+
+
+def seal8(out: bytearray, data_id: int) -> None:
+    """Set byte 0 of an 8-byte profile 2 frame whose bytes 1..7 are written: their CRC.
+
+    Four lookups in :func:`crc8_pair_table`, for the emulator's straight-line encoders.
+    """
+    t2 = _PAIRS
+    crc = t2[((0xFF ^ out[1]) << 8) | out[2]]
+    crc = t2[((crc ^ out[3]) << 8) | out[4]]
+    crc = t2[((crc ^ out[5]) << 8) | out[6]]
+    out[0] = t2[((crc ^ out[7]) << 8) | data_id] ^ 0xFF
+
+
+_PAIRS = crc8_pair_table()
 
 
 class FrameCodec:
@@ -184,13 +199,7 @@ class FrameCodec:
         counter = (word >> self.counter_shift) & (COUNTER_MODULO - 1)
         if data[0] != crc8_profile2(data, self.data_ids[counter]):
             return None
-        values = []
-        for shift, mask, sign, span, scale, offset in self._unpacked:
-            raw = (word >> shift) & mask
-            if sign and raw & sign:
-                raw -= span
-            values.append(raw * scale + offset)
-        return counter, tuple(values)
+        return counter, self._values_of(word)
 
     def crc_ok(self, data: bytes | bytearray) -> bool:
         """Whether byte 0 is the profile 2 CRC of the rest for the payload's own counter."""
@@ -198,7 +207,10 @@ class FrameCodec:
 
     def decode(self, data: bytes | bytearray) -> tuple[float, ...]:
         """Physical values of ``signals`` (no E2E check: see :meth:`crc_ok`)."""
-        word = int.from_bytes(data, "little")
+        return self._values_of(int.from_bytes(data, "little"))
+
+    def _values_of(self, word: int) -> tuple[float, ...]:
+        """Physical values of ``signals`` from the payload as a little-endian integer."""
         out = []
         for shift, mask, sign, span, scale, offset in self._unpacked:
             raw = (word >> shift) & mask

@@ -22,7 +22,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-from hil.codec import FrameCodec, choice_value, crc8_pair_table
+from hil.codec import FrameCodec, choice_value, seal8
 from hil.noise import NormalStream
 from hil.plant_config import PlantConfig
 from omr_fw.errors import ProtocolError
@@ -101,7 +101,6 @@ class PoseSource:
         y_off, y_scale, y_lo, y_hi, y_mask = fy.offset, fy.scale, fy.raw_min, fy.raw_max, fy.mask
         p_off, p_scale, p_lo, p_hi, p_mask = fp.offset, fp.scale, fp.raw_min, fp.raw_max, fp.mask
         ids_a, ids_b = a.data_ids, b.data_ids
-        t2 = crc8_pair_table()
         data_a, data_b = self.data_a, self.data_b
         samples = self._samples
         noise = self.noise
@@ -144,27 +143,9 @@ class PoseSource:
             b1 = valid_bits | c
             b2, b3, b4 = rx & 0xFF, (rx >> 8) & 0xFF, rx >> 16
             b5, b6, b7 = ry & 0xFF, (ry >> 8) & 0xFF, ry >> 16
-            crc = t2[((0xFF ^ b1) << 8) | b2]
-            crc = t2[((crc ^ b3) << 8) | b4]
-            crc = t2[((crc ^ b5) << 8) | b6]
-            data_a[0] = t2[((crc ^ b7) << 8) | ids_a[c]] ^ 0xFF
-            data_a[1] = b1
-            data_a[2] = b2
-            data_a[3] = b3
-            data_a[4] = b4
-            data_a[5] = b5
-            data_a[6] = b6
-            data_a[7] = b7
+            data_a[1:8] = (b1, b2, b3, b4, b5, b6, b7)
+            seal8(data_a, ids_a[c])
             b2, b3, b4 = rp & 0xFF, (rp >> 8) & 0xFF, rp >> 16
-            crc = t2[((0xFF ^ c) << 8) | b2]
-            crc = t2[((crc ^ b3) << 8) | b4]
-            crc = t2[((crc ^ age5) << 8) | age6]
-            data_b[0] = t2[((crc ^ age7) << 8) | ids_b[c]] ^ 0xFF
-            data_b[1] = c
-            data_b[2] = b2
-            data_b[3] = b3
-            data_b[4] = b4
-            data_b[5] = age5
-            data_b[6] = age6
-            data_b[7] = age7
+            data_b[1:8] = (c, b2, b3, b4, age5, age6, age7)
+            seal8(data_b, ids_b[c])
         return update

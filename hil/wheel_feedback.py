@@ -21,7 +21,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from hil.codec import FrameCodec, choice_value, crc8_pair_table
+from hil.codec import FrameCodec, choice_value, seal8
 from hil.controllers import MotorStatus
 from hil.motors import WheelDrive
 from hil.noise import NormalStream
@@ -86,7 +86,6 @@ class WheelFeedback:
         sp_mask = speed.mask
         wrap = 1 << codec.fields[_POSITION].length
         ids = codec.data_ids
-        t2 = crc8_pair_table()
         data = self.data
         drive = self.drive
         noise = self.noise
@@ -126,15 +125,6 @@ class WheelFeedback:
             b5 = pos & 0xFF
             b6 = (pos >> 8) & 0xFF
             b7 = pos >> 16
-            crc = t2[((0xFF ^ b1) << 8) | b2]
-            crc = t2[((crc ^ b3) << 8) | b4]
-            crc = t2[((crc ^ b5) << 8) | b6]
-            data[0] = t2[((crc ^ b7) << 8) | ids[c]] ^ 0xFF
-            data[1] = b1
-            data[2] = b2
-            data[3] = b3
-            data[4] = b4
-            data[5] = b5
-            data[6] = b6
-            data[7] = b7
+            data[1:8] = (b1, b2, b3, b4, b5, b6, b7)
+            seal8(data, ids[c])
         return update

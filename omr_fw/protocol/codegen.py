@@ -66,23 +66,10 @@ def build_packer(fields: Sequence[EncField], length: int, data_ids: Sequence[int
              "    word = counter << 8"]
     if big_any:
         lines.append("    be_word = 0")
-    for n, (idx, big, shift, mask, lo, hi, zero, offset, scale) in enumerate(fields):
-        ns[f"LO{n}"], ns[f"HI{n}"], ns[f"Z{n}"] = lo, hi, zero
-        ns[f"OF{n}"], ns[f"SC{n}"] = offset, scale
-        target = "be_word" if big else "word"
-        # v - 0 is v for every float (and -0.0, and NaN), so a zero offset is left out.
-        shifted = "v" if offset == 0 else f"(v - OF{n})"
-        lines += [
-            f"    v = values[{int(idx)}]",
-            f"    if v < LO{n}:",
-            f"        v = LO{n}",
-            f"    elif v > HI{n}:",
-            f"        v = HI{n}",
-            "    elif v != v:",
-            f"        v = Z{n}",
-            "        NAN[0] += 1",
-            f"    {target} |= (round({shifted} / SC{n}) & {int(mask)}) << {int(shift)}",
-        ]
+    for n, field in enumerate(fields):
+        lines += _raw_lines(n, field, ns)
+        target = "be_word" if field[1] else "word"
+        lines.append(f"    {target} |= r{n} << {int(field[2])}")
     if big_any:
         lines.append(f"    word |= int.from_bytes(be_word.to_bytes({int(length)}, 'big'), "
                      f"'little')")

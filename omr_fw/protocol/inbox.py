@@ -52,21 +52,21 @@ class Inbox:
     def __init__(self, db: Any, *receivers: Receiver) -> None:
         """Map every receiver's IDs; ProtocolError if an ID is not in ``db`` or taken twice."""
         known = {int(m.frame_id) for m in db.messages if not m.is_extended_frame}
-        self._by_id: dict[int, Receiver] = {}
+        by_id: dict[int, Receiver] = {}
         for rx in receivers:
             for fid in rx.frame_ids:
                 if fid not in known:
                     raise ProtocolError(f"receiver {type(rx).__name__} consumes ID 0x{fid:03X}, "
                                         f"which the DBC does not define", "DBC")
-                if fid in self._by_id:
+                if fid in by_id:
                     raise ProtocolError(f"ID 0x{fid:03X} has two receivers", "DBC")
-                self._by_id[fid] = rx
+                by_id[fid] = rx
         self._known = frozenset(known)
         self._pair_receivers = tuple(rx for rx in receivers if hasattr(rx, "incomplete_pairs"))
         # Per ID: the receiver, its bound accept (one lookup per frame instead of two plus a
         # method binding) and whether it pairs halves (its incomplete-pair count is refreshed).
         self._route: dict[int, tuple[Receiver, Accept, bool]] = {
-            fid: (rx, rx.accept, rx in self._pair_receivers) for fid, rx in self._by_id.items()}
+            fid: (rx, rx.accept, rx in self._pair_receivers) for fid, rx in by_id.items()}
         self._names = tuple(s.name.lower() for s in RxStatus)
         self.counters: dict[str, int] = {}
         self.accepted_total = 0

@@ -13,7 +13,8 @@
 3. **What-if runs** of the real ``run_sil``, each changing one thing *in this process only*
    (monkeypatching, no file is edited): python-can's per-receiver ``deepcopy`` replaced by a
    plain ``can.Message`` copy; the SIL's hashing wrapper without its digest; the plant's
-   integration sub-step at 2, 5 and 10 ms instead of 1 ms; a deque-backed lockstep bus instead
+   integration sub-step at 1 and 10 ms instead of the default 5 ms (its accuracy:
+   ``bench/plant_step.py``); a deque-backed lockstep bus instead
    of python-can's virtual bus. Each gives the wall time it would save, measured.
 
 Why a separate script: a profiler run is not a benchmark (run.py's numbers are unprofiled).
@@ -547,8 +548,7 @@ def main(argv: list[str] | None = None) -> int:
         ("python-can deepcopy -> direct can.Message copy", {"ctx": no_deepcopy}),
         ("no SHA-256 in the SIL's hashing wrapper", {"ctx": no_hash}),
         ("deque lockstep bus instead of python-can virtual", {"ctx": lockstep_bus}),
-        ("plant integration_step_s = 2 ms", {"step_s": 0.002}),
-        ("plant integration_step_s = 5 ms", {"step_s": 0.005}),
+        ("plant integration_step_s = 1 ms (the previous default)", {"step_s": 0.001}),
         ("plant integration_step_s = 10 ms", {"step_s": 0.010}),
     ]
     best = [float("inf")] * len(cases)

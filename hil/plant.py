@@ -5,7 +5,9 @@ along the arc whose body-frame integrals are the least-squares fit of the four w
 travel (:mod:`hil.mecanum`, :mod:`hil.robot`). Heading is therefore exact; position is exact
 while the wheel speeds are constant (one arc for the whole interval, whatever its length) and
 otherwise sub-stepped at ``integration_step_s``, where the arc of the mean velocity is off by
-O(h³) per step (below a micrometre over the whole trajectory at 1 ms).
+O(h³) per step. Measured over the whole paper trajectory against a 20 µs integration
+(``python bench/plant_step.py``): 0.006 µm at 1 ms, 0.15 µm at the default 5 ms, 0.6 µm at
+10 ms, all far below the pose source's 0.1 mm quantum and the encoder's 0.05 mm.
 
 Slip model: ``wheel_slip`` is the fraction of a wheel's surface speed lost to the floor, so wheel
 i moves the ground by ``r·scale_i·(1 − slip_i)`` per radian; the body velocity is the

@@ -85,7 +85,7 @@ class PlantConfig:
                                          "100 ms)", gt=0.0)
     max_delta: int = spec(3, "", "alive-counter window: (new - last) mod 16 in 1..max_delta is "
                           "accepted (frames lost in between tolerated)", ge=1, le=15)
-    integration_step_s: float = spec(0.001, "s", "longest integration sub-step while wheel "
+    integration_step_s: float = spec(0.005, "s", "longest integration sub-step while wheel "
                                      "speeds vary (constant speeds are integrated as one exact "
                                      "arc)", gt=0.0, le=0.01)
 

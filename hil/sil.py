@@ -68,7 +68,9 @@ class _HashingBus(can.BusABC):
     """A pass-through wrapper that hashes every frame it sends, for the determinism check.
 
     Each frame adds its ID (4 bytes, little-endian) and its payload to the digest, as one
-    update of the two concatenated (the same digest as two updates, and cheaper).
+    update of the two concatenated (the same digest as two updates, and cheaper). Receiving
+    needs nothing of the wrapper, so the instance's ``recv`` is the inner bus's own bound
+    method: ten calls a SIL tick skip a Python frame each.
     """
 
     def __init__(self, inner: can.BusABC, digest: Any) -> None:
@@ -78,6 +80,7 @@ class _HashingBus(can.BusABC):
         self._update = digest.update
         self.channel_info = inner.channel_info
         self.sent = 0
+        self.recv = inner.recv  # type: ignore[method-assign]
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         return self._inner.recv(timeout)

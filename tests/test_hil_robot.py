@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import random
 
 import numpy as np
 import pytest
@@ -135,6 +136,34 @@ def test_plant_with_lag_converges_with_the_sub_step() -> None:
     assert coarse.wheel_rad_s == pytest.approx(fine.wheel_rad_s, abs=1e-9)
     assert coarse.phi_rad == pytest.approx(fine.phi_rad, abs=1e-12)  # heading is exact
     assert math.dist((coarse.x_m, coarse.y_m), (fine.x_m, fine.y_m)) < 1e-8
+
+
+def test_default_sub_step_stays_within_a_micrometre_of_a_fine_integration() -> None:
+    """The default ``integration_step_s`` is chosen for an error far below any sensor's quantum.
+
+    Hard driving: full-range random targets every 100 ms, so the drives spend much of the time
+    at the acceleration limit (ramp/exponential joins inside sub-steps), for 3 s.
+    """
+    def drive(step_s: float) -> Plant:
+        p = Plant(Config(), dataclasses.replace(PlantConfig(), integration_step_s=step_s),
+                  (0.0, 0.0, 0.0))
+        rng = random.Random(7)
+        targets = [0.0] * 4
+        for k in range(300):
+            if k % 10 == 0:
+                targets = [rng.uniform(-25.0, 25.0) for _ in range(4)]
+            for d, target in zip(p.drives, targets, strict=True):
+                d.set_target(target)
+            p.advance_to((k + 1) * 10_000_000)
+        return p
+
+    default, fine = drive(PlantConfig().integration_step_s).truth(), drive(1e-5).truth()
+    assert math.dist((default.x_m, default.y_m), (fine.x_m, fine.y_m)) < 1e-6
+    assert default.phi_rad == pytest.approx(fine.phi_rad, abs=1e-12)
+    # and the comparison sees the sub-step: one arc per 10 ms tick is off by more (O(h²) overall)
+    coarse = drive(0.01).truth()
+    assert math.dist((default.x_m, default.y_m), (fine.x_m, fine.y_m)) < 0.5 * math.dist(
+        (coarse.x_m, coarse.y_m), (fine.x_m, fine.y_m))
 
 
 def test_radius_scale_and_slip_scale_the_motion() -> None:

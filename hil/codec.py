@@ -63,7 +63,7 @@ class SignalField:
 
 
 @functools.cache
-def crc8_pair_table() -> tuple[int, ...]:
+def crc8_pair_table() -> bytes:
     """CRC-8 steps over two bytes at once: entry ``(crc ^ a) << 8 | b`` is the CRC after ``a, b``.
 
     For encoders that know a frame's bytes as integers: an 8-byte profile 2 frame then costs
@@ -71,13 +71,18 @@ def crc8_pair_table() -> tuple[int, ...]:
     (at import, for :func:`seal8`) from :data:`hil.e2e.CRC8_TABLE`, the emulator's own table:
     row ``a`` is ``CRC8_TABLE[CRC8_TABLE[a] ^ b]`` for every ``b``, made as one big-integer XOR
     and one ``bytes.translate`` per row (65 536 entries in well under a millisecond).
+
+    Kept as ``bytes`` (64 KiB), not a tuple of ints (512 KiB of pointers): in the SIL the
+    lookups land in a cold table between the firmware's and the plant's work, and the smaller
+    table cut :func:`seal8`'s share of a SIL run from 3.0 % to 1.7 % (py-spy); on a hot
+    cache the tuple is ~10 % faster, which a micro-benchmark alone would have picked.
     """
     table = bytes(CRC8_TABLE)
     ones = int.from_bytes(b"\x01" * 256, "big")
     every_byte = int.from_bytes(bytes(range(256)), "big")
     rows = ((every_byte ^ (first * ones)).to_bytes(256, "big").translate(table)
             for first in CRC8_TABLE)
-    return tuple(b"".join(rows))
+    return b"".join(rows)
 
 
 def seal8(out: bytearray, data_id: int) -> None:

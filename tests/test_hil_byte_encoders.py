@@ -44,7 +44,7 @@ def _noise() -> NormalStream:
 
 def test_pair_table_is_two_steps_of_the_byte_table() -> None:
     t = CRC8_TABLE
-    assert crc8_pair_table() == tuple(t[t[a] ^ b] for a in range(256) for b in range(256))
+    assert crc8_pair_table() == bytes(t[t[a] ^ b] for a in range(256) for b in range(256))
 
 
 @given(st.integers(1, 4), st.lists(st.tuples(VALUES, st.floats(-1e7, 1e7)), min_size=1,

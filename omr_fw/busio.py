@@ -28,6 +28,7 @@ with ``CAN_RAW_ERR_FILTER``, apart from the ID filters).
 from __future__ import annotations
 
 import errno
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -205,3 +206,26 @@ def open_settings(settings: BusSettings,
     except Exception as exc:  # python-can raises OSError, CanError, ValueError, ImportError...
         raise BusError(f"cannot open the CAN bus ({exc}); {_hint(settings, exc)}",
                        settings.where) from exc
+
+
+def rx_pending_probe(bus: can.BusABC) -> Callable[[], bool] | None:
+    """A check "are more bytes waiting?" for buses whose ``recv(0)`` may return None early.
+
+    python-can's ``slcan`` interface returns None from ``recv(0)`` at every line that is not a
+    frame, and adapters of the Lawicel kind (Lawicel CANUSB, USBtin, CANable 2.0 firmware)
+    answer each frame sent with such a line (``z`` + CR). A receive loop that drains "until
+    None" then stops once per frame it sent, with frames still waiting behind the answer, and
+    falls further behind the bus every tick. With this check the loop reads on while the
+    serial port holds bytes (bounded by ``runtime.max_frames_per_tick`` as ever). None for
+    every other bus: there, None means the queue is empty.
+    """
+    port = getattr(bus, "serialPortOrig", None)
+    if port is None:
+        return None
+
+    def more_waiting() -> bool:
+        try:
+            return int(port.in_waiting) > 0
+        except (OSError, ValueError):   # a port gone away: the next recv reports it
+            return False
+    return more_waiting

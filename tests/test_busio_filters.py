@@ -15,7 +15,13 @@ import can
 import pytest
 
 from omr_fw.bake import bake
-from omr_fw.busio import describe_filters, firmware_rx_filters, firmware_rx_ids, open_bus
+from omr_fw.busio import (
+    describe_filters,
+    firmware_rx_filters,
+    firmware_rx_ids,
+    open_bus,
+    rx_pending_probe,
+)
 from omr_fw.config import Config, load_config
 from omr_fw.errors import ProtocolError
 from omr_fw.protocol.dbc import load_dbc
@@ -101,3 +107,27 @@ def test_run_reports_the_receive_filter(cli: Any, tables: Path, tmp_path: Path, 
               "--duration", "0.05", "--blackbox", str(tmp_path / "bb.csv"), flag)
     assert res.code == 0, res.err
     assert [ln.strip() for ln in res.err.splitlines() if "receive filter" in ln] == [expected]
+
+
+def test_the_pending_probe_exists_only_for_serial_adapters_and_reads_in_waiting() -> None:
+    """Lawicel-type slcan adapters answer every sent frame; recv(0) returns None at the answer
+    with frames behind it, so the firmware asks the serial port whether bytes still wait."""
+    bus = can.Bus(interface="virtual", channel=f"probe-{uuid.uuid4()}")
+    try:
+        assert rx_pending_probe(bus) is None          # virtual, socketcan: None means empty
+    finally:
+        bus.shutdown()
+    port = SimpleNamespace(in_waiting=0)
+    probe = rx_pending_probe(SimpleNamespace(serialPortOrig=port))  # type: ignore[arg-type]
+    assert probe is not None
+    assert probe() is False
+    port.in_waiting = 12
+    assert probe() is True
+
+    class Gone:
+        @property
+        def in_waiting(self) -> int:
+            raise OSError("device reports readiness to read but returned no data")
+    gone = rx_pending_probe(SimpleNamespace(serialPortOrig=Gone()))  # type: ignore[arg-type]
+    assert gone is not None
+    assert gone() is False                            # the next recv reports the error

@@ -45,13 +45,17 @@ def tables20(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return bake_tables(tmp_path_factory.mktemp("tables") / "t20.omrt")
 
 
+@pytest.mark.parametrize("dialect", ["canable", "lawicel"])
 def test_firmware_drives_the_emulated_robot_through_a_serial_adapter(
-        tables20: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+        dialect: str, tables20: Path, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """``lawicel``: the adapter answers every frame sent with ``z`` + CR, where python-can's
+    ``recv(0)`` returns None with frames still waiting (omr_fw.busio.rx_pending_probe)."""
     truth, capture = tmp_path / "truth.csv", tmp_path / "adapter.log"
     with Processes() as run:
         emu = run.add(Proc("omr-hil slcan", [
-            script("omr-hil"), "slcan", "--frame-log", str(capture), "--truth-log", str(truth),
-            "--step", str(EMULATOR_STEP_S), *set_args()]))
+            script("omr-hil"), "slcan", "--dialect", dialect, "--frame-log", str(capture),
+            "--truth-log", str(truth), "--step", str(EMULATOR_STEP_S), *set_args()]))
         wait_for("terminal path from omr-hil slcan", lambda: bool(emu.out), run.procs,
                  START_LIMIT_S)
         pty = emu.out[0]
@@ -85,8 +89,8 @@ def test_firmware_drives_the_emulated_robot_through_a_serial_adapter(
     assert track.progress_m >= 0.8 * MOVE_TARGET_M, context
     assert track.max_path_dist_m < PATH_TOLERANCE_M, context
     counts = ", ".join(f"{n} {cap.count(n)}" for n in (*FIRMWARE_FRAMES, *EMULATOR_FRAMES))
-    report(capsys, f"slcan {pty}: {track}; {cap.lines} frames through the adapter, all decode "
-                   f"with cantools ({counts}); {n_e2e} firmware frames E2E-valid; firmware "
-                   f"stopped at tick {stop['tick']} ({stop['sent']} sent, 0 rejected); "
+    report(capsys, f"slcan ({dialect}) {pty}: {track}; {cap.lines} frames through the adapter, "
+                   f"all decode with cantools ({counts}); {n_e2e} firmware frames E2E-valid; "
+                   f"firmware stopped at tick {stop['tick']} ({stop['sent']} sent, 0 rejected); "
                    f"{emulator_pace(emu)}; last "
                    f"MotorCmdA/B 0 rad/s, last MotorEnable 0; emulator {emulator_final(emu)}")

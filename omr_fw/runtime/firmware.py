@@ -4,7 +4,8 @@ One :meth:`Firmware.tick` per control period, in this order (paper-notes.md: one
 delay triples the tracking error, so the frames sampled at t_k must be used at tick k):
 
 1. drain the bus (at most ``runtime.max_frames_per_tick`` frames) into the receivers; every bad
-   frame is counted and dropped, none raises;
+   frame is counted and dropped, none raises; on a serial adapter an answer line (None from
+   ``recv`` while bytes still wait: :func:`omr_fw.busio.rx_pending_probe`) does not end it;
 2. offer a newly completed pose sample to the estimator, integrate one tick of odometry;
 3. judge freshness by the loop's own receive tick (never ``msg.timestamp``), and run the
    monitors (:mod:`omr_fw.runtime.monitors`: runaway/stuck motors, slip, host heartbeat);
@@ -48,6 +49,7 @@ from typing import Any
 
 import can
 
+from omr_fw.busio import rx_pending_probe
 from omr_fw.config import Config, resolve_timeouts
 from omr_fw.controller import LtvController
 from omr_fw.errors import TablesError
@@ -163,6 +165,8 @@ class Firmware:
         self._inputs = TickInputs()
         self._feedback_limit_ticks = self.timeouts.feedback_ticks
         self._max_frames_per_tick = cfg.runtime.max_frames_per_tick
+        #: Serial adapters only: whether bytes still wait after a None from recv(0).
+        self._rx_pending = rx_pending_probe(bus)
         self._pose_samples_seen = 0
         self._enabled_sent: bool | None = None
         self._start_tick = 0
@@ -309,6 +313,7 @@ class Firmware:
         inbox = self.inbox
         log = self._logger
         own = self._own_codecs
+        pending = self._rx_pending
         for _ in range(self._max_frames_per_tick):
             try:
                 msg = bus.recv(0.0)
@@ -316,7 +321,9 @@ class Firmware:
                 self.inbox.counters["recv_error"] = self.inbox.counters.get("recv_error", 0) + 1
                 return
             if msg is None:
-                return
+                if pending is None or not pending():
+                    return
+                continue    # an slcan answer line, frames behind it (busio.rx_pending_probe)
             if inbox.feed(msg, k) == _RX_UNHANDLED_ID:
                 codec = own.get(msg.arbitration_id)
                 if codec is not None and codec.crc_ok(msg.data):

@@ -64,9 +64,14 @@ class Inbox:
         self._known = frozenset(known)
         self._pair_receivers = tuple(rx for rx in receivers if hasattr(rx, "incomplete_pairs"))
         # Per ID: the receiver, its bound accept (one lookup per frame instead of two plus a
-        # method binding) and whether it pairs halves (its incomplete-pair count is refreshed).
-        self._route: dict[int, tuple[Receiver, Accept, bool]] = {
-            fid: (rx, rx.accept, rx in self._pair_receivers) for fid, rx in by_id.items()}
+        # method binding) and, for a receiver that pairs halves, a one-slot cell with the
+        # incomplete-pair count last seen: the total over all receivers is summed again only
+        # when that receiver's count moved (two pose frames a tick, it rarely does).
+        self._route: dict[int, tuple[Any, Accept, list[int] | None]] = {}
+        cells: dict[int, list[int]] = {}
+        for fid, rx in by_id.items():
+            cell = cells.setdefault(id(rx), [0]) if rx in self._pair_receivers else None
+            self._route[fid] = (rx, rx.accept, cell)
         self._names = tuple(s.name.lower() for s in RxStatus)
         self.counters: dict[str, int] = {}
         self.accepted_total = 0
@@ -86,14 +91,18 @@ class Inbox:
             fid = msg.arbitration_id
             route = self._route.get(fid)
             if route is not None:
-                rx, accept, pairs = route
+                rx, accept, pairs_seen = route
                 try:
                     status = accept(fid, msg.data, tick)
                 except Exception as exc:  # a receiver bug must not stop the loop: count it
                     status = _RX_INTERNAL_ERROR
                     self.last_error = f"{type(rx).__name__}: {exc!r}"
-                if pairs:
-                    self.counters["incomplete_pair"] = self.incomplete_pairs - self._pairs_base
+                if pairs_seen is not None:
+                    pairs = rx.incomplete_pairs
+                    if pairs != pairs_seen[0]:
+                        pairs_seen[0] = pairs
+                        self.counters["incomplete_pair"] = self.incomplete_pairs - \
+                            self._pairs_base
             elif fid in self._known:
                 status = _RX_UNHANDLED_ID
             else:

@@ -131,22 +131,29 @@ class PoseEstimator:
             cs = (1.0 - math.cos(dth)) / om
             fwd = sn * vx - cs * vy
             lat = cs * vx + sn * vy
-        c = math.cos(self.odom_phi_rad)
-        s = math.sin(self.odom_phi_rad)
-        self.odom_x_m += c * fwd - s * lat
-        self.odom_y_m += s * fwd + c * lat
-        self.odom_phi_rad += dth
+        phi = self.odom_phi_rad
+        c = math.cos(phi)
+        s = math.sin(phi)
+        x = self.odom_x_m + (c * fwd - s * lat)
+        y = self.odom_y_m + (s * fwd + c * lat)
+        phi += dth
+        self.odom_x_m = x
+        self.odom_y_m = y
+        self.odom_phi_rad = phi
         i = tick % HISTORY_TICKS
-        self._hist_x[i] = self.odom_x_m
-        self._hist_y[i] = self.odom_y_m
-        self._hist_phi[i] = self.odom_phi_rad
-        if self.source == "odometry" and self.valid:
+        self._hist_x[i] = x
+        self._hist_y[i] = y
+        self._hist_phi[i] = phi
+        source = self.source
+        if source == "pose_frame":
+            return
+        if source == "odometry" and self.valid:
             c2 = math.cos(self.phi_rad)
             s2 = math.sin(self.phi_rad)
             self.x_m += c2 * fwd - s2 * lat
             self.y_m += s2 * fwd + c2 * lat
             self.phi_rad = (self.phi_rad + dth + _PI) % _TWO_PI - _PI
-        elif self.source == "both" and self.last_sample_tick >= 0:
+        elif source == "both" and self.last_sample_tick >= 0:
             self._fuse()
 
     def _fuse(self) -> None:

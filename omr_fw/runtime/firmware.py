@@ -432,24 +432,31 @@ class Firmware:
 
     def _record_tick(self, k: int) -> None:
         r = self._record
-        m = self.motors
+        sp = self.motors.speed_rad_s
         c = self.cmd_rad_s
         ctrl = self.ctrl
         est = self.est
+        sm = self.sm
         r[0] = k
-        r[1] = self.sm.state
-        r[2] = self.sm.fault
+        r[1] = sm.state
+        r[2] = sm.fault
         r[3] = self.row
         r[4] = est.x_m
         r[5] = est.y_m
         r[6] = est.phi_rad
-        r[7] = k - est.last_sample_tick if est.last_sample_tick >= 0 else -1
-        r[8], r[9], r[10], r[11] = m.speed_rad_s[0], m.speed_rad_s[1], m.speed_rad_s[2], \
-            m.speed_rad_s[3]
+        last = est.last_sample_tick
+        r[7] = k - last if last >= 0 else -1
+        r[8] = sp[0]
+        r[9] = sp[1]
+        r[10] = sp[2]
+        r[11] = sp[3]
         r[12] = ctrl.e_xr_m
         r[13] = ctrl.e_yr_m
         r[14] = ctrl.e_phi_rad
-        r[15], r[16], r[17], r[18] = c[0], c[1], c[2], c[3]
+        r[15] = c[0]
+        r[16] = c[1]
+        r[17] = c[2]
+        r[18] = c[3]
         r[19] = 1.0 if self._enabled_sent else 0.0
         r[20] = self.inbox.rejected_total
         self.blackbox.record(r)

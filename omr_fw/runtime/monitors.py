@@ -30,6 +30,9 @@ import math
 
 from omr_fw.kinematics import MecanumKinematics
 
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+
 #: What :meth:`MotorMonitor.check` reports (no allocation: plain ints).
 MOTOR_OK = 0
 MOTOR_RUNAWAY = 1
@@ -219,30 +222,41 @@ class SlipMonitor:
         """:meth:`on_tick` from the body velocity of these speeds, already solved elsewhere."""
         c = math.cos(phi_rad)
         s = math.sin(phi_rad)
-        vx = c * body[0] - s * body[1]
-        vy = s * body[0] + c * body[1]
+        b0 = body[0]
+        b1 = body[1]
+        vx = c * b0 - s * b1
+        vy = s * b0 + c * b1
         om = body[2]
         mask = self._mask
         prev = self._tick
+        cum_x = self._cum_x
+        cum_y = self._cum_y
+        cum_phi = self._cum_phi
         if prev < 0 or tick - prev >= self._ring:
             x = y = phi = 0.0
             self.restart()
         else:
             # Trapezoid over every tick since the last call (a skipped tick is an overrun).
             h = 0.5 * self._ts
-            x = self._cum_x[prev & mask]
-            y = self._cum_y[prev & mask]
-            phi = self._cum_phi[prev & mask]
+            j = prev & mask
+            x = cum_x[j]
+            y = cum_y[j]
+            phi = cum_phi[j]
+            dx = h * (self._last_vx + vx)
+            dy = h * (self._last_vy + vy)
+            dphi = h * (self._last_om + om)
             for t in range(prev + 1, tick + 1):
-                x += h * (self._last_vx + vx)
-                y += h * (self._last_vy + vy)
-                phi += h * (self._last_om + om)
-                self._cum_x[t & mask] = x
-                self._cum_y[t & mask] = y
-                self._cum_phi[t & mask] = phi
-        self._cum_x[tick & mask] = x
-        self._cum_y[tick & mask] = y
-        self._cum_phi[tick & mask] = phi
+                x += dx
+                y += dy
+                phi += dphi
+                j = t & mask
+                cum_x[j] = x
+                cum_y[j] = y
+                cum_phi[j] = phi
+        j = tick & mask
+        cum_x[j] = x
+        cum_y[j] = y
+        cum_phi[j] = phi
         self._last_vx = vx
         self._last_vy = vy
         self._last_om = om
@@ -281,18 +295,23 @@ class SlipMonitor:
         mask = self._mask
         a = r_tick & mask
         b = ts & mask
-        ex = (x_m - self._s_x[ref]) - (self._cum_x[b] - self._cum_x[a])
-        ey = (y_m - self._s_y[ref]) - (self._cum_y[b] - self._cum_y[a])
-        dphi = (phi_rad - self._s_phi[ref] + math.pi) % (2.0 * math.pi) - math.pi
-        ephi = dphi - (self._cum_phi[b] - self._cum_phi[a])
+        cum_x = self._cum_x
+        cum_y = self._cum_y
+        cum_phi = self._cum_phi
+        ex = (x_m - self._s_x[ref]) - (cum_x[b] - cum_x[a])
+        ey = (y_m - self._s_y[ref]) - (cum_y[b] - cum_y[a])
+        dphi = (phi_rad - self._s_phi[ref] + _PI) % _TWO_PI - _PI
+        ephi = dphi - (cum_phi[b] - cum_phi[a])
         d = (math.hypot(ex, ey) + abs(ephi) * self._lever_m) / (dt_ticks * self._ts)
         self.disagreement_m_s = d
         self.worst_m_s = max(self.worst_m_s, d)
+        first = self._first_above
         if d <= self._tol:
-            self._first_above = -1
-        elif self._first_above < 0:
-            self._first_above = tick
-        self.tripped = self._first_above >= 0 and tick - self._first_above >= self._trip_ticks
+            first = -1
+        elif first < 0:
+            first = tick
+        self._first_above = first
+        self.tripped = first >= 0 and tick - first >= self._trip_ticks
 
     def _scan_ref(self, ts: int) -> int:
         """Slot of the newest stored sample at least one window older than ``ts`` (-1: none).

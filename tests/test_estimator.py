@@ -78,6 +78,32 @@ def test_odometry_integrates_an_exact_arc() -> None:
     assert est.phi_rad == pytest.approx(th, abs=1e-9)
 
 
+@pytest.mark.parametrize("source", ["odometry", "both"])
+def test_skipped_ticks_are_integrated_and_kept_in_the_history(source: str) -> None:
+    """An overrun the loop only counts (ticks 40 and 41 never run) must not shorten odometry:
+    the estimate after tick 100 is the one of a loop that ran every tick, and a delayed sample
+    taken during the skipped ticks is carried forward from the right odometry pose."""
+    w = wheels_for(0.5, 0.1, 0.3)
+    every, skipping = make(source), make(source)
+    for est in (every, skipping):
+        est.seed(0.0, 0.0, 0.0)
+    at_41 = (0.0, 0.0, 0.0)
+    for t in range(101):
+        every.on_tick(w, t)
+        if t not in (40, 41):
+            skipping.on_tick(w, t)
+        if t == 41:
+            at_41 = (every.odom_x_m, every.odom_y_m, every.odom_phi_rad)
+        if t == 45:     # a sample of the pose at the skipped tick 41, 4 ticks old
+            for est in (every, skipping):
+                assert est.on_pose_sample(*at_41, 4 * TS, t)
+    assert (skipping.odom_x_m, skipping.odom_y_m, skipping.odom_phi_rad) == pytest.approx(
+        (every.odom_x_m, every.odom_y_m, every.odom_phi_rad), abs=1e-12)
+    assert (skipping.x_m, skipping.y_m, skipping.phi_rad) == pytest.approx(
+        (every.x_m, every.y_m, every.phi_rad), abs=1e-12)
+    assert every.x_m > 0.3          # it did move: the comparison is not between two zeros
+
+
 def test_odometry_sideways_motion() -> None:
     est = make("odometry")
     est.seed(1.0, 1.0, math.pi / 2)       # facing +y; +Vy (left) moves along −x

@@ -69,6 +69,7 @@ class PoseEstimator:
         self._ox = 0.0
         self._oy = 0.0
         self._ophi = 0.0
+        self._last_tick = -1
 
     def pose_fresh(self, tick: int) -> bool:
         """A pose sample was accepted within the staleness window."""
@@ -113,10 +114,13 @@ class PoseEstimator:
         return True
 
     def on_tick(self, motor_rad_s: list[float], tick: int) -> None:
-        """Integrate one period of odometry from the latest measured motor speeds.
+        """Integrate odometry up to ``tick`` from the latest measured motor speeds.
 
-        Call once per tick, before :meth:`on_pose_sample` of the same tick: the odometry pose
-        stored for ``tick`` is then the one a sample of age 0 at that tick is paired with.
+        Call once per executed tick, before :meth:`on_pose_sample` of the same tick: the
+        odometry pose stored for ``tick`` is then the one a sample of age 0 at that tick is
+        paired with. Ticks the loop skipped (an overrun it only counts) are integrated too, one
+        period each at these speeds, and stored in the history, so a skipped tick neither
+        shortens the odometry nor leaves a stale history slot for delay compensation.
         """
         body = self.body
         self._kin.forward_into(motor_rad_s, body)
@@ -131,28 +135,40 @@ class PoseEstimator:
             cs = (1.0 - math.cos(dth)) / om
             fwd = sn * vx - cs * vy
             lat = cs * vx + sn * vy
+        last = self._last_tick
+        self._last_tick = tick
+        # Periods since the last call: one normally (and for a first call or a repeated tick);
+        # at most the history's length (a stall that long is an overrun fault anyway).
+        periods = min(tick - last, HISTORY_TICKS) if 0 <= last < tick else 1
+        x = self.odom_x_m
+        y = self.odom_y_m
         phi = self.odom_phi_rad
-        c = math.cos(phi)
-        s = math.sin(phi)
-        x = self.odom_x_m + (c * fwd - s * lat)
-        y = self.odom_y_m + (s * fwd + c * lat)
-        phi += dth
+        hist_x = self._hist_x
+        hist_y = self._hist_y
+        hist_phi = self._hist_phi
+        for t in range(tick - periods + 1, tick + 1):
+            c = math.cos(phi)
+            s = math.sin(phi)
+            x = x + (c * fwd - s * lat)
+            y = y + (s * fwd + c * lat)
+            phi += dth
+            i = t % HISTORY_TICKS
+            hist_x[i] = x
+            hist_y[i] = y
+            hist_phi[i] = phi
         self.odom_x_m = x
         self.odom_y_m = y
         self.odom_phi_rad = phi
-        i = tick % HISTORY_TICKS
-        self._hist_x[i] = x
-        self._hist_y[i] = y
-        self._hist_phi[i] = phi
         source = self.source
         if source == "pose_frame":
             return
         if source == "odometry" and self.valid:
-            c2 = math.cos(self.phi_rad)
-            s2 = math.sin(self.phi_rad)
-            self.x_m += c2 * fwd - s2 * lat
-            self.y_m += s2 * fwd + c2 * lat
-            self.phi_rad = (self.phi_rad + dth + _PI) % _TWO_PI - _PI
+            for _ in range(periods):
+                c2 = math.cos(self.phi_rad)
+                s2 = math.sin(self.phi_rad)
+                self.x_m += c2 * fwd - s2 * lat
+                self.y_m += s2 * fwd + c2 * lat
+                self.phi_rad = (self.phi_rad + dth + _PI) % _TWO_PI - _PI
         elif source == "both" and self.last_sample_tick >= 0:
             self._fuse()
 

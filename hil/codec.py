@@ -13,13 +13,12 @@ than the signal can carry) and a real sensor saturates too.
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from hil.e2e import COUNTER_MODULO, CRC8_TABLE, crc8_profile2, data_ids
+from hil.e2e import COUNTER_MODULO, CRC8_INIT, CRC8_TABLE, CRC8_XOR_OUT, crc8_profile2, data_ids
 from omr_fw.errors import ProtocolError
 
 
@@ -62,42 +61,28 @@ class SignalField:
                    raw_max=hi)
 
 
-@functools.cache
-def crc8_pair_table() -> bytes:
-    """CRC-8 steps over two bytes at once: entry ``(crc ^ a) << 8 | b`` is the CRC after ``a, b``.
+# Eight positional integers on purpose: the callers hold the bytes as integers, and passing
+# them as a tuple made an encoder's frame about 12 % dearer (callgrind; eight SIL calls a tick).
+def crc8_frame8(b1: int, b2: int, b3: int, b4: int, b5: int, b6: int, b7: int,  # noqa: PLR0917
+                data_id: int) -> int:
+    """Profile 2 CRC (byte 0) of an 8-byte frame whose bytes 1..7 are ``b1`` .. ``b7``.
 
-    For encoders that know a frame's bytes as integers: an 8-byte profile 2 frame then costs
-    four lookups (bytes 1..7 and the data ID) instead of eight iterations of a loop. Built once
-    (at import, for :func:`seal8`) from :data:`hil.e2e.CRC8_TABLE`, the emulator's own table:
-    row ``a`` is ``CRC8_TABLE[CRC8_TABLE[a] ^ b]`` for every ``b``, made as one big-integer XOR
-    and one ``bytes.translate`` per row (65 536 entries in well under a millisecond).
-
-    Kept as ``bytes`` (64 KiB), not a tuple of ints (512 KiB of pointers): in the SIL the
-    lookups land in a cold table between the firmware's and the plant's work, and the smaller
-    table cut :func:`seal8`'s share of a SIL run from 3.0 % to 1.7 % (py-spy); on a hot
-    cache the tuple is ~10 % faster, which a micro-benchmark alone would have picked.
+    For the emulator's straight-line encoders and decoders, which hold a frame's bytes as
+    integers anyway: eight lookups in the 256-entry :data:`~hil.e2e.CRC8_TABLE`, written out,
+    with no bytes read back from a buffer. Every index and value is a small integer below 256,
+    which CPython never allocates; a two-byte table (``(crc ^ a) << 8 | b``, 64 KiB) halves the
+    lookups but builds a new integer for each index and costs about twice the instructions
+    (valgrind callgrind: 3.6 k against 1.9 k per CRC), besides its cache footprint.
     """
-    table = bytes(CRC8_TABLE)
-    ones = int.from_bytes(b"\x01" * 256, "big")
-    every_byte = int.from_bytes(bytes(range(256)), "big")
-    rows = ((every_byte ^ (first * ones)).to_bytes(256, "big").translate(table)
-            for first in CRC8_TABLE)
-    return b"".join(rows)
-
-
-def seal8(out: bytearray, data_id: int) -> None:
-    """Set byte 0 of an 8-byte profile 2 frame whose bytes 1..7 are written: their CRC.
-
-    Four lookups in :func:`crc8_pair_table`, for the emulator's straight-line encoders.
-    """
-    t2 = _PAIRS
-    crc = t2[((0xFF ^ out[1]) << 8) | out[2]]
-    crc = t2[((crc ^ out[3]) << 8) | out[4]]
-    crc = t2[((crc ^ out[5]) << 8) | out[6]]
-    out[0] = t2[((crc ^ out[7]) << 8) | data_id] ^ 0xFF
-
-
-_PAIRS = crc8_pair_table()
+    t = CRC8_TABLE
+    crc = t[CRC8_INIT ^ b1]
+    crc = t[crc ^ b2]
+    crc = t[crc ^ b3]
+    crc = t[crc ^ b4]
+    crc = t[crc ^ b5]
+    crc = t[crc ^ b6]
+    crc = t[crc ^ b7]
+    return t[crc ^ data_id] ^ CRC8_XOR_OUT
 
 
 class FrameCodec:

@@ -76,15 +76,37 @@ class EmulatorStats:
 
 @dataclass(eq=False)
 class _Publisher:
-    """A periodic frame source: next due time, period, and what it sends.
+    """Periodic frames sent together: next due time, period, how they are filled, the frames.
 
-    ``publish(timestamp_s)`` sends its frame (or frames) stamped with the due time [s].
+    Each ``fills`` entry refreshes the payload of one source's Message(s) in place, given the
+    motors' status (which only the wheel feedback uses); then ``messages`` are sent in order.
+    Every publisher starts at 0 and moves on one period per publication, so
+    ``due_ns // period_ns`` is how many times it has published.
     """
 
-    frame_id: int
     due_ns: int
     period_ns: int
-    publish: Callable[[float], None]
+    fills: tuple[Callable[[MotorStatus], None], ...]
+    messages: tuple[can.Message, ...]
+
+
+def _merge_runs(pubs: list[_Publisher]) -> list[_Publisher]:
+    """Merge each run of publishers with one period, in frame-ID order, into one publisher.
+
+    They start at 0 together, so they are always due together, and frames due together go in
+    frame-ID order, which a run keeps. In the SIL all five sources share the 10 ms cycle:
+    :meth:`Emulator._publish_due` then checks one due time, reads the bus's ``send`` and the
+    motors' status once, and calls each source's encoder directly (no wrapper per frame).
+    """
+    out: list[_Publisher] = []
+    for pub in pubs:
+        last = out[-1] if out else None
+        if last is not None and last.period_ns == pub.period_ns:
+            last.fills += pub.fills
+            last.messages += pub.messages
+        else:
+            out.append(dataclasses.replace(pub))
+    return out
 
 
 def _message(codec: FrameCodec, data: bytearray) -> can.Message:
@@ -144,19 +166,17 @@ class Emulator:
         self._pose = PoseSource(self.db, plant, pose_noise)
         self._latency_ns = round(plant.cmd_latency_s * NS_PER_S)
         self._delayed: deque[tuple[int, int, bytes]] = deque()
-        self._sent_by_name: dict[str, int] = {}
-        self._send_errors = 0
         self._other_frames = 0
-        pubs = [_Publisher(fb.codec.frame_id, 0, _cycle_ns(self.db, fb.codec.name),
-                           self._feedback_publisher(fb)) for fb in self._feedback]
-        pubs.append(_Publisher(self._pose.codec_a.frame_id, 0, self._pose.cycle_ns,
-                               self._pose_publisher()))
-        self._publishers = sorted(pubs, key=lambda p: p.frame_id)
+        pubs = [_Publisher(0, _cycle_ns(self.db, fb.codec.name), (fb.update,),
+                           (_message(fb.codec, fb.data),)) for fb in self._feedback]
+        pubs.append(self._pose_publisher())
+        pubs.sort(key=lambda p: p.messages[0].arbitration_id)
+        self._publishers = _merge_runs(pubs)
         #: The earliest due time of any publisher (kept up to date by :meth:`_publish_due`).
         self._next_publish_ns = min(p.due_ns for p in self._publishers)
-        for p in self._publishers:
-            self._sent_by_name.setdefault(self._name_of(p.frame_id), 0)
-        self._sent_by_name.setdefault(self._pose.codec_b.name, 0)
+        #: Send errors by frame ID, in frame-ID order (the sent counts follow from them).
+        self._failed: dict[int, int] = {msg.arbitration_id: 0 for p in self._publishers
+                                        for msg in p.messages}
 
     # -- lockstep API ---------------------------------------------------------------------
 
@@ -187,22 +207,23 @@ class Emulator:
     def receive(self) -> None:
         """Drain the bus without blocking; apply command frames now (or after the latency)."""
         recv = self.bus.recv
-        controllers = self._controllers
-        ids = controllers.frame_ids
+        receivers = self._controllers.receivers
+        now_ns = self._plant.t_ns     # receiving does not move the plant
+        latency_ns = self._latency_ns
         while True:
             msg = recv(timeout=0)
             if msg is None:
                 return
             fid = msg.arbitration_id
-            if (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame
-                    or fid not in ids):
+            receiver = receivers.get(fid)
+            if (receiver is None or msg.is_extended_id or msg.is_remote_frame
+                    or msg.is_error_frame):
                 self._other_frames += 1
                 continue
-            if self._latency_ns:    # kept for later: a copy nobody else can change
-                self._delayed.append((self._plant.t_ns + self._latency_ns, fid,
-                                      bytes(msg.data)))
+            if latency_ns:    # kept for later: a copy nobody else can change
+                self._delayed.append((now_ns + latency_ns, fid, bytes(msg.data)))
             else:
-                controllers.on_frame(self._plant.t_ns, fid, msg.data)
+                receiver(now_ns, msg.data)
 
     # -- fault hooks -------------------------------------------------------------------------
 
@@ -306,9 +327,12 @@ class Emulator:
     def stats(self) -> EmulatorStats:
         """Counters of frames and commands so far."""
         c: CommandStats = self._controllers.stats
+        sent = {self._name_of(msg.arbitration_id):
+                p.due_ns // p.period_ns - self._failed[msg.arbitration_id]
+                for p in self._publishers for msg in p.messages}
         return EmulatorStats(
-            frames_sent=sum(self._sent_by_name.values()),
-            frames_sent_by_message=dict(self._sent_by_name), send_errors=self._send_errors,
+            frames_sent=sum(sent.values()), frames_sent_by_message=sent,
+            send_errors=sum(self._failed.values()),
             cmd_frames_received=c.received, cmd_frames_accepted=c.accepted,
             rejected=dict(c.rejected), sets_applied=c.sets_applied,
             sets_ignored_disabled=c.sets_ignored_disabled, halves_dropped=c.halves_dropped,
@@ -325,7 +349,7 @@ class Emulator:
         delayed = self._delayed
         if delayed and delayed[0][0] < t:
             t = delayed[0][0]
-        deadline = self._controllers.watchdog_deadline_ns
+        deadline = self._controllers.deadline_ns
         if deadline is not None and deadline < t:
             t = deadline
         return t
@@ -335,7 +359,10 @@ class Emulator:
         while delayed and delayed[0][0] <= t_ns:
             _, fid, data = delayed.popleft()
             self._controllers.on_frame(t_ns, fid, data)
-        self._controllers.on_watchdog(t_ns)
+        controllers = self._controllers
+        deadline = controllers.deadline_ns
+        if deadline is not None and deadline <= t_ns:
+            controllers.on_watchdog(t_ns)
         pose = self._pose
         while pose.next_sample_ns <= t_ns:
             p = self._plant
@@ -344,61 +371,42 @@ class Emulator:
             self._publish_due(t_ns)
 
     def _publish_due(self, t_ns: int) -> None:
-        """Send every frame due at ``t_ns`` (in frame-ID order), then find the next due time."""
+        """Send every frame due at ``t_ns`` (in frame-ID order), then find the next due time.
+
+        Each due publisher's encoders fill its payloads, then its frames are sent; a bus error
+        is counted, never raised (the emulator must keep running), and the other frames still
+        go out.
+        """
         stamp = t_ns / NS_PER_S
+        send = self.bus.send
+        status = self._controllers.status
         next_ns = -1
         for pub in self._publishers:
             due = pub.due_ns
             if due == t_ns:
-                pub.publish(stamp)
+                for fill in pub.fills:
+                    fill(status)
+                for msg in pub.messages:
+                    msg.timestamp = stamp
+                    try:
+                        send(msg)
+                    except can.CanError:
+                        self._failed[msg.arbitration_id] += 1
                 due += pub.period_ns
                 pub.due_ns = due
             if next_ns < 0 or due < next_ns:
                 next_ns = due
         self._next_publish_ns = next_ns
 
-    # The publishers (six frames a SIL tick): the frame's encoder fills the payload its Message
-    # already holds, then the Message is sent; a bus error is counted, never raised (the
-    # emulator must keep running), and each sent frame is counted by name.
-
-    def _feedback_publisher(self, fb: WheelFeedback) -> Callable[[float], None]:
-        msg = _message(fb.codec, fb.data)
-        name = fb.codec.name
-        controllers = self._controllers
-        update = fb.update
-        sent = self._sent_by_name
-
-        def publish(stamp: float) -> None:
-            update(controllers.status)
-            msg.timestamp = stamp
-            try:
-                self.bus.send(msg)
-            except can.CanError:
-                self._send_errors += 1
-            else:
-                sent[name] += 1
-        return publish
-
-    def _pose_publisher(self) -> Callable[[float], None]:
+    def _pose_publisher(self) -> _Publisher:
+        """``PoseA`` and ``PoseB``, filled together by the pose source's encoder."""
         pose = self._pose
-        msg_a = _message(pose.codec_a, pose.data_a)
-        msg_b = _message(pose.codec_b, pose.data_b)
-        frames = ((msg_a, pose.codec_a.name), (msg_b, pose.codec_b.name))
         update = pose.update
-        sent = self._sent_by_name
 
-        def publish(stamp: float) -> None:
+        def fill(_status: MotorStatus) -> None:
             update()
-            msg_a.timestamp = msg_b.timestamp = stamp
-            send = self.bus.send
-            for msg, name in frames:
-                try:
-                    send(msg)
-                except can.CanError:
-                    self._send_errors += 1
-                else:
-                    sent[name] += 1
-        return publish
+        return _Publisher(0, pose.cycle_ns, (fill,), (_message(pose.codec_a, pose.data_a),
+                                                     _message(pose.codec_b, pose.data_b)))
 
 
 def snapshot(stats: EmulatorStats) -> dict[str, Any]:

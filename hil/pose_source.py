@@ -22,7 +22,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-from hil.codec import FrameCodec, choice_value, seal8
+from hil.codec import FrameCodec, choice_value, crc8_frame8
 from hil.noise import NormalStream
 from hil.plant_config import PlantConfig
 from omr_fw.errors import ProtocolError
@@ -143,9 +143,9 @@ class PoseSource:
             b1 = valid_bits | c
             b2, b3, b4 = rx & 0xFF, (rx >> 8) & 0xFF, rx >> 16
             b5, b6, b7 = ry & 0xFF, (ry >> 8) & 0xFF, ry >> 16
-            data_a[1:8] = (b1, b2, b3, b4, b5, b6, b7)
-            seal8(data_a, ids_a[c])
+            data_a[:] = (crc8_frame8(b1, b2, b3, b4, b5, b6, b7, ids_a[c]),
+                         b1, b2, b3, b4, b5, b6, b7)
             b2, b3, b4 = rp & 0xFF, (rp >> 8) & 0xFF, rp >> 16
-            data_b[1:8] = (c, b2, b3, b4, age5, age6, age7)
-            seal8(data_b, ids_b[c])
+            data_b[:] = (crc8_frame8(c, b2, b3, b4, age5, age6, age7, ids_b[c]),
+                         c, b2, b3, b4, age5, age6, age7)
         return update

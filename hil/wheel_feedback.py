@@ -10,9 +10,9 @@ Why a byte-wise encoder instead of :meth:`FrameCodec.bits` / :meth:`FrameCodec.s
 sends four of these frames every tick, and the generic path ORs the signals into a 64-bit word
 (multi-digit integer shifts are slow on CPython) and runs the CRC as a loop. Here each frame is
 written straight into its reused ``bytearray`` as the bytes the DBC layout puts there, and the
-CRC is computed from those same integers two bytes per lookup. The layout is checked against the
-DBC when the encoder is built; packing the same values through ``bits``/``seal`` gives the same
-bytes (a test checks it).
+CRC is computed from those same integers (:func:`~hil.codec.crc8_frame8`), so no byte is read
+back. The layout is checked against the DBC when the encoder is built; packing the same values
+through ``bits``/``seal`` gives the same bytes (a test checks it).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from hil.codec import FrameCodec, choice_value, seal8
+from hil.codec import FrameCodec, choice_value, crc8_frame8
 from hil.controllers import MotorStatus
 from hil.motors import WheelDrive
 from hil.noise import NormalStream
@@ -125,6 +125,6 @@ class WheelFeedback:
             b5 = pos & 0xFF
             b6 = (pos >> 8) & 0xFF
             b7 = pos >> 16
-            data[1:8] = (b1, b2, b3, b4, b5, b6, b7)
-            seal8(data, ids[c])
+            data[:] = (crc8_frame8(b1, b2, b3, b4, b5, b6, b7, ids[c]),
+                       b1, b2, b3, b4, b5, b6, b7)
         return update

@@ -2,6 +2,7 @@
 
 ``WheelFeedback.update`` and ``PoseSource.update`` are straight-line encoders for the SIL's hot
 path; ``FrameCodec.encode`` (proven equal to cantools in ``test_hil_codec``) is the reference.
+The motors' byte-wise receiver of the setpoint halves is held to ``FrameCodec.unpack`` likewise.
 """
 
 from __future__ import annotations
@@ -18,9 +19,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hil.codec import crc8_pair_table
-from hil.controllers import MotorStatus
-from hil.e2e import CRC8_TABLE
+from hil.codec import crc8_frame8
+from hil.controllers import REJECT_REASONS, MotorControllers, MotorStatus
+from hil.e2e import AliveCounterCheck, CounterVerdict, crc8_profile2
 from hil.emulator import Emulator
 from hil.motors import WheelDrive
 from hil.noise import NormalStream
@@ -42,9 +43,11 @@ def _noise() -> NormalStream:
     return NormalStream(np.random.SeedSequence(0))
 
 
-def test_pair_table_is_two_steps_of_the_byte_table() -> None:
-    t = CRC8_TABLE
-    assert crc8_pair_table() == bytes(t[t[a] ^ b] for a in range(256) for b in range(256))
+@given(st.binary(min_size=8, max_size=8), st.integers(0, 255))
+def test_the_eight_byte_crc_is_the_profile_2_crc(payload: bytes, data_id: int) -> None:
+    p = payload
+    assert crc8_frame8(p[1], p[2], p[3], p[4], p[5], p[6], p[7], data_id) == crc8_profile2(
+        p, data_id)
 
 
 @given(st.integers(1, 4), st.lists(st.tuples(VALUES, st.floats(-1e7, 1e7)), min_size=1,
@@ -125,3 +128,71 @@ def test_each_message_holds_its_encoders_payload() -> None:
             assert got[codec_id][1] & 0x0F == 0    # the first frame, counter 0
         pa = DB.get_message_by_name("PoseA").decode(got[401], decode_choices=False)
         assert (pa["Pose_X"], pa["Pose_Y"]) == (1.0, -2.0)
+
+
+def _controllers(db: Any = DB) -> MotorControllers:
+    drives = tuple(WheelDrive(0.0, 0.0, 0.0) for _ in range(4))
+    return MotorControllers(db, drives, (1.0, 1.0, 1.0, 1.0), 10**9, 3)
+
+
+@given(st.sampled_from(["MotorCmdA", "MotorCmdB"]),
+       st.lists(st.tuples(st.integers(0, 15), VALUES, VALUES, st.integers(0, 3)), min_size=1,
+                max_size=20))
+def test_a_setpoint_half_is_judged_and_decoded_as_unpack_does(
+        name: str, frames: list[tuple[int, float, float, int]]) -> None:
+    """The byte-wise half receiver against ``FrameCodec.unpack`` and the counter check."""
+    mc = _controllers()
+    codec = mc.cmd_a_codec if name == "MotorCmdA" else mc.cmd_b_codec
+    got: list[tuple[int, int, float, float]] = []
+    receive = mc._half_receiver(codec, AliveCounterCheck(3),
+                                lambda t, c, v1, v2: got.append((t, c, v1, v2)))
+    want: list[tuple[int, int, float, float]] = []
+    check = AliveCounterCheck(3)
+    rejected = dict.fromkeys(REJECT_REASONS, 0)
+    for t, (counter, v1, v2, damage) in enumerate(frames):
+        data = codec.encode(counter, (v1, v2))
+        if damage == 1:
+            data[5] ^= 0x10                 # a bit flip: the CRC fails
+        elif damage == 2:
+            data = data[:7]                 # too short
+        receive(t, bytes(data))
+        unpacked = codec.unpack(data)
+        if unpacked is None:
+            rejected["length" if len(data) != 8 else "crc"] += 1
+            continue
+        verdict = check.check(unpacked[0])
+        if verdict is not CounterVerdict.OK:
+            rejected[verdict.value] += 1
+            continue
+        w1, w2 = unpacked[1]
+        want.append((t, unpacked[0], w1, w2))
+    assert got == want
+    assert mc.stats.rejected == rejected
+    assert mc.stats.received == len(frames)
+    assert mc.stats.accepted == len(want)
+
+
+def test_a_setpoint_layout_it_does_not_read_is_refused() -> None:
+    db = _db_with("SG_ W2_SpeedCmd : 40|24@1-", "SG_ W2_SpeedCmd : 36|24@1-")
+    with pytest.raises(ProtocolError, match="byte-wise") as exc:
+        _controllers(db)
+    assert exc.value.where == "DBC: MotorCmdA"
+
+
+def test_frames_of_different_cycles_due_together_go_in_frame_id_order() -> None:
+    """WheelFb2 every 20 ms splits the run of 10 ms publishers the emulator merges."""
+    db = _db_with('BA_ "GenMsgCycleTime" BO_ 386 10;', 'BA_ "GenMsgCycleTime" BO_ 386 20;')
+    with can.Bus(interface="virtual", channel="byte-cycles") as bus, \
+            can.Bus(interface="virtual", channel="byte-cycles") as rx:
+        emu = Emulator(load_config(), IDEAL, bus, rate_hz=100.0, initial_pose=(0.0, 0.0, 0.0),
+                       db=db)
+        for t_ms in (0, 10, 20, 30, 40):
+            emu.run_until(t_ms * 1_000_000)
+            ids = []
+            while (msg := rx.recv(timeout=0)) is not None:
+                ids.append(msg.arbitration_id)
+            fb = [0x181, 0x182, 0x183, 0x184] if t_ms % 20 == 0 else [0x181, 0x183, 0x184]
+            assert ids == [*fb, 0x191, 0x192]
+        sent = emu.stats.frames_sent_by_message
+        assert sent == {"WheelFb1": 5, "WheelFb2": 3, "WheelFb3": 5, "WheelFb4": 5,
+                        "PoseA": 5, "PoseB": 5}

@@ -19,7 +19,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from omr_fw.protocol.e2e import RxStatus, crc8_profile2, crc_table2
+from omr_fw.protocol.e2e import RxStatus, crc8_profile2, crc_table
 
 #: (index, big endian?, shift, mask, physical min, physical max, NaN value, offset, factor)
 EncField = tuple[int, bool, int, int, float, float, float, float, float]
@@ -38,16 +38,28 @@ def _compile(name: str, lines: list[str], namespace: dict[str, Any], label: str)
     return namespace[name]
 
 
+def _crc_expr(byte_names: Sequence[str], data_id: str) -> str:
+    """The profile 2 CRC of bytes 1..7 (``byte_names``) and the data ID, as one expression.
+
+    Eight nested lookups in the 256-entry table ``T``.
+    One byte per lookup on purpose: every index stays below 256, an integer CPython never
+    allocates; a two-byte table (``(crc ^ a) << 8 | b``, half the lookups) builds a new integer
+    per index and was slower per frame (303 against 238 ns here, and about twice the
+    instructions under callgrind).
+    """
+    expr = "0xFF"
+    for name in (*byte_names, data_id):
+        expr = f"T[{expr} ^ {name}]"
+    return f"{expr} ^ 0xFF"
+
+
 def _crc_lines(buf: str, length: int, data_id: str) -> list[str]:
     """Lines that leave the profile 2 CRC of ``buf`` (``length`` bytes) in ``crc``."""
     if length != 8:
         return [f"    crc = crc8_profile2({buf}, {data_id})"]
-    return [
-        f"    crc = t2[((0xFF ^ {buf}[1]) << 8) | {buf}[2]]",
-        f"    crc = t2[((crc ^ {buf}[3]) << 8) | {buf}[4]]",
-        f"    crc = t2[((crc ^ {buf}[5]) << 8) | {buf}[6]]",
-        f"    crc = t2[((crc ^ {buf}[7]) << 8) | {data_id}] ^ 0xFF",
-    ]
+    names = [f"c{i}" for i in range(1, 8)]
+    return [f"    _c0, {', '.join(names)} = {buf}",
+            f"    crc = {_crc_expr(names, data_id)}"]
 
 
 def build_packer(fields: Sequence[EncField], length: int, data_ids: Sequence[int],
@@ -56,7 +68,7 @@ def build_packer(fields: Sequence[EncField], length: int, data_ids: Sequence[int
 
     Counts a NaN replaced by its in-range value in ``nan_count[0]``.
     """
-    ns: dict[str, Any] = {"crc8_profile2": crc8_profile2, "t2": crc_table2(),
+    ns: dict[str, Any] = {"crc8_profile2": crc8_profile2, "T": crc_table(),
                           "IDS": tuple(data_ids), "NAN": nan_count}
     big_any = any(f[1] for f in fields)
     if not big_any and length == 8:
@@ -128,18 +140,15 @@ def _build_bytewise_packer(fields: Sequence[EncField], ns: dict[str, Any],
             parts.append(part)
         lines.append(f"    b{byte} = {' | '.join(parts) if parts else '0'}")
     lines += [
-        "    crc = t2[((0xFF ^ b1) << 8) | b2]",
-        "    crc = t2[((crc ^ b3) << 8) | b4]",
-        "    crc = t2[((crc ^ b5) << 8) | b6]",
-        "    out[0] = t2[((crc ^ b7) << 8) | IDS[counter]] ^ 0xFF",
+        f"    out[0] = {_crc_expr([f'b{i}' for i in range(1, 8)], 'IDS[counter]')}",
         *(f"    out[{byte}] = b{byte}" for byte in range(1, 8)),
     ]
     packer: Packer = _compile("pack", lines, ns, label)
     return packer
 
 
-def _raw_read(big: bool, shift: int, mask: int) -> str:
-    """The expression of one signal's raw bits (unsigned).
+def _raw_read(big: bool, shift: int, mask: int, byte: Callable[[int], str]) -> str:
+    """The expression of one signal's raw bits (unsigned); ``byte(i)`` names byte ``i``.
 
     An Intel signal inside one byte, or one that starts and ends on byte boundaries, is read
     from the bytes: small ints, where shifting a 64-bit word makes multi-digit ones. Any
@@ -150,17 +159,30 @@ def _raw_read(big: bool, shift: int, mask: int) -> str:
     if big:
         return f"(be_word >> {int(shift)}) & {int(mask)}"
     if first == last:
-        inner = f"data[{first}] >> {shift % 8}" if shift % 8 else f"data[{first}]"
+        inner = f"{byte(first)} >> {shift % 8}" if shift % 8 else byte(first)
         return inner if shift % 8 + length == 8 else f"({inner}) & {int(mask)}"
     if shift % 8 == 0 and length % 8 == 0:
-        return " | ".join(f"data[{b}]" if b == first else f"(data[{b}] << {8 * (b - first)})"
+        return " | ".join(byte(b) if b == first else f"({byte(b)} << {8 * (b - first)})"
                           for b in range(first, last + 1))
     return f"(word >> {int(shift)}) & {int(mask)}"
 
 
-def _unpack_body(fields: Sequence[DecField], ns: dict[str, Any]) -> list[str]:
-    """Lines that unpack ``data`` into ``out`` and leave OK/OUT_OF_RANGE in ``status``."""
-    reads = [_raw_read(big, shift, mask) for _, big, shift, mask, *_ in fields]
+def _data_byte(i: int) -> str:
+    return f"data[{i}]"
+
+
+def _unpacked_byte(i: int) -> str:
+    """Byte ``i`` as the local the CRC lines of an 8-byte frame unpacked it into."""
+    return f"c{i}" if i else "_c0"
+
+
+def _unpack_body(fields: Sequence[DecField], ns: dict[str, Any],
+                 byte: Callable[[int], str] = _data_byte) -> list[str]:
+    """Lines that unpack ``data`` into ``out`` and leave OK/OUT_OF_RANGE in ``status``.
+
+    ``byte``: how byte ``i`` is read (``data[i]``, or the locals :func:`_crc_lines` made).
+    """
+    reads = [_raw_read(big, shift, mask, byte) for _, big, shift, mask, *_ in fields]
     lines = []
     if any(r.startswith("(word") for r in reads):
         lines.append("    word = int.from_bytes(data, 'little')")
@@ -215,7 +237,7 @@ def build_checked_unpacker(fields: Sequence[DecField], length: int, data_ids: Se
     ns: dict[str, Any] = {"OK": RxStatus.OK, "OUT_OF_RANGE": RxStatus.OUT_OF_RANGE,
                           "BAD_CRC": RxStatus.BAD_CRC,
                           "BAD_LENGTH": RxStatus.BAD_LENGTH, "crc8_profile2": crc8_profile2,
-                          "t2": crc_table2(), "IDS": tuple(data_ids)}
+                          "T": crc_table(), "IDS": tuple(data_ids)}
     lines = ["def decode(data, check, out):",
              f"    if len(data) != {int(length)}:",
              "        return BAD_LENGTH",
@@ -223,7 +245,7 @@ def build_checked_unpacker(fields: Sequence[DecField], length: int, data_ids: Se
              *_crc_lines("data", length, "IDS[counter]"),
              "    if crc != data[0]:",
              "        return BAD_CRC",
-             *_unpack_body(fields, ns),
+             *_unpack_body(fields, ns, _unpacked_byte if length == 8 else _data_byte),
              "    seq = check.check(counter)",
              "    return seq if seq else status"]
     decoder: CheckedUnpacker = _compile("decode", lines, ns, label)

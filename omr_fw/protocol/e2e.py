@@ -75,9 +75,6 @@ def _crc8_table(poly: int) -> bytes:
 
 
 _TABLE = _crc8_table(CRC8_AUTOSAR_POLY)
-#: Two bytes per lookup: ``_TABLE2[(c << 8) | b] == _TABLE[_TABLE[c] ^ b]`` (64 KiB), so the
-#: CRC of an 8-byte frame is four lookups instead of eight.
-_TABLE2 = bytes(_TABLE[_TABLE[c] ^ b] for c in range(256) for b in range(256))
 
 # RxStatus members the per-frame code returns, as module globals (an enum member read as a
 # class attribute costs ~70 ns in CPython 3.11; every frame of the tick pays several).
@@ -99,22 +96,20 @@ def crc8_profile2(data: bytes | bytearray | memoryview, data_id: int) -> int:
     if n < 2 or not 0 <= data_id <= 0xFF:
         raise ValueError(f"profile 2 needs >= 2 bytes and a data ID 0..255, got {n} bytes, "
                          f"data ID {data_id}")
-    if n == 8:  # every frame of this bus: bytes 1..7 and the data ID, two at a time
-        t2 = _TABLE2
-        crc = t2[((0xFF ^ data[1]) << 8) | data[2]]
-        crc = t2[((crc ^ data[3]) << 8) | data[4]]
-        crc = t2[((crc ^ data[5]) << 8) | data[6]]
-        return t2[((crc ^ data[7]) << 8) | data_id] ^ 0xFF
     table = _TABLE
+    if n == 8:  # every frame of this bus: bytes 1..7 and the data ID, written out
+        _, b1, b2, b3, b4, b5, b6, b7 = data
+        return table[table[table[table[table[table[table[table[
+            0xFF ^ b1] ^ b2] ^ b3] ^ b4] ^ b5] ^ b6] ^ b7] ^ data_id] ^ 0xFF
     crc = 0xFF
     for i in range(1, n):
         crc = table[crc ^ data[i]]
     return table[crc ^ data_id] ^ 0xFF
 
 
-def crc_table2() -> bytes:
-    """The two-bytes-per-lookup CRC table (for code that inlines :func:`crc8_profile2`)."""
-    return _TABLE2
+def crc_table() -> bytes:
+    """The 256-entry CRC-8/AUTOSAR table (for code that inlines :func:`crc8_profile2`)."""
+    return _TABLE
 
 
 def parse_data_ids(text: str, where: str) -> tuple[int, ...]:

@@ -137,40 +137,52 @@ class PoseEstimator:
             lat = cs * vx + sn * vy
         last = self._last_tick
         self._last_tick = tick
-        # Periods since the last call: one normally (and for a first call or a repeated tick);
-        # at most the history's length (a stall that long is an overrun fault anyway).
-        periods = min(tick - last, HISTORY_TICKS) if 0 <= last < tick else 1
-        x = self.odom_x_m
-        y = self.odom_y_m
+        if 0 <= last < tick - 1:
+            self._integrate_skipped(min(tick - last - 1, HISTORY_TICKS - 1), tick, fwd, lat, dth)
         phi = self.odom_phi_rad
-        hist_x = self._hist_x
-        hist_y = self._hist_y
-        hist_phi = self._hist_phi
-        for t in range(tick - periods + 1, tick + 1):
-            c = math.cos(phi)
-            s = math.sin(phi)
-            x = x + (c * fwd - s * lat)
-            y = y + (s * fwd + c * lat)
-            phi += dth
-            i = t % HISTORY_TICKS
-            hist_x[i] = x
-            hist_y[i] = y
-            hist_phi[i] = phi
+        c = math.cos(phi)
+        s = math.sin(phi)
+        x = self.odom_x_m + (c * fwd - s * lat)
+        y = self.odom_y_m + (s * fwd + c * lat)
+        phi += dth
         self.odom_x_m = x
         self.odom_y_m = y
         self.odom_phi_rad = phi
+        i = tick % HISTORY_TICKS
+        self._hist_x[i] = x
+        self._hist_y[i] = y
+        self._hist_phi[i] = phi
         source = self.source
         if source == "pose_frame":
             return
         if source == "odometry" and self.valid:
-            for _ in range(periods):
-                c2 = math.cos(self.phi_rad)
-                s2 = math.sin(self.phi_rad)
-                self.x_m += c2 * fwd - s2 * lat
-                self.y_m += s2 * fwd + c2 * lat
-                self.phi_rad = (self.phi_rad + dth + _PI) % _TWO_PI - _PI
+            self._integrate_estimate(fwd, lat, dth)
         elif source == "both" and self.last_sample_tick >= 0:
             self._fuse()
+
+    def _integrate_skipped(self, periods: int, tick: int, fwd: float, lat: float,
+                           dth: float) -> None:
+        """The ``periods`` ticks before ``tick`` the loop skipped, one period each (rare)."""
+        for t in range(tick - periods, tick):
+            c = math.cos(self.odom_phi_rad)
+            s = math.sin(self.odom_phi_rad)
+            self.odom_x_m += c * fwd - s * lat
+            self.odom_y_m += s * fwd + c * lat
+            self.odom_phi_rad += dth
+            i = t % HISTORY_TICKS
+            self._hist_x[i] = self.odom_x_m
+            self._hist_y[i] = self.odom_y_m
+            self._hist_phi[i] = self.odom_phi_rad
+            if self.source == "odometry" and self.valid:
+                self._integrate_estimate(fwd, lat, dth)
+
+    def _integrate_estimate(self, fwd: float, lat: float, dth: float) -> None:
+        """Move the estimate (``odometry`` source) by one period's arc."""
+        c = math.cos(self.phi_rad)
+        s = math.sin(self.phi_rad)
+        self.x_m += c * fwd - s * lat
+        self.y_m += s * fwd + c * lat
+        self.phi_rad = (self.phi_rad + dth + _PI) % _TWO_PI - _PI
 
     def _fuse(self) -> None:
         """Estimate = sample ⊕ (odometry now ⊖ odometry at the sample's time)."""

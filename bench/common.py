@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 
 from omr_fw.config import Config, load_config  # noqa: E402
 from omr_fw.protocol.dbc import load_dbc  # noqa: E402
-from omr_fw.protocol.frame_buffer import FrameBuffer  # noqa: E402
+from omr_fw.protocol.frame_buffer import FrameBuffer, TxMessage  # noqa: E402
 from omr_fw.tables import Tables  # noqa: E402
 
 #: The firmware's per-tick setpoint frame: exactly one per tick, the first the tick sends.
@@ -189,16 +189,18 @@ def _firmware_ids() -> frozenset[int]:
 
 
 def messages_of(frames: Sequence[Frame]) -> list[can.Message]:
-    """Prebuilt ``can.Message`` objects whose payload has the type its sender gives it.
+    """Prebuilt ``can.Message`` objects of the type, and with the payload type, their sender uses.
 
-    The firmware's frames carry a :class:`~omr_fw.protocol.frame_buffer.FrameBuffer` (cheap to
-    deep-copy), the emulator's a plain ``bytearray`` (python-can's virtual bus deep-copies
-    each sent message per receiver, and the two cost differently): a floor built from these
-    messages pays what the SIL's own sends pay.
+    The firmware's frames are a :class:`~omr_fw.protocol.frame_buffer.TxMessage` holding a
+    :class:`~omr_fw.protocol.frame_buffer.FrameBuffer` (both cheap to deep-copy), the
+    emulator's a ``can.Message`` holding a plain ``bytearray`` (python-can's virtual bus
+    deep-copies each sent message per receiver, and the two cost differently): a floor built
+    from these messages pays what the SIL's own sends pay.
     """
     fw = _firmware_ids()
-    return [can.Message(arbitration_id=fid, is_extended_id=False,
-                        data=FrameBuffer(data) if fid in fw else bytearray(data))
+    return [TxMessage(arbitration_id=fid, is_extended_id=False, data=FrameBuffer(data))
+            if fid in fw else can.Message(arbitration_id=fid, is_extended_id=False,
+                                          data=bytearray(data))
             for fid, data in frames]
 
 

@@ -57,7 +57,7 @@ from omr_fw.kinematics import MecanumKinematics
 from omr_fw.protocol.codec import MessageCodec, build_codecs
 from omr_fw.protocol.dbc import cycle_time_s, load_dbc, source_cycles
 from omr_fw.protocol.e2e import RxStatus
-from omr_fw.protocol.frame_buffer import FrameBuffer
+from omr_fw.protocol.frame_buffer import FrameBuffer, TxMessage
 from omr_fw.protocol.host_link import HostCommandReceiver, StatusTransmitter
 from omr_fw.protocol.inbox import Inbox
 from omr_fw.protocol.omr_motors import OmrMotorLink
@@ -155,8 +155,8 @@ class Firmware:
         self._telemetry_every = self._ticks_of("FwTelemetry")
         # One reusable can.Message per transmitted ID (python-can copies or serialises at send).
         self._tx_msgs: dict[int, can.Message] = {
-            c.frame_id: can.Message(arbitration_id=c.frame_id, is_extended_id=False,
-                                    data=FrameBuffer(c.length))
+            c.frame_id: TxMessage(arbitration_id=c.frame_id, is_extended_id=False,
+                                  data=FrameBuffer(c.length))
             for c in codecs.values()
             if c.frame_id in (*self.motors.tx_frame_ids, *self.status_tx.tx_frame_ids)}
         self.cmd_rad_s = [0.0, 0.0, 0.0, 0.0]

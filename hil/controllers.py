@@ -102,16 +102,17 @@ class MotorControllers:
                 self.cmd_a_codec, AliveCounterCheck(max_delta), self._on_half_a),
             self.cmd_b_codec.frame_id: self._half_receiver(
                 self.cmd_b_codec, AliveCounterCheck(max_delta), self._on_half_b)}
-        #: The (standard) IDs of the command frames (:meth:`handles`, as a set to test inline).
+        #: The (standard) IDs of the command frames (:meth:`handles`).
         self.frame_ids = frozenset(self.receivers)
-        self.enabled = False
-        self.latched = False
+        self._enabled = False
+        self._latched = False
         self.last_set_ns = 0
         #: State of every controller, kept in step with :attr:`enabled` and :attr:`latched`
         #: by :meth:`_set_state` (a plain attribute: every feedback frame reads it).
         self.status: MotorStatus = _DISABLED
-        #: :attr:`watchdog_deadline_ns`, kept in step by :meth:`_set_state` and every applied
-        #: set (a plain attribute: the emulator reads it at every event).
+        #: When the command timeout trips unless a set arrives first (None when not armed),
+        #: kept in step by :meth:`_set_state` and every applied set (a plain attribute: the
+        #: emulator reads it at every event).
         self.deadline_ns: int | None = None
         #: The set in force, motor-shaft speeds [rad/s] as on the bus, wheels 1..4.
         self.setpoints_shaft_rad_s: Vec4 = (0.0, 0.0, 0.0, 0.0)
@@ -127,14 +128,19 @@ class MotorControllers:
         return frame_id in self.frame_ids
 
     @property
-    def watchdog_deadline_ns(self) -> int | None:
-        """When the command timeout trips unless a set arrives first; None when not armed."""
-        return self.deadline_ns
+    def enabled(self) -> bool:
+        """Armed and following setpoints (read-only: :meth:`_set_state` keeps the rest in step)."""
+        return self._enabled
+
+    @property
+    def latched(self) -> bool:
+        """The command timeout has latched ``CmdTimeout`` (cleared by a ClearFault)."""
+        return self._latched
 
     def _set_state(self, *, enabled: bool, latched: bool) -> None:
         """Enable and latch as given; :attr:`status` and :attr:`deadline_ns` follow."""
-        self.enabled = enabled
-        self.latched = latched
+        self._enabled = enabled
+        self._latched = latched
         self.status = _CMD_TIMEOUT if latched else _ENABLED if enabled else _DISABLED
         self.deadline_ns = self.last_set_ns + self.timeout_ns + 1 if enabled else None
 

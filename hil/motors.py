@@ -128,9 +128,9 @@ class WheelDrive:
         """Move ``n`` steps of ``h`` forward, appending each step's angle [rad] to ``turned``.
 
         The same as ``n`` calls of :meth:`advance` (the same operations on the same numbers,
-        step by step, so bit for bit), in one call: the plant sub-steps four drives about ten
-        times a SIL tick, and a method call and its attribute reads per step cost more than the
-        step's arithmetic. ``stop_when_settled``: stop before a step that starts settled (the
+        step by step, so bit for bit), in one call: the plant sub-steps four drives every SIL
+        tick, and a method call and its attribute reads per step cost more than the step's
+        arithmetic. ``stop_when_settled``: stop before a step that starts settled (the
         plant then integrates the rest in one arc once every drive is).
         """
         w = self.omega_rad_s

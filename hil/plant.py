@@ -69,9 +69,10 @@ class Plant:
         keeps turning at its speed, step by step, exactly as a per-step :meth:`advance` would.
 
         Each sub-step is :func:`~hil.robot.arc_step` of the wheels' least-squares travel. The
-        SIL runs about ten sub-steps per tick, so the arc is written out here (the same
-        operations in the same order, bit for bit: a test checks it against ``arc_step``) and
-        the pose, the time and the pseudo-inverse stay in locals until the end.
+        SIL runs it every tick (two 5 ms sub-steps at 100 Hz), so the arc is written out here
+        (the same operations in the same order, bit for bit: a test checks it against
+        ``arc_step``) and the pose, the time and the pseudo-inverse stay in locals until the
+        end.
         """
         t = self.t_ns
         if t >= t_ns:

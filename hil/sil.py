@@ -82,9 +82,6 @@ class _HashingBus(can.BusABC):
         self.sent = 0
         self.recv = inner.recv  # type: ignore[method-assign]
 
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        return self._inner.recv(timeout)
-
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         fid = msg.arbitration_id
         prefix = _ID_BYTES[fid] if 0 <= fid < 0x800 else fid.to_bytes(4, "little")

@@ -280,7 +280,8 @@ class RuntimeConfig:
                              "exit")
     arming_timeout_s: float = spec(1.0, "s", "how long Start waits for all motors to report "
                                    "Enabled", gt=0.0)
-    max_frames_per_tick: int = spec(256, "frames", "received frames handled per tick at most "
+    max_frames_per_tick: int = spec(256, "frames", "receive calls per tick at most: frames, and a "
+                                    "serial adapter's answer lines "
                                     "(a flood cannot starve the loop)", gt=0)
 
 

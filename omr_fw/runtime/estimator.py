@@ -120,7 +120,9 @@ class PoseEstimator:
         odometry pose stored for ``tick`` is then the one a sample of age 0 at that tick is
         paired with. Ticks the loop skipped (an overrun it only counts) are integrated too, one
         period each at these speeds, and stored in the history, so a skipped tick neither
-        shortens the odometry nor leaves a stale history slot for delay compensation.
+        shortens the odometry nor leaves a stale history slot for delay compensation. At most
+        ``HISTORY_TICKS - 1`` of them: a longer stall is far past the overrun fault's limit,
+        and the odometry is then short by the excess (nothing drives on it any more).
         """
         body = self.body
         self._kin.forward_into(motor_rad_s, body)

@@ -6,7 +6,8 @@ delay triples the tracking error, so the frames sampled at t_k must be used at t
 1. drain the bus (at most ``runtime.max_frames_per_tick`` frames) into the receivers; every bad
    frame is counted and dropped, none raises; on a serial adapter an answer line (None from
    ``recv`` while bytes still wait: :func:`omr_fw.busio.rx_pending_probe`) does not end it;
-2. offer a newly completed pose sample to the estimator, integrate one tick of odometry;
+2. offer a newly completed pose sample to the estimator, integrate odometry up to this tick
+   (ticks the loop skipped included);
 3. judge freshness by the loop's own receive tick (never ``msg.timestamp``), and run the
    monitors (:mod:`omr_fw.runtime.monitors`: runaway/stuck motors, slip, host heartbeat);
 4. run the state machine on the host command and the faults;

@@ -208,6 +208,11 @@ def open_settings(settings: BusSettings,
                        settings.where) from exc
 
 
+#: The slcan line terminators (an answer or a frame ends in CR, an error in BEL).
+_CR = 0x0D
+_BEL = 0x07
+
+
 def rx_pending_probe(bus: can.BusABC) -> Callable[[], bool] | None:
     """A check "are more bytes waiting?" for buses whose ``recv(0)`` may return None early.
 
@@ -216,14 +221,19 @@ def rx_pending_probe(bus: can.BusABC) -> Callable[[], bool] | None:
     answer each frame sent with such a line (``z`` + CR). A receive loop that drains "until
     None" then stops once per frame it sent, with frames still waiting behind the answer, and
     falls further behind the bus every tick. With this check the loop reads on while the
-    serial port holds bytes (bounded by ``runtime.max_frames_per_tick`` as ever). None for
-    every other bus: there, None means the queue is empty.
+    serial port holds bytes, or python-can holds a complete line it already read from the port
+    (python-can 4.1 drains the port into its own buffer and hands out one line per call; 4.6
+    reads byte by byte), bounded by ``runtime.max_frames_per_tick`` as ever. None for every
+    other bus: there, None means the queue is empty.
     """
     port = getattr(bus, "serialPortOrig", None)
     if port is None:
         return None
 
     def more_waiting() -> bool:
+        buffered = getattr(bus, "_buffer", None)    # python-can's slcan line buffer
+        if buffered and (_CR in buffered or _BEL in buffered):
+            return True
         try:
             return int(port.in_waiting) > 0
         except (OSError, ValueError):   # a port gone away: the next recv reports it

@@ -124,6 +124,15 @@ def test_the_pending_probe_exists_only_for_serial_adapters_and_reads_in_waiting(
     port.in_waiting = 12
     assert probe() is True
 
+    # python-can 4.1 drains the port into its own line buffer and hands out one line a call
+    old_style = SimpleNamespace(serialPortOrig=SimpleNamespace(in_waiting=0),
+                                _buffer=bytearray(b"t1818" + b"00" * 8 + b"\r"))
+    probe_old = rx_pending_probe(old_style)  # type: ignore[arg-type]
+    assert probe_old is not None
+    assert probe_old() is True
+    old_style._buffer = bytearray(b"t18180")      # half a line: nothing to read yet
+    assert probe_old() is False
+
     class Gone:
         @property
         def in_waiting(self) -> int:

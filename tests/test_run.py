@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import can
 import pytest
 
 HERE = Path(__file__).resolve().parent
@@ -120,3 +121,18 @@ def test_bad_duration_flag(cli, tables_path: Path) -> None:
     res = cli("run", "-i", "virtual", "-c", "x", "--tables", str(tables_path), "--duration=-1")
     assert res.code == 2
     assert "--duration" in res.err
+
+
+def test_a_bus_that_fails_to_close_is_reported_not_raised(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """An unplugged serial adapter: python-can's slcan shutdown cannot write its close command.
+    The safe stop went out before; the exit must not end in a traceback."""
+    from omr_fw.commands.run import _close_bus
+
+    class Unplugged:
+        def shutdown(self) -> None:
+            raise can.CanOperationError("Could not write to serial device")
+
+    _close_bus(Unplugged())
+    assert "warning: closing the bus failed (Could not write to serial device)" in \
+        capsys.readouterr().err

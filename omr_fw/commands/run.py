@@ -151,7 +151,22 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         if logger is not None:
             logger.stop()
+        _close_bus(bus)
+
+
+def _close_bus(bus: Any) -> None:
+    """Close the bus; a failure is reported, not raised (the safe stop went out before).
+
+    A serial adapter unplugged, or its tty gone, makes python-can's slcan ``shutdown`` fail
+    writing its close command: nothing is left to send then, and a traceback would hide the
+    firmware's own stop line.
+    """
+    import can
+
+    try:
         bus.shutdown()
+    except (can.CanError, OSError) as exc:
+        print(f"warning: closing the bus failed ({exc})", file=sys.stderr)
 
 
 def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:

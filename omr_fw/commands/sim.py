@@ -19,14 +19,6 @@ from omr_fw.commands._common import add_config_args, config_with_design_and_rate
 from omr_fw.config import DESIGNS, Config
 from omr_fw.errors import UsageError
 
-#: What the paper reports (section "Simulation results", Ts not stated), paper-notes.md.
-PAPER_FIGURES = {
-    "max_pos_err_m": 0.017,
-    "max_heading_err_deg": 0.3,
-    "max_speed_err_m_s": 0.00048,
-    "max_yaw_rate_err_rad_s": 0.000056,
-}
-
 
 def add_subparser(subparsers: Any) -> None:
     """Register ``sim``."""
@@ -178,16 +170,18 @@ def _progress_bar() -> Any:
 
 def format_report(r: dict[str, Any]) -> str:
     """The human-readable report: the paper's figures beside this run's."""
+    from hil.compare import PAPER_REPORTED  # the one copy of the paper's figures
+
     def fmt(v: Any, unit: str, scale: float = 1.0, digits: int = 4) -> str:
         return "—" if v is None else f"{v * scale:.{digits}g} {unit}"
 
     rows = [
-        ("max position error", PAPER_FIGURES["max_pos_err_m"], r["max_pos_err_m"], "cm", 100.0),
-        ("max heading error", PAPER_FIGURES["max_heading_err_deg"], r["max_heading_err_deg"],
+        ("max position error", PAPER_REPORTED["max_pos_err_m"], r["max_pos_err_m"], "cm", 100.0),
+        ("max heading error", PAPER_REPORTED["max_heading_err_deg"], r["max_heading_err_deg"],
          "deg", 1.0),
-        ("max speed error", PAPER_FIGURES["max_speed_err_m_s"], r["max_speed_err_m_s"], "m/s",
+        ("max speed error", PAPER_REPORTED["max_speed_err_m_s"], r["max_speed_err_m_s"], "m/s",
          1.0),
-        ("max yaw-rate error", PAPER_FIGURES["max_yaw_rate_err_rad_s"],
+        ("max yaw-rate error", PAPER_REPORTED["max_yaw_rate_err_rad_s"],
          r["max_yaw_rate_err_rad_s"], "rad/s", 1.0),
     ]
     lines = [(f"plant {r['plant']}, {r['rate_hz']:g} Hz, ζ = {r['zeta']:g}, g = {r['g']:g}, "

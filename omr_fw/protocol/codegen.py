@@ -41,11 +41,10 @@ def _compile(name: str, lines: list[str], namespace: dict[str, Any], label: str)
 def _crc_expr(byte_names: Sequence[str], data_id: str) -> str:
     """The profile 2 CRC of bytes 1..7 (``byte_names``) and the data ID, as one expression.
 
-    Eight nested lookups in the 256-entry table ``T``.
-    One byte per lookup on purpose: every index stays below 256, an integer CPython never
-    allocates; a two-byte table (``(crc ^ a) << 8 | b``, half the lookups) builds a new integer
-    per index and was slower per frame (303 against 238 ns here, and about twice the
-    instructions under callgrind).
+    Eight nested lookups in the 256-entry table ``T``, one byte per lookup on purpose: every
+    index stays below 256, an integer CPython never allocates; a two-byte table (``(crc ^ a)
+    << 8 | b``, half the lookups) builds a new integer per index and was slower per frame (303
+    against 238 ns here, and about twice the instructions under callgrind).
     """
     expr = "0xFF"
     for name in (*byte_names, data_id):
@@ -53,13 +52,21 @@ def _crc_expr(byte_names: Sequence[str], data_id: str) -> str:
     return f"{expr} ^ 0xFF"
 
 
+def _unpack_bytes_line(buf: str) -> str:
+    """The line that unpacks an 8-byte ``buf`` into the locals :func:`_unpacked_byte` names."""
+    return f"    {', '.join(_unpacked_byte(i) for i in range(8))} = {buf}"
+
+
+def _crc8_line(data_id: str) -> str:
+    """The CRC line of an 8-byte frame whose bytes :func:`_unpack_bytes_line` unpacked."""
+    return f"    crc = {_crc_expr([_unpacked_byte(i) for i in range(1, 8)], data_id)}"
+
+
 def _crc_lines(buf: str, length: int, data_id: str) -> list[str]:
     """Lines that leave the profile 2 CRC of ``buf`` (``length`` bytes) in ``crc``."""
     if length != 8:
         return [f"    crc = crc8_profile2({buf}, {data_id})"]
-    names = [f"c{i}" for i in range(1, 8)]
-    return [f"    _c0, {', '.join(names)} = {buf}",
-            f"    crc = {_crc_expr(names, data_id)}"]
+    return [_unpack_bytes_line(buf), _crc8_line(data_id)]
 
 
 def build_packer(fields: Sequence[EncField], length: int, data_ids: Sequence[int],
@@ -238,12 +245,16 @@ def build_checked_unpacker(fields: Sequence[DecField], length: int, data_ids: Se
                           "BAD_CRC": RxStatus.BAD_CRC,
                           "BAD_LENGTH": RxStatus.BAD_LENGTH, "crc8_profile2": crc8_profile2,
                           "T": crc_table(), "IDS": tuple(data_ids)}
+    if length == 8:     # the bytes once, as locals: counter, CRC and signals read them
+        crc_check = [_unpack_bytes_line("data"), "    counter = c1 & 0x0F",
+                     _crc8_line("IDS[counter]"), "    if crc != _c0:"]
+    else:
+        crc_check = ["    counter = data[1] & 0x0F", *_crc_lines("data", length, "IDS[counter]"),
+                     "    if crc != data[0]:"]
     lines = ["def decode(data, check, out):",
              f"    if len(data) != {int(length)}:",
              "        return BAD_LENGTH",
-             "    counter = data[1] & 0x0F",
-             *_crc_lines("data", length, "IDS[counter]"),
-             "    if crc != data[0]:",
+             *crc_check,
              "        return BAD_CRC",
              *_unpack_body(fields, ns, _unpacked_byte if length == 8 else _data_byte),
              "    seq = check.check(counter)",

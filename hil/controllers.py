@@ -17,7 +17,10 @@ content is not to be trusted).
   (it trips at the first nanosecond beyond) -> ramp to zero, disable, latch ``CmdTimeout``.
 
 All four controllers see the same frames and so reach the same decisions; one instance stands
-for the four, with a status per wheel.
+for the four, with a status per wheel. Setpoints are wheel speeds, the DBC's units: a real
+controller multiplies them by its motor's direction and gear ratio for its speed loop, and the
+drives here model the wheel side of that loop, so the set goes to them as it is (the gear and
+direction show in the encoder count, :mod:`hil.wheel_feedback`).
 """
 
 from __future__ import annotations
@@ -80,10 +83,9 @@ class CommandStats:
 class MotorControllers:
     """Command handling of the four motor controllers, driving ``drives``."""
 
-    def __init__(self, db: Any, drives: tuple[WheelDrive, ...], shaft_factors: Vec4,
-                 timeout_ns: int, max_delta: int) -> None:
+    def __init__(self, db: Any, drives: tuple[WheelDrive, ...], timeout_ns: int,
+                 max_delta: int) -> None:
         self.drives = drives
-        self.shaft_factors = shaft_factors
         self.timeout_ns = timeout_ns
         self.stats = CommandStats()
         self.enable_codec = FrameCodec(db.get_message_by_name("MotorEnable"),
@@ -114,12 +116,12 @@ class MotorControllers:
         #: kept in step by :meth:`_set_state` and every applied set (a plain attribute: the
         #: emulator reads it at every event).
         self.deadline_ns: int | None = None
-        #: The set in force, motor-shaft speeds [rad/s] as on the bus, wheels 1..4.
-        self.setpoints_shaft_rad_s: Vec4 = (0.0, 0.0, 0.0, 0.0)
-        # The half waiting for its partner: (counter, its two shaft speeds) or None.
+        #: The set in force, wheel speeds [rad/s] as on the bus, wheels 1..4.
+        self.setpoints_wheel_rad_s: Vec4 = (0.0, 0.0, 0.0, 0.0)
+        # The half waiting for its partner: (counter, its two wheel speeds) or None.
         self._pending_a: tuple[int, float, float] | None = None
         self._pending_b: tuple[int, float, float] | None = None
-        #: Called with (t_ns, counter, shaft speeds) for every set applied: lets a test check
+        #: Called with (t_ns, counter, wheel speeds) for every set applied: lets a test check
         #: that only genuine sets, in order, ever reach the drives. None = no observer.
         self.on_apply: Callable[[int, int, Vec4], None] | None = None
 
@@ -242,7 +244,7 @@ class MotorControllers:
         if enable and not self.enabled:
             self.last_set_ns = t_ns
             self._set_state(enabled=True, latched=False)
-            self.setpoints_shaft_rad_s = (0.0, 0.0, 0.0, 0.0)
+            self.setpoints_wheel_rad_s = (0.0, 0.0, 0.0, 0.0)
             self.stats.enables += 1
             for drive in self.drives:
                 drive.set_target(0.0)
@@ -272,19 +274,19 @@ class MotorControllers:
         self.stats.halves_dropped += (other is not None) + (self._pending_b is not None)
         self._pending_a, self._pending_b = None, (counter, v3, v4)
 
-    def _apply(self, t_ns: int, counter: int, shaft_rad_s: Vec4) -> None:
+    def _apply(self, t_ns: int, counter: int, wheel_rad_s: Vec4) -> None:
+        """Drive the wheels at a complete set (wheel speeds: the drives model the wheel side)."""
         if not self.enabled:
             self.stats.sets_ignored_disabled += 1
             return
-        self.setpoints_shaft_rad_s = shaft_rad_s
+        self.setpoints_wheel_rad_s = wheel_rad_s
         self.last_set_ns = t_ns
         self.deadline_ns = t_ns + self.timeout_ns + 1
         self.stats.sets_applied += 1
         if self.on_apply is not None:
-            self.on_apply(t_ns, counter, shaft_rad_s)
+            self.on_apply(t_ns, counter, wheel_rad_s)
         d = self.drives
-        f = self.shaft_factors
-        d[0].set_target(shaft_rad_s[0] / f[0])
-        d[1].set_target(shaft_rad_s[1] / f[1])
-        d[2].set_target(shaft_rad_s[2] / f[2])
-        d[3].set_target(shaft_rad_s[3] / f[3])
+        d[0].set_target(wheel_rad_s[0])
+        d[1].set_target(wheel_rad_s[1])
+        d[2].set_target(wheel_rad_s[2])
+        d[3].set_target(wheel_rad_s[3])

@@ -153,7 +153,7 @@ class Emulator:
                             math.radians(plant.start_offset_deg))
         self._plant = Plant(cfg, plant, start)
         factors = shaft_factors(cfg)
-        self._controllers = MotorControllers(self.db, self._plant.drives, factors,
+        self._controllers = MotorControllers(self.db, self._plant.drives,
                                              round(self.motor_timeout_s * NS_PER_S),
                                              plant.max_delta)
         speed_noise, pose_noise = streams(seed, 2)
@@ -259,7 +259,7 @@ class Emulator:
     @property
     def on_set_applied(self) -> Callable[[int, int, tuple[float, float, float, float]],
                                          None] | None:
-        """Observer of every applied set: (t_ns, counter, motor-shaft speeds [rad/s])."""
+        """Observer of every applied set: (t_ns, counter, wheel speeds [rad/s])."""
         return self._controllers.on_apply
 
     @on_set_applied.setter

@@ -11,7 +11,8 @@ velocity the wheels produce is the least-squares solution (pseudo-inverse) of th
 with four wheels and three degrees of freedom, wheels that disagree (radius error, slip) give
 the body velocity that best fits them, as a rigid robot on a real floor settles to.
 
-The bus carries motor-shaft speed ``direction × gear_ratio × wheel speed`` ([wheels.wN]).
+The bus carries wheel speeds; the motor shaft turns ``direction × gear_ratio`` times the wheel
+([wheels.wN]), which is what the encoder counts (:func:`shaft_factors`).
 """
 
 from __future__ import annotations

@@ -58,7 +58,7 @@ class PlantConfig:
                                        "exact: that resolution rounded to the nearest count "
                                        "(the finest the integer signal carries)", ge=0)
     speed_noise_rad_s: float = spec(0.02, "rad/s", "sigma of Gaussian noise on the measured "
-                                    "motor-shaft speed W*_Speed", ge=0.0)
+                                    "wheel speed W*_Speed", ge=0.0)
     pose_noise_m: float = spec(0.001, "m", "sigma of Gaussian noise on Pose_X and on Pose_Y",
                                ge=0.0)
     pose_noise_deg: float = spec(0.05, "deg", "sigma of Gaussian noise on Pose_Phi", ge=0.0)

@@ -65,7 +65,7 @@ def write_plots(series: Series, directory: str | Path) -> list[Path]:
     fig, axes = plt.subplots(2, 2, figsize=(9, 6), sharex=True)
     corners = ("rear-left", "rear-right", "front-right", "front-left")
     for i, a in enumerate(axes.flat):
-        a.plot(t, cmd[:, i], "k--", lw=1.0, label="setpoint (motor shaft)")
+        a.plot(t, cmd[:, i], "k--", lw=1.0, label="setpoint (wheel)")
         a.plot(t, act[:, i], "tab:orange", lw=0.9, label="actual (wheel)")
         a.set(title=f"wheel {i + 1} ({corners[i]})", ylabel="speed [rad/s]")
         a.grid(visible=True, alpha=0.3)

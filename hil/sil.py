@@ -306,8 +306,7 @@ class FaultTracker:
         self.start_tick = tick
         self.period_s = rig.cfg.period_s
         fw = rig.fw
-        per = fw.kin.motor_per_wheel
-        w = [fw.cmd_rad_s[i] / per[i] for i in range(4)]
+        w = fw.cmd_rad_s
         ctx = dataclasses.replace(ctx, wheel_rad_s=(w[0], w[1], w[2], w[3]))
         self.expectation: Expectation = inj.spec.expectation(inj.params, inj.for_s, ctx)
         self._fw0 = self._fw_evidence()

@@ -1,10 +1,12 @@
 """The motor controllers' feedback frames ``WheelFb1..4``: status, measured speed, encoder.
 
-Measured speed is the motor-shaft speed ``direction × gear_ratio × ω`` plus Gaussian noise of
-``speed_noise_rad_s``. The encoder counts the motor shaft: ``floor(angle × counts/rev / 2π)``
-like an incremental encoder, or, with ``encoder_counts_per_rev = 0`` ("exact"), the config's
-resolution rounded to the nearest count (the finest the integer signal can carry). The count
-wraps modulo 2^24 into the signed 24-bit signal, as the DBC says.
+Measured speed is the wheel speed ω (the DBC's units: the controller divides its shaft speed by
+the motor's direction and gear ratio) plus Gaussian noise of ``speed_noise_rad_s``. The encoder
+counts the motor shaft, ``direction × gear_ratio × wheel angle``: ``floor(shaft angle ×
+counts/rev / 2π)`` like an incremental encoder, or, with an exact encoder, the same rounded to the
+nearest count (the finest the integer signal can carry); counts/rev is the robot's
+(``robot.encoder_counts_per_rev``). The count wraps modulo 2^24 into the signed 24-bit signal, as
+the DBC says.
 
 Why a byte-wise encoder instead of :meth:`FrameCodec.bits` / :meth:`FrameCodec.seal`: the SIL
 sends four of these frames every tick, and the generic path ORs the signals into a 64-bit word
@@ -102,7 +104,7 @@ class WheelFeedback:
 
         def update(status: MotorStatus) -> None:
             nonlocal counter, last_status, status_bits
-            value = factor * drive.omega_rad_s
+            value = drive.omega_rad_s
             if sigma > 0.0:
                 value += sigma * noise.next()
             if status is not last_status:

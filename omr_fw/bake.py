@@ -10,8 +10,8 @@ Steps (all vectorised over the rows, float64 until the final cast to float32):
 3. the reference on the rows t_k = k / rate (eqs. 11-15, ``trajectory.heading_mode``);
 4. the curvature extremes and zero crossings, the eq. 20 check, the gains (eq. 19, with the
    design's floor on ωn);
-5. the feed-forward motor speeds of the desired body velocity (eq. 1), and the wheel speeds
-   (motor speed / gear ratio) against ``limits.wheel_speed_limit_rad_s``;
+5. the feed-forward wheel speeds of the desired body velocity (eq. 1), against
+   ``limits.wheel_speed_limit_rad_s``;
 6. the compensation columns the design asks for (:data:`omr_fw.tables.DELAYED_POSE_COLUMNS`:
    the reference ``controller.pose_delay_s`` earlier, what a delayed pose is compared with;
    :data:`omr_fw.tables.FEEDFORWARD_COLUMNS`: the body velocity the lagging motors must be
@@ -90,10 +90,8 @@ def heading_of(cfg: Config) -> Heading:
 
 
 def wheel_rows(cfg: Config) -> FloatArray:
-    """(4, 3): body velocity -> wheel speeds [rad/s at the wheel] (eq. 1 over the gears)."""
-    kin = MecanumKinematics.from_config(cfg)
-    return np.asarray(kin.inverse_matrix() / np.array(kin.motor_per_wheel)[:, None],
-                      dtype=np.float64)
+    """(4, 3): body velocity -> wheel speeds [rad/s at the wheel] (eq. 1)."""
+    return np.asarray(MecanumKinematics.from_config(cfg).inverse_matrix(), dtype=np.float64)
 
 
 Timing = UniformTiming | ProfileTiming
@@ -122,20 +120,24 @@ def time_scaling(cfg: Config, curve: BezierCurve, key_where: KeyWhere = _default
 
 
 def wheel_speeds_rad_s(cfg: Config, ref: Reference) -> FloatArray:
-    """Motor shaft speeds (n, 4) [rad/s] of the desired body velocity, wheels 1..4 (eq. 1)."""
+    """Wheel speeds (n, 4) [rad/s] of the desired body velocity, wheels 1..4 (eq. 1)."""
     jac = MecanumKinematics.from_config(cfg).inverse_matrix()
     body = np.stack((ref.vx_m_s, ref.vy_m_s, ref.omega_rad_s), axis=1)
     return np.asarray(body @ jac.T, dtype=np.float64)
 
 
-def max_wheel_speed_rad_s(cfg: Config, motor_rad_s: FloatArray) -> float:
-    """Largest |wheel speed| [rad/s] of motor shaft speeds (n, 4): motor / gear ratio.
+def max_wheel_speed_rad_s(wheel_rad_s: FloatArray) -> float:
+    """Largest |wheel speed| [rad/s] of wheel speeds (n, 4), what the wheel limit applies to."""
+    return float(np.max(np.abs(wheel_rad_s)))
 
-    ``limits.wheel_speed_limit_rad_s`` is a limit on the wheel, so a geared motor's shaft
-    speed is divided by its gear ratio before the comparison.
+
+def max_motor_speed_rad_s(cfg: Config, wheel_rad_s: FloatArray) -> float:
+    """Largest |motor shaft speed| [rad/s] of wheel speeds (n, 4): wheel × gear ratio.
+
+    Informative (what the motors must turn at); the bus and the limits are at the wheel.
     """
     gear = np.array([w.gear_ratio for w in cfg.wheels.as_tuple()])
-    return float(np.max(np.abs(motor_rad_s) / gear))
+    return float(np.max(np.abs(wheel_rad_s) * gear))
 
 
 def wheel_speed_demand_rad_s(cfg: Config) -> float:
@@ -151,7 +153,7 @@ def wheel_speed_demand_rad_s(cfg: Config) -> float:
     timing = time_scaling(cfg, curve, arc=arc)
     t = np.linspace(0.0, timing.duration_s, DENSE_SAMPLES)
     ref = reference(curve, timing, t, heading=heading, arc=arc)
-    return max_wheel_speed_rad_s(cfg, wheel_speeds_rad_s(cfg, ref))
+    return max_wheel_speed_rad_s(wheel_speeds_rad_s(cfg, ref))
 
 
 def _zero_curvature_text(curve: BezierCurve, ref: Reference, u0: float) -> str:
@@ -218,7 +220,7 @@ def bake(cfg: Config, key_where: KeyWhere = _default_where) -> Tables:
         names += FEEDFORWARD_COLUMNS
         ff_wheels = np.concatenate((wheels, ff @ MecanumKinematics.from_config(cfg)
                                     .inverse_matrix().T))
-    w_max = max_wheel_speed_rad_s(cfg, ff_wheels)
+    w_max = max_wheel_speed_rad_s(ff_wheels)
     limit = cfg.limits.wheel_speed_limit_rad_s
     if w_max > limit:
         fits = cfg.trajectory.speed_limit_m_s * limit / w_max
@@ -258,7 +260,7 @@ def bake(cfg: Config, key_where: KeyWhere = _default_where) -> Tables:
         "rho_max_m": _finite_or_none(curv.rho_max_m),
         "zero_curvature": where_text,
         "max_wheel_speed_rad_s": w_max,
-        "max_motor_speed_rad_s": float(np.max(np.abs(ff_wheels))),
+        "max_motor_speed_rad_s": max_motor_speed_rad_s(cfg, ff_wheels),
         "wheel_speed_limit_rad_s": limit,
         "design": bake_params(cfg),
         "config_hash": bake_hash(cfg),

@@ -240,8 +240,9 @@ class BusConfig:
 class MonitorConfig:
     """Fault monitors of the running firmware and the host link's protection.
 
-    Speeds are at the motor shaft as on the bus; the prediction a wheel is compared with is its
-    command through ``limits.wheel_accel_limit_rad_s2`` (see ``omr_fw.runtime.monitors``).
+    Speeds are wheel speeds as on the bus, whatever the gear; the prediction a wheel is compared
+    with is its command through ``limits.wheel_accel_limit_rad_s2`` (see
+    ``omr_fw.runtime.monitors``).
     """
 
     runaway_tolerance_rad_s: float = spec(5.0, "rad/s", "a wheel measured this much faster "

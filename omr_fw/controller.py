@@ -15,10 +15,13 @@ Per tick, with table row k = (x_d, y_d, φ_d, Vxd, Vyd, Ωd, K1, K2, K3):
 
 (``feedforward="linear"`` drops the rotation, Vx = Vxd + K1 e_xr: the same to first order; on
 the ideal plant at 10 Hz it gives 1.56 cm instead of 1.46 cm, see the README.)
-    ω      = J (Vx, Vy, Ω)                 (eq. 1, the configured corners and motor mounting)
+    ω      = J (Vx, Vy, Ω)                 (eq. 1, the configured corners; wheel speeds)
 
 then saturation to the wheel-speed limit scales all four together (the direction of motion is
-kept), and an optional rate limit scales the change of all four together.
+kept), and an optional rate limit scales the change of all four together. This saturation is the
+only limiter on the way to the motors: the setpoints are wheel speeds, which the bus carries as
+they are (``config check`` refuses a limit beyond the DBC's range), and each motor controller
+applies its own gear ratio and direction.
 
 Compensation (the improved design; baked, so the step is the same arithmetic): when the tables
 carry ``x_delayed_m, y_delayed_m, phi_delayed_rad`` the error is taken against them (the
@@ -73,7 +76,7 @@ class LtvController:
     groups in use (see the module docstring).
     """
 
-    __slots__ = ("_cols", "_inv_gear", "_kin", "_prev", "_rate_limit_per_tick", "_rotated",
+    __slots__ = ("_cols", "_kin", "_prev", "_rate_limit_per_tick", "_rotated",
                  "_speed_limit", "body", "compensation", "e_phi_rad", "e_xr_m", "e_yr_m",
                  "n_rows", "nonfinite", "out_rad_s", "saturated")
 
@@ -108,7 +111,6 @@ class LtvController:
                       for c in REQUIRED_COLUMNS]
         self.n_rows = int(data.shape[0])
         self._kin = kinematics
-        self._inv_gear = [1.0 / g for g in kinematics.motor_per_wheel]
         self._speed_limit = wheel_speed_limit_rad_s
         self._rate_limit_per_tick = setpoint_accel_limit_rad_s2 * period_s
         self._rotated = feedforward == "rotated"
@@ -129,7 +131,7 @@ class LtvController:
         o[0] = o[1] = o[2] = o[3] = 0.0
 
     def step(self, k: int, x_m: float, y_m: float, phi_rad: float) -> list[float]:
-        """Motor setpoints [rad/s] for table row ``k`` and the pose estimate; allocation-free.
+        """Wheel-speed setpoints [rad/s] for table row ``k`` and the pose estimate; allocation-free.
 
         Returns ``out_rad_s`` (owned by the controller, overwritten by the next step).
         Non-finite pose input returns zeros and sets ``nonfinite``.
@@ -173,13 +175,8 @@ class LtvController:
         return out
 
     def _limit(self, out: list[float]) -> None:
-        """Saturate all four together, then rate-limit the change of all four together.
-
-        Both limits are on the wheel speed (the motor shaft speed divided by the gear ratio).
-        """
-        g = self._inv_gear
-        peak = max(abs(out[0]) * g[0], abs(out[1]) * g[1], abs(out[2]) * g[2],
-                   abs(out[3]) * g[3])
+        """Saturate all four together, then rate-limit the change of all four together."""
+        peak = max(abs(out[0]), abs(out[1]), abs(out[2]), abs(out[3]))
         limit = self._speed_limit
         if peak > limit:
             scale = limit / peak
@@ -197,7 +194,7 @@ class LtvController:
             d1 = out[1] - prev[1]
             d2 = out[2] - prev[2]
             d3 = out[3] - prev[3]
-            dpeak = max(abs(d0) * g[0], abs(d1) * g[1], abs(d2) * g[2], abs(d3) * g[3])
+            dpeak = max(abs(d0), abs(d1), abs(d2), abs(d3))
             if dpeak > step_max:
                 scale = step_max / dpeak
                 out[0] = prev[0] + d0 * scale

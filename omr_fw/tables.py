@@ -68,10 +68,10 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("k3_1_s", "1/s", "gain K3 on the heading error (eq. 19)"),
     ("speed_m_s", "m/s", "desired path speed V = |(Vxd, Vyd)|"),
     ("curvature_1_m", "1/m", "signed path curvature κ (0 on a straight segment; ρ = 1/|κ|)"),
-    ("w1_ff_rad_s", "rad/s", "motor shaft speed of wheel 1 for the desired body velocity"),
-    ("w2_ff_rad_s", "rad/s", "motor shaft speed of wheel 2 for the desired body velocity"),
-    ("w3_ff_rad_s", "rad/s", "motor shaft speed of wheel 3 for the desired body velocity"),
-    ("w4_ff_rad_s", "rad/s", "motor shaft speed of wheel 4 for the desired body velocity"),
+    ("w1_ff_rad_s", "rad/s", "wheel-side speed of wheel 1 for the desired body velocity"),
+    ("w2_ff_rad_s", "rad/s", "wheel-side speed of wheel 2 for the desired body velocity"),
+    ("w3_ff_rad_s", "rad/s", "wheel-side speed of wheel 3 for the desired body velocity"),
+    ("w4_ff_rad_s", "rad/s", "wheel-side speed of wheel 4 for the desired body velocity"),
 )
 COLUMN_NAMES: tuple[str, ...] = tuple(c[0] for c in COLUMNS)
 

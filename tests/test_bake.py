@@ -176,18 +176,18 @@ def test_config_check_reports_a_path_that_does_not_move() -> None:
 
 
 def test_geared_and_mirrored_motors() -> None:
-    """w_ff are motor shaft speeds; the wheel-speed limit applies to wheel = motor / gear."""
+    """w_ff are wheel speeds, as on the bus: the mounting changes only the motor-speed figure."""
     plain = bake(replace(Config(), "controller", rate_hz=10.0))
     cfg = load_config(None, ["controller.rate_hz=10", "wheels.w3.gear_ratio=12.5",
                              "wheels.w2.direction=-1"])
     geared = bake(cfg)
-    np.testing.assert_allclose(geared.column("w3_ff_rad_s"), 12.5 * plain.column("w3_ff_rad_s"),
-                               rtol=1e-6)
-    np.testing.assert_array_equal(geared.column("w2_ff_rad_s"), -plain.column("w2_ff_rad_s"))
-    assert geared.header["max_wheel_speed_rad_s"] == pytest.approx(
-        plain.header["max_wheel_speed_rad_s"], rel=1e-12)
+    for n in range(1, 5):
+        np.testing.assert_array_equal(geared.column(f"w{n}_ff_rad_s"),
+                                      plain.column(f"w{n}_ff_rad_s"))
+    assert geared.header["max_wheel_speed_rad_s"] == plain.header["max_wheel_speed_rad_s"]
+    w3_peak = float(np.max(np.abs(plain.column("w3_ff_rad_s"))))
     assert geared.header["max_motor_speed_rad_s"] == pytest.approx(
-        12.5 * plain.header["max_motor_speed_rad_s"], rel=1e-3)
+        max(12.5 * w3_peak, plain.header["max_motor_speed_rad_s"]), rel=1e-6)
     assert check_trajectory(cfg) == []
 
 

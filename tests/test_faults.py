@@ -180,7 +180,7 @@ def test_motors_without_valid_commands_stop_by_themselves_within_their_timeout()
 
 
 def sets_sent(w: Watch) -> list[tuple[int, tuple[float, ...]]]:
-    """The genuine sets the firmware sent, in order: (counter, four shaft speeds)."""
+    """The genuine sets the firmware sent, in order: (counter, four wheel speeds)."""
     out: list[tuple[int, tuple[float, ...]]] = []
     half: dict[int, bytes] = {}
     for fid, data in w.sent:

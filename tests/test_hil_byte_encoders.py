@@ -66,8 +66,7 @@ def test_wheel_feedback_equals_encode(number: int, states: list[tuple[float, flo
         counts = round(counts_f) if exact else math.floor(counts_f)
         wrapped = (counts + (1 << 23)) % (1 << 24) - (1 << 23)
         fb.update(status)
-        assert fb.data == codec.encode(counter, (fb.status_values[status], factor * omega,
-                                                 wrapped))
+        assert fb.data == codec.encode(counter, (fb.status_values[status], omega, wrapped))
 
 
 def test_wheel_feedback_follows_a_status_change() -> None:
@@ -132,7 +131,7 @@ def test_each_message_holds_its_encoders_payload() -> None:
 
 def _controllers(db: Any = DB) -> MotorControllers:
     drives = tuple(WheelDrive(0.0, 0.0, 0.0) for _ in range(4))
-    return MotorControllers(db, drives, (1.0, 1.0, 1.0, 1.0), 10**9, 3)
+    return MotorControllers(db, drives, 10**9, 3)
 
 
 @given(st.sampled_from(["MotorCmdA", "MotorCmdB"]),

@@ -41,12 +41,12 @@ def start(emu: Emulator, fw: ScriptedFirmware) -> None:
 
 
 def tick(emu: Emulator, fw: ScriptedFirmware, t_ns: int,
-         shaft: tuple[float, float, float, float] | None = None) -> list[can.Message]:
+         wheels: tuple[float, float, float, float] | None = None) -> list[can.Message]:
     """One SIL tick: plant to t, firmware reads, (sends a set), emulator receives."""
     emu.run_until(t_ns)
     frames = fw.drain()
-    if shaft is not None:
-        fw.send_set(shaft)
+    if wheels is not None:
+        fw.send_set(wheels)
     emu.receive()
     return frames
 
@@ -368,24 +368,24 @@ def test_frames_received_stay_as_sent_although_the_emulator_reuses_its_messages(
         assert emu.stats.frames_sent == 6 * 6
 
 
-def test_mirrored_motors_and_gears_are_handled_at_the_shaft() -> None:
+def test_mirrored_motors_and_gears_take_wheel_speeds_and_count_the_shaft() -> None:
+    """The bus carries wheel speeds both ways; gear and direction show only in the encoder."""
     wheels = WheelsConfig(w2=WheelConfig(corner="rear-right", direction=-1),
                           w3=WheelConfig(corner="front-right", gear_ratio=2.0))
     cfg = dataclasses.replace(CFG, wheels=wheels)
     w = wheels_for(0.3, 0.0, 0.0)
-    shaft = (w[0], -w[1], 2.0 * w[2], w[3])
     frames: list[can.Message] = []
     with rig(IDEAL, cfg=cfg) as (emu, fw):
         start(emu, fw)
         for k in range(11):
-            frames += tick(emu, fw, k * 10 * MS, shaft)
+            frames += tick(emu, fw, k * 10 * MS, w)
         t = emu.truth
     assert t.wheel_rad_s == pytest.approx(w, abs=1e-5)
     assert (t.vx_m_s, t.vy_m_s, t.omega_rad_s) == pytest.approx((0.3, 0.0, 0.0), abs=1e-6)
     assert t.y_m == pytest.approx(0.0, abs=1e-9)
     got = by_name(fw, frames)
-    assert got["WheelFb2"][-1]["W2_Speed"] == pytest.approx(-w[1], abs=1e-5)
-    assert got["WheelFb3"][-1]["W3_Speed"] == pytest.approx(2 * w[2], abs=1e-5)
+    assert got["WheelFb2"][-1]["W2_Speed"] == pytest.approx(w[1], abs=1e-5)
+    assert got["WheelFb3"][-1]["W3_Speed"] == pytest.approx(w[2], abs=1e-5)
     assert got["WheelFb2"][-1]["W2_Position"] < 0 < got["WheelFb1"][-1]["W1_Position"]
     assert got["WheelFb3"][-1]["W3_Position"] == pytest.approx(
         2 * got["WheelFb1"][-1]["W1_Position"], abs=2)

@@ -56,13 +56,13 @@ class ScriptedFirmware:
     def enable(self, *, on: bool = True, clear_fault: bool = False) -> None:
         self.send("MotorEnable", Motor_Enable=int(on), Motor_ClearFault=int(clear_fault))
 
-    def send_set(self, shaft_rad_s: Sequence[float], *, counter: int | None = None,
+    def send_set(self, wheel_rad_s: Sequence[float], *, counter: int | None = None,
                  halves: str = "AB", corrupt: str = "") -> int:
-        """Send one setpoint set (motor-shaft speeds of wheels 1..4); returns its counter."""
+        """Send one setpoint set (wheel speeds of wheels 1..4 [rad/s]); returns its counter."""
         if counter is None:
             counter = self.counters["set"]
             self.counters["set"] = (counter + 1) % 16
-        w1, w2, w3, w4 = shaft_rad_s
+        w1, w2, w3, w4 = wheel_rad_s
         for half in halves:
             if half == "A":
                 self.send("MotorCmdA", counter=counter, corrupt_crc="A" in corrupt,

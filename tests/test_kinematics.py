@@ -49,16 +49,12 @@ geometry = st.tuples(st.floats(0.01, 0.5), st.floats(0.05, 2.0), st.floats(0.05,
 body = st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-5, 5))
 
 
-@given(geometry, body, st.permutations(CORNERS),
-       st.lists(st.sampled_from([1, -1]), min_size=4, max_size=4),
-       st.lists(st.floats(0.2, 50.0), min_size=4, max_size=4))
+@given(geometry, body, st.permutations(CORNERS))
 def test_inverse_then_forward_is_identity(geom: tuple[float, float, float],
                                           v: tuple[float, float, float],
-                                          corners: list[str], dirs: list[int],
-                                          gears: list[float]) -> None:
+                                          corners: list[str]) -> None:
     r, half_l, half_d = geom
-    kin = MecanumKinematics(r, half_l + half_d, tuple(corners),
-                            tuple(d * g for d, g in zip(dirs, gears, strict=True)))
+    kin = MecanumKinematics(r, half_l + half_d, tuple(corners))
     w = _inverse(kin, *v)
     out = [0.0] * 3
     kin.forward_into(w, out)
@@ -68,27 +64,17 @@ def test_inverse_then_forward_is_identity(geom: tuple[float, float, float],
 
 @pytest.mark.parametrize("mirrored", [set(c) for n in range(5)
                                       for c in itertools.combinations(range(4), n)])
-def test_mirrored_motor_directions_flip_exactly_those_wheels(mirrored: set[int]) -> None:
+def test_motor_mounting_does_not_change_the_wheel_speeds(mirrored: set[int]) -> None:
+    """The bus carries wheel speeds: mirrored and geared motors are the motor controllers' job."""
     base = Config()
-    wheels = [dataclass_replace(w, direction=-1 if i in mirrored else 1)
+    wheels = [dataclass_replace(w, direction=-1 if i in mirrored else 1,
+                                gear_ratio=19.2 if i in mirrored else 1.0)
               for i, w in enumerate(base.wheels.as_tuple())]
     cfg = Config(wheels=WheelsConfig(*wheels))
     v = (0.3, -0.2, 0.4)
     plain = _inverse(MecanumKinematics.from_config(base), *v)
-    flipped = _inverse(MecanumKinematics.from_config(cfg), *v)
-    for i in range(4):
-        assert flipped[i] == pytest.approx(-plain[i] if i in mirrored else plain[i])
-
-
-def test_gear_ratio_scales_one_motor() -> None:
-    base = Config()
-    w = list(base.wheels.as_tuple())
-    w[2] = dataclass_replace(w[2], gear_ratio=4.0)
-    geared = _inverse(MecanumKinematics.from_config(Config(wheels=WheelsConfig(*w))),
-                      0.5, 0.1, 0.2)
-    plain = _inverse(MecanumKinematics.from_config(base), 0.5, 0.1, 0.2)
-    assert geared[2] == pytest.approx(4 * plain[2])
-    assert [geared[i] for i in (0, 1, 3)] == pytest.approx([plain[i] for i in (0, 1, 3)])
+    mounted = _inverse(MecanumKinematics.from_config(cfg), *v)
+    assert mounted == plain
 
 
 def dataclass_replace(w: WheelConfig, **kw: object) -> WheelConfig:

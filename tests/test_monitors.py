@@ -49,7 +49,7 @@ def setup(*overrides: str) -> tuple[Config, Tables]:
 
 
 def motor_monitor(tol: float = 5.0, time_s: float = 0.2) -> MotorMonitor:
-    return MotorMonitor(KIN, TS, wheel_accel_limit_rad_s2=60.0, tolerance_rad_s=tol,
+    return MotorMonitor(TS, wheel_accel_limit_rad_s2=60.0, tolerance_rad_s=tol,
                         time_s=time_s)
 
 

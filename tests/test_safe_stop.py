@@ -152,7 +152,7 @@ def _controllers(db: Any) -> Any:
     from hil.motors import WheelDrive
 
     drives = tuple(WheelDrive(0.0, 0.0, 0.0) for _ in range(4))
-    return MotorControllers(db, drives, (1.0, 1.0, 1.0, 1.0), timeout_ns=10**9, max_delta=2)
+    return MotorControllers(db, drives, timeout_ns=10**9, max_delta=2)
 
 
 def _enabled_by_a_dead_firmware(db: Any) -> Any:
@@ -165,7 +165,7 @@ def _enabled_by_a_dead_firmware(db: Any) -> Any:
         for fid, data in (old.enable_frame(enabled=True), *old.setpoint_frames([5.0] * 4)):
             mc.on_frame(t, fid, bytes(data))
     assert mc.enabled
-    assert mc.setpoints_shaft_rad_s == (5.0, 5.0, 5.0, 5.0)
+    assert mc.setpoints_wheel_rad_s == (5.0, 5.0, 5.0, 5.0)
     return mc
 
 
@@ -183,4 +183,4 @@ def test_repeats_get_through_a_motors_counter_check(ref_db: Any, repeat: int,
     assert mc.stats.rejected["crc"] == 0
     assert (not mc.enabled) is stopped
     if stopped:
-        assert mc.setpoints_shaft_rad_s == (0.0, 0.0, 0.0, 0.0)
+        assert mc.setpoints_wheel_rad_s == (0.0, 0.0, 0.0, 0.0)

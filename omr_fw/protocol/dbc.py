@@ -17,7 +17,7 @@ from omr_fw.config import SourceCycles
 from omr_fw.errors import ProtocolError
 
 #: The protocol version this firmware speaks (the DBC's ``OmrDbcVersion`` attribute).
-SUPPORTED_DBC_VERSION = 1
+SUPPORTED_DBC_VERSION = 2
 
 
 def default_dbc_path() -> Path:

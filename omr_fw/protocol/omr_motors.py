@@ -7,8 +7,11 @@ wheel. A controller that speaks another protocol (ODrive CAN Simple, CiA 402, VE
 module with the same public surface (``setpoint_frames``, ``enable_frame``, ``accept``, the
 feedback lists, ``frame_ids``); the loop does not change.
 
-Speeds are motor shaft speeds [rad/s] as they go on the bus (``direction × gear_ratio × wheel
-speed``, see :mod:`omr_fw.kinematics`, which already produces them); no conversion happens here.
+Speeds are wheel speeds [rad/s] as they go on the bus (positive drives the robot forward, see
+:mod:`omr_fw.kinematics`, which produces them); each motor controller applies its motor's direction
+and gear ratio, so no conversion happens here, and the DBC's range covers every wheel speed the
+configuration allows (:func:`omr_fw.config_check.check_bus_range`): the packer's clamp to that
+range never acts on a setpoint of an accepted configuration.
 Which signal is which wheel comes from the signal names (``W<n>_SpeedCmd``, ``W<n>_Speed``, ...),
 where each sits in its frame from the DBC.
 """
@@ -127,7 +130,7 @@ class OmrMotorLink:
         return self._cmd_counter
 
     def setpoint_frames(self, w_rad_s: Sequence[float]) -> tuple[Frame, Frame]:
-        """The two frames of one setpoint set: motor shaft speeds of wheels 1..4 [rad/s].
+        """The two frames of one setpoint set: wheel speeds of wheels 1..4 [rad/s].
 
         Both frames carry the same counter, which advances by one per set; values are clamped
         to the DBC range. Returns ``((id_A, data_A), (id_B, data_B))``, reused by the next call.

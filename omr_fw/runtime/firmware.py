@@ -130,7 +130,7 @@ class Firmware:
         self.sm = StateMachine(arming_timeout_ticks=max(
             1, round(cfg.runtime.arming_timeout_s / self.period_s)))
         self.motor_mon = MotorMonitor(
-            self.kin, self.period_s, wheel_accel_limit_rad_s2=cfg.limits.wheel_accel_limit_rad_s2,
+            self.period_s, wheel_accel_limit_rad_s2=cfg.limits.wheel_accel_limit_rad_s2,
             tolerance_rad_s=mon.runaway_tolerance_rad_s, time_s=mon.runaway_time_s)
         self.slip_mon = SlipMonitor(
             self.kin, self.period_s, tolerance_m_s=mon.slip_tolerance_m_s, time_s=mon.slip_time_s,
@@ -381,8 +381,7 @@ class Firmware:
     def _ramp_down(self, cmd: list[float]) -> None:
         """Controlled stop: all four wheels toward zero at the wheel acceleration limit."""
         step = self.cfg.limits.wheel_accel_limit_rad_s2 * self.period_s
-        per = self.kin.motor_per_wheel
-        peak = max(abs(cmd[i]) / per[i] for i in range(4))
+        peak = max(abs(cmd[0]), abs(cmd[1]), abs(cmd[2]), abs(cmd[3]))
         if peak <= step:
             cmd[0] = cmd[1] = cmd[2] = cmd[3] = 0.0
             self._stopped = True

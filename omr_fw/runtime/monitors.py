@@ -20,8 +20,9 @@ shell and allocate nothing after construction (preallocated lists and rings, int
   ``monitor.slip_tolerance_m_s`` for ``monitor.slip_time_s`` trips it. The monitor cannot tell
   which side is wrong, only that the robot is not where both say it is.
 
-Units: speeds at the motor shaft [rad/s] as on the bus (``direction × gear_ratio × wheel
-speed``), displacements [m], time in loop ticks.
+Units: wheel speeds [rad/s] as on the bus (the motor controllers apply gear and direction), so
+every tolerance is at the wheel and a gear ratio changes none of them; displacements [m], time in
+loop ticks.
 """
 
 from __future__ import annotations
@@ -57,14 +58,14 @@ class MotorMonitor:
         "worst_rad_s",
     )
 
-    def __init__(self, kinematics: MecanumKinematics, period_s: float, *,
-                 wheel_accel_limit_rad_s2: float, tolerance_rad_s: float,
-                 time_s: float) -> None:
-        """``tolerance_rad_s`` at the motor shaft; ``time_s`` is rounded up to whole ticks."""
-        self._rate = [wheel_accel_limit_rad_s2 * m * period_s for m in kinematics.motor_per_wheel]
+    def __init__(self, period_s: float, *, wheel_accel_limit_rad_s2: float,
+                 tolerance_rad_s: float, time_s: float) -> None:
+        """``tolerance_rad_s`` at the wheel; ``time_s`` is rounded up to whole ticks."""
+        step = wheel_accel_limit_rad_s2 * period_s
+        self._rate = [step, step, step, step]
         self._tol = tolerance_rad_s
         self._trip_ticks = max(1, math.ceil(time_s / period_s - 1e-9))
-        #: Speed each motor should have now if it follows its commands [rad/s].
+        #: Speed each wheel should have now if its motor follows the commands [rad/s].
         self.predicted_rad_s = [0.0, 0.0, 0.0, 0.0]
         self._target = [0.0, 0.0, 0.0, 0.0]
         self._out_ticks = [0, 0, 0, 0]
@@ -212,10 +213,10 @@ class SlipMonitor:
         #: state machine latches the fault).
         self.tripped = False
 
-    def on_tick(self, motor_rad_s: list[float], phi_rad: float, tick: int) -> None:
+    def on_tick(self, wheel_rad_s: list[float], phi_rad: float, tick: int) -> None:
         """Integrate one tick of odometry in the world frame (call every tick, before poses)."""
         body = self._body
-        self._kin.forward_into(motor_rad_s, body)
+        self._kin.forward_into(wheel_rad_s, body)
         self.on_tick_body(body, phi_rad, tick)
 
     def on_tick_body(self, body: list[float], phi_rad: float, tick: int) -> None:

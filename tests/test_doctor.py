@@ -630,6 +630,15 @@ def test_a_config_with_a_contradiction_fails(tmp_path: Path) -> None:
     assert "timeouts.pose_timeout_s" in r.finding
 
 
+def test_a_config_the_bus_cannot_carry_fails(tmp_path: Path) -> None:
+    cfg = replace(robot_cfg(), "limits", wheel_speed_limit_rad_s=90.0)
+    r = d.check_config_file(machine(tmp_path), target(tmp_path, cfg))
+    assert r.status == d.FAIL
+    assert r.finding.startswith("90 rad/s at the wheel (gear ratio 1 of wheels.w1")
+    assert "W1_SpeedCmd of MotorCmdA" in r.finding
+    assert "limits.wheel_speed_limit_rad_s" in r.finding
+
+
 def test_make_target_takes_channel_and_interface_from_the_config(tmp_path: Path) -> None:
     f = tmp_path / "robot.toml"
     f.write_text('[bus]\ninterface = "socketcan"\nchannel = "can1"\nbitrate = 250000\n')

@@ -214,7 +214,7 @@ def _plant(args: argparse.Namespace) -> int:
         sys.stdout.write(describe_knobs())
         return 0
     cfg, plant, rate = _load(args)
-    sys.stdout.write(render_plant(plant, resolve_motor_timeout_s(plant, rate, cfg)))
+    sys.stdout.write(render_plant(plant, resolve_motor_timeout_s(plant, rate, cfg), cfg))
     return 0
 
 

@@ -43,7 +43,12 @@ from hil.controllers import CommandStats, MotorControllers, MotorStatus
 from hil.mecanum import shaft_factors
 from hil.noise import streams
 from hil.plant import Plant, Truth
-from hil.plant_config import PlantConfig, resolve_motor_timeout_s, validate_plant
+from hil.plant_config import (
+    PlantConfig,
+    resolve_encoder,
+    resolve_motor_timeout_s,
+    validate_plant,
+)
 from hil.pose_source import PoseSource
 from hil.robot import offset_pose
 from hil.wheel_feedback import WheelFeedback
@@ -157,8 +162,7 @@ class Emulator:
                                              round(self.motor_timeout_s * NS_PER_S),
                                              plant.max_delta)
         speed_noise, pose_noise = streams(seed, 2)
-        exact = plant.encoder_counts_per_rev == 0
-        cpr = cfg.robot.encoder_counts_per_rev if exact else plant.encoder_counts_per_rev
+        cpr, exact = resolve_encoder(plant, cfg)
         self._feedback = [WheelFeedback(self.db, i + 1, self._plant.drives[i], factors[i], cpr,
                                         exact_encoder=exact, noise=speed_noise,
                                         speed_noise_rad_s=plant.speed_noise_rad_s)

@@ -11,7 +11,10 @@ turns every imperfection off (the paper's kinematic plant).
 
 Conventions of the knobs: ``0`` switches a limit off; one value or four (wheels 1..4 in the
 paper's numbering) for per-wheel knobs; ``motor_timeout_s`` left out (or ``"auto"``) is resolved
-with the loop rate by :func:`resolve_motor_timeout_s`.
+with the loop rate by :func:`resolve_motor_timeout_s`. Facts of the robot are not plant knobs: the
+gear ratios and directions come from the config's ``[wheels.wN]``, and the encoder's counts per
+revolution from ``robot.encoder_counts_per_rev`` (:func:`resolve_encoder`), so a plant runs any
+robot the config describes.
 """
 
 from __future__ import annotations
@@ -52,11 +55,13 @@ class PlantConfig:
     wheel_speed_limit_rad_s: float = spec(30.0, "rad/s", "setpoints are clamped to +-this at the "
                                           "wheel; 0 = unlimited (the bus signal's +-83.9 rad/s "
                                           "remains)", ge=0.0)
-    encoder_counts_per_rev: int = spec(4096, "counts/rev", "motor-shaft encoder resolution, the "
-                                       "angle truncated to whole counts like an incremental "
-                                       "encoder; must equal robot.encoder_counts_per_rev; 0 = "
-                                       "exact: that resolution rounded to the nearest count "
-                                       "(the finest the integer signal carries)", ge=0)
+    encoder_counts_per_rev: int | None = spec(None, "counts/rev", "motor-shaft encoder; auto = "
+                                              "the robot's robot.encoder_counts_per_rev, the "
+                                              "angle truncated to whole counts like an "
+                                              "incremental encoder (a number must equal it); "
+                                              "0 = exact: that resolution rounded to the "
+                                              "nearest count (the finest the integer signal "
+                                              "carries)", ge=0)
     speed_noise_rad_s: float = spec(0.02, "rad/s", "sigma of Gaussian noise on the measured "
                                     "wheel speed W*_Speed", ge=0.0)
     pose_noise_m: float = spec(0.001, "m", "sigma of Gaussian noise on Pose_X and on Pose_Y",
@@ -153,22 +158,26 @@ def describe_knobs() -> str:
     return "\n".join(lines) + "\n"
 
 
-def _normalise(table: Any) -> tuple[Any, bool]:
+#: Knobs that may be ``"auto"`` (None in :class:`PlantConfig`).
+AUTO_KEYS = ("motor_timeout_s", "encoder_counts_per_rev")
+
+
+def _normalise(table: Any) -> tuple[Any, tuple[str, ...]]:
     """Accept the TOML spellings the schema does not know.
 
-    A bare number for a per-wheel knob, and ``"auto"`` for the motor timeout (returned as a
-    flag, the key removed).
+    A bare number for a per-wheel knob, and ``"auto"`` for the :data:`AUTO_KEYS` (returned as
+    the keys to set to None, removed from the table).
     """
     if not isinstance(table, dict):
-        return table, False
+        return table, ()
     out = dict(table)
     for key in PER_WHEEL_KEYS:
         value = out.get(key)
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             out[key] = [value]
-    auto = out.get("motor_timeout_s") == "auto"
-    if auto:
-        del out["motor_timeout_s"]
+    auto = tuple(k for k in AUTO_KEYS if out.get(k) == "auto")
+    for key in auto:
+        del out[key]
     return out, auto
 
 
@@ -178,7 +187,7 @@ def plant_from_dict(table: Any, source: str, base: PlantConfig | None = None) ->
     Missing keys come from ``base`` (the ``default`` plant when None). Errors name
     ``source: plant.KEY``.
     """
-    data, auto_timeout = _normalise(table)
+    data, auto = _normalise(table)
     try:
         plant = build_section(PlantConfig, data, source, SECTION,
                               base if base is not None else PlantConfig())
@@ -186,7 +195,11 @@ def plant_from_dict(table: Any, source: str, base: PlantConfig | None = None) ->
         if exc.where is not None and exc.where.startswith(f"{SECTION}."):
             raise ConfigError(exc.what, f"{source}: {exc.where}") from None
         raise
-    return dataclasses.replace(plant, motor_timeout_s=None) if auto_timeout else plant
+    if "motor_timeout_s" in auto:
+        plant = dataclasses.replace(plant, motor_timeout_s=None)
+    if "encoder_counts_per_rev" in auto:
+        plant = dataclasses.replace(plant, encoder_counts_per_rev=None)
+    return plant
 
 
 def load_plant(name_or_path: str | Path = "default", overrides: list[str] | None = None
@@ -257,16 +270,33 @@ def validate_plant(plant: PlantConfig, rate_hz: float, *, cfg: Config | None = N
         if cycle_ms and timeout_s < 2 * cycle_ms / 1000.0 - 1e-12:
             raise ConfigError(f"{timeout_s:g} s is shorter than two {name} cycles "
                               f"({2 * cycle_ms / 1000.0:g} s): one late frame would trip it", key)
-    if cfg is not None and plant.encoder_counts_per_rev not in (0,
-                                                                 cfg.robot.encoder_counts_per_rev):
+    if cfg is not None and plant.encoder_counts_per_rev not in (
+            None, 0, cfg.robot.encoder_counts_per_rev):
         raise ConfigError(f"{plant.encoder_counts_per_rev} counts/rev differs from the config's "
                           f"robot.encoder_counts_per_rev = {cfg.robot.encoder_counts_per_rev}: "
-                          f"the firmware's odometry would be mis-scaled",
+                          f"the firmware's odometry would be mis-scaled (leave it auto)",
                           f"{SECTION}.encoder_counts_per_rev")
 
 
-def render_plant(plant: PlantConfig, resolved_timeout_s: float | None = None) -> str:
-    """The plant as a commented ``[plant]`` TOML table that :func:`load_plant` reads back."""
+def resolve_encoder(plant: PlantConfig, cfg: Config) -> tuple[int, bool]:
+    """(counts per motor-shaft revolution, exact) of the emulated encoders.
+
+    The counts are the robot's (``robot.encoder_counts_per_rev``, a fact of the robot); the
+    plant only chooses whether the angle is truncated like an incremental encoder or rounded
+    (``0``, exact).
+    """
+    return cfg.robot.encoder_counts_per_rev, plant.encoder_counts_per_rev == 0
+
+
+def render_plant(plant: PlantConfig, resolved_timeout_s: float | None = None,
+                 cfg: Config | None = None) -> str:
+    """The plant as a commented ``[plant]`` TOML table that :func:`load_plant` reads back.
+
+    Automatic knobs show what they resolve to: the timeout given, the encoder of ``cfg``.
+    """
     resolved = ({"motor_timeout_s": f"{resolved_timeout_s:g} s"}
                 if resolved_timeout_s is not None else {})
+    if cfg is not None:
+        resolved["encoder_counts_per_rev"] = (f"{cfg.robot.encoder_counts_per_rev} counts/rev, "
+                                              f"robot.encoder_counts_per_rev")
     return f"[{SECTION}]\n" + to_toml(plant, resolved)

@@ -391,11 +391,12 @@ def test_mirrored_motors_and_gears_take_wheel_speeds_and_count_the_shaft() -> No
         2 * got["WheelFb1"][-1]["W1_Position"], abs=2)
 
 
-@pytest.mark.parametrize("exact", [True, False])
-def test_encoder_counts_the_shaft_and_wraps_modulo_2_24(exact: bool) -> None:
+@pytest.mark.parametrize(("exact", "knob"), [(True, 0), (False, None), (False, 1 << 22)])
+def test_encoder_counts_the_shaft_and_wraps_modulo_2_24(exact: bool, knob: int | None) -> None:
+    """The robot's counts/rev, whatever the plant (auto, or the same number given)."""
     cpr = 1 << 22
     cfg = dataclasses.replace(CFG, robot=RobotConfig(encoder_counts_per_rev=cpr))
-    plant = dataclasses.replace(IDEAL, encoder_counts_per_rev=0 if exact else cpr)
+    plant = dataclasses.replace(IDEAL, encoder_counts_per_rev=knob)
     speed = 20.0
     frames: list[can.Message] = []
     with rig(plant, cfg=cfg) as (emu, fw):

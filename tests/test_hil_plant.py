@@ -16,10 +16,11 @@ from hil.plant_config import (
     knobs,
     load_plant,
     render_plant,
+    resolve_encoder,
     resolve_motor_timeout_s,
     validate_plant,
 )
-from omr_fw.config import Config, TimeoutsConfig
+from omr_fw.config import Config, TimeoutsConfig, load_config
 from omr_fw.errors import ConfigError
 
 REQUIRED = ("motor_lag_s", "wheel_accel_limit_rad_s2", "wheel_speed_limit_rad_s",
@@ -33,7 +34,7 @@ def test_default_plant_is_pinned() -> None:
     assert p == PlantConfig()
     assert (p.motor_lag_s, p.wheel_accel_limit_rad_s2, p.wheel_speed_limit_rad_s) == (
         0.05, 60.0, 30.0)
-    assert (p.encoder_counts_per_rev, p.speed_noise_rad_s) == (4096, 0.02)
+    assert (p.encoder_counts_per_rev, p.speed_noise_rad_s) == (None, 0.02)  # auto: the robot's
     assert (p.pose_noise_m, p.pose_noise_deg, p.pose_delay_s) == (0.001, 0.05, 0.01)
     assert (p.wheel_slip, p.wheel_radius_scale, p.cmd_latency_s) == ((0.0,), (1.0,), 0.0)
     assert p.motor_timeout_s is None
@@ -154,6 +155,20 @@ def test_encoder_must_count_what_the_firmware_thinks() -> None:
         validate_plant(plant, 100.0, cfg=Config())
     assert exc.value.where == "plant.encoder_counts_per_rev"
     validate_plant(IDEAL, 100.0, cfg=Config())  # 0 = exact, at the config's resolution
+
+
+@pytest.mark.parametrize("cpr", [1024, 4096, 1 << 20])
+def test_the_default_plant_counts_the_robots_encoder(cpr: int) -> None:
+    """Counts per revolution are a fact of the robot: every named plant follows the config."""
+    cfg = load_config(None, [f"robot.encoder_counts_per_rev={cpr}"])
+    for name, exact in (("default", False), ("ideal", True)):
+        plant = load_plant(name)
+        validate_plant(plant, 100.0, cfg=cfg)
+        assert resolve_encoder(plant, cfg) == (cpr, exact)
+    auto = load_plant("ideal", ["plant.encoder_counts_per_rev=auto"])
+    assert auto.encoder_counts_per_rev is None
+    assert resolve_encoder(auto, cfg) == (cpr, False)
+    assert f"(automatic: {cpr} counts/rev" in render_plant(PlantConfig(), 0.1, cfg)
 
 
 @pytest.mark.parametrize("name", sorted(NAMED_PLANTS))

@@ -67,9 +67,8 @@ class NaiveLoop:
         # Paper eq. 1 written out (wheels 1..4 = rear-left, rear-right, front-right, front-left).
         self.J = np.array([[1, 1, -k], [1, -1, k], [1, 1, k], [1, -1, -k]]) / r
         assert np.allclose(self.J, MecanumKinematics.from_config(cfg).inverse_matrix()), \
-            "the naive baseline writes eq. 1 for the paper's wheel mounting only"
+            "the naive baseline writes eq. 1 for the paper's wheel corners only"
         assert cfg.limits.setpoint_accel_limit_rad_s2 == 0.0, "the baseline has no rate limit"
-        self.gear = np.array([w.gear_ratio for w in cfg.wheels.as_tuple()], dtype=float)
         self.limit = cfg.limits.wheel_speed_limit_rad_s
         self.data_ids = {m.name: parse_data_ids(m.dbc.attributes["E2E_DataIDs"].value, m.name)
                          for m in self.db.messages}
@@ -140,7 +139,7 @@ class NaiveLoop:
         self.bus.send(can.Message(arbitration_id=frame_id, is_extended_id=False, data=data))
 
     def tick(self, row: int, others: list[tuple[str, dict[str, Any], int]]) -> np.ndarray:
-        """One tick on table row ``row``; returns the motor setpoints [rad/s]."""
+        """One tick on table row ``row``; returns the wheel-speed setpoints [rad/s]."""
         self.receive()
         a, b = self.latest["PoseA"], self.latest["PoseB"]
         x, y, phi = a["Pose_X"], a["Pose_Y"], b["Pose_Phi"]
@@ -153,7 +152,7 @@ class NaiveLoop:
         ff = Q @ np.array([V, 0.0])
         body = np.array([ff[0] + K1 * e[0], ff[1] + K2 * e[1], Om + K3 * e_phi])
         w = self.J @ body
-        peak = np.max(np.abs(w) / self.gear)
+        peak = np.max(np.abs(w))
         if peak > self.limit:
             w = w * (self.limit / peak)
         self.send("MotorCmdA", {"W1_SpeedCmd": w[0], "W2_SpeedCmd": w[1]}, self.counter)

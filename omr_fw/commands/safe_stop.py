@@ -35,7 +35,7 @@ DEFAULT_REPEAT = 5
 INTERVAL_S = 0.010
 #: How long one send may wait for room in the transmit queue [s].
 SEND_TIMEOUT_S = 0.05
-#: The four motor shaft speeds of a stop [rad/s].
+#: The four wheel speeds of a stop [rad/s].
 ZERO_RAD_S = (0.0, 0.0, 0.0, 0.0)
 
 

@@ -142,7 +142,7 @@ def speed_profile(curve: BezierCurve, arc: ArcLength, heading: Heading, *,
     """The profile of ``curve`` for ``heading`` within ``limits``.
 
     ``wheel_rows`` (4 × 3) maps a body velocity (vx [m/s], vy [m/s], Ω [rad/s]) to the four
-    wheel speeds [rad/s at the wheel] (eq. 1 over the gear ratios).
+    wheel speeds [rad/s at the wheel] (eq. 1).
     """
     length = arc.length_m
     if not length > 0.0:

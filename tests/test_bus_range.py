@@ -96,3 +96,10 @@ def test_run_refuses_it(cli, too_fast_file: Path, tmp_path: Path) -> None:
     res = cli("run", "-i", "virtual", "-c", "x", "--config", str(too_fast_file),
               "--tables", str(tmp_path / "none.omrt"))
     _assert_refused(res, str(too_fast_file))
+
+
+def test_sim_refuses_it(cli, too_fast_file: Path) -> None:
+    """The firmware itself refuses it, so no path into the loop clips a wheel on its own."""
+    res = cli("sim", "--plant", "ideal", "--rate", "10", "--config", str(too_fast_file))
+    assert res.code != 0
+    assert "W1_SpeedCmd of MotorCmdA" in res.err.strip().splitlines()[-1]

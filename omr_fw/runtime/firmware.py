@@ -52,8 +52,9 @@ import can
 
 from omr_fw.busio import rx_pending_probe
 from omr_fw.config import Config, resolve_timeouts
+from omr_fw.config_check import check_bus_range
 from omr_fw.controller import LtvController
-from omr_fw.errors import TablesError
+from omr_fw.errors import ConfigError, TablesError
 from omr_fw.kinematics import MecanumKinematics
 from omr_fw.protocol.codec import MessageCodec, build_codecs
 from omr_fw.protocol.dbc import cycle_time_s, load_dbc, source_cycles
@@ -93,7 +94,9 @@ class Firmware:
         """Build every part once; nothing is allocated per tick beyond frames and ints.
 
         Tables baked for another loop rate are refused here too (the commands check the whole
-        bake first): row k must be tick k, or the robot runs the path at the wrong speed.
+        bake first): row k must be tick k, or the robot runs the path at the wrong speed. So is
+        a wheel-speed limit the DBC cannot carry (:func:`~omr_fw.config_check.check_bus_range`,
+        which ``config check`` and ``run`` apply first): the codec would clip wheels one by one.
         """
         self.cfg = cfg
         self.db = db if db is not None else load_dbc()
@@ -112,6 +115,9 @@ class Firmware:
         self.timeouts = resolve_timeouts(cfg, source_cycles(self.db))
         codecs = build_codecs(self.db)
         self.motors = OmrMotorLink(self.db, codecs)
+        beyond = check_bus_range(cfg, self.db)
+        if beyond:
+            raise ConfigError(beyond[0].reason, beyond[0].key)
         self.pose_rx = PoseReceiver(self.db, codecs, period_s=self.period_s)
         mon = cfg.monitor
         self.host_rx = HostCommandReceiver(self.db, codecs, period_s=self.period_s,

@@ -14,8 +14,8 @@ from omr_fw.errors import DesignError, ProtocolError
 from omr_fw.protocol.busload import bus_load, max_rate_hz
 from omr_fw.protocol.dbc import message, source_cycles
 
-#: The coarsest wheel-speed step the bus may have [rad/s]: finer than the controller's smallest
-#: useful correction, so quantisation never shows in the tracking.
+#: The coarsest wheel-speed step the bus may have [rad/s]: the step the tracking figures were
+#: measured with (a coarser one shows in the yaw-rate error).
 MAX_WHEEL_QUANTUM_RAD_S = 1e-5
 #: (message, speed signal) of each wheel's setpoint and feedback, wheels 1..4.
 _SPEED_SIGNALS = tuple((m, s) for n in (1, 2, 3, 4)

@@ -10,16 +10,19 @@ shaft speed), and the encoder counts follow each motor's gear and direction.
 from __future__ import annotations
 
 from functools import cache
+from typing import Any
 
 import can
 import numpy as np
 import pytest
 
+from hil.emulator import Emulator
 from hil.plant_config import load_plant
 from hil.sil import run_sil
 from omr_fw.bake import bake
 from omr_fw.config import Config, load_config
 from omr_fw.protocol.dbc import load_dbc
+from omr_fw.runtime.firmware import Firmware
 
 GEAR_19_2 = (19.2, 19.2, 19.2, 19.2)
 MIXED_GEARS = (1.0, 19.2, 51.0, 100.0)
@@ -50,12 +53,21 @@ def mounted(gears: tuple[float, ...], directions: tuple[int, ...] = (1, 1, 1, 1)
 
 @cache
 def run(gears: tuple[float, ...], directions: tuple[int, ...] = (1, 1, 1, 1)
-        ) -> tuple[dict[str, object], dict[str, np.ndarray]]:
-    """The report and the decoded signals (one array per signal, in frame order) of one run."""
+        ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The report and the decoded signals (one array per signal, in frame order) of one run.
+
+    ``"commanded"`` holds what the controller commanded at each tick (``Firmware.cmd_rad_s``,
+    one row a tick, as the firmware sends one setpoint set a tick).
+    """
     cfg = mounted(gears, directions)
     recorder = FrameRecorder()
+    commanded: list[list[float]] = []
+
+    def observe(_k: int, fw: Firmware, _emu: Emulator) -> None:
+        commanded.append(list(fw.cmd_rad_s))
+
     report = run_sil(cfg, load_plant("default"), bake(cfg), plant_name="default",
-                     logger=recorder).report
+                     logger=recorder, observer=observe).report
     db = load_dbc()
     wanted = {db.get_message_by_name(n).frame_id for n in
               ("MotorCmdA", "MotorCmdB", "WheelFb1", "WheelFb2", "WheelFb3", "WheelFb4")}
@@ -64,7 +76,9 @@ def run(gears: tuple[float, ...], directions: tuple[int, ...] = (1, 1, 1, 1)
         if fid in wanted:
             for name, value in db.decode_message(fid, data, decode_choices=False).items():
                 signals.setdefault(name, []).append(float(value))
-    return report, {k: np.array(v) for k, v in signals.items()}
+    decoded = {k: np.array(v) for k, v in signals.items()}
+    decoded["commanded"] = np.array(commanded)
+    return report, decoded
 
 
 def setpoints(signals: dict[str, np.ndarray]) -> np.ndarray:
@@ -82,6 +96,14 @@ def test_geared_and_mirrored_motors_track_as_direct_drive(gears: tuple[float, ..
     assert r["frames_rejected"] == 0
     for key in ("max_pos_err_m", "rms_pos_err_m", "max_heading_err_deg"):
         assert r[key] == pytest.approx(base[key], rel=0.10), key
+    # what the motor monitor compares (measured against commanded wheel speed, one of each a
+    # tick at 100 Hz) is as far apart as with direct drive: its tolerance is at the wheel
+    _, base_sig = run((1.0, 1.0, 1.0, 1.0))
+    _, sig = run(gears, directions)
+    for n in (1, 2, 3, 4):
+        gap = np.max(np.abs(sig[f"W{n}_Speed"] - sig[f"W{n}_SpeedCmd"]))
+        base_gap = np.max(np.abs(base_sig[f"W{n}_Speed"] - base_sig[f"W{n}_SpeedCmd"]))
+        assert 0.0 < gap == pytest.approx(base_gap, rel=0.10), n
 
 
 @pytest.mark.parametrize(("gears", "directions"), [(GEAR_19_2, (1, 1, 1, 1)),
@@ -93,6 +115,8 @@ def test_setpoints_are_wheel_speeds_within_the_joint_saturation(
     _, base = run((1.0, 1.0, 1.0, 1.0))
     _, sig = run(gears, directions)
     w = setpoints(sig)
+    # the codec carries every wheel as the controller commanded it, to its 1e-5 rad/s step
+    np.testing.assert_allclose(w, sig["commanded"], rtol=0.0, atol=0.5e-5 + 1e-9)
     limit = cfg.limits.wheel_speed_limit_rad_s
     assert np.max(np.abs(w)) <= limit + 1e-5
     shaft = w * np.array(gears) * np.array(directions)

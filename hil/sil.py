@@ -516,6 +516,7 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             "own_id_frames": fw.own_id_frames,
             "ticks_skipped": fw.ticks_skipped,
             "pose_jumps_rejected": fw.est.jumps_rejected,
+            "pose_ages_rejected": fw.est.ages_rejected,
             "host_rate_limited": fw.host_rx.rate_limited,
             "send_errors": fw.send_errors,
         }

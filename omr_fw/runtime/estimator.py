@@ -10,9 +10,14 @@
 
 A pose sample further from the estimate than the robot can physically move since the last
 accepted sample (speed limit · elapsed time + ``pose.jump_margin_m``; likewise for heading) is
-rejected and counted. Re-acquiring after a loss: once no sample has been accepted for longer than
-the pose timeout, the estimate is stale and the next sample is accepted as it is. While running,
-that same staleness is a PoseTimeout fault first, so a jump never moves a running robot.
+rejected and counted. So is a sample whose reported age (``Pose_Age``) exceeds ``pose.max_age_s``:
+the source itself says the pose is old, and delay compensation cannot carry it forward further
+than its history, so a sample older than the limit is not used at all (counted in
+:attr:`PoseEstimator.ages_rejected`). A source that only sends such samples goes stale like a
+silent one: a PoseTimeout while running. Re-acquiring after a loss: once no sample has been
+accepted for longer than the pose timeout, the estimate is stale and the next sample is accepted
+as it is. While running, that same staleness is a PoseTimeout fault first, so a jump never moves
+a running robot.
 """
 
 from __future__ import annotations
@@ -33,8 +38,12 @@ class PoseEstimator:
 
     def __init__(self, source: str, kinematics: MecanumKinematics, period_s: float, *,
                  max_speed_m_s: float, max_yaw_rate_rad_s: float, jump_margin_m: float,
-                 jump_margin_rad: float, stale_after_ticks: int) -> None:
-        """Limits bound the physically possible motion used by the jump check."""
+                 jump_margin_rad: float, stale_after_ticks: int,
+                 max_age_s: float = math.inf) -> None:
+        """Limits bound the physically possible motion used by the jump check.
+
+        ``max_age_s``: the largest sample age accepted (``pose.max_age_s``) [s].
+        """
         if source not in ("pose_frame", "odometry", "both"):
             raise ValueError(f"unknown pose source {source!r}")
         self.source = source
@@ -45,12 +54,15 @@ class PoseEstimator:
         self._margin_m = jump_margin_m
         self._margin_rad = jump_margin_rad
         self._stale_after = stale_after_ticks
+        self._max_age_s = max_age_s
         self.x_m = 0.0
         self.y_m = 0.0
         self.phi_rad = 0.0
         self.valid = False
         self.last_sample_tick = -1
         self.jumps_rejected = 0
+        #: Samples refused because their reported age exceeds ``max_age_s``.
+        self.ages_rejected = 0
         self.samples_accepted = 0
         #: Body velocity [vx m/s, vy m/s, Ω rad/s] of the last :meth:`on_tick` (the slip monitor
         #: reads it instead of solving the same kinematics again).
@@ -88,6 +100,9 @@ class PoseEstimator:
         if not (math.isfinite(x_m) and math.isfinite(y_m) and math.isfinite(phi_rad)
                 and math.isfinite(age_s)):
             self.jumps_rejected += 1
+            return False
+        if not 0.0 <= age_s <= self._max_age_s:
+            self.ages_rejected += 1
             return False
         if self.pose_fresh(tick):
             dt = (tick - self.last_sample_tick) * self._ts

@@ -28,7 +28,9 @@ machine latches it only while arming, running or stopping):
   socket during the stall would otherwise look fresh). A shorter jump is only counted
   (:attr:`Firmware.ticks_skipped`).
 * **PoseTimeout** / **PoseJump**: no pose sample accepted for the pose timeout; PoseJump when
-  samples did arrive but were rejected as physically impossible jumps.
+  samples did arrive but were rejected as physically impossible jumps. Samples older than
+  ``pose.max_age_s`` by their own ``Pose_Age`` are rejected (``est.ages_rejected``), so a source
+  that only sends those times out.
 * **FeedbackTimeout**: a wheel's feedback older than its timeout.
 * **SendError**: ``monitor.send_error_ticks`` consecutive ticks with a failed send.
 * **BadFrames**: an E2E-valid frame on an ID this firmware transmits, sent by another node (a
@@ -126,7 +128,7 @@ class Firmware:
             max_speed_m_s=r * w_max, max_yaw_rate_rad_s=r * w_max / k_m,
             jump_margin_m=cfg.pose.jump_margin_m,
             jump_margin_rad=math.radians(cfg.pose.jump_margin_deg),
-            stale_after_ticks=self.timeouts.pose_ticks)
+            stale_after_ticks=self.timeouts.pose_ticks, max_age_s=cfg.pose.max_age_s)
         self.sm = StateMachine(arming_timeout_ticks=max(
             1, round(cfg.runtime.arming_timeout_s / self.period_s)))
         self.motor_mon = MotorMonitor(

@@ -448,7 +448,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             stop_after_s: float | None = None) -> SilResult:
     """Run the whole mission through firmware and emulator; returns the report.
 
-    The firmware starts itself (``--autostart``) as soon as pose and feedback are fresh; the
+    The firmware starts itself (``--autostart``, with the start-pose assertion an honest
+    operator would give: :func:`honest_at_start`) as soon as pose and feedback are fresh; the
     run ends ``TAIL_S`` after the firmware leaves the running state (and after the last
     injection ended), or when it never gets there within the arming allowance. ``inject``:
     faults (:func:`hil.faults.parse_injection`); ``observer(k, fw, emu)`` is called after
@@ -458,7 +459,7 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
     rig = Rig(cfg, plant, tables, seed=seed, logger=logger, inject=inject)
     try:
         fw, emu = rig.fw, rig.emu
-        fw.request_autostart()
+        fw.request_autostart(at_start=honest_at_start(cfg, plant))
         ctx = rig.context()
         injections = rig.runner.injections
         trackers: list[FaultTracker | None] = [None] * len(injections)
@@ -523,6 +524,18 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
     finally:
         rig.shutdown()
     return SilResult(report=report, series=series)
+
+
+def honest_at_start(cfg: Config, plant: PlantConfig) -> bool:
+    """Whether an honest operator would assert that the robot stands at the start.
+
+    The simulation knows the truth: the plant's start offset within the start tolerances.
+    With ``pose.source = "odometry"`` only such an assertion starts the mission; a plant placed
+    further off gets a plain Start, which the firmware refuses there.
+    """
+    dist_m = math.hypot(plant.start_offset_x_m, plant.start_offset_y_m)
+    return (dist_m <= cfg.start.position_tolerance_m
+            and abs(plant.start_offset_deg) <= cfg.start.heading_tolerance_deg)
 
 
 def _never_started(inj: Injection) -> dict[str, Any]:

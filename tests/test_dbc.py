@@ -127,7 +127,8 @@ def test_wheel_status_tables_are_identical() -> None:
 def test_host_command_choices() -> None:
     sig = DB.get_message_by_name("HostCommand").get_signal_by_name("Host_Command")
     assert {str(v): k for k, v in sig.choices.items()} == {
-        "Start": 1, "Stop": 2, "EmergencyStop": 3, "Reset": 4, "Heartbeat": 5}
+        "Start": 1, "Stop": 2, "EmergencyStop": 3, "Reset": 4, "Heartbeat": 5,
+        "StartAtStartPose": 6}
 
 
 @pytest.mark.skipif(cantools.__version__ != GOLDEN_CANTOOLS,

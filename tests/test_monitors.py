@@ -285,14 +285,14 @@ def test_no_host_frame_moves_an_idle_robot_but_start() -> None:
     try:
         tx = HostCommandTransmitter(DB, CODECS)
         k = 30
-        for code in [0, *range(2, 256)]:
+        for code in [0, *range(2, 6), *range(7, 256)]:
             send_host(rig, tx, code)
             for _ in range(2):
                 rig.step(k)
                 k += 1
                 assert rig.fw.cmd_rad_s == [0.0, 0.0, 0.0, 0.0]
                 assert not rig.fw.enable_sent
-        assert rig.fw.inbox.counters["out_of_range"] == 251      # 0 and 6..255: no such code
+        assert rig.fw.inbox.counters["out_of_range"] == 250      # 0 and 7..255: no such code
         send_host(rig, tx, 1)
         for _ in range(20):
             rig.step(k)

@@ -184,3 +184,18 @@ def test_enums_match_the_dbc_value_tables(enum: type, signal: str) -> None:
     ours = {int(m): m.name.replace("_", "").lower() for m in enum}  # type: ignore[attr-defined]
     ours.pop(0, None) if signal == "Host_Command" else None
     assert ours == dbc_names
+
+
+def test_start_at_start_pose_is_a_start() -> None:
+    sm = sm_in(State.IDLE)
+    sm.step(ready(command=Command.START_AT_START_POSE))
+    assert sm.state == State.ARMED
+
+
+@pytest.mark.parametrize("command", [Command.START, Command.START_AT_START_POSE])
+def test_a_start_without_a_known_start_pose_says_what_to_send(command: Command) -> None:
+    sm = sm_in(State.IDLE)
+    sm.step(ready(command=command, start_pose_unknown=True))
+    assert sm.state == State.IDLE
+    assert sm.refusal == Refusal.NEEDS_START_AT_START_POSE
+    assert sm.refusal.name == "NEEDS_START_AT_START_POSE"

@@ -3,8 +3,11 @@
 Each command frame is E2E protected like every frame (CRC with the data ID of its counter). A
 new ``omr-fw host`` process starts its counter at ``--counter`` (default 0); the firmware's host
 counter rule (:mod:`omr_fw.protocol.host_link`) accepts the first frame of a new sender session,
-so separate runs need no shared state. ``estop`` sends its frame twice by default, with
-consecutive counters, so that a counter collision with another sender cannot swallow it.
+so separate runs need no shared state. ``start --at-start`` sends StartAtStartPose instead of
+Start: the operator's assertion that the robot stands at the trajectory's start, the only Start
+a firmware without an absolute pose (``pose.source = "odometry"``) accepts. ``estop`` sends its
+frame twice by default, with consecutive counters, so that a counter collision with another
+sender cannot swallow it.
 """
 
 from __future__ import annotations
@@ -52,6 +55,12 @@ def add_subparser(subparsers: Any) -> None:
                                            f"(default {DEFAULT_REPEAT.get(action, 1)})")
         sub.add_argument("--interval", type=float, default=0.1, metavar="S",
                          help="seconds between frames (default 0.1)")
+        if action == "start":
+            sub.add_argument("--at-start", action="store_true",
+                             help="send StartAtStartPose: assert that the robot stands at the "
+                                  "trajectory's start (required with pose.source = odometry, "
+                                  "where the firmware cannot know; with a pose source the "
+                                  "measured pose is still checked)")
         sub.set_defaults(func=_send, choice=choice)
     watch = actions.add_parser("watch", help="print FwStatus and FwTelemetry, one line each")
     add_bus_args(watch)
@@ -76,7 +85,8 @@ def _send(args: argparse.Namespace) -> int:
         raise UsageError(f"interval must be >= 0, got {args.interval}", "flag --interval")
     settings = _bus_settings(args)
     tx = HostCommandTransmitter(load_dbc(), first_counter=args.counter)
-    code = {name: value for value, name in tx.codes.names.items()}[args.choice]
+    choice = "StartAtStartPose" if getattr(args, "at_start", False) else args.choice
+    code = {name: value for value, name in tx.codes.names.items()}[choice]
     bus = open_settings(settings)
     try:
         sent = 0
@@ -90,7 +100,7 @@ def _send(args: argparse.Namespace) -> int:
                          timeout=SEND_TIMEOUT_S)
             except can.CanError as exc:
                 raise BusError(f"cannot send HostCommand ({exc})", settings.where) from exc
-            print(f"sent HostCommand {args.choice} counter={counter} id=0x{frame_id:03X} "
+            print(f"sent HostCommand {choice} counter={counter} id=0x{frame_id:03X} "
                   f"data={data.hex(' ')} on {settings}", flush=True)
             sent += 1
     finally:

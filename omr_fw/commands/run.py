@@ -43,6 +43,10 @@ def add_subparser(subparsers: Any) -> None:
                         help="log bus traffic with python-can's loggers (.blf, .asc, .log)")
     parser.add_argument("--autostart", action="store_true",
                         help="start the mission by itself once pose and feedback are fresh")
+    parser.add_argument("--assume-at-start", action="store_true",
+                        help="with --autostart: the Start states that the robot stands at the "
+                             "trajectory's start (StartAtStartPose), required with pose.source "
+                             "= odometry, where the firmware cannot know")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="stop (as on SIGTERM) after S seconds")
     parser.add_argument("--exit-on-finish", action="store_true",
@@ -111,6 +115,13 @@ def _run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be positive, got {args.duration}", "--duration")
     cfg = config_from_args(args)
+    if args.assume_at_start and not args.autostart:
+        raise UsageError("only with --autostart (host start --at-start is its counterpart "
+                         "for a supervisor)", "--assume-at-start")
+    if args.autostart and not args.assume_at_start and cfg.pose.source == "odometry":
+        raise UsageError("pose.source = odometry has no absolute pose to check the start "
+                         "against: add --assume-at-start to state that the robot stands at "
+                         "the trajectory's start", "--autostart")
     db = load_dbc()
     problems = check_config(cfg, db, with_trajectory=False)
     if problems:
@@ -141,7 +152,7 @@ def _run(args: argparse.Namespace) -> int:
                                   time.strftime("blackbox-%Y%m%d-%H%M%S.csv"))
         fw = Firmware(cfg, tables, bus, db=db, logger=logger, blackbox_path=bb)
         if args.autostart:
-            fw.request_autostart()
+            fw.request_autostart(at_start=args.assume_at_start)
         rt = cfg.runtime
         for res in apply_deploy_options(realtime_priority=rt.realtime_priority,
                                         cpu_affinity=rt.cpu_affinity, gc_freeze=rt.gc_freeze,

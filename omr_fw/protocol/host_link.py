@@ -20,8 +20,8 @@ counts +1 per frame. Two senders interleaving within the gap can collide on a co
 colliding frame is rejected as REPEATED, which is why ``omr-fw host estop`` sends its frame twice
 with consecutive counters by default.
 
-**Rate limit** (``monitor.host_command_interval_s``). A Start or Reset closer than the interval
-to the previous Start or Reset that was let through is dropped and counted in
+**Rate limit** (``monitor.host_command_interval_s``). A Start (either kind) or Reset closer than
+the interval to the previous Start or Reset that was let through is dropped and counted in
 :attr:`HostCommandReceiver.rate_limited`: a host script stuck in a loop must not restart a robot
 that keeps faulting, nor clear its faults faster than a person can look. Commands that only make
 the robot safer or carry nothing (Stop, EmergencyStop, Heartbeat) are never limited. A dropped
@@ -69,6 +69,7 @@ class HostCommandCodes:
     emergency_stop: int
     reset: int
     heartbeat: int
+    start_at_start_pose: int
     names: dict[int, str]
 
     @classmethod
@@ -79,6 +80,7 @@ class HostCommandCodes:
                    emergency_stop=choice_code(codec, sig, "EmergencyStop"),
                    reset=choice_code(codec, sig, "Reset"),
                    heartbeat=choice_code(codec, sig, "Heartbeat"),
+                   start_at_start_pose=choice_code(codec, sig, "StartAtStartPose"),
                    names=dict(codec.choices[codec.index(sig)] or {}))
 
 
@@ -115,7 +117,8 @@ class HostCommandReceiver:
         #: Ticks a Start/Reset must be from the previous one let through (0 = no limit).
         self.min_interval_ticks = (math.ceil(min_interval_s / period_s - 1e-9)
                                    if min_interval_s > 0.0 else 0)
-        self._limited = frozenset((self.codes.start, self.codes.reset))
+        self._limited = frozenset((self.codes.start, self.codes.start_at_start_pose,
+                                   self.codes.reset))
         self._limited_tick = -1
         #: Start/Reset commands dropped by the rate limit.
         self.rate_limited = 0

@@ -2,8 +2,8 @@
 
 * ``pose_frame`` (default, the paper's assumption): the latest accepted pose sample.
 * ``odometry``: wheel feedback integrated tick by tick (a constant body velocity over a tick is an
-  arc), seeded when a run starts from the pose sample if one is fresh, else from the trajectory's
-  start pose.
+  arc), set to the trajectory's start pose when a run starts on the operator's StartAtStartPose
+  (:mod:`omr_fw.runtime.states`; a pose sample, if one is fresh, must agree with it).
 * ``both``: the latest accepted pose sample, carried forward to now by the odometry displacement
   since the sample was taken (its reported age included): the pose frame fixes the drift, the
   odometry fixes the delay and fills the ticks between pose frames.
@@ -86,6 +86,11 @@ class PoseEstimator:
     def pose_fresh(self, tick: int) -> bool:
         """A pose sample was accepted within the staleness window."""
         return self.last_sample_tick >= 0 and tick - self.last_sample_tick <= self._stale_after
+
+    @property
+    def last_sample(self) -> tuple[float, float, float]:
+        """The last accepted pose sample as it arrived (x [m], y [m], φ [rad])."""
+        return (self._sx, self._sy, self._sphi)
 
     def seed(self, x_m: float, y_m: float, phi_rad: float) -> None:
         """Set the estimate (odometry mode at the start of a run)."""

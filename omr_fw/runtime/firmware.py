@@ -80,7 +80,8 @@ _IDLE, _ARMED, _RUNNING, _STOPPING = State.IDLE, State.ARMED, State.RUNNING, Sta
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
 _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
 _DRIVING_STATES = (State.RUNNING, State.STOPPING)
-_CMD_NONE, _CMD_START, _CMD_RESET = Command.NONE, Command.START, Command.RESET
+_CMD_NONE, _CMD_START, _CMD_RESET, _CMD_START_AT = (
+    Command.NONE, Command.START, Command.RESET, Command.START_AT_START_POSE)
 _NO_FAULT = Fault.NONE
 _RX_UNHANDLED_ID = RxStatus.UNHANDLED_ID
 #: Command member by code (the DBC's Host_Command values are 0..n-1).
@@ -196,15 +197,22 @@ class Firmware:
         self._tol_rad = math.radians(cfg.start.heading_tolerance_deg)
         self.blackbox_written: Path | None = None
         self._autostart = False
+        self._autostart_command = _CMD_START
 
     @property
     def enable_sent(self) -> bool:
         """Whether the last MotorEnable frame sent asked for enabled motors."""
         return bool(self._enabled_sent)
 
-    def request_autostart(self) -> None:
-        """Issue one Start by itself as soon as pose and feedback are fresh (``--autostart``)."""
+    def request_autostart(self, *, at_start: bool = False) -> None:
+        """Issue one Start by itself as soon as pose and feedback are fresh (``--autostart``).
+
+        ``at_start``: a StartAtStartPose instead, the operator's assertion that the robot stands
+        at the trajectory's start (``--assume-at-start``; needed with ``pose.source =
+        "odometry"``, see :mod:`omr_fw.runtime.states`).
+        """
         self._autostart = True
+        self._autostart_command = _CMD_START_AT if at_start else _CMD_START
 
     def _ticks_of(self, name: str) -> int:
         cycle = cycle_time_s(self.db, name)
@@ -248,7 +256,7 @@ class Firmware:
         command = self._take_command(k)
         if command == _CMD_NONE and self._autostart and before == _IDLE \
                 and pose_fresh and fb_fresh:
-            command = _CMD_START
+            command = self._autostart_command
             self._autostart = False
         inputs = self._inputs
         inputs.command = command
@@ -256,15 +264,22 @@ class Firmware:
         inputs.pose_fresh = pose_fresh
         inputs.feedback_fresh = fb_fresh
         # Only a Start is judged by the distance to the path's start (the state machine reads
-        # near_start nowhere else), so the distance is computed only then.
-        inputs.near_start = command == _CMD_START and self._near_start()
+        # near_start nowhere else), so the distance is computed only then. Without an absolute
+        # pose only the operator's assertion places the robot (states module docstring).
+        asserted = command == _CMD_START_AT
+        starting = asserted or command == _CMD_START
+        inputs.start_pose_unknown = starting and not needs_pose and not asserted
+        if needs_pose:
+            inputs.near_start = starting and self._near_start()
+        else:   # a pose sample, when one is fresh, must agree with the operator's word
+            inputs.near_start = asserted and (not est.pose_fresh(k)
+                                              or self._is_near_start(*est.last_sample))
         inputs.motors_enabled = motors_enabled
         inputs.trajectory_done = before == _RUNNING and k - self._start_tick >= self.ctrl.n_rows
         inputs.stopped = self._stopped
-        if command == _CMD_START and before in _STARTABLE_STATES and not needs_pose \
-                and not est.pose_fresh(k):
-            est.seed(*self._start_pose)
         state = sm.step(inputs)
+        if asserted and not needs_pose and sm.changed and state == _ARMED:
+            est.seed(*self._start_pose)     # the operator's word is the only pose there is
         if sm.entered_running:
             self._start_tick = k
             self.ctrl.reset()
@@ -355,12 +370,13 @@ class Firmware:
                 and s[3] == MOTOR_ENABLED)
 
     def _near_start(self) -> bool:
-        x0, y0, phi0 = self._start_pose
         est = self.est
-        if not est.valid:
-            return False
-        dphi = abs((phi0 - est.phi_rad + math.pi) % (2 * math.pi) - math.pi)
-        return math.hypot(est.x_m - x0, est.y_m - y0) <= self._tol_m and dphi <= self._tol_rad
+        return est.valid and self._is_near_start(est.x_m, est.y_m, est.phi_rad)
+
+    def _is_near_start(self, x_m: float, y_m: float, phi_rad: float) -> bool:
+        x0, y0, phi0 = self._start_pose
+        dphi = abs((phi0 - phi_rad + math.pi) % (2 * math.pi) - math.pi)
+        return math.hypot(x_m - x0, y_m - y0) <= self._tol_m and dphi <= self._tol_rad
 
     def _compute_outputs(self, k: int, state: State) -> None:
         cmd = self.cmd_rad_s

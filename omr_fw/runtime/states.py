@@ -9,7 +9,15 @@ Rules:
 * A fault while armed, running or stopping -> FAULT, latched until Reset. In IDLE or FINISHED a
   stale pose or feedback is not a fault: it only refuses Start.
 * Start is accepted in IDLE and FINISHED (a new run of the mission) and refused otherwise, with a
-  reason: FaultLatched (FAULT / EMERGENCY_STOP), NotIdle, NoPose, NoFeedback, FarFromStart.
+  reason: FaultLatched (FAULT / EMERGENCY_STOP), NotIdle, NoPose, NoFeedback,
+  NeedsStartAtStartPose, FarFromStart.
+* StartAtStartPose is a Start that carries the operator's assertion that the robot stands at the
+  trajectory's start. Without an absolute pose (``pose.source = "odometry"``) the firmware cannot
+  know where the robot is, so there only StartAtStartPose is accepted (the estimate is then set
+  to the start pose) and a plain Start is refused NeedsStartAtStartPose. With a pose source the
+  assertion changes nothing: the measured pose is judged against the start either way. No check
+  leaves anything behind that a repeated Start could pass on: a refused Start is refused again
+  until what it was refused for has changed.
 * ARMED enables the motors and waits until all four report Enabled -> RUNNING; if they do not
   within the arming timeout -> IDLE with refusal MotorsNotEnabled.
 * Stop: ARMED -> IDLE; RUNNING -> STOPPING (ramp to zero) -> IDLE once the setpoints are zero.
@@ -62,6 +70,7 @@ class Refusal(IntEnum):
     NO_FEEDBACK = 4
     NOT_IDLE = 5
     MOTORS_NOT_ENABLED = 6
+    NEEDS_START_AT_START_POSE = 7
 
 
 class Command(IntEnum):
@@ -73,6 +82,7 @@ class Command(IntEnum):
     EMERGENCY_STOP = 3
     RESET = 4
     HEARTBEAT = 5
+    START_AT_START_POSE = 6
 
 
 MOTION_STATES = frozenset({State.ARMED, State.RUNNING, State.STOPPING})
@@ -86,8 +96,9 @@ _IDLE, _ARMED, _RUNNING, _FINISHED, _STOPPING, _FAULT, _ESTOP = (
 _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
 _RESETTABLE_STATES = (State.FAULT, State.EMERGENCY_STOP, State.FINISHED)
-_CMD_START, _CMD_STOP, _CMD_ESTOP, _CMD_RESET = (
-    Command.START, Command.STOP, Command.EMERGENCY_STOP, Command.RESET)
+_CMD_START, _CMD_STOP, _CMD_ESTOP, _CMD_RESET, _CMD_START_AT = (
+    Command.START, Command.STOP, Command.EMERGENCY_STOP, Command.RESET,
+    Command.START_AT_START_POSE)
 _NO_FAULT = Fault.NONE
 
 
@@ -103,6 +114,9 @@ class TickInputs:
     pose_fresh: bool = False
     feedback_fresh: bool = False
     near_start: bool = False
+    #: A Start without the start-pose assertion where only one with it can be judged (no
+    #: absolute pose): refused NeedsStartAtStartPose.
+    start_pose_unknown: bool = False
     motors_enabled: bool = False
     trajectory_done: bool = False
     stopped: bool = False
@@ -136,7 +150,7 @@ class StateMachine:
                 self.state = _IDLE
                 self.fault = Fault.NONE
                 self.refusal = Refusal.NONE
-        elif cmd == _CMD_START:
+        elif cmd in (_CMD_START, _CMD_START_AT):
             self._start(inp)
         elif cmd == _CMD_STOP:
             if state == _ARMED:
@@ -156,6 +170,8 @@ class StateMachine:
             self.refusal = Refusal.NO_POSE
         elif not inp.feedback_fresh:
             self.refusal = Refusal.NO_FEEDBACK
+        elif inp.start_pose_unknown:
+            self.refusal = Refusal.NEEDS_START_AT_START_POSE
         elif not inp.near_start:
             self.refusal = Refusal.FAR_FROM_START
         else:

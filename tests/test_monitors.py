@@ -439,3 +439,55 @@ def test_host_command_interval_s_is_the_receivers_interval() -> None:
     finally:
         rig.shutdown()
     assert math.isclose(setup()[0].monitor.host_command_interval_s, 0.1)
+
+
+def stop_under_delay(delay_s: float, *extra: str) -> tuple[State, Fault]:
+    """The improved design stopped by the host at 5 s while every command arrives late."""
+    cfg, tables = setup("controller.design=improved")
+    inject = [parse_injection(f"cmd-delay:at=0,for=100,delay={delay_s}")]
+    inject += [parse_injection(text) for text in extra]
+    rig = Rig(cfg, load_plant("default"), tables, with_node=True, inject=inject)
+    try:
+        rig.fw.request_autostart(at_start=True)
+        tx = HostCommandTransmitter(DB, CODECS)
+        for k in range(800):
+            if k == 500:
+                send_host(rig, tx, tx.codes.stop)
+            rig.step(k)
+            if rig.fw.sm.state == State.FAULT:
+                break
+        return rig.fw.sm.state, rig.fw.sm.fault
+    finally:
+        rig.shutdown()
+
+
+@pytest.mark.parametrize("delay_s", [0.05, 0.09])
+def test_a_command_delay_below_the_motor_timeout_during_a_stop_is_no_fault(
+        delay_s: float) -> None:
+    """The review's case: a 50 ms cmd-delay during a controlled stop was a MotorRunaway (the
+    wheel 50 ms behind the ramp plus its speed loop's lag, more than the tolerance)."""
+    assert stop_under_delay(delay_s) == (State.IDLE, Fault.NONE)
+
+
+def test_a_runaway_during_a_delayed_stop_is_still_caught() -> None:
+    assert stop_under_delay(0.05, "motor-runaway:at=5.1,for=2") == (
+        State.FAULT, Fault.MOTOR_RUNAWAY)
+
+
+def test_the_band_spans_the_command_delay() -> None:
+    """A wheel that follows the commands 80 ms late is inside the band of a 0.1 s delay, and
+    outside the band of none."""
+    late = 8
+    for delay_s, trips in ((0.1, False), (0.0, True)):
+        mon = MotorMonitor(KIN, TS, wheel_accel_limit_rad_s2=60.0, tolerance_rad_s=1.0,
+                           time_s=0.05, command_delay_s=delay_s)
+        preds: list[float] = []
+        results = []
+        cmd = 30.0
+        for k in range(100):
+            measured = preds[k - late] if k >= late else 0.0
+            results.append(mon.check([measured] * 4, fresh=True))
+            cmd = max(0.0, cmd - 60.0 * TS) if k > 50 else cmd
+            mon.advance([cmd] * 4, enabled=True)
+            preds.append(mon.predicted_rad_s[0])
+        assert any(r != MOTOR_OK for r in results) == trips

@@ -134,7 +134,8 @@ class Firmware:
             1, round(cfg.runtime.arming_timeout_s / self.period_s)))
         self.motor_mon = MotorMonitor(
             self.kin, self.period_s, wheel_accel_limit_rad_s2=cfg.limits.wheel_accel_limit_rad_s2,
-            tolerance_rad_s=mon.runaway_tolerance_rad_s, time_s=mon.runaway_time_s)
+            tolerance_rad_s=mon.runaway_tolerance_rad_s, time_s=mon.runaway_time_s,
+            command_delay_s=self.timeouts.motor_cmd_s)
         self.slip_mon = SlipMonitor(
             self.kin, self.period_s, tolerance_m_s=mon.slip_tolerance_m_s, time_s=mon.slip_time_s,
             pose_cycle_s=cycle_time_s(self.db, "PoseA") or self.period_s,

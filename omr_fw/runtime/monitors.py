@@ -12,6 +12,13 @@ shell and allocate nothing after construction (preallocated lists and rings, int
   by as much for as long (a jammed wheel, a power stage that does not drive) is **stuck**. The
   prediction ignores the motors' small speed-loop lag on purpose: the tolerance covers it, and a
   model of the lag would be one more thing to get wrong in the monitor that catches wrong models.
+  Commands may reach the motors late (a congested gateway): a motor that applies its sets up to
+  its command timeout late does what it was told, only late, and past that timeout it stops by
+  itself (a MotorFault through its CmdTimeout status). So the band a wheel is judged against
+  spans the predictions and commands of the last ``command_delay_s`` (the motors' command
+  timeout), not only the current ones: without that, a 50 ms delay during a controlled stop
+  (the command ramping down at the acceleration limit, the wheel 50 ms behind it plus its speed
+  loop's lag) looked like a wheel faster than commanded, a MotorRunaway.
 * :class:`SlipMonitor` compares the robot's displacement seen by two independent sensors over a
   short window: the pose frames, and wheel odometry (the measured wheel speeds through the
   forward kinematics, rotated by the estimated heading, integrated by the trapezoidal rule).
@@ -47,9 +54,10 @@ class MotorMonitor:
     """Runaway and stuck detection from commanded vs measured motor speeds (see module doc)."""
 
     __slots__ = (
+        "_hist",
+        "_hist_slot",
         "_out_ticks",
         "_rate",
-        "_target",
         "_tol",
         "_trip_ticks",
         "predicted_rad_s",
@@ -59,15 +67,23 @@ class MotorMonitor:
 
     def __init__(self, kinematics: MecanumKinematics, period_s: float, *,
                  wheel_accel_limit_rad_s2: float, tolerance_rad_s: float,
-                 time_s: float) -> None:
-        """``tolerance_rad_s`` at the motor shaft; ``time_s`` is rounded up to whole ticks."""
+                 time_s: float, command_delay_s: float = 0.0) -> None:
+        """``tolerance_rad_s`` at the motor shaft; ``time_s`` is rounded up to whole ticks.
+
+        ``command_delay_s``: how late a set may be applied without a fault (the motors'
+        command timeout) [s]; the band spans that many ticks of history, rounded up.
+        """
         self._rate = [wheel_accel_limit_rad_s2 * m * period_s for m in kinematics.motor_per_wheel]
         self._tol = tolerance_rad_s
         self._trip_ticks = max(1, math.ceil(time_s / period_s - 1e-9))
         #: Speed each motor should have now if it follows its commands [rad/s].
         self.predicted_rad_s = [0.0, 0.0, 0.0, 0.0]
-        self._target = [0.0, 0.0, 0.0, 0.0]
         self._out_ticks = [0, 0, 0, 0]
+        # Per wheel: prediction and command of each of the last ceil(delay / Ts) + 1 ticks
+        # (pairs, the newest written by advance), the motor at rest before the first.
+        depth = max(1, math.ceil(command_delay_s / period_s - 1e-9) + 1)
+        self._hist = [[0.0] * (2 * depth) for _ in range(4)]
+        self._hist_slot = 0
         #: Wheel index (0..3) of the last trip, -1 = none.
         self.tripped_wheel = -1
         #: Largest distance outside the expected band since the last reset [rad/s].
@@ -76,11 +92,12 @@ class MotorMonitor:
     def check(self, measured_rad_s: list[float], fresh: bool) -> int:
         """Compare this tick's measured speeds with the expected band; MOTOR_OK/RUNAWAY/STUCK.
 
-        The band of wheel i is [min, max] of its predicted speed and its last command, widened
-        by the tolerance: a motor faster than the model (an ideal speed loop) is fine while it
-        does not overshoot its command. A wheel outside its band for the trip time is judged by
-        where it is then: between the band and zero (within the tolerance of zero) it is stuck,
-        beyond the band or on the other side of zero it runs away.
+        The band of wheel i is [min, max] of its predicted speeds and its commands over the
+        command delay (the module docstring), widened by the tolerance: a motor faster than the
+        model (an ideal speed loop) is fine while it does not overshoot its command. A wheel
+        outside its band for the trip time is judged by where it is then: between the band and
+        zero (within the tolerance of zero) it is stuck, beyond the band or on the other side of
+        zero it runs away.
 
         Call before :meth:`advance` of the same tick: the feedback sampled at t_k answers the
         commands sent up to tick k − 1. Stale feedback (``fresh`` False) judges nothing and
@@ -91,21 +108,15 @@ class MotorMonitor:
             for i in range(4):
                 out[i] = 0
             return MOTOR_OK
-        pred = self.predicted_rad_s
-        target = self._target
+        hist = self._hist
         tol = self._tol
         trip = self._trip_ticks
         result = MOTOR_OK
         for i in range(4):
             m = measured_rad_s[i]
-            p = pred[i]
-            t = target[i]
-            if p <= t:
-                lo = p
-                hi = t
-            else:
-                lo = t
-                hi = p
+            h = hist[i]
+            lo = min(h)
+            hi = max(h)
             if m > hi + tol:
                 dev = m - hi
                 slower = hi < 0.0 and m < tol        # above a negative band, toward zero
@@ -129,18 +140,23 @@ class MotorMonitor:
         """Move the prediction over one tick toward this tick's command (0 when disabled)."""
         pred = self.predicted_rad_s
         rate = self._rate
-        tgt = self._target
+        hist = self._hist
+        j = self._hist_slot
+        self._hist_slot = j + 2 if j + 2 < len(hist[0]) else 0
         for i in range(4):
             target = cmd_rad_s[i] if enabled else 0.0
-            tgt[i] = target
             p = pred[i]
             step = rate[i]
             if target > p + step:
-                pred[i] = p + step
+                p += step
             elif target < p - step:
-                pred[i] = p - step
+                p -= step
             else:
-                pred[i] = target
+                p = target
+            pred[i] = p
+            h = hist[i]
+            h[j] = p
+            h[j + 1] = target
 
     def reset(self) -> None:
         """Forget persistence counts and the diagnostics (after a host Reset)."""

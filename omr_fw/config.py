@@ -262,6 +262,13 @@ class MonitorConfig:
     host_heartbeat_timeout_s: float = spec(0.0, "s", "while arming, running or stopping, no "
                                            "valid host frame for this long is a HostTimeout "
                                            "fault; 0 = not required", ge=0.0)
+    fault_hold_s: float = spec(2.0, "s", "after a fault or an emergency stop, a Reset sooner "
+                               "than this is ignored (and counted): the robot stays latched "
+                               "long enough for a person to see it", ge=0.0, le=600.0)
+    start_after_reset_s: float = spec(1.0, "s", "after a Reset that cleared a fault or an "
+                                      "emergency stop, a Start sooner than this is refused "
+                                      "TooSoonAfterReset; the Start must be sent after the "
+                                      "Reset", ge=0.0, le=600.0)
 
 
 @dataclass(frozen=True)

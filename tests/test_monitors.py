@@ -293,7 +293,13 @@ def test_no_host_frame_moves_an_idle_robot_but_start() -> None:
                 assert rig.fw.cmd_rad_s == [0.0, 0.0, 0.0, 0.0]
                 assert not rig.fw.enable_sent
         assert rig.fw.inbox.counters["out_of_range"] == 250      # 0 and 7..255: no such code
-        send_host(rig, tx, 1)
+        # The EmergencyStop (3) among them latched; the Reset after it came within the hold.
+        assert rig.fw.sm.state == State.EMERGENCY_STOP
+        for code, ticks in ((4, 210), (1, 110)):       # past the hold, past the start delay
+            for _ in range(ticks):
+                rig.step(k)
+                k += 1
+            send_host(rig, tx, code)
         for _ in range(20):
             rig.step(k)
             k += 1
@@ -337,7 +343,7 @@ def test_reset_clears_the_motors_latched_command_timeout() -> None:
         assert rig.emu.motor_status[0].name == "CMD_TIMEOUT"
         tx = HostCommandTransmitter(DB, CODECS)
         rig.emu.place(rig.start_pose)
-        for _ in range(50):
+        for _ in range(200):                 # past monitor.fault_hold_s (2 s)
             rig.step(k)
             k += 1
         send_host(rig, tx, 4)
@@ -346,6 +352,9 @@ def test_reset_clears_the_motors_latched_command_timeout() -> None:
             k += 1
         assert rig.fw.sm.state == State.IDLE
         assert rig.emu.motor_status[0].name == "DISABLED"
+        for _ in range(100):                 # past monitor.start_after_reset_s (1 s)
+            rig.step(k)
+            k += 1
         send_host(rig, tx, 1)
         for _ in range(30):
             rig.step(k)

@@ -199,3 +199,56 @@ def test_a_start_without_a_known_start_pose_says_what_to_send(command: Command) 
     assert sm.state == State.IDLE
     assert sm.refusal == Refusal.NEEDS_START_AT_START_POSE
     assert sm.refusal.name == "NEEDS_START_AT_START_POSE"
+
+
+def held_machine() -> StateMachine:
+    sm = StateMachine(arming_timeout_ticks=5, fault_hold_ticks=10, start_after_reset_ticks=4)
+    sm.step(ready(command=Command.START))
+    sm.step(ready(motors_enabled=True))
+    sm.step(ready(fault=Fault.MOTOR_RUNAWAY))
+    assert sm.state == State.FAULT
+    return sm
+
+
+def test_a_reset_within_the_fault_hold_is_ignored_and_counted() -> None:
+    sm = held_machine()
+    for _ in range(9):
+        sm.step(TickInputs(command=Command.RESET))
+        assert sm.state == State.FAULT
+    assert sm.resets_held == 9
+    sm.step(TickInputs(command=Command.RESET))
+    assert sm.state == State.IDLE
+    assert sm.fault == Fault.NONE
+
+
+@pytest.mark.parametrize("command", [Command.START, Command.START_AT_START_POSE])
+def test_a_start_soon_after_a_reset_is_refused(command: Command) -> None:
+    sm = held_machine()
+    for _ in range(10):
+        sm.step(TickInputs())
+    sm.step(TickInputs(command=Command.RESET))
+    for _ in range(3):
+        sm.step(ready(command=command))
+        assert sm.state == State.IDLE
+        assert sm.refusal == Refusal.TOO_SOON_AFTER_RESET
+    sm.step(ready(command=command))
+    assert sm.state == State.ARMED
+
+
+def test_the_emergency_stop_is_held_too() -> None:
+    sm = StateMachine(arming_timeout_ticks=5, fault_hold_ticks=10)
+    sm.step(TickInputs(command=Command.EMERGENCY_STOP))
+    sm.step(TickInputs(command=Command.RESET))
+    assert sm.state == State.EMERGENCY_STOP
+
+
+def test_a_reset_of_a_finished_mission_needs_no_hold() -> None:
+    sm = StateMachine(arming_timeout_ticks=5, fault_hold_ticks=10, start_after_reset_ticks=4)
+    sm.step(ready(command=Command.START))
+    sm.step(ready(motors_enabled=True))
+    sm.step(ready(trajectory_done=True, motors_enabled=True))
+    assert sm.state == State.FINISHED
+    sm.step(TickInputs(command=Command.RESET))
+    assert sm.state == State.IDLE
+    sm.step(ready(command=Command.START))
+    assert sm.state == State.ARMED

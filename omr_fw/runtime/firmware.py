@@ -130,8 +130,10 @@ class Firmware:
             jump_margin_m=cfg.pose.jump_margin_m,
             jump_margin_rad=math.radians(cfg.pose.jump_margin_deg),
             stale_after_ticks=self.timeouts.pose_ticks, max_age_s=cfg.pose.max_age_s)
-        self.sm = StateMachine(arming_timeout_ticks=max(
-            1, round(cfg.runtime.arming_timeout_s / self.period_s)))
+        self.sm = StateMachine(
+            arming_timeout_ticks=max(1, round(cfg.runtime.arming_timeout_s / self.period_s)),
+            fault_hold_ticks=math.ceil(mon.fault_hold_s / self.period_s - 1e-9),
+            start_after_reset_ticks=math.ceil(mon.start_after_reset_s / self.period_s - 1e-9))
         self.motor_mon = MotorMonitor(
             self.kin, self.period_s, wheel_accel_limit_rad_s2=cfg.limits.wheel_accel_limit_rad_s2,
             tolerance_rad_s=mon.runaway_tolerance_rad_s, time_s=mon.runaway_time_s,

@@ -8,6 +8,14 @@ Rules:
 * EmergencyStop from any state -> EMERGENCY_STOP, latched until Reset. Never rate-limited.
 * A fault while armed, running or stopping -> FAULT, latched until Reset. In IDLE or FINISHED a
   stale pose or feedback is not a fault: it only refuses Start.
+* A person in the loop after a fault: a Reset sooner than the fault hold (``fault_hold_ticks``,
+  from ``monitor.fault_hold_s``) after FAULT or EMERGENCY_STOP was entered is ignored and
+  counted (:attr:`StateMachine.resets_held`); after a Reset that cleared one, a Start sooner
+  than ``start_after_reset_ticks`` (``monitor.start_after_reset_s``) is refused
+  TooSoonAfterReset. The Start must be a new command: one taken before the Reset is gone (the
+  host receiver hands each command out once), and the loop's ``--autostart`` fires only once,
+  from IDLE. So a host script looping Reset/Start re-arms a faulting robot at most once per
+  hold plus start delay; it does not make a person look (SECURITY.md).
 * Start is accepted in IDLE and FINISHED (a new run of the mission) and refused otherwise, with a
   reason: FaultLatched (FAULT / EMERGENCY_STOP), NotIdle, NoPose, NoFeedback,
   NeedsStartAtStartPose, FarFromStart.
@@ -71,6 +79,7 @@ class Refusal(IntEnum):
     NOT_IDLE = 5
     MOTORS_NOT_ENABLED = 6
     NEEDS_START_AT_START_POSE = 7
+    TOO_SOON_AFTER_RESET = 8
 
 
 class Command(IntEnum):
@@ -125,12 +134,25 @@ class TickInputs:
 class StateMachine:
     """Transitions of :class:`State` (see the module docstring); ``step`` once per tick."""
 
-    def __init__(self, arming_timeout_ticks: int) -> None:
-        """``arming_timeout_ticks``: how long ARMED waits for the motors to report Enabled."""
+    def __init__(self, arming_timeout_ticks: int, *, fault_hold_ticks: int = 0,
+                 start_after_reset_ticks: int = 0) -> None:
+        """``arming_timeout_ticks``: how long ARMED waits for the motors to report Enabled.
+
+        ``fault_hold_ticks`` / ``start_after_reset_ticks``: the person-in-the-loop delays of
+        the module docstring, in steps (one step per executed tick: a tick the loop skipped
+        makes them longer in time, never shorter).
+        """
         self.state = State.IDLE
         self.fault = Fault.NONE
         self.refusal = Refusal.NONE
         self.arming_timeout_ticks = arming_timeout_ticks
+        self.fault_hold_ticks = fault_hold_ticks
+        self.start_after_reset_ticks = start_after_reset_ticks
+        #: Resets ignored because the fault hold had not passed.
+        self.resets_held = 0
+        self._step = 0
+        self._latched_step = -fault_hold_ticks - 1
+        self._reset_step = -start_after_reset_ticks - 1
         self._armed_ticks = 0
         self.entered_running = False
         self.changed = False
@@ -139,17 +161,24 @@ class StateMachine:
         """Apply one tick's inputs; returns the new state (``changed`` tells if it moved)."""
         before = state = self.state
         self.entered_running = False
+        self._step += 1
         cmd = inp.command
         if cmd == _CMD_ESTOP:
             self.state = _ESTOP
+            self._latched_step = self._step
         elif state in MOTION_STATES and inp.fault != _NO_FAULT:
             self.state = _FAULT
             self.fault = inp.fault
+            self._latched_step = self._step
         elif cmd == _CMD_RESET:
-            if state in _RESETTABLE_STATES:
-                self.state = _IDLE
-                self.fault = Fault.NONE
-                self.refusal = Refusal.NONE
+            if state in _LATCHED_STATES:
+                if self._step - self._latched_step < self.fault_hold_ticks:
+                    self.resets_held += 1
+                else:
+                    self._reset_step = self._step
+                    self._clear()
+            elif state in _RESETTABLE_STATES:
+                self._clear()
         elif cmd in (_CMD_START, _CMD_START_AT):
             self._start(inp)
         elif cmd == _CMD_STOP:
@@ -161,11 +190,18 @@ class StateMachine:
         self.changed = self.state != before
         return self.state
 
+    def _clear(self) -> None:
+        self.state = _IDLE
+        self.fault = Fault.NONE
+        self.refusal = Refusal.NONE
+
     def _start(self, inp: TickInputs) -> None:
         if self.state in _LATCHED_STATES:
             self.refusal = Refusal.FAULT_LATCHED
         elif self.state not in _STARTABLE_STATES:
             self.refusal = Refusal.NOT_IDLE
+        elif self._step - self._reset_step < self.start_after_reset_ticks:
+            self.refusal = Refusal.TOO_SOON_AFTER_RESET
         elif not inp.pose_fresh:
             self.refusal = Refusal.NO_POSE
         elif not inp.feedback_fresh:
@@ -202,6 +238,7 @@ class StateMachine:
         if self.state in MOTION_STATES:
             self.state = _FAULT
             self.fault = fault
+            self._latched_step = self._step
             self.changed = True
 
     @property

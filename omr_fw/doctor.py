@@ -767,6 +767,7 @@ def check_dbc(_system: System, target: Target) -> Result:
 
 def check_tables(_system: System, target: Target) -> Result:
     """The baked tables read, verify, match the configuration and fit the wheel-speed limit."""
+    from omr_fw.table_checks import check_tables_plausible  # noqa: PLC0415 (lazily)
     from omr_fw.tables import check_tables_match, read_tables  # noqa: PLC0415 (lazily)
 
     if target.cfg is None:
@@ -780,6 +781,7 @@ def check_tables(_system: System, target: Target) -> Result:
     try:
         tables = read_tables(path)
         check_tables_match(tables, target.cfg, str(path))
+        check_tables_plausible(tables, target.cfg, str(path))
     except TablesError as exc:
         return Result(FAIL, f"{exc.what} ({exc.where})", bake)
     need = float(tables.header.get("max_wheel_speed_rad_s", 0.0))

@@ -63,6 +63,7 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _load_tables(args: argparse.Namespace, cfg: Config) -> Any:
+    from omr_fw.table_checks import check_tables_plausible
     from omr_fw.tables import check_tables_match, default_tables_path, read_tables
 
     path = Path(args.tables) if args.tables else default_tables_path()
@@ -74,6 +75,7 @@ def _load_tables(args: argparse.Namespace, cfg: Config) -> Any:
                           "the file here", str(path))
     tables = read_tables(path)
     check_tables_match(tables, cfg, str(path))
+    check_tables_plausible(tables, cfg, str(path))
     return tables, path
 
 

@@ -112,11 +112,13 @@ def _sim(args: argparse.Namespace) -> int:
 
 
 def _tables(args: argparse.Namespace, cfg: Config) -> Any:
+    from omr_fw.table_checks import check_tables_plausible
     from omr_fw.tables import check_tables_match, read_tables
 
     if args.tables:
         tables = read_tables(args.tables)
         check_tables_match(tables, cfg, args.tables)
+        check_tables_plausible(tables, cfg, args.tables)
         return tables
     from omr_fw.bake import bake
 

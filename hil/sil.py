@@ -518,6 +518,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             "ticks_skipped": fw.ticks_skipped,
             "pose_jumps_rejected": fw.est.jumps_rejected,
             "pose_ages_rejected": fw.est.ages_rejected,
+            "path_worst_m": fw.path_mon.worst_m,
+            "path_worst_deg": math.degrees(fw.path_mon.worst_rad),
             "host_rate_limited": fw.host_rx.rate_limited,
             "send_errors": fw.send_errors,
         }

@@ -262,6 +262,16 @@ class MonitorConfig:
     host_heartbeat_timeout_s: float = spec(0.0, "s", "while arming, running or stopping, no "
                                            "valid host frame for this long is a HostTimeout "
                                            "fault; 0 = not required", ge=0.0)
+    path_tolerance_m: float = spec(0.3, "m", "a tracking error (estimate against the "
+                                   "reference) larger than this while running, for "
+                                   "path_tolerance_time_s, is a PathTolerance fault; above the "
+                                   "start tolerance, about 3x the paper design's largest error "
+                                   "on the default plant (0.107 m)", gt=0.0, le=100.0)
+    path_tolerance_deg: float = spec(15.0, "deg", "the same for the heading error (the paper "
+                                     "design's largest on the default plant: 1.4°)", gt=0.0,
+                                     le=180.0)
+    path_tolerance_time_s: float = spec(0.5, "s", "how long the error may stay beyond a path "
+                                        "tolerance before the fault", gt=0.0, le=60.0)
     fault_hold_s: float = spec(2.0, "s", "after a fault or an emergency stop, a Reset sooner "
                                "than this is ignored (and counted): the robot stays latched "
                                "long enough for a person to see it", ge=0.0, le=600.0)
@@ -379,6 +389,17 @@ def cross_check(cfg: Config, cycles: SourceCycles) -> list[Problem]:
         problems.append(Problem("timeouts.feedback_timeout_s",
                                 f"{t.feedback_timeout_s} s is shorter than two feedback cycles "
                                 f"({2 * cycles.feedback_s:g} s): one late frame would trip it"))
+    mon = cfg.monitor
+    if mon.path_tolerance_m <= cfg.start.position_tolerance_m:
+        problems.append(Problem("monitor.path_tolerance_m",
+                                f"{mon.path_tolerance_m:g} m is not above "
+                                f"start.position_tolerance_m ({cfg.start.position_tolerance_m:g}"
+                                f" m): a robot started within the start tolerance would fault"))
+    if mon.path_tolerance_deg <= cfg.start.heading_tolerance_deg:
+        problems.append(Problem("monitor.path_tolerance_deg",
+                                f"{mon.path_tolerance_deg:g}° is not above "
+                                f"start.heading_tolerance_deg ({cfg.start.heading_tolerance_deg:g}"
+                                f"°): a robot started within the start tolerance would fault"))
     if t.motor_cmd_timeout_s is not None and t.motor_cmd_timeout_s < 2 * ts:
         problems.append(Problem("timeouts.motor_cmd_timeout_s",
                                 f"{t.motor_cmd_timeout_s} s is shorter than two loop periods "

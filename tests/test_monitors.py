@@ -11,6 +11,7 @@ from functools import cache
 from typing import Any
 
 import can
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -19,10 +20,10 @@ from hil.faults import parse_injection
 from hil.plant_config import load_plant
 from hil.sil import Rig, run_sil
 from omr_fw.bake import bake
-from omr_fw.config import Config, load_config
+from omr_fw.config import Config, cross_check, load_config
 from omr_fw.kinematics import MecanumKinematics
 from omr_fw.protocol.codec import build_codecs
-from omr_fw.protocol.dbc import load_dbc
+from omr_fw.protocol.dbc import load_dbc, source_cycles
 from omr_fw.protocol.e2e import RxStatus
 from omr_fw.protocol.host_link import HostCommandReceiver, HostCommandTransmitter
 from omr_fw.runtime.monitors import (
@@ -31,6 +32,7 @@ from omr_fw.runtime.monitors import (
     MOTOR_STUCK,
     SLIP_WINDOW_S,
     MotorMonitor,
+    PathToleranceMonitor,
     SlipMonitor,
 )
 from omr_fw.runtime.states import Fault, State
@@ -411,8 +413,9 @@ def test_slip_keys_set_tolerance_and_time() -> None:
     b = first_fault("wheel-slip:at=5,for=2", "monitor.slip_time_s=1.0")
     assert a["fault"] == b["fault"] == "wheel_slip"
     assert b["detection_latency_s"] - a["detection_latency_s"] == pytest.approx(0.5, abs=0.1)
+    # Past the slip monitor, the robot slides off its path: the path tolerance is the net.
     assert first_fault("wheel-slip:at=5,for=2", "monitor.slip_tolerance_m_s=0.3")["fault"] \
-        is None
+        == "path_tolerance"
 
 
 def test_host_heartbeat_timeout_s_requires_a_host_while_moving() -> None:
@@ -500,3 +503,59 @@ def test_the_band_spans_the_command_delay() -> None:
             mon.advance([cmd] * 4, enabled=True)
             preds.append(mon.predicted_rad_s[0])
         assert any(r != MOTOR_OK for r in results) == trips
+
+
+# --------------------------------------------------------------------------- path tolerance
+
+def test_the_path_tolerance_trips_after_its_time_and_not_one_tick_less() -> None:
+    mon = PathToleranceMonitor(TS, tolerance_m=0.3, tolerance_rad=math.radians(15),
+                               time_s=0.5)
+    for _ in range(49):
+        assert not mon.update(0.25, 0.2, 0.0)            # |(0.25, 0.2)| = 0.32 m
+    assert mon.update(0.25, 0.2, 0.0)
+    mon.idle()
+    assert not mon.tripped
+    for _ in range(49):
+        assert not mon.update(0.0, 0.0, math.radians(16))
+    assert not mon.update(0.0, 0.0, math.radians(14))     # back inside: starts afresh
+    assert not mon.update(0.0, 0.0, math.radians(16))
+    assert mon.worst_m == pytest.approx(math.hypot(0.25, 0.2))
+    assert mon.worst_rad == pytest.approx(math.radians(16))
+
+
+def rows_edited(tables: Tables, column: str, rows: slice, delta: float) -> Tables:
+    data = np.array(tables.data, dtype=np.float32)
+    data[rows, tables.col(column)] += delta
+    return Tables(tables.header, data)
+
+
+@pytest.mark.parametrize(("column", "delta", "rows"), [
+    ("x_m", 5.0, slice(300, None)),                  # the review's 5 m jump
+    ("k3_1_s", -0.5, slice(None)),                   # a negative K3 (heading diverges)
+    ("phi_rad", math.radians(30), slice(300, None)),
+])
+def test_rows_that_drive_the_robot_off_its_path_are_a_path_tolerance_fault(
+        column: str, delta: float, rows: slice) -> None:
+    """Tables the load check would refuse, run anyway: the robot does not follow them."""
+    cfg, tables = setup()
+    bad = rows_edited(tables, column, rows, delta)
+    rig = Rig(cfg, load_plant("default"), bad)
+    try:
+        rig.fw.request_autostart()
+        for k in range(3000):
+            rig.step(k)
+            if rig.fw.sm.state == State.FAULT:
+                break
+        assert rig.fw.sm.fault == Fault.PATH_TOLERANCE
+        assert rig.fw.cmd_rad_s == [0.0, 0.0, 0.0, 0.0]
+        assert not rig.fw.enable_sent
+    finally:
+        rig.shutdown()
+
+
+def test_the_path_tolerance_is_above_the_start_tolerance() -> None:
+    cycles = source_cycles(DB)
+    assert cross_check(Config(), cycles) == []
+    cfg = load_config(None, ["monitor.path_tolerance_m=0.2", "monitor.path_tolerance_deg=5"])
+    assert [p.key for p in cross_check(cfg, cycles)] == [
+        "monitor.path_tolerance_m", "monitor.path_tolerance_deg"]

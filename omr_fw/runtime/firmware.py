@@ -39,6 +39,10 @@ machine latches it only while arming, running or stopping):
   commanded (stuck); **MotorRunaway**: a wheel faster than commanded or turning while disabled.
 * **WheelSlip**: pose and wheel odometry disagree.
 * **HostTimeout**: no valid host frame for ``monitor.host_heartbeat_timeout_s`` (when set).
+* **PathTolerance**: the controller's tracking error beyond ``monitor.path_tolerance_m`` /
+  ``monitor.path_tolerance_deg`` for ``monitor.path_tolerance_time_s``
+  (:class:`omr_fw.runtime.monitors.PathToleranceMonitor`); judged on the controller's error of
+  this tick, after the others, and latched in the same tick like NonFinite.
 
 Every reaction is the same: zero setpoints and disable in the same tick. A motor that ignores
 disable cannot be stopped by this firmware: that needs a hardware safe-torque-off.
@@ -67,7 +71,13 @@ from omr_fw.protocol.omr_motors import OmrMotorLink
 from omr_fw.protocol.pose_rx import PoseReceiver
 from omr_fw.runtime.blackbox import BlackBox
 from omr_fw.runtime.estimator import PoseEstimator
-from omr_fw.runtime.monitors import MOTOR_RUNAWAY, MOTOR_STUCK, MotorMonitor, SlipMonitor
+from omr_fw.runtime.monitors import (
+    MOTOR_RUNAWAY,
+    MOTOR_STUCK,
+    MotorMonitor,
+    PathToleranceMonitor,
+    SlipMonitor,
+)
 from omr_fw.runtime.states import MOTION_STATES, Command, Fault, State, StateMachine, TickInputs
 from omr_fw.tables import Tables
 
@@ -143,6 +153,9 @@ class Firmware:
             pose_cycle_s=cycle_time_s(self.db, "PoseA") or self.period_s,
             max_age_s=cfg.pose.max_age_s,
             half_diagonal_m=0.5 * math.hypot(cfg.robot.wheelbase_m, cfg.robot.track_width_m))
+        self.path_mon = PathToleranceMonitor(
+            self.period_s, tolerance_m=mon.path_tolerance_m,
+            tolerance_rad=math.radians(mon.path_tolerance_deg), time_s=mon.path_tolerance_time_s)
         self._send_error_ticks = mon.send_error_ticks
         self._heartbeat_ticks = (math.ceil(mon.host_heartbeat_timeout_s / self.period_s - 1e-9)
                                  if mon.host_heartbeat_timeout_s > 0.0 else 0)
@@ -292,6 +305,7 @@ class Firmware:
             self._clear_motor_fault = True      # also clears the motors' latched CmdTimeout
             self.motor_mon.reset()
             self.slip_mon.reset()
+            self.path_mon.reset()
         self._compute_outputs(k, state)
         self._publish(k)
         self.motor_mon.advance(self.cmd_rad_s, enabled=bool(self._enabled_sent))
@@ -385,17 +399,22 @@ class Firmware:
         cmd = self.cmd_rad_s
         if state == _RUNNING:
             self.row = k - self._start_tick
-            out = self.ctrl.step(self.row, self.est.x_m, self.est.y_m, self.est.phi_rad)
-            if self.ctrl.nonfinite:
+            ctrl = self.ctrl
+            out = ctrl.step(self.row, self.est.x_m, self.est.y_m, self.est.phi_rad)
+            if ctrl.nonfinite:
                 self.sm.latch_fault(Fault.NON_FINITE)
                 self.write_blackbox()
+            elif self.path_mon.update(ctrl.e_xr_m, ctrl.e_yr_m, ctrl.e_phi_rad):
+                self.sm.latch_fault(Fault.PATH_TOLERANCE)     # zero and disable this tick
             cmd[0], cmd[1], cmd[2], cmd[3] = out[0], out[1], out[2], out[3]
             if self.sm.state != _RUNNING:
                 cmd[0] = cmd[1] = cmd[2] = cmd[3] = 0.0
             self._stopped = False
         elif state == _STOPPING:
+            self.path_mon.idle()
             self._ramp_down(cmd)
         else:
+            self.path_mon.idle()
             cmd[0] = cmd[1] = cmd[2] = cmd[3] = 0.0
             self._stopped = True
 

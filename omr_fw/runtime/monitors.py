@@ -1,7 +1,7 @@
-"""Fault monitors of the running firmware: motors that do not do what they are told, slip.
+"""Fault monitors of the running firmware: motors that disobey, slip, a robot off its path.
 
 Freshness (a source that stops) is judged by the loop itself; these monitors catch sources that
-keep talking but lie, or a plant that does not follow. Both are fed once per tick by the loop
+keep talking but lie, or a plant that does not follow. All are fed once per tick by the loop
 shell and allocate nothing after construction (preallocated lists and rings, ints and floats).
 
 * :class:`MotorMonitor` predicts each wheel's speed from what the firmware commanded, through
@@ -26,6 +26,13 @@ shell and allocate nothing after construction (preallocated lists and rings, int
   pose source is stuck while the wheels turn; a disagreement above
   ``monitor.slip_tolerance_m_s`` for ``monitor.slip_time_s`` trips it. The monitor cannot tell
   which side is wrong, only that the robot is not where both say it is.
+* :class:`PathToleranceMonitor` watches the controller's own tracking error (the estimate
+  against the reference row, robot frame): beyond ``monitor.path_tolerance_m`` or
+  ``monitor.path_tolerance_deg`` for ``monitor.path_tolerance_time_s`` is a **PathTolerance**
+  fault, as ros2's joint_trajectory_controller aborts a goal on its path tolerance. It catches
+  what no other monitor sees: tables whose rows drive the robot off the path, a plant the
+  controller cannot hold, a start far from the path. It judges the estimate, so it cannot see
+  an estimate that is wrong (odometry from a wrongly asserted start pose).
 
 Units: speeds at the motor shaft [rad/s] as on the bus (``direction × gear_ratio × wheel
 speed``), displacements [m], time in loop ticks.
@@ -388,3 +395,47 @@ class SlipMonitor:
         self.restart()
         self.disagreement_m_s = -1.0
         self.worst_m_s = 0.0
+
+
+class PathToleranceMonitor:
+    """Tracking error beyond a bound for a time (see the module docstring); not latched."""
+
+    __slots__ = ("_over_ticks", "_tol_m", "_tol_rad", "_trip_ticks", "tripped", "worst_m",
+                 "worst_rad")
+
+    def __init__(self, period_s: float, *, tolerance_m: float, tolerance_rad: float,
+                 time_s: float) -> None:
+        """Bounds on |(e_xr, e_yr)| [m] and |e_φ| [rad]; ``time_s`` rounded up to ticks."""
+        self._tol_m = tolerance_m
+        self._tol_rad = tolerance_rad
+        self._trip_ticks = max(1, math.ceil(time_s / period_s - 1e-9))
+        self._over_ticks = 0
+        #: The error has been beyond a bound for the trip time.
+        self.tripped = False
+        #: Largest position [m] and heading [rad] error seen while running, since reset.
+        self.worst_m = 0.0
+        self.worst_rad = 0.0
+
+    def update(self, e_xr_m: float, e_yr_m: float, e_phi_rad: float) -> bool:
+        """One running tick's controller error; returns :attr:`tripped`."""
+        pos = math.hypot(e_xr_m, e_yr_m)
+        head = abs(e_phi_rad)
+        self.worst_m = max(self.worst_m, pos)
+        self.worst_rad = max(self.worst_rad, head)
+        if pos > self._tol_m or head > self._tol_rad:
+            self._over_ticks += 1
+        else:
+            self._over_ticks = 0
+        self.tripped = self._over_ticks >= self._trip_ticks
+        return self.tripped
+
+    def idle(self) -> None:
+        """A tick that is not running: the persistence starts afresh."""
+        self._over_ticks = 0
+        self.tripped = False
+
+    def reset(self) -> None:
+        """Forget the persistence and the diagnostics (after a host Reset)."""
+        self.idle()
+        self.worst_m = 0.0
+        self.worst_rad = 0.0

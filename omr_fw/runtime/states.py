@@ -66,6 +66,7 @@ class Fault(IntEnum):
     SEND_ERROR = 9
     OVERRUN = 10
     HOST_TIMEOUT = 11
+    PATH_TOLERANCE = 12
 
 
 class Refusal(IntEnum):

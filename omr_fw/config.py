@@ -197,7 +197,9 @@ class PoseConfig:
     jump_margin_m: float = spec(0.01, "m", "margin for pose noise above the largest physically "
                                 "possible motion in one tick", ge=0.0)
     jump_margin_deg: float = spec(2.0, "deg", "the same margin for the heading", ge=0.0)
-    max_age_s: float = spec(0.05, "s", "largest sample age the pose source may report", gt=0.0)
+    max_age_s: float = spec(0.05, "s", "largest sample age (Pose_Age) the pose source may "
+                            "report; older samples are rejected and counted, so a source that "
+                            "only sends those times out (PoseTimeout)", gt=0.0)
 
 
 @dataclass(frozen=True)

@@ -16,9 +16,9 @@ shell and allocate nothing after construction (preallocated lists and rings, int
   its command timeout late does what it was told, only late, and past that timeout it stops by
   itself (a MotorFault through its CmdTimeout status). So the band a wheel is judged against
   spans the predictions and commands of the last ``command_delay_s`` (the motors' command
-  timeout), not only the current ones: without that, a 50 ms delay during a controlled stop
-  (the command ramping down at the acceleration limit, the wheel 50 ms behind it plus its speed
-  loop's lag) looked like a wheel faster than commanded, a MotorRunaway.
+  timeout), not only the current ones: judged against the current prediction alone, a wheel
+  50 ms behind a controlled stop's ramp (the command falling at the acceleration limit) plus its
+  speed loop's lag is more than the tolerance faster than commanded, a false MotorRunaway.
 * :class:`SlipMonitor` compares the robot's displacement seen by two independent sensors over a
   short window: the pose frames, and wheel odometry (the measured wheel speeds through the
   forward kinematics, rotated by the estimated heading, integrated by the trapezoidal rule).

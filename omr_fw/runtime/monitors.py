@@ -1,7 +1,7 @@
-"""Fault monitors of the running firmware: motors that do not do what they are told, slip.
+"""Fault monitors of the running firmware: motors that disobey, slip, a robot off its path.
 
 Freshness (a source that stops) is judged by the loop itself; these monitors catch sources that
-keep talking but lie, or a plant that does not follow. Both are fed once per tick by the loop
+keep talking but lie, or a plant that does not follow. All are fed once per tick by the loop
 shell and allocate nothing after construction (preallocated lists and rings, ints and floats).
 
 * :class:`MotorMonitor` predicts each wheel's speed from what the firmware commanded, through
@@ -12,6 +12,13 @@ shell and allocate nothing after construction (preallocated lists and rings, int
   by as much for as long (a jammed wheel, a power stage that does not drive) is **stuck**. The
   prediction ignores the motors' small speed-loop lag on purpose: the tolerance covers it, and a
   model of the lag would be one more thing to get wrong in the monitor that catches wrong models.
+  Commands may reach the motors late (a congested gateway): a motor that applies its sets up to
+  its command timeout late does what it was told, only late, and past that timeout it stops by
+  itself (a MotorFault through its CmdTimeout status). So the band a wheel is judged against
+  spans the predictions and commands of the last ``command_delay_s`` (the motors' command
+  timeout), not only the current ones: judged against the current prediction alone, a wheel
+  50 ms behind a controlled stop's ramp (the command falling at the acceleration limit) plus its
+  speed loop's lag is more than the tolerance faster than commanded, a false MotorRunaway.
 * :class:`SlipMonitor` compares the robot's displacement seen by two independent sensors over a
   short window: the pose frames, and wheel odometry (the measured wheel speeds through the
   forward kinematics, rotated by the estimated heading, integrated by the trapezoidal rule).
@@ -19,6 +26,13 @@ shell and allocate nothing after construction (preallocated lists and rings, int
   pose source is stuck while the wheels turn; a disagreement above
   ``monitor.slip_tolerance_m_s`` for ``monitor.slip_time_s`` trips it. The monitor cannot tell
   which side is wrong, only that the robot is not where both say it is.
+* :class:`PathToleranceMonitor` watches the controller's own tracking error (the estimate
+  against the reference row, robot frame): beyond ``monitor.path_tolerance_m`` or
+  ``monitor.path_tolerance_deg`` for ``monitor.path_tolerance_time_s`` is a **PathTolerance**
+  fault, as ros2's joint_trajectory_controller aborts a goal on its path tolerance. It catches
+  what no other monitor sees: tables whose rows drive the robot off the path, a plant the
+  controller cannot hold, a start far from the path. It judges the estimate, so it cannot see
+  an estimate that is wrong (odometry from a wrongly asserted start pose).
 
 Units: wheel speeds [rad/s] as on the bus (the motor controllers apply gear and direction), so
 every tolerance is at the wheel and a gear ratio changes none of them; displacements [m], time in
@@ -48,9 +62,10 @@ class MotorMonitor:
     """Runaway and stuck detection from commanded vs measured motor speeds (see module doc)."""
 
     __slots__ = (
+        "_hist",
+        "_hist_slot",
         "_out_ticks",
         "_rate",
-        "_target",
         "_tol",
         "_trip_ticks",
         "predicted_rad_s",
@@ -59,16 +74,24 @@ class MotorMonitor:
     )
 
     def __init__(self, period_s: float, *, wheel_accel_limit_rad_s2: float,
-                 tolerance_rad_s: float, time_s: float) -> None:
-        """``tolerance_rad_s`` at the wheel; ``time_s`` is rounded up to whole ticks."""
+                 tolerance_rad_s: float, time_s: float, command_delay_s: float = 0.0) -> None:
+        """``tolerance_rad_s`` at the wheel; ``time_s`` is rounded up to whole ticks.
+
+        ``command_delay_s``: how late a set may be applied without a fault (the motors'
+        command timeout) [s]; the band spans that many ticks of history, rounded up.
+        """
         step = wheel_accel_limit_rad_s2 * period_s
         self._rate = [step, step, step, step]
         self._tol = tolerance_rad_s
         self._trip_ticks = max(1, math.ceil(time_s / period_s - 1e-9))
         #: Speed each wheel should have now if its motor follows the commands [rad/s].
         self.predicted_rad_s = [0.0, 0.0, 0.0, 0.0]
-        self._target = [0.0, 0.0, 0.0, 0.0]
         self._out_ticks = [0, 0, 0, 0]
+        # Per wheel: prediction and command of each of the last ceil(delay / Ts) + 1 ticks
+        # (pairs, the newest written by advance), the motor at rest before the first.
+        depth = max(1, math.ceil(command_delay_s / period_s - 1e-9) + 1)
+        self._hist = [[0.0] * (2 * depth) for _ in range(4)]
+        self._hist_slot = 0
         #: Wheel index (0..3) of the last trip, -1 = none.
         self.tripped_wheel = -1
         #: Largest distance outside the expected band since the last reset [rad/s].
@@ -77,11 +100,12 @@ class MotorMonitor:
     def check(self, measured_rad_s: list[float], fresh: bool) -> int:
         """Compare this tick's measured speeds with the expected band; MOTOR_OK/RUNAWAY/STUCK.
 
-        The band of wheel i is [min, max] of its predicted speed and its last command, widened
-        by the tolerance: a motor faster than the model (an ideal speed loop) is fine while it
-        does not overshoot its command. A wheel outside its band for the trip time is judged by
-        where it is then: between the band and zero (within the tolerance of zero) it is stuck,
-        beyond the band or on the other side of zero it runs away.
+        The band of wheel i is [min, max] of its predicted speeds and its commands over the
+        command delay (the module docstring), widened by the tolerance: a motor faster than the
+        model (an ideal speed loop) is fine while it does not overshoot its command. A wheel
+        outside its band for the trip time is judged by where it is then: between the band and
+        zero (within the tolerance of zero) it is stuck, beyond the band or on the other side of
+        zero it runs away.
 
         Call before :meth:`advance` of the same tick: the feedback sampled at t_k answers the
         commands sent up to tick k − 1. Stale feedback (``fresh`` False) judges nothing and
@@ -92,21 +116,15 @@ class MotorMonitor:
             for i in range(4):
                 out[i] = 0
             return MOTOR_OK
-        pred = self.predicted_rad_s
-        target = self._target
+        hist = self._hist
         tol = self._tol
         trip = self._trip_ticks
         result = MOTOR_OK
         for i in range(4):
             m = measured_rad_s[i]
-            p = pred[i]
-            t = target[i]
-            if p <= t:
-                lo = p
-                hi = t
-            else:
-                lo = t
-                hi = p
+            h = hist[i]
+            lo = min(h)
+            hi = max(h)
             if m > hi + tol:
                 dev = m - hi
                 slower = hi < 0.0 and m < tol        # above a negative band, toward zero
@@ -130,18 +148,23 @@ class MotorMonitor:
         """Move the prediction over one tick toward this tick's command (0 when disabled)."""
         pred = self.predicted_rad_s
         rate = self._rate
-        tgt = self._target
+        hist = self._hist
+        j = self._hist_slot
+        self._hist_slot = j + 2 if j + 2 < len(hist[0]) else 0
         for i in range(4):
             target = cmd_rad_s[i] if enabled else 0.0
-            tgt[i] = target
             p = pred[i]
             step = rate[i]
             if target > p + step:
-                pred[i] = p + step
+                p += step
             elif target < p - step:
-                pred[i] = p - step
+                p -= step
             else:
-                pred[i] = target
+                p = target
+            pred[i] = p
+            h = hist[i]
+            h[j] = p
+            h[j + 1] = target
 
     def reset(self) -> None:
         """Forget persistence counts and the diagnostics (after a host Reset)."""
@@ -373,3 +396,47 @@ class SlipMonitor:
         self.restart()
         self.disagreement_m_s = -1.0
         self.worst_m_s = 0.0
+
+
+class PathToleranceMonitor:
+    """Tracking error beyond a bound for a time (see the module docstring); not latched."""
+
+    __slots__ = ("_over_ticks", "_tol_m", "_tol_rad", "_trip_ticks", "tripped", "worst_m",
+                 "worst_rad")
+
+    def __init__(self, period_s: float, *, tolerance_m: float, tolerance_rad: float,
+                 time_s: float) -> None:
+        """Bounds on |(e_xr, e_yr)| [m] and |e_φ| [rad]; ``time_s`` rounded up to ticks."""
+        self._tol_m = tolerance_m
+        self._tol_rad = tolerance_rad
+        self._trip_ticks = max(1, math.ceil(time_s / period_s - 1e-9))
+        self._over_ticks = 0
+        #: The error has been beyond a bound for the trip time.
+        self.tripped = False
+        #: Largest position [m] and heading [rad] error seen while running, since reset.
+        self.worst_m = 0.0
+        self.worst_rad = 0.0
+
+    def update(self, e_xr_m: float, e_yr_m: float, e_phi_rad: float) -> bool:
+        """One running tick's controller error; returns :attr:`tripped`."""
+        pos = math.hypot(e_xr_m, e_yr_m)
+        head = abs(e_phi_rad)
+        self.worst_m = max(self.worst_m, pos)
+        self.worst_rad = max(self.worst_rad, head)
+        if pos > self._tol_m or head > self._tol_rad:
+            self._over_ticks += 1
+        else:
+            self._over_ticks = 0
+        self.tripped = self._over_ticks >= self._trip_ticks
+        return self.tripped
+
+    def idle(self) -> None:
+        """A tick that is not running: the persistence starts afresh."""
+        self._over_ticks = 0
+        self.tripped = False
+
+    def reset(self) -> None:
+        """Forget the persistence and the diagnostics (after a host Reset)."""
+        self.idle()
+        self.worst_m = 0.0
+        self.worst_rad = 0.0

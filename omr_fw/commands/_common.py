@@ -4,24 +4,65 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+from pathlib import Path
 
 from omr_fw.config import Config, load_config, replace
 from omr_fw.errors import UsageError
+
+#: Environment variable naming the configuration file when ``--config`` is not given.
+CONFIG_ENV = "OMR_FW_CONFIG"
+#: The deployed robot's configuration (written by ``deploy/install.sh``); used when neither
+#: ``--config`` nor ``$OMR_FW_CONFIG`` names a file and it exists.
+SYSTEM_CONFIG = Path("/etc/omr-fw/robot.toml")
 
 
 def add_config_args(parser: argparse.ArgumentParser) -> None:
     """``--config FILE`` and repeatable ``--set SECTION.KEY=VALUE``."""
     parser.add_argument("--config", metavar="FILE",
-                        help="robot and mission configuration (TOML); default: the paper")
+                        help=f"robot and mission configuration (TOML); default: ${CONFIG_ENV}, "
+                             f"else {SYSTEM_CONFIG} when it exists, else the paper's defaults")
     parser.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
                         dest="overrides",
                         help="override one configuration key (repeatable), e.g. "
                              "--set controller.zeta=0.5")
 
 
+def find_config(explicit: str | None) -> tuple[str | None, str]:
+    """Which configuration file a command uses, and why: one rule for every sub-command.
+
+    ``--config FILE``, else ``$OMR_FW_CONFIG``, else ``/etc/omr-fw/robot.toml`` when it exists,
+    else None (the paper's defaults). A workstation's ``robot.toml`` is never picked up by
+    itself: on the robot the deployed file wins unless a flag or the variable names another.
+    Returns (path or None, where it came from).
+    """
+    if explicit is not None:
+        return explicit, "--config"
+    env = os.environ.get(CONFIG_ENV, "")
+    if env:
+        return env, f"${CONFIG_ENV}"
+    if SYSTEM_CONFIG.is_file():
+        return str(SYSTEM_CONFIG), "the system configuration"
+    return None, "no --config, no $OMR_FW_CONFIG, no " + str(SYSTEM_CONFIG)
+
+
+def resolve_config_arg(args: argparse.Namespace) -> str | None:
+    """Apply :func:`find_config` to ``args.config`` once; ``args.config_source`` says why."""
+    if not hasattr(args, "config_source"):
+        args.config, args.config_source = find_config(args.config)
+    return str(args.config) if args.config is not None else None
+
+
+def describe_config(args: argparse.Namespace) -> str:
+    """One line for start-up reports: the file in use and the rule that chose it."""
+    resolve_config_arg(args)
+    name = args.config if args.config is not None else "the paper's defaults"
+    return f"{name} ({args.config_source})"
+
+
 def config_from_args(args: argparse.Namespace) -> Config:
-    """The effective configuration of ``--config`` and ``--set``."""
-    return load_config(args.config, list(args.overrides))
+    """The effective configuration of ``--config`` (see :func:`find_config`) and ``--set``."""
+    return load_config(resolve_config_arg(args), list(args.overrides))
 
 
 def add_bus_args(parser: argparse.ArgumentParser) -> None:
@@ -37,7 +78,7 @@ def add_bus_args(parser: argparse.ArgumentParser) -> None:
 
 def config_with_design_and_rate(args: argparse.Namespace) -> Config:
     """``--config``, then ``--design``, then ``--set``, then ``--rate`` (for sim and tune)."""
-    cfg = load_config(args.config, list(args.overrides), design=args.design)
+    cfg = load_config(resolve_config_arg(args), list(args.overrides), design=args.design)
     if args.rate is not None:
         if not (math.isfinite(args.rate) and args.rate > 0):
             raise UsageError(f"must be a positive number of Hz, got {args.rate}", "--rate")

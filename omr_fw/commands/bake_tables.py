@@ -15,7 +15,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from omr_fw.commands._common import add_config_args
+from omr_fw.commands._common import add_config_args, resolve_config_arg
 from omr_fw.config import DESIGNS, Config, load_config, replace
 from omr_fw.config_check import check_config
 from omr_fw.errors import ConfigError, UsageError
@@ -75,7 +75,7 @@ def _flag_number(text: str, flag: str, cfg: Config, section: str, key: str) -> f
 def _run(args: argparse.Namespace) -> int:
     from omr_fw.bake import bake_report
 
-    cfg = load_config(args.config, list(args.overrides), design=args.design)
+    cfg = load_config(resolve_config_arg(args), list(args.overrides), design=args.design)
     source = (args.config or "defaults") + (" with --set" if args.overrides else "")
     flagged: dict[str, str] = {"controller.design": "--design"} if args.design else {}
     for flag, (dest, section, key) in FLAGS.items():

@@ -12,7 +12,7 @@ import argparse
 import json
 from typing import Any
 
-from omr_fw.commands._common import add_config_args
+from omr_fw.commands._common import add_config_args, resolve_config_arg
 from omr_fw.doctor import FAIL, CheckResult, System, Target, counts, make_target, run_checks
 
 #: How each status is shown in the table (failures stand out).
@@ -45,7 +45,7 @@ def make_system() -> System:
 
 
 def _doctor(args: argparse.Namespace) -> int:
-    target = make_target(args.config, args.overrides, args.channel, args.tables)
+    target = make_target(resolve_config_arg(args), args.overrides, args.channel, args.tables)
     results = run_checks(make_system(), target)
     if args.json:
         print(json.dumps(_report(target, results), ensure_ascii=False, separators=(",", ":")))

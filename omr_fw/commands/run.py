@@ -17,7 +17,12 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from omr_fw.commands._common import add_bus_args, add_config_args, config_from_args
+from omr_fw.commands._common import (
+    add_bus_args,
+    add_config_args,
+    config_from_args,
+    describe_config,
+)
 from omr_fw.config import Config, resolve_timeouts
 from omr_fw.config_check import check_config
 from omr_fw.errors import ConfigError, TablesError, UsageError
@@ -129,6 +134,7 @@ def _run(args: argparse.Namespace) -> int:
     try:
         _startup_report(cfg, tables, path, db, interface=interface, channel=channel,
                         bitrate=args.bitrate or cfg.bus.bitrate)
+        print(f"  config: {describe_config(args)}", file=sys.stderr)
         print(f"  receive filter: {describe_filters(bus, filters) if filters else 'none'}",
               file=sys.stderr)
         if args.log:

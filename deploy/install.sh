@@ -10,9 +10,17 @@
 #
 #   /opt/omr-fw/venv           the virtual environment (--system-site-packages: bookworm's
 #                              python3-numpy 1.24 and python3-can 4.1; cantools from PyPI)
-#   /etc/omr-fw/robot.toml     the robot's configuration, written once from the defaults
-#   /var/lib/omr-fw            the service's state: tables.omrt, blackbox/
+#   /usr/local/bin/omr-fw      a symlink to the venv's omr-fw, so that it is on every PATH
+#   /etc/omr-fw/robot.toml     the robot's configuration, written once from the defaults, with
+#                              a host heartbeat timeout (the robot stops when the host goes away)
+#   /var/lib/omr-fw            the service's state (0755: tables.omrt is readable by every user,
+#                              so `omr-fw doctor --tables ...` runs from a login shell), and
+#                              blackbox/ (0750, the service's user only)
 #   /etc/systemd/system/omr-fw.service, /etc/systemd/network/80-can0.{network,link}
+#
+# For tests, OMR_ROOT=DIR installs under DIR instead of / (the paths written into files and
+# symlinks stay the target's: /opt/omr-fw/...); apt-get, systemctl, useradd, id, install and
+# python3 are taken from PATH, so a test puts recording fakes first.
 
 # Refuse before anything else runs (the tests check this line's behaviour with a fake `id`).
 if [ "$(id -u)" != "0" ]; then
@@ -24,16 +32,28 @@ set -euo pipefail
 
 SRC_DIR="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 DEPLOY_DIR="$SRC_DIR/deploy"
+# The target's paths; R is the scratch root of a test ("" on the robot).
+R="${OMR_ROOT:-}"
+R="${R%/}"
 PREFIX=/opt/omr-fw
 VENV=$PREFIX/venv
+BIN_LINK=/usr/local/bin/omr-fw
 SVC_USER=omr-fw
 CONF_DIR=/etc/omr-fw
 CONFIG=$CONF_DIR/robot.toml
 STATE_DIR=/var/lib/omr-fw
+# World-readable so that the tables can be checked from a login shell (they hold no secret);
+# omr-fw.service's StateDirectoryMode= must say the same, systemd applies it at every start.
+STATE_MODE=0755
+TABLES_MODE=0644
 NETWORK_DIR=/etc/systemd/network
 # SCHED_FIFO priority written into a new robot.toml: below the kernel's IRQ threads (50), and
 # what LimitRTPRIO= in omr-fw.service allows.
 RT_PRIORITY=40
+# Host deadman written into a new robot.toml: while arming, running or stopping, no valid host
+# frame for this long is a HostTimeout fault (zero setpoints, motors disabled). `omr-fw host
+# hold` sends a heartbeat every 0.1 s, so 0.5 s is five lost frames in a row.
+HOST_HEARTBEAT_TIMEOUT_S=0.5
 
 log() { echo "install.sh: $*"; }
 
@@ -57,40 +77,45 @@ if ! id -u "$SVC_USER" >/dev/null 2>&1; then
 fi
 
 log "directories"
-install -d -m 0755 "$PREFIX" "$CONF_DIR"
-install -d -m 0750 -o "$SVC_USER" -g "$SVC_USER" "$STATE_DIR" "$STATE_DIR/blackbox"
+install -d -m 0755 "$R$PREFIX" "$R$CONF_DIR" "$R/usr/local/bin"
+install -d -m "$STATE_MODE" -o "$SVC_USER" -g "$SVC_USER" "$R$STATE_DIR"
+install -d -m 0750 -o "$SVC_USER" -g "$SVC_USER" "$R$STATE_DIR/blackbox"
 
 log "virtual environment $VENV"
-if [ ! -x "$VENV/bin/python" ]; then
-    python3 -m venv --system-site-packages "$VENV"
+if [ ! -x "$R$VENV/bin/python" ]; then
+    python3 -m venv --system-site-packages "$R$VENV"
 fi
 # Build from a copy, so that root leaves no build files in the user's checkout.
 BUILD_DIR="$(mktemp -d)"
 trap 'rm -rf "$BUILD_DIR"' EXIT
 tar -C "$SRC_DIR" --exclude=./.git --exclude=./.venv --exclude='*.egg-info' --exclude=./build \
+    --exclude='./.*_cache' \
     -cf - . | tar -C "$BUILD_DIR" -xf -
 # numpy and python-can satisfy the project's lower bounds from the system site-packages, so pip
 # keeps them; cantools (not packaged by bookworm) and its pure-Python dependencies come from PyPI.
-"$VENV/bin/python" -m pip install --upgrade --upgrade-strategy only-if-needed "$BUILD_DIR"
-"$VENV/bin/omr-fw" --version
+"$R$VENV/bin/python" -m pip install --upgrade --upgrade-strategy only-if-needed "$BUILD_DIR"
+"$R$VENV/bin/omr-fw" --version
+# On every PATH (sudo's secure_path too): the README's commands run as written.
+ln -sfn "$VENV/bin/omr-fw" "$R$BIN_LINK"
 
-if [ ! -f "$CONFIG" ]; then
+if [ ! -f "$R$CONFIG" ]; then
     log "configuration $CONFIG (the paper's defaults on can0; edit it for this robot)"
-    "$VENV/bin/omr-fw" config show \
+    env -u OMR_FW_CONFIG "$R$VENV/bin/omr-fw" config show \
         --set bus.interface=socketcan --set bus.channel=can0 --set bus.bitrate=500000 \
         --set runtime.realtime_priority=$RT_PRIORITY --set runtime.mlockall=true \
-        --set runtime.blackbox_dir="$STATE_DIR/blackbox" > "$CONFIG.new"
-    chmod 0644 "$CONFIG.new"
-    mv "$CONFIG.new" "$CONFIG"
+        --set runtime.blackbox_dir="$STATE_DIR/blackbox" \
+        --set monitor.host_heartbeat_timeout_s=$HOST_HEARTBEAT_TIMEOUT_S > "$R$CONFIG.new"
+    chmod 0644 "$R$CONFIG.new"
+    mv "$R$CONFIG.new" "$R$CONFIG"
 else
     log "configuration $CONFIG exists, left alone"
 fi
 
 log "systemd unit and network files"
-install -m 0644 "$DEPLOY_DIR/omr-fw.service" /etc/systemd/system/omr-fw.service
-install -d -m 0755 "$NETWORK_DIR"
-install -m 0644 "$DEPLOY_DIR/80-can0.network" "$NETWORK_DIR/80-can0.network"
-install -m 0644 "$DEPLOY_DIR/80-can0.link" "$NETWORK_DIR/80-can0.link"
+install -d -m 0755 "$R/etc/systemd/system" "$R$NETWORK_DIR"
+install -m 0644 "$DEPLOY_DIR/omr-fw.service" "$R/etc/systemd/system/omr-fw.service"
+install -m 0644 "$DEPLOY_DIR/80-can0.network" "$R$NETWORK_DIR/80-can0.network"
+install -m 0644 "$DEPLOY_DIR/80-can0.link" "$R$NETWORK_DIR/80-can0.link"
 systemctl daemon-reload
 # systemd-networkd configures only can0 (the one link a .network file here matches);
 # NetworkManager keeps eth0/wlan0. Its wait-online service would wait for links networkd does
@@ -101,7 +126,7 @@ systemctl restart systemd-networkd.service
 systemctl enable omr-fw.service
 
 overlay_found=no
-for f in /boot/firmware/config.txt /boot/config.txt; do
+for f in "$R/boot/firmware/config.txt" "$R/boot/config.txt"; do
     if [ -f "$f" ] && grep -Eq '^[[:space:]]*dtoverlay[[:space:]]*=[[:space:]]*mcp251' "$f"; then
         overlay_found=yes
     fi
@@ -116,10 +141,11 @@ install.sh: done. Next:
   1. reboot if the overlay or the .link file is new (can0 appears, txqueuelen 1000)
   2. copy the tables baked on the workstation (omr-fw bake-tables --config robot.toml
      -o tables.omrt; scp tables.omrt <robot>:) into place:
-     sudo install -o $SVC_USER -g $SVC_USER -m 0640 tables.omrt $STATE_DIR/tables.omrt
-  3. sudo -u $SVC_USER $VENV/bin/omr-fw doctor --bus can0 --config $CONFIG \\
-         --tables $STATE_DIR/tables.omrt
+     sudo install -o $SVC_USER -g $SVC_USER -m $TABLES_MODE tables.omrt $STATE_DIR/tables.omrt
+  3. omr-fw doctor --bus can0 --config $CONFIG --tables $STATE_DIR/tables.omrt
      (rt-priority/memlock warnings there are the shell's limits; the service runs the same
      doctor under its own limits at each start, see journalctl -u omr-fw)
   4. sudo systemctl start omr-fw && journalctl -u omr-fw -f
+  5. drive it from the host, which must keep sending (the deadman of $CONFIG):
+     omr-fw host hold --bus can0   (Start, a heartbeat every 0.1 s; Ctrl-C sends Stop)
 EOF

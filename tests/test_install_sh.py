@@ -254,7 +254,9 @@ def test_printed_steps_run_as_written_for_a_login_user(installed: tuple[Installe
     target.unlink()
     hold = _next_step(out, 5)
     assert hold
-    assert shlex.split(hold[0])[:3] == ["omr-fw", "host", "hold"]
+    hold_argv = shlex.split(hold[0].split("(")[0])
+    assert hold_argv[:3] == ["omr-fw", "host", "hold"]
+    assert build_parser().parse_args(hold_argv[1:]).channel == "can0"
 
 
 def test_running_it_twice_changes_nothing(installed: tuple[Installed, str]) -> None:

@@ -5,6 +5,7 @@ new ``omr-fw host`` process starts its counter at ``--counter`` (default 0); the
 counter rule (:mod:`omr_fw.protocol.host_link`) accepts the first frame of a new sender session,
 so separate runs need no shared state. ``estop`` sends its frame twice by default, with
 consecutive counters, so that a counter collision with another sender cannot swallow it.
+``hold`` (:mod:`omr_fw.commands._host_hold`) keeps a robot with a host deadman running.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import can
 
 from omr_fw.busio import BusSettings, open_settings, resolve_bus
 from omr_fw.commands._common import add_bus_args, add_config_args, config_from_args
+from omr_fw.commands._host_hold import add_hold_parser
 from omr_fw.errors import BusError, UsageError
 from omr_fw.protocol.codec import build_codecs
 from omr_fw.protocol.dbc import dbc_version, load_dbc
@@ -53,6 +55,7 @@ def add_subparser(subparsers: Any) -> None:
         sub.add_argument("--interval", type=float, default=0.1, metavar="S",
                          help="seconds between frames (default 0.1)")
         sub.set_defaults(func=_send, choice=choice)
+    add_hold_parser(actions, _add_common)
     watch = actions.add_parser("watch", help="print FwStatus and FwTelemetry, one line each")
     add_bus_args(watch)
     add_config_args(watch)
@@ -62,7 +65,13 @@ def add_subparser(subparsers: Any) -> None:
     watch.set_defaults(func=_watch)
 
 
-def _bus_settings(args: argparse.Namespace) -> BusSettings:
+def _add_common(parser: argparse.ArgumentParser) -> None:
+    add_bus_args(parser)
+    add_config_args(parser)
+
+
+def bus_settings_of(args: argparse.Namespace) -> BusSettings:
+    """The bus of ``-i/-c/-b`` over the configuration's ``[bus]``."""
     cfg = config_from_args(args)
     return resolve_bus(args.interface, args.channel, args.bitrate, cfg.bus)
 
@@ -74,7 +83,7 @@ def _send(args: argparse.Namespace) -> int:
         raise UsageError(f"repeat must be >= 0, got {args.repeat}", "flag --repeat")
     if not args.interval >= 0.0:
         raise UsageError(f"interval must be >= 0, got {args.interval}", "flag --interval")
-    settings = _bus_settings(args)
+    settings = bus_settings_of(args)
     tx = HostCommandTransmitter(load_dbc(), first_counter=args.counter)
     code = {name: value for value, name in tx.codes.names.items()}[args.choice]
     bus = open_settings(settings)
@@ -103,7 +112,7 @@ def _watch(args: argparse.Namespace) -> int:
         raise UsageError(f"count must be >= 1, got {args.count}", "flag --count")
     if args.timeout is not None and not args.timeout > 0.0:
         raise UsageError(f"timeout must be > 0, got {args.timeout}", "flag --timeout")
-    settings = _bus_settings(args)
+    settings = bus_settings_of(args)
     db = load_dbc()
     rx = FirmwareStatusReceiver(db, build_codecs(db))
     ours = dbc_version(db)

@@ -41,7 +41,7 @@ from hil.emulator import Emulator
 from hil.faults import Context, Env, Expectation, FaultBus, FaultRunner, Injection, InjectorNode
 from hil.plant_config import PlantConfig, resolve_motor_timeout_s, validate_plant
 from omr_fw.config import Config
-from omr_fw.protocol.dbc import load_dbc, source_cycles
+from omr_fw.protocol.dbc import dbc_sha256_of, load_dbc_for, source_cycles
 from omr_fw.runtime.firmware import Firmware
 from omr_fw.runtime.states import State
 from omr_fw.tables import Tables
@@ -148,7 +148,7 @@ class Rig:
         """Build everything; ``with_node`` adds the third node even without node faults."""
         self.cfg = cfg
         self.plant = plant
-        self.db = db = load_dbc()
+        self.db = db = load_dbc_for(cfg.bus)
         rate_hz = cfg.controller.rate_hz
         validate_plant(plant, rate_hz, cfg=cfg, db=db)
         self.period_ns = round(1e9 / rate_hz)
@@ -656,4 +656,5 @@ def _report(cfg: Config, fw: Firmware, emu: Emulator, st: _Stats, *, plant_name:
         "emulator_sets_applied": es.sets_applied,
         "motor_timeouts": es.timeouts,
         "frames_sha256": frames_sha256,
+        "dbc_sha256": dbc_sha256_of(fw.db),
     }

@@ -169,6 +169,8 @@ def bake(cfg: Config, key_where: KeyWhere = _default_where) -> Tables:
     ``key_where`` maps a dotted config key to the place to name in an error (a file and key,
     or the flag that set it).
     """
+    from omr_fw.protocol.dbc import dbc_identity  # noqa: PLC0415 (cantools is slow to import)
+
     rate = cfg.controller.rate_hz
     ctl = cfg.controller
     eff = effective(cfg)
@@ -262,6 +264,8 @@ def bake(cfg: Config, key_where: KeyWhere = _default_where) -> Tables:
         "wheel_speed_limit_rad_s": limit,
         "design": bake_params(cfg),
         "config_hash": bake_hash(cfg),
+        # The DBC the configuration was checked against; run refuses tables of another one.
+        "dbc_sha256": dbc_identity(cfg.bus).sha256,
         "tool_version": __version__,
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
     }

@@ -234,6 +234,9 @@ class BusConfig:
     interface: str = spec("", "", "python-can interface (socketcan, slcan, virtual, ...)")
     channel: str = spec("vcan0", "", "python-can channel (vcan0, can0, /dev/ttyACM0, ...)")
     bitrate: int = spec(500000, "bit/s", "CAN bitrate (classic CAN)", gt=0, le=1000000)
+    dbc: str = spec("", "", "a DBC file other than the shipped dbc/omr.dbc (path); needs "
+                    "dbc_sha256; empty = the shipped one")
+    dbc_sha256: str = spec("", "", "SHA-256 (hex) the DBC in use must have; required with dbc")
 
 
 @dataclass(frozen=True)

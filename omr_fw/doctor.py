@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from omr_fw.config import BusConfig, Config, load_config
-from omr_fw.errors import ConfigError, ProtocolError, TablesError
+from omr_fw.errors import ConfigError, OmrError, TablesError
 
 OK, WARN, FAIL, SKIP = "ok", "warn", "fail", "skip"
 #: Every status, mildest first.
@@ -406,15 +406,14 @@ def _parse_cpu_list(text: str) -> set[int]:
 def check_config_file(_system: System, target: Target) -> Result:
     """The configuration loads and has no cross-field contradiction (DBC cycle times, bus load)."""
     from omr_fw.config_check import check_config  # noqa: PLC0415 (pulls in the DBC)
-    from omr_fw.protocol.dbc import load_dbc  # noqa: PLC0415 (cantools is slow to import)
 
     where = target.config_path or "defaults"
     fix = f"omr-fw config check {target.config_name}"
     if target.cfg is None:
         return Result(FAIL, f"the configuration does not load: {target.config_error}", fix)
     try:
-        problems = check_config(target.cfg, load_dbc(target.dbc_path), with_trajectory=False)
-    except ProtocolError:
+        problems = check_config(target.cfg, target_dbc(target), with_trajectory=False)
+    except OmrError:
         return Result(WARN, f"{where}: loads, but cross-checks need the DBC (see dbc)")
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
@@ -748,26 +747,54 @@ def check_throttling(system: System, _target: Target) -> Result:
 
 # -- files: DBC, tables, and the bus they load ---------------------------------------------------
 
+def target_dbc(target: Target) -> Any:
+    """The DBC the firmware would run with: ``[bus] dbc`` checked, else the shipped one.
+
+    ``target.dbc_path`` (tests) loads that file as it is.
+    """
+    from omr_fw.protocol.dbc import load_dbc, load_dbc_for  # noqa: PLC0415 (cantools is slow)
+
+    if target.dbc_path is not None:
+        return load_dbc(target.dbc_path)
+    return load_dbc_for(target.cfg.bus if target.cfg is not None else BusConfig())
+
+
+def _dbc_sha256(target: Target) -> str | None:
+    """The hash of the DBC in use, None when it does not load (check_dbc reports that)."""
+    from omr_fw.protocol.dbc import dbc_sha256_of  # noqa: PLC0415 (cantools is slow)
+
+    try:
+        return dbc_sha256_of(target_dbc(target))
+    except OmrError:
+        return None
+
+
 def check_dbc(_system: System, target: Target) -> Result:
-    """The DBC loads strictly and speaks the protocol version this firmware speaks."""
+    """The DBC is the shipped one or the one the config names (hash), and its invariants hold."""
     from omr_fw.protocol.dbc import (  # noqa: PLC0415 (cantools is slow to import)
         SUPPORTED_DBC_VERSION,
+        dbc_identity_of,
         dbc_version,
-        load_dbc,
     )
 
     try:
-        db = load_dbc(target.dbc_path)
-    except ProtocolError as exc:
+        db = target_dbc(target)
+    except OmrError as exc:
         return Result(FAIL, f"{exc.what} ({exc.where})",
                       "sudo deploy/install.sh  # reinstall omr-fw: the DBC ships inside it")
+    ident = dbc_identity_of(db)
     return Result(OK, f"OmrDbcVersion {dbc_version(db)}, the version this firmware speaks "
-                      f"({SUPPORTED_DBC_VERSION}); {len(db.messages)} messages")
+                      f"({SUPPORTED_DBC_VERSION}); {len(db.messages)} messages"
+                      + (f"; {ident.describe()}" if ident else ""))
 
 
 def check_tables(_system: System, target: Target) -> Result:
     """The baked tables read, verify, match the configuration and fit the wheel-speed limit."""
-    from omr_fw.tables import check_tables_match, read_tables  # noqa: PLC0415 (lazily)
+    from omr_fw.tables import (  # noqa: PLC0415 (lazily)
+        check_tables_dbc,
+        check_tables_match,
+        read_tables,
+    )
 
     if target.cfg is None:
         return Result(SKIP, "not checked: the configuration did not load (see config)")
@@ -780,6 +807,7 @@ def check_tables(_system: System, target: Target) -> Result:
     try:
         tables = read_tables(path)
         check_tables_match(tables, target.cfg, str(path))
+        check_tables_dbc(tables, _dbc_sha256(target), str(path))
     except TablesError as exc:
         return Result(FAIL, f"{exc.what} ({exc.where})", bake)
     need = float(tables.header.get("max_wheel_speed_rad_s", 0.0))
@@ -794,13 +822,12 @@ def check_tables(_system: System, target: Target) -> Result:
 def check_bus_load(system: System, target: Target) -> Result:
     """The loop rate's frames fit the interface's real bitrate (warn > 70 %, fail > 100 %)."""
     from omr_fw.protocol.busload import bus_load, max_rate_hz  # noqa: PLC0415
-    from omr_fw.protocol.dbc import load_dbc  # noqa: PLC0415 (cantools is slow to import)
 
     if target.cfg is None:
         return Result(SKIP, "not checked: the configuration did not load (see config)")
     try:
-        db = load_dbc(target.dbc_path)
-    except ProtocolError:
+        db = target_dbc(target)
+    except OmrError:
         return Result(SKIP, "not checked: no DBC (see dbc)")
     link = system.link(target.channel).link if target.socketcan else None
     if link is not None and link.bitrate:

@@ -349,6 +349,20 @@ def check_tables_match(tables: Tables, cfg: Config, where: str) -> None:
                           f"tables, {want} for this config)", where)
 
 
+def check_tables_dbc(tables: Tables, dbc_sha256: str | None, where: str) -> None:
+    """Refuse tables baked against another DBC (``dbc_sha256`` in the header, hex).
+
+    The bake checks the configuration against the DBC (ranges, cycle times), so tables from
+    another protocol are not known to fit this one. Tables whose header has no ``dbc_sha256``
+    (baked by an omr-fw that did not record it) are accepted: the start-up report says so.
+    """
+    baked = tables.header.get("dbc_sha256")
+    if baked is None or dbc_sha256 is None or baked == dbc_sha256:
+        return
+    raise TablesError(f"tables baked against DBC sha256 {baked}, the DBC in use is "
+                      f"{dbc_sha256}: bake them again with `omr-fw bake-tables`", where)
+
+
 def summarize(t: Tables) -> dict[str, Any]:
     """The figures ``tables info`` and the bake report print, JSON-ready (None = infinite).
 
@@ -367,7 +381,7 @@ def summarize(t: Tables) -> dict[str, Any]:
                 "wheel_speed_limit_rad_s",
                 "heading_mode", "time_scaling", "controller_design", "omega_n_floor_1_s",
                 "lag_compensation_s", "pose_delay_s", "hold_compensation",
-                "config_hash", "tool_version", "created"):
+                "config_hash", "dbc_sha256", "tool_version", "created"):
         out[key] = h.get(key)
     for name, key in (("k1_1_s", "k1"), ("k2_1_s", "k2"), ("k3_1_s", "k3")):
         col = t.column(name)

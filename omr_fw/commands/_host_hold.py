@@ -190,8 +190,7 @@ def add_hold_parser(actions: Any, add_common: Callable[[argparse.ArgumentParser]
 
 def _hold(args: argparse.Namespace) -> int:
     from omr_fw.busio import open_settings
-    from omr_fw.commands.host import bus_settings_of
-    from omr_fw.protocol.dbc import load_dbc
+    from omr_fw.commands.host import bus_and_dbc_of
 
     if not (math.isfinite(args.interval) and args.interval > 0.0):
         raise UsageError(f"interval must be a positive number of seconds, got {args.interval}",
@@ -201,8 +200,7 @@ def _hold(args: argparse.Namespace) -> int:
                          "flag --duration")
     if not 0 <= args.counter < 16:
         raise UsageError(f"counter must be 0..15, got {args.counter}", "flag --counter")
-    settings = bus_settings_of(args)
-    db = load_dbc()
+    settings, db = bus_and_dbc_of(args)
     session = HoldSession(HostCommandTransmitter(db, first_counter=args.counter), args.interval)
     watch = StatusWatch(db, sys.stdout)
     bus = open_settings(settings)

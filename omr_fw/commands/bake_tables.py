@@ -19,7 +19,7 @@ from omr_fw.commands._common import add_config_args, resolve_config_arg
 from omr_fw.config import DESIGNS, Config, load_config, replace
 from omr_fw.config_check import check_config
 from omr_fw.errors import ConfigError, UsageError
-from omr_fw.protocol.dbc import load_dbc
+from omr_fw.protocol.dbc import load_dbc_for
 from omr_fw.tables import TABLES_ENV, default_tables_path, write_tables
 
 #: Flag -> (dest, section, key): shortcuts for the keys one tunes most.
@@ -88,7 +88,7 @@ def _run(args: argparse.Namespace) -> int:
     def key_where(key: str) -> str:
         return flagged.get(key) or f"{source}: {key}"
 
-    problems = check_config(cfg, load_dbc(), with_trajectory=False)
+    problems = check_config(cfg, load_dbc_for(cfg.bus), with_trajectory=False)
     if problems:
         raise ConfigError(problems[0].reason, key_where(problems[0].key))
     out = Path(args.output) if args.output else default_tables_path()

@@ -10,7 +10,7 @@ from omr_fw.commands._common import add_config_args, config_from_args
 from omr_fw.config import load_config, render
 from omr_fw.config_check import check_config
 from omr_fw.errors import ConfigError
-from omr_fw.protocol.dbc import load_dbc, source_cycles
+from omr_fw.protocol.dbc import load_dbc_for, source_cycles
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -30,7 +30,7 @@ def add_subparser(subparsers: Any) -> None:
 
 def _show(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
-    db = load_dbc()
+    db = load_dbc_for(cfg.bus)
     _raise_problems(cfg, db, args.config or "defaults")
     sys.stdout.write(render(cfg, source_cycles(db)))
     return 0
@@ -38,7 +38,7 @@ def _show(args: argparse.Namespace) -> int:
 
 def _check(args: argparse.Namespace) -> int:
     cfg = load_config(args.file, list(args.overrides))
-    _raise_problems(cfg, load_dbc(), args.file)
+    _raise_problems(cfg, load_dbc_for(cfg.bus), args.file)
     print(f"{args.file}: ok")
     return 0
 

@@ -21,7 +21,7 @@ from omr_fw.commands._common import add_bus_args, add_config_args, config_from_a
 from omr_fw.commands._host_hold import add_hold_parser
 from omr_fw.errors import BusError, UsageError
 from omr_fw.protocol.codec import build_codecs
-from omr_fw.protocol.dbc import dbc_version, load_dbc
+from omr_fw.protocol.dbc import dbc_version, load_dbc_for
 from omr_fw.protocol.e2e import COUNTER_MODULUS, RxStatus
 from omr_fw.protocol.host_link import FirmwareStatusReceiver, HostCommandTransmitter
 
@@ -70,10 +70,11 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     add_config_args(parser)
 
 
-def bus_settings_of(args: argparse.Namespace) -> BusSettings:
-    """The bus of ``-i/-c/-b`` over the configuration's ``[bus]``."""
+def bus_and_dbc_of(args: argparse.Namespace) -> tuple[BusSettings, Any]:
+    """The bus of ``-i/-c/-b`` over the configuration's ``[bus]``, and the DBC it names."""
     cfg = config_from_args(args)
-    return resolve_bus(args.interface, args.channel, args.bitrate, cfg.bus)
+    return (resolve_bus(args.interface, args.channel, args.bitrate, cfg.bus),
+            load_dbc_for(cfg.bus))
 
 
 def _send(args: argparse.Namespace) -> int:
@@ -83,8 +84,8 @@ def _send(args: argparse.Namespace) -> int:
         raise UsageError(f"repeat must be >= 0, got {args.repeat}", "flag --repeat")
     if not args.interval >= 0.0:
         raise UsageError(f"interval must be >= 0, got {args.interval}", "flag --interval")
-    settings = bus_settings_of(args)
-    tx = HostCommandTransmitter(load_dbc(), first_counter=args.counter)
+    settings, db = bus_and_dbc_of(args)
+    tx = HostCommandTransmitter(db, first_counter=args.counter)
     code = {name: value for value, name in tx.codes.names.items()}[args.choice]
     bus = open_settings(settings)
     try:
@@ -112,8 +113,7 @@ def _watch(args: argparse.Namespace) -> int:
         raise UsageError(f"count must be >= 1, got {args.count}", "flag --count")
     if args.timeout is not None and not args.timeout > 0.0:
         raise UsageError(f"timeout must be > 0, got {args.timeout}", "flag --timeout")
-    settings = bus_settings_of(args)
-    db = load_dbc()
+    settings, db = bus_and_dbc_of(args)
     rx = FirmwareStatusReceiver(db, build_codecs(db))
     ours = dbc_version(db)
     bus = open_settings(settings)

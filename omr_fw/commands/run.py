@@ -27,7 +27,13 @@ from omr_fw.config import Config, resolve_timeouts
 from omr_fw.config_check import check_config
 from omr_fw.errors import ConfigError, TablesError, UsageError
 from omr_fw.protocol.busload import bus_load, max_rate_hz
-from omr_fw.protocol.dbc import dbc_version, load_dbc, source_cycles
+from omr_fw.protocol.dbc import (
+    dbc_identity_of,
+    dbc_sha256_of,
+    dbc_version,
+    load_dbc_for,
+    source_cycles,
+)
 
 #: Load above which a real bus gets a warning at start-up.
 BUS_LOAD_WARN = 0.70
@@ -91,7 +97,10 @@ def _startup_report(cfg: Config, tables: Any, path: Path, db: Any, *, interface:
     print(f"  tables: {path} — {tables.n_rows} rows at {tables.rate_hz:g} Hz, "
           f"{tables.duration_s:.3f} s, max wheel speed {h.get('max_wheel_speed_rad_s', 0):.2f} "
           f"rad/s, baked by omr-fw {h.get('tool_version', '?')}", file=sys.stderr)
-    print(f"  DBC: OmrDbcVersion {dbc_version(db)}", file=sys.stderr)
+    ident = dbc_identity_of(db)
+    print(f"  DBC: OmrDbcVersion {dbc_version(db)}, "
+          f"{ident.describe() if ident else 'identity unknown'}; tables baked against "
+          f"{h.get('dbc_sha256') or 'a DBC they do not record'}", file=sys.stderr)
     load = bus_load(db, c.rate_hz, bitrate)
     print(f"  bus: {interface} {channel} at {bitrate} bit/s, load {load.fraction:.1%} "
           f"({load.frames_per_s:.0f} frames/s, worst-case stuffing)", file=sys.stderr)
@@ -112,15 +121,17 @@ def _run(args: argparse.Namespace) -> int:
     from omr_fw.busio import describe_filters, firmware_rx_filters, open_bus
     from omr_fw.runtime.deploy_opts import apply_deploy_options
     from omr_fw.runtime.firmware import Firmware
+    from omr_fw.tables import check_tables_dbc
 
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be positive, got {args.duration}", "--duration")
     cfg = config_from_args(args)
-    db = load_dbc()
+    db = load_dbc_for(cfg.bus)
     problems = check_config(cfg, db, with_trajectory=False)
     if problems:
         raise ConfigError(problems[0].reason, f"{args.config or 'defaults'}: {problems[0].key}")
     tables, path = _load_tables(args, cfg)
+    check_tables_dbc(tables, dbc_sha256_of(db), str(path))
     limit = cfg.limits.wheel_speed_limit_rad_s
     need = float(tables.header.get("max_wheel_speed_rad_s", 0.0))
     if need > limit:

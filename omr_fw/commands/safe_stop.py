@@ -27,7 +27,7 @@ from typing import Any
 
 from omr_fw.commands._common import add_bus_args, add_config_args, config_from_args
 from omr_fw.config import BusConfig
-from omr_fw.errors import BusError, ConfigError, UsageError
+from omr_fw.errors import BusError, ConfigError, OmrError, UsageError
 
 #: Rounds sent by default: 2 may be rejected by a motor's counter check, 3 more get through.
 DEFAULT_REPEAT = 5
@@ -102,13 +102,19 @@ def _bus_config(args: argparse.Namespace) -> BusConfig:
 def _safe_stop(args: argparse.Namespace) -> int:
     # Lazily: every command module is imported to build the parser; cantools is slow to load.
     from omr_fw.busio import open_bus
-    from omr_fw.protocol.dbc import load_dbc
+    from omr_fw.protocol.dbc import load_dbc, load_dbc_for
     from omr_fw.protocol.omr_motors import OmrMotorLink
 
     if args.repeat < 1:
         raise UsageError(f"--repeat must be at least 1, got {args.repeat}", "--repeat")
-    link = OmrMotorLink(load_dbc())
     cfg_bus = _bus_config(args)
+    try:
+        db = load_dbc_for(cfg_bus)
+    except OmrError as exc:  # the backstop still stops the motors of the shipped protocol
+        print(f"warning: the configured DBC does not load ({exc}); sending the shipped "
+              "protocol's frames", file=sys.stderr)
+        db = load_dbc()
+    link = OmrMotorLink(db)
     bus = open_bus(args.interface, args.channel, args.bitrate, cfg_bus)
     channel = f"bus {bus.channel_info}"
     try:

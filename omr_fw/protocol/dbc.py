@@ -2,22 +2,37 @@
 
 The DBC is the one source of truth for frame layout, IDs, cycle times, E2E data IDs and the
 protocol version; code asks this module instead of restating them.
+
+**Identity.** The DBC in use is named by its SHA-256. The shipped file must hash to
+:data:`SHIPPED_DBC_SHA256` (an edited ``dbc/omr.dbc`` inside an installed package is refused);
+another DBC is used only when the configuration names it, ``[bus] dbc`` with the hash it must
+have in ``[bus] dbc_sha256``. :func:`load_dbc_for` applies that rule and then the invariants of
+:mod:`omr_fw.protocol.dbc_invariants` to whichever DBC it is; :func:`dbc_sha256_of` reads the
+hash back from the loaded database (for start-up lines, the tables header, reports).
 """
 
 from __future__ import annotations
 
+import hashlib
 import importlib.resources
+import re
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import cantools
 
-from omr_fw.config import SourceCycles
-from omr_fw.errors import ProtocolError
+from omr_fw.config import BusConfig, SourceCycles
+from omr_fw.errors import ConfigError, ProtocolError
 
 #: The protocol version this firmware speaks (the DBC's ``OmrDbcVersion`` attribute).
 SUPPORTED_DBC_VERSION = 1
+#: SHA-256 of the shipped ``dbc/omr.dbc``: a protocol change updates it in the same commit.
+SHIPPED_DBC_SHA256 = "fbc4b8f9a6972b011ee728facadbdb55cf19f68b74c7243a6fe2401c4ce0d0b9"
+_SHA256_HEX = re.compile(r"[0-9a-f]{64}")
+#: Attribute of a loaded database that carries its :class:`DbcIdentity`.
+_IDENTITY_ATTR = "omr_identity"
 
 
 def default_dbc_path() -> Path:
@@ -25,13 +40,91 @@ def default_dbc_path() -> Path:
     return Path(str(importlib.resources.files("omr_fw") / "dbc" / "omr.dbc"))
 
 
+@dataclass(frozen=True)
+class DbcIdentity:
+    """Which DBC is in use: its file, its SHA-256 (hex), whether it is the shipped one."""
+
+    path: str
+    sha256: str
+    shipped: bool
+
+    def describe(self) -> str:
+        """For start-up lines: the hash and where the file came from."""
+        origin = "the shipped DBC" if self.shipped else "named in [bus] dbc"
+        return f"sha256 {self.sha256} ({origin}: {self.path})"
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 (hex) of a file's bytes; ProtocolError naming the file when it cannot be read."""
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError as exc:
+        raise ProtocolError(f"cannot read the DBC ({exc.strerror or exc})", str(path)) from None
+
+
+def dbc_identity(bus: BusConfig) -> DbcIdentity:
+    """The DBC ``[bus]`` selects, its hash checked: the shipped one, or the one it names.
+
+    ConfigError for a named DBC without a well-formed ``dbc_sha256``; ProtocolError when a
+    file's hash is not the one expected (naming both hashes and the file).
+    """
+    want = bus.dbc_sha256.strip().lower()
+    if want and not _SHA256_HEX.fullmatch(want):
+        raise ConfigError(f"must be 64 hex digits (a SHA-256), got {bus.dbc_sha256!r}",
+                          "bus.dbc_sha256")
+    if not bus.dbc:
+        path = str(default_dbc_path())
+        got = file_sha256(path)
+        if got != SHIPPED_DBC_SHA256 and not (want and got == want):
+            raise ProtocolError(
+                f"the shipped DBC was modified (sha256 {got}, this omr-fw ships "
+                f"{SHIPPED_DBC_SHA256}): reinstall omr-fw, or copy the file elsewhere and name "
+                f"it in [bus] dbc with its dbc_sha256", path)
+        if want and want != got:
+            raise ProtocolError(f"sha256 {got}, [bus] dbc_sha256 expects {want}", path)
+        return DbcIdentity(path, got, shipped=got == SHIPPED_DBC_SHA256)
+    got = file_sha256(bus.dbc)
+    if not want:
+        raise ConfigError(f"a DBC other than the shipped one needs its SHA-256 in "
+                          f"[bus] dbc_sha256 (this file's is {got})", "bus.dbc_sha256")
+    if got != want:
+        raise ProtocolError(f"sha256 {got}, [bus] dbc_sha256 expects {want}", bus.dbc)
+    return DbcIdentity(bus.dbc, got, shipped=got == SHIPPED_DBC_SHA256)
+
+
+def load_dbc_for(bus: BusConfig) -> Any:
+    """The DBC of ``[bus]`` (see :func:`dbc_identity`), loaded and its invariants checked."""
+    from omr_fw.protocol.dbc_invariants import check_dbc  # noqa: PLC0415 (imports e2e)
+
+    ident = dbc_identity(bus)
+    db = load_dbc(ident.path)
+    check_dbc(db, load_dbc(), ident.path)
+    setattr(db, _IDENTITY_ATTR, ident)
+    return db
+
+
+def dbc_sha256_of(db: Any) -> str | None:
+    """The SHA-256 of a database loaded by :func:`load_dbc_for` or :func:`load_dbc` ()."""
+    ident = getattr(db, _IDENTITY_ATTR, None)
+    return ident.sha256 if isinstance(ident, DbcIdentity) else None
+
+
+def dbc_identity_of(db: Any) -> DbcIdentity | None:
+    """The :class:`DbcIdentity` a loaded database carries (None for other databases)."""
+    ident = getattr(db, _IDENTITY_ATTR, None)
+    return ident if isinstance(ident, DbcIdentity) else None
+
+
 @lru_cache(maxsize=4)
 def load_dbc(path: str | None = None) -> Any:
     """Load and check a DBC (strict: overlapping signals or bad lengths are errors).
 
+    Without ``path`` the shipped DBC, refused when its hash is not :data:`SHIPPED_DBC_SHA256`.
     Raises :class:`ProtocolError` naming the file when it cannot be read, is not a DBC, or speaks
-    another protocol version.
+    another protocol version. A ``path`` is loaded as it is; :func:`load_dbc_for` is the loader
+    that checks a configured DBC's hash and invariants.
     """
+    ident = dbc_identity(BusConfig()) if path is None else None
     p = str(path) if path is not None else str(default_dbc_path())
     try:
         db = cantools.database.load_file(p, database_format="dbc", strict=True)
@@ -43,6 +136,8 @@ def load_dbc(path: str | None = None) -> Any:
     if version != SUPPORTED_DBC_VERSION:
         raise ProtocolError(
             f"DBC has OmrDbcVersion {version}, this firmware speaks {SUPPORTED_DBC_VERSION}", p)
+    if ident is not None:
+        setattr(db, _IDENTITY_ATTR, ident)
     return db
 
 

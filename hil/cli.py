@@ -52,6 +52,7 @@ from omr_fw import __version__
 from omr_fw.cli import run_parser
 from omr_fw.config import Config, load_config
 from omr_fw.errors import BusError, ConfigError, UsageError
+from omr_fw.protocol.dbc import load_dbc_for
 
 
 def nominal_start_pose(cfg: Config) -> tuple[float, float, float]:
@@ -336,7 +337,7 @@ def _serve(args: argparse.Namespace, loaded: tuple[Config, PlantConfig, float], 
     """
     cfg, plant, rate = loaded
     emulator = Emulator(cfg, plant, bus, rate_hz=rate, initial_pose=_start_pose(args, cfg),
-                        seed=args.seed)
+                        seed=args.seed, db=load_dbc_for(cfg.bus))
     print(f"omr-hil: emulating on {bus.channel_info} (plant {args.plant}, seed "
           f"{args.seed}, motor timeout {emulator.motor_timeout_s:g} s); "
           f"{'Ctrl-C' if args.duration is None else f'{args.duration:g} s'} to stop",

@@ -97,8 +97,15 @@ def load_dbc_for(bus: BusConfig) -> Any:
     from omr_fw.protocol.dbc_invariants import check_dbc  # noqa: PLC0415 (imports e2e)
 
     ident = dbc_identity(bus)
-    db = load_dbc(ident.path)
+    db = _load_identified(ident)
     check_dbc(db, load_dbc(), ident.path)
+    return db
+
+
+@lru_cache(maxsize=4)
+def _load_identified(ident: DbcIdentity) -> Any:
+    """The database of one file content (cached by path and hash: an edited file reloads)."""
+    db = load_dbc.__wrapped__(ident.path)
     setattr(db, _IDENTITY_ATTR, ident)
     return db
 

@@ -198,8 +198,11 @@ def test_the_robot_stops_within_the_timeout_when_the_host_dies() -> None:
     assert running[0] * 0.01 < 4.0
     faulted = next(k for k, s, _ in seen if s == State.FAULT)
     assert seen[faulted][2] == Fault.HOST_TIMEOUT
-    last_heartbeat_s = 3.9  # every 0.1 s from the Start at 0.3 s, the last before 4.0
-    assert last_heartbeat_s + timeout_s < faulted * 0.01 <= last_heartbeat_s + timeout_s + 0.02
+    last_heartbeat_tick = 390  # every 0.1 s from the Start at 0.3 s, the last before 4.0 s
+    timeout_ticks = round(timeout_s / 0.01)
+    # More than the timeout after the last heartbeat, and at most two ticks more (the frame is
+    # read at the next tick, the fault is taken at the tick after the timeout).
+    assert timeout_ticks < faulted - last_heartbeat_tick <= timeout_ticks + 2
 
 
 def test_ending_the_hold_stops_the_robot_without_a_fault() -> None:

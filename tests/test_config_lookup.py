@@ -101,7 +101,8 @@ def test_bake_run_and_doctor_follow_the_same_rule(system_config: Path, tmp_path:
     check_tables_match(read_tables(out), load_config(system_config), "baked")
     with pytest.raises(TablesError):
         check_tables_match(read_tables(out), Config(), "baked")
-    assert main(["run", "--tables", str(out), "-i", "virtual", "--duration", "0.05"]) == 0
+    assert main(["run", "--tables", str(out), "-i", "virtual", "--duration", "0.05",
+                 "--blackbox", str(tmp_path / "bb.csv")]) == 0
     err = capsys.readouterr().err
     assert f"  config: {system_config} (the system configuration)" in err.splitlines()
     main(["doctor", "--tables", str(out), "--json"])  # the machine's checks may fail here

@@ -170,7 +170,7 @@ def test_the_bake_records_the_dbc_and_run_prints_it(shipped_tables: Path,
     assert read_tables(shipped_tables).header["dbc_sha256"] == SHIPPED_DBC_SHA256
     capsys.readouterr()
     assert main(["run", "--tables", str(shipped_tables), "-i", "virtual",
-                 "--duration", "0.05"]) == 0
+                 "--duration", "0.05", "--blackbox", str(shipped_tables.parent / "bb.csv")]) == 0
     dbc_line = next(ln for ln in capsys.readouterr().err.splitlines()
                     if ln.startswith("  DBC:"))
     assert f"sha256 {SHIPPED_DBC_SHA256} (the shipped DBC" in dbc_line
@@ -182,7 +182,7 @@ def test_run_refuses_tables_baked_against_another_dbc(shipped_tables: Path, tmp_
     dbc_path, digest = write_dbc(tmp_path, all_wheels_at_20_ms(SHIPPED_TEXT))
     capsys.readouterr()
     code = main(["run", "--tables", str(shipped_tables), "-i", "virtual", "--duration", "0.05",
-                 *dbc_flags(dbc_path, digest)])
+                 "--blackbox", str(tmp_path / "bb.csv"), *dbc_flags(dbc_path, digest)])
     assert code == TablesError.exit_code
     err = capsys.readouterr().err
     assert f"tables baked against DBC sha256 {SHIPPED_DBC_SHA256}" in err

@@ -169,6 +169,10 @@ def test_the_bake_records_the_dbc_and_run_prints_it(shipped_tables: Path,
                                                     capsys: pytest.CaptureFixture[str]) -> None:
     assert read_tables(shipped_tables).header["dbc_sha256"] == SHIPPED_DBC_SHA256
     capsys.readouterr()
+    assert main(["tables", "info", str(shipped_tables)]) == 0
+    assert f"DBC sha256 {SHIPPED_DBC_SHA256}" in capsys.readouterr().out.splitlines()
+    assert main(["tables", "info", "--json", str(shipped_tables)]) == 0
+    assert json.loads(capsys.readouterr().out)["dbc_sha256"] == SHIPPED_DBC_SHA256
     assert main(["run", "--tables", str(shipped_tables), "-i", "virtual",
                  "--duration", "0.05", "--blackbox", str(shipped_tables.parent / "bb.csv")]) == 0
     dbc_line = next(ln for ln in capsys.readouterr().err.splitlines()

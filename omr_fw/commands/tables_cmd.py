@@ -52,6 +52,7 @@ def _info(args: argparse.Namespace) -> int:
     print(f"{path}: omr-fw tables, format version {h['format_version']}, baked by omr-fw "
           f"{h.get('tool_version', '?')} at {h.get('created', '?')}")
     print(f"config hash {h.get('config_hash', '?')}")
+    print(f"DBC sha256 {h.get('dbc_sha256') or 'not recorded (baked before the field existed)'}")
     print(describe(summary))
     print("columns:")
     for i, c in enumerate(h["columns"]):

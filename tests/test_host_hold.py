@@ -219,6 +219,8 @@ def test_ending_the_hold_stops_the_robot_without_a_fault() -> None:
 
 def test_host_hold_command_ends_on_sigint_with_stop(tmp_path: Path) -> None:
     env = {k: v for k, v in os.environ.items() if k != "OMR_FW_CONFIG"}
+    (tmp_path / "robot.toml").write_text("[monitor]\nhost_heartbeat_timeout_s = 0.5\n")
+    env["OMR_FW_CONFIG"] = str(tmp_path / "robot.toml")
     proc = subprocess.Popen(
         [sys.executable, "-m", "omr_fw.cli", "host", "hold", "-i", "virtual", "-c",
          f"hold-{os.getpid()}", "--interval", "0.05"],
@@ -234,6 +236,7 @@ def test_host_hold_command_ends_on_sigint_with_stop(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, err
+    assert "warning" not in err  # the configuration has a deadman
     lines = rest.splitlines()
     assert lines[-3:-1] == [ln for ln in lines if ln.startswith("sent HostCommand Stop")]
     assert len(lines[-3:-1]) == 2
@@ -241,11 +244,28 @@ def test_host_hold_command_ends_on_sigint_with_stop(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("flag", [["--interval", "0"], ["--interval", "inf"],
-                                  ["--duration", "-1"], ["--counter", "16"]])
-def test_host_hold_refuses_bad_flags(flag: list[str], capsys: pytest.CaptureFixture[str]
-                                     ) -> None:
+                                  ["--duration", "-1"], ["--counter", "16"],
+                                  ["--interval", "0.5", "--set",
+                                   "monitor.host_heartbeat_timeout_s=0.5"]])
+def test_host_hold_refuses_bad_flags(flag: list[str], capsys: pytest.CaptureFixture[str],
+                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("OMR_FW_CONFIG", raising=False)
     from omr_fw.cli import main
     assert main(["host", "hold", "-i", "virtual", *flag]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error:")
     assert flag[0] in err
+
+
+def test_host_hold_warns_when_the_configuration_has_no_deadman(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from omr_fw.cli import main
+    from omr_fw.commands import _common
+    monkeypatch.delenv("OMR_FW_CONFIG", raising=False)
+    monkeypatch.setattr(_common, "SYSTEM_CONFIG", tmp_path / "none.toml")
+    assert main(["host", "hold", "-i", "virtual", "-c", "hold-warn", "--duration", "0.05"]) == 0
+    captured = capsys.readouterr()
+    assert "warning: monitor.host_heartbeat_timeout_s is 0" in captured.err
+    assert captured.out.splitlines()[:3] == ["sent HostCommand Start on virtual:hold-warn",
+                                             *["sent HostCommand Stop on virtual:hold-warn"] * 2]

@@ -190,6 +190,7 @@ def add_hold_parser(actions: Any, add_common: Callable[[argparse.ArgumentParser]
 
 def _hold(args: argparse.Namespace) -> int:
     from omr_fw.busio import open_settings
+    from omr_fw.commands._common import config_from_args, describe_config
     from omr_fw.commands.host import bus_and_dbc_of
 
     if not (math.isfinite(args.interval) and args.interval > 0.0):
@@ -200,6 +201,15 @@ def _hold(args: argparse.Namespace) -> int:
                          "flag --duration")
     if not 0 <= args.counter < 16:
         raise UsageError(f"counter must be 0..15, got {args.counter}", "flag --counter")
+    timeout_s = config_from_args(args).monitor.host_heartbeat_timeout_s
+    if timeout_s > 0.0 and args.interval >= timeout_s:
+        raise UsageError(f"interval {args.interval:g} s is not below "
+                         f"monitor.host_heartbeat_timeout_s = {timeout_s:g} s: the robot would "
+                         "fault HostTimeout between heartbeats", "flag --interval")
+    if timeout_s == 0.0:
+        print(f"warning: monitor.host_heartbeat_timeout_s is 0 in {describe_config(args)}: if "
+              "the robot's configuration says the same, it keeps going when this tool dies",
+              file=sys.stderr)
     settings, db = bus_and_dbc_of(args)
     session = HoldSession(HostCommandTransmitter(db, first_counter=args.counter), args.interval)
     watch = StatusWatch(db, sys.stdout)
@@ -226,5 +236,5 @@ def _hold(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, old_term)
         bus.shutdown()
-    print(f"held {time.monotonic() - t0:.1f} s, {session.heartbeats} heartbeats", flush=True)
+    print(f"held {time.monotonic() - t0:.2f} s, {session.heartbeats} heartbeats", flush=True)
     return code

@@ -43,7 +43,12 @@ from hil.controllers import CommandStats, MotorControllers, MotorStatus
 from hil.mecanum import shaft_factors
 from hil.noise import streams
 from hil.plant import Plant, Truth
-from hil.plant_config import PlantConfig, resolve_motor_timeout_s, validate_plant
+from hil.plant_config import (
+    PlantConfig,
+    resolve_encoder,
+    resolve_motor_timeout_s,
+    validate_plant,
+)
 from hil.pose_source import PoseSource
 from hil.robot import offset_pose
 from hil.wheel_feedback import WheelFeedback
@@ -153,12 +158,11 @@ class Emulator:
                             math.radians(plant.start_offset_deg))
         self._plant = Plant(cfg, plant, start)
         factors = shaft_factors(cfg)
-        self._controllers = MotorControllers(self.db, self._plant.drives, factors,
+        self._controllers = MotorControllers(self.db, self._plant.drives,
                                              round(self.motor_timeout_s * NS_PER_S),
                                              plant.max_delta)
         speed_noise, pose_noise = streams(seed, 2)
-        exact = plant.encoder_counts_per_rev == 0
-        cpr = cfg.robot.encoder_counts_per_rev if exact else plant.encoder_counts_per_rev
+        cpr, exact = resolve_encoder(plant, cfg)
         self._feedback = [WheelFeedback(self.db, i + 1, self._plant.drives[i], factors[i], cpr,
                                         exact_encoder=exact, noise=speed_noise,
                                         speed_noise_rad_s=plant.speed_noise_rad_s)
@@ -259,7 +263,7 @@ class Emulator:
     @property
     def on_set_applied(self) -> Callable[[int, int, tuple[float, float, float, float]],
                                          None] | None:
-        """Observer of every applied set: (t_ns, counter, motor-shaft speeds [rad/s])."""
+        """Observer of every applied set: (t_ns, counter, wheel speeds [rad/s])."""
         return self._controllers.on_apply
 
     @on_set_applied.setter

@@ -27,9 +27,9 @@ from omr_fw.config import BusConfig, SourceCycles
 from omr_fw.errors import ConfigError, ProtocolError
 
 #: The protocol version this firmware speaks (the DBC's ``OmrDbcVersion`` attribute).
-SUPPORTED_DBC_VERSION = 1
+SUPPORTED_DBC_VERSION = 2
 #: SHA-256 of the shipped ``dbc/omr.dbc``: a protocol change updates it in the same commit.
-SHIPPED_DBC_SHA256 = "fbc4b8f9a6972b011ee728facadbdb55cf19f68b74c7243a6fe2401c4ce0d0b9"
+SHIPPED_DBC_SHA256 = "6f3a62379009a36da0ffd0f5044b880f641371d52ba562122f1933c21fcba6a4"
 _SHA256_HEX = re.compile(r"[0-9a-f]{64}")
 #: Attribute of a loaded database that carries its :class:`DbcIdentity`.
 _IDENTITY_ATTR = "omr_identity"

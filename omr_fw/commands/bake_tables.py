@@ -15,11 +15,11 @@ import math
 from pathlib import Path
 from typing import Any
 
-from omr_fw.commands._common import add_config_args
+from omr_fw.commands._common import add_config_args, resolve_config_arg
 from omr_fw.config import DESIGNS, Config, load_config, replace
 from omr_fw.config_check import check_config
 from omr_fw.errors import ConfigError, UsageError
-from omr_fw.protocol.dbc import load_dbc
+from omr_fw.protocol.dbc import load_dbc_for
 from omr_fw.tables import TABLES_ENV, default_tables_path, write_tables
 
 #: Flag -> (dest, section, key): shortcuts for the keys one tunes most.
@@ -75,7 +75,7 @@ def _flag_number(text: str, flag: str, cfg: Config, section: str, key: str) -> f
 def _run(args: argparse.Namespace) -> int:
     from omr_fw.bake import bake_report
 
-    cfg = load_config(args.config, list(args.overrides), design=args.design)
+    cfg = load_config(resolve_config_arg(args), list(args.overrides), design=args.design)
     source = (args.config or "defaults") + (" with --set" if args.overrides else "")
     flagged: dict[str, str] = {"controller.design": "--design"} if args.design else {}
     for flag, (dest, section, key) in FLAGS.items():
@@ -88,7 +88,7 @@ def _run(args: argparse.Namespace) -> int:
     def key_where(key: str) -> str:
         return flagged.get(key) or f"{source}: {key}"
 
-    problems = check_config(cfg, load_dbc(), with_trajectory=False)
+    problems = check_config(cfg, load_dbc_for(cfg.bus), with_trajectory=False)
     if problems:
         raise ConfigError(problems[0].reason, key_where(problems[0].key))
     out = Path(args.output) if args.output else default_tables_path()

@@ -7,7 +7,8 @@ so separate runs need no shared state. ``start --at-start`` sends StartAtStartPo
 Start: the operator's assertion that the robot stands at the trajectory's start, the only Start
 a firmware without an absolute pose (``pose.source = "odometry"``) accepts. ``estop`` sends its
 frame twice by default, with consecutive counters, so that a counter collision with another
-sender cannot swallow it.
+sender cannot swallow it. ``hold`` (:mod:`omr_fw.commands._host_hold`) keeps a robot with a host
+deadman running.
 """
 
 from __future__ import annotations
@@ -20,9 +21,10 @@ import can
 
 from omr_fw.busio import BusSettings, open_settings, resolve_bus
 from omr_fw.commands._common import add_bus_args, add_config_args, config_from_args
+from omr_fw.commands._host_hold import add_hold_parser
 from omr_fw.errors import BusError, UsageError
 from omr_fw.protocol.codec import build_codecs
-from omr_fw.protocol.dbc import dbc_version, load_dbc
+from omr_fw.protocol.dbc import dbc_version, load_dbc_for
 from omr_fw.protocol.e2e import COUNTER_MODULUS, RxStatus
 from omr_fw.protocol.host_link import FirmwareStatusReceiver, HostCommandTransmitter
 
@@ -62,6 +64,7 @@ def add_subparser(subparsers: Any) -> None:
                                   "where the firmware cannot know; with a pose source the "
                                   "measured pose is still checked)")
         sub.set_defaults(func=_send, choice=choice)
+    add_hold_parser(actions, _add_common)
     watch = actions.add_parser("watch", help="print FwStatus and FwTelemetry, one line each")
     add_bus_args(watch)
     add_config_args(watch)
@@ -71,9 +74,16 @@ def add_subparser(subparsers: Any) -> None:
     watch.set_defaults(func=_watch)
 
 
-def _bus_settings(args: argparse.Namespace) -> BusSettings:
+def _add_common(parser: argparse.ArgumentParser) -> None:
+    add_bus_args(parser)
+    add_config_args(parser)
+
+
+def bus_and_dbc_of(args: argparse.Namespace) -> tuple[BusSettings, Any]:
+    """The bus of ``-i/-c/-b`` over the configuration's ``[bus]``, and the DBC it names."""
     cfg = config_from_args(args)
-    return resolve_bus(args.interface, args.channel, args.bitrate, cfg.bus)
+    return (resolve_bus(args.interface, args.channel, args.bitrate, cfg.bus),
+            load_dbc_for(cfg.bus))
 
 
 def _send(args: argparse.Namespace) -> int:
@@ -83,8 +93,8 @@ def _send(args: argparse.Namespace) -> int:
         raise UsageError(f"repeat must be >= 0, got {args.repeat}", "flag --repeat")
     if not args.interval >= 0.0:
         raise UsageError(f"interval must be >= 0, got {args.interval}", "flag --interval")
-    settings = _bus_settings(args)
-    tx = HostCommandTransmitter(load_dbc(), first_counter=args.counter)
+    settings, db = bus_and_dbc_of(args)
+    tx = HostCommandTransmitter(db, first_counter=args.counter)
     choice = "StartAtStartPose" if getattr(args, "at_start", False) else args.choice
     code = {name: value for value, name in tx.codes.names.items()}[choice]
     bus = open_settings(settings)
@@ -113,8 +123,7 @@ def _watch(args: argparse.Namespace) -> int:
         raise UsageError(f"count must be >= 1, got {args.count}", "flag --count")
     if args.timeout is not None and not args.timeout > 0.0:
         raise UsageError(f"timeout must be > 0, got {args.timeout}", "flag --timeout")
-    settings = _bus_settings(args)
-    db = load_dbc()
+    settings, db = bus_and_dbc_of(args)
     rx = FirmwareStatusReceiver(db, build_codecs(db))
     ours = dbc_version(db)
     bus = open_settings(settings)

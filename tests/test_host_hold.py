@@ -272,7 +272,7 @@ def test_host_hold_warns_when_the_configuration_has_no_deadman(
 
 
 def test_hold_at_start_begins_with_the_start_pose_assertion() -> None:
-    """With ``--at-start`` (odometry mode) the first frame is StartAtStartPose, the rest as usual."""
+    """With ``--at-start`` (odometry mode) the first frame is StartAtStartPose, then as usual."""
     ft = FakeTime()
     session = HoldSession(HostCommandTransmitter(DB, CODECS), 0.1, at_start=True)
     assert hold_loop(session, None, send=ft.send, wait=ft.wait, clock=ft.clock,

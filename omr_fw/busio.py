@@ -21,13 +21,17 @@ the DBC addresses to the ``Firmware`` node into python-can ``can_filters``, whic
 python-can installs them in the kernel (``CAN_RAW_FILTER``): a busy shared bus (``can0`` with
 other ECUs on it) then costs the loop nothing, and foreign frames never reach the firmware's
 rejection counters. Other interfaces apply the same filters in python-can (user space) unless
-their driver filters in hardware. Error frames are not affected (python-can subscribes to them
-with ``CAN_RAW_ERR_FILTER``, apart from the ID filters).
+their driver filters in hardware; there ``recv(0)`` returns None at every frame it drops, so
+the firmware's drain asks :func:`rx_pending_probe` whether frames still wait. Error frames are
+not affected (python-can subscribes to them with ``CAN_RAW_ERR_FILTER``, apart from the ID
+filters).
 """
 
 from __future__ import annotations
 
 import errno
+import queue
+import select
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -214,22 +218,62 @@ _BEL = 0x07
 
 
 def rx_pending_probe(bus: can.BusABC) -> Callable[[], bool] | None:
-    """A check "are more bytes waiting?" for buses whose ``recv(0)`` may return None early.
+    """A check "are more frames waiting?" for buses whose ``recv(0)`` may return None early.
 
-    python-can's ``slcan`` interface returns None from ``recv(0)`` at every line that is not a
-    frame, and adapters of the Lawicel kind (Lawicel CANUSB, USBtin, CANable 2.0 firmware)
-    answer each frame sent with such a line (``z`` + CR). A receive loop that drains "until
-    None" then stops once per frame it sent, with frames still waiting behind the answer, and
-    falls further behind the bus every tick. With this check the loop reads on while the
-    serial port holds bytes, or python-can holds a complete line it already read from the port
-    (python-can 4.1 drains the port into its own buffer and hands out one line per call; 4.6
-    reads byte by byte), bounded by ``runtime.max_frames_per_tick`` as ever. None for every
-    other bus: there, None means the queue is empty.
+    A receive loop drains "until None"; where None can mean something other than "the queue is
+    empty", it would stop with frames still waiting and fall further behind the bus every tick.
+    With this check the loop reads on while frames wait, bounded by
+    ``runtime.max_frames_per_tick`` as ever (every receive call counts, read or dropped):
+
+    * **python-can filtering in user space** (``--kernel-filter`` on virtual, udp_multicast,
+      slcan and every interface whose driver does not filter): ``BusABC.recv(0)`` returns None
+      at the first frame its filter drops, however many frames wait behind it.
+    * **udp_multicast**: with ``fd=False`` python-can drops a received CAN FD frame the same
+      way.
+    * **slcan**: python-can returns None at every line that is not a frame, and adapters of
+      the Lawicel kind (Lawicel CANUSB, USBtin, CANable 2.0 firmware) answer each frame sent
+      with such a line (``z`` + CR). The check asks whether the serial port holds bytes, or
+      python-can holds a complete line it already read from the port (python-can 4.1 drains
+      the port into its own buffer and hands out one line per call; 4.6 reads byte by byte).
+
+    Where frames wait is asked of the bus itself: the virtual bus's queue, the socket behind
+    ``fileno()`` (a zero-timeout ``select``), the serial port. None where None from ``recv(0)``
+    means the queue is empty (SocketCAN with or without kernel filters, any bus without
+    filters), and where the bus cannot say (an interface with neither queue nor file
+    descriptor: there the drain still ends at the first dropped frame).
     """
     port = getattr(bus, "serialPortOrig", None)
-    if port is None:
+    if port is not None:
+        return _serial_pending(bus, port)
+    if not _recv_may_end_early(bus):
+        return None
+    rx_queue = getattr(bus, "queue", None)       # python-can's virtual bus
+    if isinstance(rx_queue, queue.Queue):
+        return lambda: not rx_queue.empty()
+    try:
+        fd = int(bus.fileno())
+    except (NotImplementedError, OSError, ValueError, TypeError):
+        return None
+    if fd < 0:
         return None
 
+    def socket_readable() -> bool:
+        try:
+            return bool(select.select((fd,), (), (), 0.0)[0])
+        except (OSError, ValueError):   # a socket gone away: the next recv reports it
+            return False
+    return socket_readable
+
+
+def _recv_may_end_early(bus: can.BusABC) -> bool:
+    """Whether ``recv(0)`` can drop a frame and return None (see :func:`rx_pending_probe`)."""
+    if type(bus).__module__.startswith("can.interfaces.udp_multicast"):
+        return True
+    return bool(bus.filters) and not getattr(bus, "_is_filtered", False)
+
+
+def _serial_pending(bus: can.BusABC, port: Any) -> Callable[[], bool]:
+    """slcan: bytes in the serial port, or a complete line in python-can's buffer."""
     def more_waiting() -> bool:
         buffered = getattr(bus, "_buffer", None)    # python-can's slcan line buffer
         if buffered and (_CR in buffered or _BEL in buffered):

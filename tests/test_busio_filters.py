@@ -140,3 +140,56 @@ def test_the_pending_probe_exists_only_for_serial_adapters_and_reads_in_waiting(
     gone = rx_pending_probe(SimpleNamespace(serialPortOrig=Gone()))  # type: ignore[arg-type]
     assert gone is not None
     assert gone() is False                            # the next recv reports the error
+
+
+def _feedback_frame(db: Any, wheel: int, counter: int) -> can.Message:
+    """An E2E-valid WheelFb<wheel> frame (the firmware's own codec is not used to build it)."""
+    from tests.fake_nodes import encode
+    msg = db.get_message_by_name(f"WheelFb{wheel}")
+    data = encode(msg, {f"W{wheel}_Status": 1}, counter)
+    return can.Message(arbitration_id=msg.frame_id, is_extended_id=False, data=data)
+
+
+@pytest.mark.parametrize("foreign_per_frame", [1, 5])
+def test_the_drain_reads_past_frames_the_software_filter_drops(foreign_per_frame: int) -> None:
+    """python-can's recv(0) returns None at the first frame its user-space filter drops; the
+    drain must not take that for an empty queue. Frames of other nodes (IDs the filter drops)
+    sit between the wheel feedback frames: every feedback frame is read in the one tick."""
+    import cantools
+
+    from omr_fw.protocol.dbc import default_dbc_path
+    cdb = cantools.database.load_file(str(default_dbc_path()))
+    cfg = load_config(None, ["controller.rate_hz=10"])
+    channel = f"drain-{uuid.uuid4().hex}"
+    sender = can.Bus(interface="virtual", channel=channel)
+    bus = open_bus("virtual", channel, None, cfg.bus, firmware_rx_filters(load_dbc()))
+    try:
+        fw = Firmware(cfg, bake(cfg), bus)
+        for wheel in (1, 2, 3, 4):
+            for j in range(foreign_per_frame):
+                sender.send(can.Message(arbitration_id=0x300 + j, is_extended_id=False,
+                                        data=bytes(8)))
+            sender.send(_feedback_frame(cdb, wheel, 0))
+        fw.tick(0)
+        assert fw.motors.rx_tick == [0, 0, 0, 0]
+        assert fw.inbox.accepted_total == 4
+    finally:
+        bus.shutdown()
+        sender.shutdown()
+
+
+def test_the_drain_stays_bounded_by_max_frames_per_tick_while_the_filter_drops() -> None:
+    """Frames the filter drops still cost receive calls: a flood of them cannot hold the loop."""
+    cfg = load_config(None, ["controller.rate_hz=10", "runtime.max_frames_per_tick=8"])
+    channel = f"drain-{uuid.uuid4().hex}"
+    sender = can.Bus(interface="virtual", channel=channel)
+    bus = open_bus("virtual", channel, None, cfg.bus, firmware_rx_filters(load_dbc()))
+    try:
+        fw = Firmware(cfg, bake(cfg), bus)
+        for _ in range(20):
+            sender.send(can.Message(arbitration_id=0x300, is_extended_id=False, data=bytes(8)))
+        fw.tick(0)
+        assert bus.queue.qsize() == 20 - 8      # type: ignore[attr-defined]
+    finally:
+        bus.shutdown()
+        sender.shutdown()

@@ -4,8 +4,9 @@ One :meth:`Firmware.tick` per control period, in this order (paper-notes.md: one
 delay triples the tracking error, so the frames sampled at t_k must be used at tick k):
 
 1. drain the bus (at most ``runtime.max_frames_per_tick`` frames) into the receivers; every bad
-   frame is counted and dropped, none raises; on a serial adapter an answer line (None from
-   ``recv`` while bytes still wait: :func:`omr_fw.busio.rx_pending_probe`) does not end it;
+   frame is counted and dropped, none raises; a None from ``recv`` while frames still wait (a
+   frame python-can's software filter dropped, a serial adapter's answer line:
+   :func:`omr_fw.busio.rx_pending_probe`) does not end it;
 2. offer a newly completed pose sample to the estimator, integrate odometry up to this tick
    (ticks the loop skipped included);
 3. judge freshness by the loop's own receive tick (never ``msg.timestamp``), and run the
@@ -324,7 +325,7 @@ class Firmware:
             if msg is None:
                 if pending is None or not pending():
                     return
-                continue    # an slcan answer line, frames behind it (busio.rx_pending_probe)
+                continue    # a dropped frame or answer line, more behind it (busio)
             if inbox.feed(msg, k) == _RX_UNHANDLED_ID:
                 codec = own.get(msg.arbitration_id)
                 if codec is not None and codec.crc_ok(msg.data):

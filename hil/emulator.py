@@ -6,7 +6,8 @@ Lockstep contract (simulated time in integer nanoseconds, so an hour at 1 kHz do
   frame due at or before it, each sampled at its own due time, in due-time order (frames due
   together go in frame-ID order); those due exactly at ``t_ns`` go last, sampled at ``t_ns``.
 - :meth:`Emulator.receive` drains the bus and applies every command frame at the current time
-  (``cmd_latency_s`` later when set).
+  (``cmd_latency_s`` later when set); CAN FD frames are counted and dropped (the protocol is
+  classic CAN).
 
 So with ``run_until(t_k)`` → firmware tick k → ``receive()``, the firmware's tick k sees pose and
 feedback sampled at ``t_k`` and its setpoints act over ``[t_k, t_k + Ts)``: no extra tick of
@@ -71,7 +72,11 @@ class EmulatorStats:
     enables: int
     disables: int
     faults_cleared: int
+    #: Frames not for the motor controllers (other IDs, 29-bit, remote, error, CAN FD).
     other_frames: int
+    #: CAN FD frames among :attr:`other_frames`: the protocol is classic CAN, so they are
+    #: dropped whatever their ID (an FD-capable controller must not act on them).
+    fd_frames: int
 
 
 @dataclass(eq=False)
@@ -167,6 +172,7 @@ class Emulator:
         self._latency_ns = round(plant.cmd_latency_s * NS_PER_S)
         self._delayed: deque[tuple[int, int, bytes]] = deque()
         self._other_frames = 0
+        self._fd_frames = 0
         pubs = [_Publisher(0, _cycle_ns(self.db, fb.codec.name), (fb.update,),
                            (_message(fb.codec, fb.data),)) for fb in self._feedback]
         pubs.append(self._pose_publisher())
@@ -217,8 +223,10 @@ class Emulator:
             fid = msg.arbitration_id
             receiver = receivers.get(fid)
             if (receiver is None or msg.is_extended_id or msg.is_remote_frame
-                    or msg.is_error_frame):
+                    or msg.is_error_frame or msg.is_fd):
                 self._other_frames += 1
+                if msg.is_fd:       # the DBC's frames are classic: FD is never a command
+                    self._fd_frames += 1
                 continue
             if latency_ns:    # kept for later: a copy nobody else can change
                 self._delayed.append((now_ns + latency_ns, fid, bytes(msg.data)))
@@ -337,7 +345,8 @@ class Emulator:
             rejected=dict(c.rejected), sets_applied=c.sets_applied,
             sets_ignored_disabled=c.sets_ignored_disabled, halves_dropped=c.halves_dropped,
             timeouts=c.timeouts, enables=c.enables, disables=c.disables,
-            faults_cleared=c.faults_cleared, other_frames=self._other_frames)
+            faults_cleared=c.faults_cleared, other_frames=self._other_frames,
+            fd_frames=self._fd_frames)
 
     # -- internals --------------------------------------------------------------------------
 

@@ -33,7 +33,8 @@ machine latches it only while arming, running or stopping):
 * **FeedbackTimeout**: a wheel's feedback older than its timeout.
 * **SendError**: ``monitor.send_error_ticks`` consecutive ticks with a failed send.
 * **BadFrames**: an E2E-valid frame on an ID this firmware transmits, sent by another node (a
-  replay, a second firmware, a spoofer): the motor controllers cannot tell it from ours.
+  replay, a second firmware, a spoofer), classic or CAN FD: the motor controllers cannot tell
+  it from ours.
 * **MotorFault**: a motor not Enabled while it should be, or a wheel that does not turn as
   commanded (stuck); **MotorRunaway**: a wheel faster than commanded or turning while disabled.
 * **WheelSlip**: pose and wheel odometry disagree.
@@ -82,6 +83,7 @@ _DRIVING_STATES = (State.RUNNING, State.STOPPING)
 _CMD_NONE, _CMD_START, _CMD_RESET = Command.NONE, Command.START, Command.RESET
 _NO_FAULT = Fault.NONE
 _RX_UNHANDLED_ID = RxStatus.UNHANDLED_ID
+_RX_FD_FRAME = RxStatus.FD_FRAME
 #: Command member by code (the DBC's Host_Command values are 0..n-1).
 _COMMAND_OF: tuple[Command, ...] = tuple(Command(i) for i in range(len(Command)))
 
@@ -326,7 +328,11 @@ class Firmware:
                 if pending is None or not pending():
                     return
                 continue    # a dropped frame or answer line, more behind it (busio)
-            if inbox.feed(msg, k) == _RX_UNHANDLED_ID:
+            status = inbox.feed(msg, k)
+            # A frame on an ID this firmware sends, E2E-valid, is another node's, CAN FD or not:
+            # a motor controller that also speaks FD could take it for a command.
+            if status == _RX_UNHANDLED_ID or (status == _RX_FD_FRAME
+                                              and not msg.is_extended_id):
                 codec = own.get(msg.arbitration_id)
                 if codec is not None and codec.crc_ok(msg.data):
                     self.own_id_frames += 1

@@ -267,7 +267,7 @@ def rx_pending_probe(bus: can.BusABC) -> Callable[[], bool] | None:
 
 def _recv_may_end_early(bus: can.BusABC) -> bool:
     """Whether ``recv(0)`` can drop a frame and return None (see :func:`rx_pending_probe`)."""
-    if type(bus).__module__.startswith("can.interfaces.udp_multicast"):
+    if echoes_own_frames(bus):     # udp_multicast
         return True
     return bool(bus.filters) and not getattr(bus, "_is_filtered", False)
 
@@ -283,3 +283,14 @@ def _serial_pending(bus: can.BusABC, port: Any) -> Callable[[], bool]:
         except (OSError, ValueError):   # a port gone away: the next recv reports it
             return False
     return more_waiting
+
+
+def echoes_own_frames(bus: can.BusABC) -> bool:
+    """Whether the bus hands this process's own frames back to it, unmarked.
+
+    python-can's ``udp_multicast`` does: every member of the group receives every datagram, its
+    sender included, as ``is_rx = True`` (see :mod:`omr_fw.protocol.own_echo`). SocketCAN and
+    the virtual bus hand back own frames only when asked (``receive_own_messages``), and then
+    mark them ``is_rx = False``.
+    """
+    return type(bus).__module__.startswith("can.interfaces.udp_multicast")

@@ -4,9 +4,11 @@ One :meth:`Firmware.tick` per control period, in this order (paper-notes.md: one
 delay triples the tracking error, so the frames sampled at t_k must be used at tick k):
 
 1. drain the bus (at most ``runtime.max_frames_per_tick`` frames) into the receivers; every bad
-   frame is counted and dropped, none raises; a None from ``recv`` while frames still wait (a
-   frame python-can's software filter dropped, a serial adapter's answer line:
-   :func:`omr_fw.busio.rx_pending_probe`) does not end it;
+   frame is counted and dropped, none raises; this firmware's own frames handed back by the
+   bus (``is_rx`` false, or on udp_multicast an exact copy of one it sent:
+   :mod:`omr_fw.protocol.own_echo`) are counted as ``own_echo`` and skipped; a None from
+   ``recv`` while frames still wait (a frame python-can's software filter dropped, a serial
+   adapter's answer line: :func:`omr_fw.busio.rx_pending_probe`) does not end it;
 2. offer a newly completed pose sample to the estimator, integrate odometry up to this tick
    (ticks the loop skipped included);
 3. judge freshness by the loop's own receive tick (never ``msg.timestamp``), and run the
@@ -52,7 +54,7 @@ from typing import Any
 
 import can
 
-from omr_fw.busio import rx_pending_probe
+from omr_fw.busio import echoes_own_frames, rx_pending_probe
 from omr_fw.config import Config, resolve_timeouts
 from omr_fw.controller import LtvController
 from omr_fw.errors import TablesError
@@ -64,6 +66,7 @@ from omr_fw.protocol.frame_buffer import FrameBuffer, TxMessage
 from omr_fw.protocol.host_link import HostCommandReceiver, StatusTransmitter
 from omr_fw.protocol.inbox import Inbox
 from omr_fw.protocol.omr_motors import OmrMotorLink
+from omr_fw.protocol.own_echo import OwnEchoes
 from omr_fw.protocol.pose_rx import PoseReceiver
 from omr_fw.runtime.blackbox import BlackBox
 from omr_fw.runtime.estimator import PoseEstimator
@@ -169,8 +172,10 @@ class Firmware:
         self._inputs = TickInputs()
         self._feedback_limit_ticks = self.timeouts.feedback_ticks
         self._max_frames_per_tick = cfg.runtime.max_frames_per_tick
-        #: Serial adapters only: whether bytes still wait after a None from recv(0).
+        #: Where a None from recv(0) may not mean "empty": whether frames still wait.
         self._rx_pending = rx_pending_probe(bus)
+        #: On a bus that hands our own frames back unmarked (udp_multicast): what we sent.
+        self._echoes = OwnEchoes(self._own_codecs) if echoes_own_frames(bus) else None
         self._pose_samples_seen = 0
         self._enabled_sent: bool | None = None
         self._start_tick = 0
@@ -318,6 +323,7 @@ class Firmware:
         log = self._logger
         own = self._own_codecs
         pending = self._rx_pending
+        echoes = self._echoes
         for _ in range(self._max_frames_per_tick):
             try:
                 msg = bus.recv(0.0)
@@ -328,6 +334,11 @@ class Firmware:
                 if pending is None or not pending():
                     return
                 continue    # a dropped frame or answer line, more behind it (busio)
+            if not msg.is_rx or (echoes is not None and echoes.take(msg.arbitration_id,
+                                                                    msg.data)):
+                counters = inbox.counters     # our own frame handed back (busio, own_echo)
+                counters["own_echo"] = counters.get("own_echo", 0) + 1
+                continue
             status = inbox.feed(msg, k)
             # A frame on an ID this firmware sends, E2E-valid, is another node's, CAN FD or not:
             # a motor controller that also speaks FD could take it for a command.
@@ -434,6 +445,8 @@ class Firmware:
             self.send_errors += 1
             return False
         self.frames_tx += 1
+        if self._echoes is not None:
+            self._echoes.note(frame_id, data)
         if self._logger is not None:
             self._logger.on_message_received(msg)
         return True

@@ -184,21 +184,42 @@ def test_pose_a_alone_never_updates_the_pose() -> None:
     assert rx.incomplete_pairs == 39  # each superseded by the next
 
 
-@pytest.mark.parametrize("b_first", [False, True])
-def test_both_halves_with_one_counter_make_a_sample_in_either_order(b_first: bool) -> None:
+def test_pose_a_then_pose_b_with_one_counter_make_a_sample() -> None:
     rx = PoseReceiver(DB, CODECS)
-    halves = [(A, pose_a(4, x=-3.25, y=7.5)), (B, pose_b(4, phi=-1.5, age=0.02))]
-    for frame_id, data in reversed(halves) if b_first else halves:
-        assert rx.accept(frame_id, data, 10) == 0
+    assert rx.accept(A, pose_a(4, x=-3.25, y=7.5), 10) == 0
+    assert rx.accept(B, pose_b(4, phi=-1.5, age=0.02), 10) == 0
     assert (rx.x_m, rx.y_m, rx.phi_rad, rx.age_s) == pytest.approx((-3.25, 7.5, -1.5, 0.02))
     assert (rx.valid, rx.rx_tick, rx.samples, rx.incomplete_pairs) == (True, 10, 1, 0)
+
+
+def test_a_pose_b_never_waits_for_the_pose_a_after_it() -> None:
+    """A PoseB first would pair with the next PoseA of its counter, whatever came between."""
+    rx = PoseReceiver(DB, CODECS)
+    assert rx.accept(B, pose_b(4), 10) == 0
+    assert rx.accept(A, pose_a(4), 10) == 0
+    assert (rx.samples, rx.incomplete_pairs) == (0, 1)
+    assert rx.accept(B, pose_b(5), 10) == 0     # A(4) waits for B(4): this one is not it
+    assert (rx.samples, rx.incomplete_pairs) == (0, 3)
+
+
+def test_a_pose_b_counter_one_ahead_never_pairs_halves_of_two_samples() -> None:
+    """A sender whose PoseB counter runs one ahead: A(c) B(c+1), one cycle later A(c+1) B(c+2).
+    Equal counters would pair B(c+1) with the A(c+1) sent 10 ms after it; no sample is made,
+    so the pose goes stale (PoseTimeout) instead of mixing instants."""
+    rx = PoseReceiver(DB, CODECS, period_s=0.01)
+    for k in range(40):
+        c = k % 16
+        rx.accept(A, pose_a(c, x=float(k)), k)
+        rx.accept(B, pose_b((c + 1) % 16, phi=(k + 1) / 100), k)
+    assert rx.samples == 0
+    assert rx.incomplete_pairs == 80
 
 
 def test_mismatched_counters_never_pair() -> None:
     rx = PoseReceiver(DB, CODECS)
     assert rx.accept(A, pose_a(1), 0) == 0
-    assert rx.accept(B, pose_b(2), 0) == 0  # A(1)'s partner is lost
-    assert rx.accept(A, pose_a(3), 1) == 0  # B(2)'s partner is lost
+    assert rx.accept(B, pose_b(2), 0) == 0  # A(1)'s partner is lost, B(2) has no PoseA
+    assert rx.accept(A, pose_a(3), 1) == 0
     assert rx.samples == 0
     assert rx.incomplete_pairs == 2
     assert rx.accept(B, pose_b(3), 1) == 0
@@ -211,7 +232,7 @@ def test_stale_half_does_not_pair_after_a_gap() -> None:
     rx.accept(A, pose_a(6), 0)
     assert rx.accept(B, pose_b(6), 50) == 0
     assert rx.samples == 0
-    assert rx.incomplete_pairs == 1
+    assert rx.incomplete_pairs == 2     # A(6) too old for its partner, and B(6) without it
     assert pair_window_ticks_for(DB, 0.0001) == 101  # a 10 kHz loop: one 10 ms cycle
 
 

@@ -1,13 +1,19 @@
 """The pose sample from the pose source: PoseA (valid, x, y) + PoseB (heading, age), paired.
 
 A pose is two frames; using one half with the other half of another sample would mix positions
-and headings of different instants. So a sample exists only when both halves carrying the **same
-counter** have arrived, in either order, each the next E2E-valid frame of the other's stream and
-within ``pair_window_ticks`` of each other (the window stops a half left from before a sender
-restart, whose counter value has come round again, from pairing with a new one). Each message
-also passes its own E2E check (CRC and :class:`~omr_fw.protocol.e2e.CounterCheck`). A half whose
-partner never comes is never used: it is counted in :attr:`PoseReceiver.incomplete_pairs` when a
-newer half replaces it or a frame of the other message shows its partner lost.
+and headings of different instants. The DBC's design: both halves of one sample carry the **same
+counter**, +1 per sample. So a sample exists only when a PoseA and then the PoseB with its
+counter have arrived, the PoseB the next E2E-valid frame of its stream and within
+``pair_window_ticks`` of the PoseA (the window stops a half left from before a sender restart,
+whose counter value has come round again, from pairing with a new one). Each message also passes
+its own E2E check (CRC and :class:`~omr_fw.protocol.e2e.CounterCheck`).
+
+The order matters: accepting either order would pair a sender's PoseB whose counter runs one
+ahead of its PoseA with the PoseA of the *next* sample, one pose cycle later (equal counters,
+halves 10 ms apart). PoseA goes first on the bus anyway: a sender sends the pair back to back in
+frame-ID order, and with both queued the lower ID wins arbitration. A half whose partner never
+comes is never used: it is counted in :attr:`PoseReceiver.incomplete_pairs` (a PoseA replaced
+by a newer one or followed by a PoseB of another counter, a PoseB without its PoseA before it).
 """
 
 from __future__ import annotations
@@ -94,9 +100,9 @@ class PoseReceiver:
     def accept(self, frame_id: int, data: bytes | bytearray | memoryview, tick: int) -> int:
         """Take one PoseA/PoseB frame; returns an RxStatus (0 = the half was accepted).
 
-        A half pairs only with the next E2E-valid frame of the other message: any other frame
-        of that message (another counter, or one the counter check rejects) means its partner
-        was lost, and it is dropped.
+        A PoseA waits for the next E2E-valid PoseB: a PoseB of another counter, or one the
+        counter check rejects, means its partner was lost, and it is dropped; a PoseB pairs only
+        with the PoseA waiting for it and is never kept waiting itself.
         """
         route = self._route.get(frame_id)
         if route is None:
@@ -117,14 +123,14 @@ class PoseReceiver:
             self.incomplete_pairs += 1  # superseded before its partner came
             self._half_counter[slot] = -1
         counter = data[1] & 0x0F
-        if partner >= 0:
+        if partner >= 0:    # slot is 1: only a PoseA waits
             if partner == counter and tick - self._half_tick[other] <= self.pair_window_ticks:
-                if slot == 0:
-                    self._complete(scratch, self._half[1], tick)
-                else:
-                    self._complete(self._half[0], scratch, tick)
+                self._complete(self._half[0], scratch, tick)
                 return _RX_OK
             self.incomplete_pairs += 1  # the partner of the pending half is lost
+        if slot:
+            self.incomplete_pairs += 1  # a PoseB without its PoseA before it
+            return _RX_OK
         self._half[slot][:] = scratch
         self._half_counter[slot] = counter
         self._half_tick[slot] = tick

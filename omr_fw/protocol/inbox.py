@@ -5,6 +5,11 @@ The firmware on a bus never crashes on a frame (rule 8): :meth:`Inbox.feed` clas
 say — and counts it. Invariant: ``accepted_total + rejected_total`` is the number of frames fed.
 Halves of a two-frame set that never found their partner were accepted as frames and are
 reported apart, as ``counters["incomplete_pair"]`` (the receivers' ``incomplete_pairs``).
+
+Only the newest frame of a source counts in a tick: every receiver keeps the last accepted
+value, so an earlier frame on the same ID in the same tick (frames that queued up) is
+overwritten before the loop reads it. Such frames are accepted (their counters keep the E2E
+sequence) and counted apart, in :attr:`Inbox.superseded` (not a rejection reason).
 """
 
 from __future__ import annotations
@@ -73,9 +78,13 @@ class Inbox:
             cell = cells.setdefault(id(rx), [0]) if rx in self._pair_receivers else None
             self._route[fid] = (rx, rx.accept, cell)
         self._names = tuple(s.name.lower() for s in RxStatus)
+        #: Per consumed ID, the tick of its last accepted frame.
+        self._accepted_tick = dict.fromkeys(self._route, -1)
         self.counters: dict[str, int] = {}
         self.accepted_total = 0
         self.rejected_total = 0
+        #: Accepted frames overwritten by a newer frame on their ID in the same tick.
+        self.superseded = 0
         self.last_rejected_id = -1
         self.last_rejected_status = 0
         self.last_rejected_tick = -1
@@ -109,6 +118,11 @@ class Inbox:
                 status = _RX_UNKNOWN_ID
         if status == 0:
             self.accepted_total += 1
+            fid = msg.arbitration_id
+            if self._accepted_tick[fid] == tick:
+                self.superseded += 1
+            else:
+                self._accepted_tick[fid] = tick
             return status
         if not isinstance(status, int) or not 0 < status < len(self._names):
             status = _RX_INTERNAL_ERROR     # a receiver returned something else: a bug
@@ -149,6 +163,7 @@ class Inbox:
         for name in self._names[1:]:
             self.counters[name] = 0
         self.counters["incomplete_pair"] = 0
+        self.superseded = 0
         self._pairs_base = self.incomplete_pairs
         self.accepted_total = 0
         self.rejected_total = 0

@@ -12,6 +12,10 @@ delay triples the tracking error, so the frames sampled at t_k must be used at t
 2. offer a newly completed pose sample to the estimator, integrate odometry up to this tick
    (ticks the loop skipped included);
 3. judge freshness by the loop's own receive tick (never ``msg.timestamp``), and run the
+   monitors; a frame that waited in the receive queue looks fresh by its receive tick, so a
+   drain that ends at its bound with frames still queued for longer than
+   ``runtime.max_backlog_s`` makes every source stale (its timeout fault), and only the newest
+   frame of a source in a tick is used (the older ones are counted as superseded); then the
    monitors (:mod:`omr_fw.runtime.monitors`: runaway/stuck motors, slip, host heartbeat);
 4. run the state machine on the host command and the faults;
 5. step the controller on table row ``tick − start tick`` while running (zero otherwise), replace
@@ -172,6 +176,12 @@ class Firmware:
         self._inputs = TickInputs()
         self._feedback_limit_ticks = self.timeouts.feedback_ticks
         self._max_frames_per_tick = cfg.runtime.max_frames_per_tick
+        #: A drain that ends at the bound for more ticks in a row than this: sources stale.
+        self._backlog_limit_ticks = max(1, math.ceil(cfg.runtime.max_backlog_s / self.period_s
+                                                     - 1e-9))
+        self._backlog_run = 0
+        #: Ticks whose drain ended at ``max_frames_per_tick`` with frames still queued.
+        self.backlog_ticks = 0
         #: Where a None from recv(0) may not mean "empty": whether frames still wait.
         self._rx_pending = rx_pending_probe(bus)
         #: On a bus that hands our own frames back unmarked (udp_multicast): what we sent.
@@ -223,7 +233,12 @@ class Firmware:
         if gap > 0:
             self.ticks_skipped += gap
         self.tick_index = k
-        self._receive(k)
+        if self._receive(k):
+            self._backlog_run = 0
+        else:
+            self.backlog_ticks += 1
+            self._backlog_run += 1
+        backlogged = self._backlog_run > self._backlog_limit_ticks
         est = self.est
         speeds = self.motors.speed_rad_s
         est.on_tick(speeds, k)    # odometry up to t_k first, then fuse
@@ -232,7 +247,7 @@ class Firmware:
         # Staleness is judged before this tick's sample: the estimator re-acquires a stale
         # pose with whatever sample comes next (a jump included), so judged after it a pose
         # that jumped for longer than the timeout would never look stale.
-        pose_stale = needs_pose and not est.pose_fresh(k)
+        pose_stale = needs_pose and (backlogged or not est.pose_fresh(k))
         jumped = est.jumps_rejected > self._jumps_at_accept
         pose_rx = self.pose_rx
         if pose_rx.samples != self._pose_samples_seen:
@@ -243,8 +258,8 @@ class Firmware:
                 self.slip_mon.on_pose(pose_rx.x_m, pose_rx.y_m, pose_rx.phi_rad, pose_rx.age_s,
                                       k)
 
-        fb_fresh = self._feedback_fresh(k)
-        pose_fresh = est.pose_fresh(k) if needs_pose else fb_fresh
+        fb_fresh = not backlogged and self._feedback_fresh(k)
+        pose_fresh = (not backlogged and est.pose_fresh(k)) if needs_pose else fb_fresh
         motors_enabled = self._motors_enabled()
         fault = self._judge(k, gap, fb_fresh, pose_fresh and not pose_stale, jumped=jumped,
                             motors_enabled=motors_enabled)
@@ -317,7 +332,8 @@ class Firmware:
             fault = Fault.HOST_TIMEOUT
         return fault
 
-    def _receive(self, k: int) -> None:
+    def _receive(self, k: int) -> bool:
+        """Step 1 of the tick; False when it stopped at the bound with frames still queued."""
         bus = self.bus
         inbox = self.inbox
         log = self._logger
@@ -329,10 +345,10 @@ class Firmware:
                 msg = bus.recv(0.0)
             except (can.CanError, OSError):
                 self.inbox.counters["recv_error"] = self.inbox.counters.get("recv_error", 0) + 1
-                return
+                return True
             if msg is None:
                 if pending is None or not pending():
-                    return
+                    return True
                 continue    # a dropped frame or answer line, more behind it (busio)
             if not msg.is_rx or (echoes is not None and echoes.take(msg.arbitration_id,
                                                                     msg.data)):
@@ -350,6 +366,7 @@ class Firmware:
                     self._own_id_seen = True
             if log is not None:
                 log.on_message_received(msg)
+        return False
 
     def _take_command(self, k: int) -> Command:
         """The host command accepted this tick; an emergency stop wins over anything else."""

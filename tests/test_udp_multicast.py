@@ -60,7 +60,7 @@ needs_namespace = pytest.mark.skipif(
     "but loopback (test_udp_multicast_in_a_loopback_only_namespace starts one)")
 
 
-def test_udp_multicast_in_a_loopback_only_namespace() -> None:
+def test_udp_multicast_in_a_loopback_only_namespace(capsys: pytest.CaptureFixture[str]) -> None:
     """This file again, under ``unshare -n``: every test in it must pass there, none skip."""
     if _loopback_only():
         pytest.skip("already inside the namespace")
@@ -80,6 +80,9 @@ def test_udp_multicast_in_a_loopback_only_namespace() -> None:
     assert res.returncode == 0, res.stdout + res.stderr
     assert "passed" in summary, res.stdout + res.stderr
     assert "skipped" not in summary, res.stdout + res.stderr
+    for line in res.stdout.splitlines():
+        if line.strip().startswith(f"udp_multicast {GROUP}"):
+            report(capsys, line.strip())
 
 
 def _tick_until(fw: Any, k: int, done: Callable[[], bool], limit_s: float = 10.0) -> int:
@@ -123,6 +126,27 @@ def test_udp_the_firmware_tells_its_own_echoes_from_another_nodes_frames() -> No
         other.shutdown()
 
 
+def _start_from_the_host(bus: list[str], follower: TruthFollower, procs: list[Proc]) -> None:
+    """``omr-fw host start`` until the robot moves.
+
+    A Start is refused while the firmware has no fresh pose and feedback yet (the processes
+    come up in their own time), so the host asks again, a second apart, as an operator would.
+    """
+    end = time.monotonic() + START_LIMIT_S
+    while True:
+        host = subprocess.run([script("omr-fw"), "host", "start", *bus], check=False,
+                              capture_output=True, text=True, timeout=START_LIMIT_S)
+        assert host.returncode == 0, host.stdout + host.stderr
+        moving = time.monotonic() + 3.0
+        while time.monotonic() < moving:
+            if follower.distance_from_start_m() > 0.01:
+                return
+            time.sleep(0.2)
+        dead = [p.text() for p in procs if not p.alive()]
+        assert not dead, "\n".join(dead)
+        assert time.monotonic() < end, "the robot never started"
+
+
 @needs_namespace
 def test_udp_firmware_emulator_and_host_as_three_processes(tmp_path: Path,
                                                           capsys: pytest.CaptureFixture[str]
@@ -138,15 +162,12 @@ def test_udp_firmware_emulator_and_host_as_three_processes(tmp_path: Path,
         fw = run.add(Proc("omr-fw run", [
             script("omr-fw"), "run", *bus, "--tables", str(tables),
             "--blackbox", str(tmp_path / "blackbox.csv"), *set_args()]))
-        wait_for("the firmware's loop", has_line(fw, "receive filter"), run.procs,
+        wait_for("the firmware's loop", has_line(fw, "running; SIGINT"), run.procs,
                  START_LIMIT_S)
         follower = TruthFollower(truth)
         wait_for("the emulator's truth log", lambda: bool(follower.poll()), run.procs,
                  START_LIMIT_S)
-        time.sleep(1.0)             # pose and feedback fresh in the firmware
-        host = subprocess.run([script("omr-fw"), "host", "start", *bus], check=False,
-                              capture_output=True, text=True, timeout=START_LIMIT_S)
-        assert host.returncode == 0, host.stdout + host.stderr
+        _start_from_the_host(bus, follower, run.procs)
         wait_for(f"robot {DRIVE_M} m from its start",
                  lambda: follower.distance_from_start_m() >= DRIVE_M, run.procs,
                  START_LIMIT_S + MOVE_LIMIT_S)

@@ -81,8 +81,9 @@ def test_udp_multicast_in_a_loopback_only_namespace(capsys: pytest.CaptureFixtur
     assert "passed" in summary, res.stdout + res.stderr
     assert "skipped" not in summary, res.stdout + res.stderr
     for line in res.stdout.splitlines():
-        if line.strip().startswith(f"udp_multicast {GROUP}"):
-            report(capsys, line.strip())
+        at = line.find(f"udp_multicast {GROUP}")
+        if at >= 0:
+            report(capsys, line[at:].strip())
 
 
 def _tick_until(fw: Any, k: int, done: Callable[[], bool], limit_s: float = 10.0) -> int:
@@ -148,10 +149,14 @@ def _start_from_the_host(bus: list[str], follower: TruthFollower, procs: list[Pr
 
 
 @needs_namespace
-def test_udp_firmware_emulator_and_host_as_three_processes(tmp_path: Path,
-                                                          capsys: pytest.CaptureFixture[str]
-                                                          ) -> None:
-    """The emulator, the firmware and ``omr-fw host start``: the robot drives the path."""
+@pytest.mark.parametrize("kernel_filter", ["--no-kernel-filter", "--kernel-filter"])
+def test_udp_firmware_emulator_and_host_as_three_processes(
+        kernel_filter: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The emulator, the firmware and ``omr-fw host start``: the robot drives the path.
+
+    With ``--kernel-filter`` python-can drops the firmware's own echoes (and the host's) in
+    user space, where ``recv(0)`` returns None at each: the drain must read on past them.
+    """
     tables = bake_tables(tmp_path / "t20.omrt")
     truth = tmp_path / "truth.csv"
     bus = ["-i", "udp_multicast", "-c", GROUP]
@@ -161,7 +166,7 @@ def test_udp_firmware_emulator_and_host_as_three_processes(tmp_path: Path,
             *set_args()]))
         fw = run.add(Proc("omr-fw run", [
             script("omr-fw"), "run", *bus, "--tables", str(tables),
-            "--blackbox", str(tmp_path / "blackbox.csv"), *set_args()]))
+            "--blackbox", str(tmp_path / "blackbox.csv"), kernel_filter, *set_args()]))
         wait_for("the firmware's loop", has_line(fw, "running; SIGINT"), run.procs,
                  START_LIMIT_S)
         follower = TruthFollower(truth)
@@ -176,6 +181,6 @@ def test_udp_firmware_emulator_and_host_as_three_processes(tmp_path: Path,
     stop = firmware_stop_line(fw)
     assert (stop["state"], stop["fault"], stop["rejected"]) == ("RUNNING", "NONE", "0"), stop
     assert emulator_final(emu).startswith("final: motors disabled"), emu.text()
-    report(capsys, f"udp_multicast {GROUP} (loopback-only namespace): firmware, emulator and "
-                   f"host; robot {follower.distance_from_start_m():.2f} m along the path; "
-                   f"firmware {stop}")
+    report(capsys, f"udp_multicast {GROUP} (loopback-only namespace, {kernel_filter}): "
+                   f"firmware, emulator and host; robot "
+                   f"{follower.distance_from_start_m():.2f} m along the path; firmware {stop}")

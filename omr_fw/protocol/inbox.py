@@ -72,14 +72,13 @@ class Inbox:
         # method binding) and, for a receiver that pairs halves, a one-slot cell with the
         # incomplete-pair count last seen: the total over all receivers is summed again only
         # when that receiver's count moved (two pose frames a tick, it rarely does).
-        self._route: dict[int, tuple[Any, Accept, list[int] | None]] = {}
+        # Last, per ID a one-slot cell with the tick of its last accepted frame (superseded).
+        self._route: dict[int, tuple[Any, Accept, list[int] | None, list[int]]] = {}
         cells: dict[int, list[int]] = {}
         for fid, rx in by_id.items():
             cell = cells.setdefault(id(rx), [0]) if rx in self._pair_receivers else None
-            self._route[fid] = (rx, rx.accept, cell)
+            self._route[fid] = (rx, rx.accept, cell, [-1])
         self._names = tuple(s.name.lower() for s in RxStatus)
-        #: Per consumed ID, the tick of its last accepted frame.
-        self._accepted_tick = dict.fromkeys(self._route, -1)
         self.counters: dict[str, int] = {}
         self.accepted_total = 0
         self.rejected_total = 0
@@ -100,12 +99,17 @@ class Inbox:
             fid = msg.arbitration_id
             route = self._route.get(fid)
             if route is not None:
-                rx, accept, pairs_seen = route
+                rx, accept, pairs_seen, accepted_tick = route
                 try:
                     status = accept(fid, msg.data, tick)
                 except Exception as exc:  # a receiver bug must not stop the loop: count it
                     status = _RX_INTERNAL_ERROR
                     self.last_error = f"{type(rx).__name__}: {exc!r}"
+                if status == 0:
+                    if accepted_tick[0] == tick:
+                        self.superseded += 1
+                    else:
+                        accepted_tick[0] = tick
                 if pairs_seen is not None:
                     pairs = rx.incomplete_pairs
                     if pairs != pairs_seen[0]:
@@ -118,11 +122,6 @@ class Inbox:
                 status = _RX_UNKNOWN_ID
         if status == 0:
             self.accepted_total += 1
-            fid = msg.arbitration_id
-            if self._accepted_tick[fid] == tick:
-                self.superseded += 1
-            else:
-                self._accepted_tick[fid] = tick
             return status
         if not isinstance(status, int) or not 0 < status < len(self._names):
             status = _RX_INTERNAL_ERROR     # a receiver returned something else: a bug

@@ -283,10 +283,11 @@ class RuntimeConfig:
     max_frames_per_tick: int = spec(256, "frames", "receive calls per tick at most: frames, and a "
                                     "serial adapter's answer lines "
                                     "(a flood cannot starve the loop)", gt=0)
-    max_backlog_s: float = spec(0.05, "s", "longest time the drain may end with frames still "
-                                "queued (max_frames_per_tick reached) before every received "
-                                "source counts as stale: frames that waited in the queue look "
-                                "fresh by their receive tick", gt=0.0, le=1.0)
+    max_backlog_s: float = spec(0.0, "s", "longest time the drain may end with frames still "
+                                "queued (max_frames_per_tick reached) before pose and feedback "
+                                "count as stale (frames that waited in the queue look fresh by "
+                                "their receive tick); 0 = the shorter freshness timeout, the "
+                                "silence the loop tolerates too", ge=0.0, le=10.0)
 
 
 @dataclass(frozen=True)

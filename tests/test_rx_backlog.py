@@ -3,8 +3,9 @@
 Freshness is judged by the tick a frame is read in; a flood that keeps the drain at its bound
 (``runtime.max_frames_per_tick``) leaves the wheel feedback and pose arriving tick after tick,
 each older than the last. A drain that ends at its bound for longer than
-``runtime.max_backlog_s`` makes every source stale; only the newest frame of a source in a tick
-is used, the older ones counted as superseded. Simulated clock: the test calls ``tick`` itself.
+``runtime.max_backlog_s`` (default: the shorter freshness timeout) makes every source stale;
+only the newest frame of a source in a tick is used, the older ones counted as superseded.
+Simulated clock: the test calls ``tick`` itself.
 """
 
 from __future__ import annotations
@@ -69,8 +70,24 @@ def test_a_flood_that_keeps_the_drain_at_its_bound_makes_the_sources_stale() -> 
             fresh.append(fw._inputs.feedback_fresh)
         assert fw.backlog_ticks >= 55
         limit = fw._backlog_limit_ticks
-        assert limit == 5                   # the 0.05 s default at 100 Hz
-        assert not any(fresh[limit + 1:])   # stale from the sixth backlogged tick on
+        assert limit == fw.overrun_limit_ticks == fw.timeouts.feedback_ticks    # the default
+        assert all(fresh[:limit])
+        assert not any(fresh[limit:])       # stale once the backlog outlasts the timeout
+
+
+def test_the_backlog_limit_is_configurable() -> None:
+    with _rig("runtime.max_backlog_s=0.2") as (fw, sender):
+        assert fw._backlog_limit_ticks == 20
+        fresh = []
+        for k in range(40):
+            for msg in _sources(k % 16):
+                sender.send(msg)
+            for _ in range(20):
+                sender.send(FOREIGN)
+            fw.tick(k)
+            fresh.append(fw._inputs.feedback_fresh)
+        assert all(fresh[:20])             # 20 backlogged ticks tolerated
+        assert not any(fresh[20:])
 
 
 def test_a_short_backlog_is_not_stale_and_clears() -> None:

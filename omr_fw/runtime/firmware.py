@@ -14,7 +14,8 @@ delay triples the tracking error, so the frames sampled at t_k must be used at t
 3. judge freshness by the loop's own receive tick (never ``msg.timestamp``), and run the
    monitors; a frame that waited in the receive queue looks fresh by its receive tick, so a
    drain that ends at its bound with frames still queued for longer than
-   ``runtime.max_backlog_s`` makes every source stale (its timeout fault), and only the newest
+   ``runtime.max_backlog_s`` (default: the shorter freshness timeout, the silence the loop
+   tolerates) makes every source stale (its timeout fault), and only the newest
    frame of a source in a tick is used (the older ones are counted as superseded); then the
    monitors (:mod:`omr_fw.runtime.monitors`: runaway/stuck motors, slip, host heartbeat);
 4. run the state machine on the host command and the faults;
@@ -177,8 +178,9 @@ class Firmware:
         self._feedback_limit_ticks = self.timeouts.feedback_ticks
         self._max_frames_per_tick = cfg.runtime.max_frames_per_tick
         #: A drain that ends at the bound for more ticks in a row than this: sources stale.
-        self._backlog_limit_ticks = max(1, math.ceil(cfg.runtime.max_backlog_s / self.period_s
-                                                     - 1e-9))
+        backlog_s = cfg.runtime.max_backlog_s
+        self._backlog_limit_ticks = (max(1, math.ceil(backlog_s / self.period_s - 1e-9))
+                                     if backlog_s > 0.0 else self.overrun_limit_ticks)
         self._backlog_run = 0
         #: Ticks whose drain ended at ``max_frames_per_tick`` with frames still queued.
         self.backlog_ticks = 0

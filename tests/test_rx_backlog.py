@@ -112,3 +112,29 @@ def test_only_the_newest_frame_of_a_source_counts_the_older_are_superseded() -> 
         assert fw.inbox.rejected_total == 0
         assert fw.pose_rx.samples == 3
         assert fw.motors.checks[0].last_counter == 2
+
+
+def test_a_drain_that_empties_the_queue_at_its_bound_is_no_backlog() -> None:
+    """Where the bus can say whether frames still wait (here python-can's filter is on, so the
+    drain asks the virtual bus's queue), reading exactly the bound is not a backlog."""
+    from omr_fw.busio import firmware_rx_filters, open_bus
+    from omr_fw.protocol.dbc import load_dbc
+    cfg = load_config(None, ["controller.rate_hz=100", "runtime.max_frames_per_tick=12"])
+    channel = f"backlog-{uuid.uuid4().hex}"
+    sender = can.Bus(interface="virtual", channel=channel)
+    bus = open_bus("virtual", channel, None, cfg.bus, firmware_rx_filters(load_dbc()))
+    try:
+        fw = Firmware(cfg, bake(cfg), bus)
+        for c in (0, 1):
+            for msg in _sources(c):
+                sender.send(msg)
+        fw.tick(0)
+        assert fw.inbox.accepted_total == 12
+        assert fw.backlog_ticks == 0
+        for msg in [*_sources(2), *_sources(3), FOREIGN]:
+            sender.send(msg)
+        fw.tick(1)
+        assert fw.backlog_ticks == 1          # one frame still queued behind the bound
+    finally:
+        bus.shutdown()
+        sender.shutdown()

@@ -368,7 +368,7 @@ class Firmware:
                     self._own_id_seen = True
             if log is not None:
                 log.on_message_received(msg)
-        return False
+        return pending is not None and not pending()    # at the bound: emptied only if known
 
     def _take_command(self, k: int) -> Command:
         """The host command accepted this tick; an emergency stop wins over anything else."""

@@ -5,6 +5,11 @@ The firmware on a bus never crashes on a frame (rule 8): :meth:`Inbox.feed` clas
 say — and counts it. Invariant: ``accepted_total + rejected_total`` is the number of frames fed.
 Halves of a two-frame set that never found their partner were accepted as frames and are
 reported apart, as ``counters["incomplete_pair"]`` (the receivers' ``incomplete_pairs``).
+
+Only the newest frame of a source counts in a tick: every receiver keeps the last accepted
+value, so an earlier frame on the same ID in the same tick (frames that queued up) is
+overwritten before the loop reads it. Such frames are accepted (their counters keep the E2E
+sequence) and counted apart, in :attr:`Inbox.superseded` (not a rejection reason).
 """
 
 from __future__ import annotations
@@ -67,15 +72,18 @@ class Inbox:
         # method binding) and, for a receiver that pairs halves, a one-slot cell with the
         # incomplete-pair count last seen: the total over all receivers is summed again only
         # when that receiver's count moved (two pose frames a tick, it rarely does).
-        self._route: dict[int, tuple[Any, Accept, list[int] | None]] = {}
+        # Last, per ID a one-slot cell with the tick of its last accepted frame (superseded).
+        self._route: dict[int, tuple[Any, Accept, list[int] | None, list[int]]] = {}
         cells: dict[int, list[int]] = {}
         for fid, rx in by_id.items():
             cell = cells.setdefault(id(rx), [0]) if rx in self._pair_receivers else None
-            self._route[fid] = (rx, rx.accept, cell)
+            self._route[fid] = (rx, rx.accept, cell, [-1])
         self._names = tuple(s.name.lower() for s in RxStatus)
         self.counters: dict[str, int] = {}
         self.accepted_total = 0
         self.rejected_total = 0
+        #: Accepted frames overwritten by a newer frame on their ID in the same tick.
+        self.superseded = 0
         self.last_rejected_id = -1
         self.last_rejected_status = 0
         self.last_rejected_tick = -1
@@ -91,12 +99,17 @@ class Inbox:
             fid = msg.arbitration_id
             route = self._route.get(fid)
             if route is not None:
-                rx, accept, pairs_seen = route
+                rx, accept, pairs_seen, accepted_tick = route
                 try:
                     status = accept(fid, msg.data, tick)
                 except Exception as exc:  # a receiver bug must not stop the loop: count it
                     status = _RX_INTERNAL_ERROR
                     self.last_error = f"{type(rx).__name__}: {exc!r}"
+                if status == 0:
+                    if accepted_tick[0] == tick:
+                        self.superseded += 1
+                    else:
+                        accepted_tick[0] = tick
                 if pairs_seen is not None:
                     pairs = rx.incomplete_pairs
                     if pairs != pairs_seen[0]:
@@ -149,6 +162,7 @@ class Inbox:
         for name in self._names[1:]:
             self.counters[name] = 0
         self.counters["incomplete_pair"] = 0
+        self.superseded = 0
         self._pairs_base = self.incomplete_pairs
         self.accepted_total = 0
         self.rejected_total = 0

@@ -4,11 +4,19 @@ One :meth:`Firmware.tick` per control period, in this order (paper-notes.md: one
 delay triples the tracking error, so the frames sampled at t_k must be used at tick k):
 
 1. drain the bus (at most ``runtime.max_frames_per_tick`` frames) into the receivers; every bad
-   frame is counted and dropped, none raises; on a serial adapter an answer line (None from
-   ``recv`` while bytes still wait: :func:`omr_fw.busio.rx_pending_probe`) does not end it;
+   frame is counted and dropped, none raises; this firmware's own frames handed back by the
+   bus (``is_rx`` false, or on udp_multicast an exact copy of one it sent:
+   :mod:`omr_fw.protocol.own_echo`) are counted as ``own_echo`` and skipped; a None from
+   ``recv`` while frames still wait (a frame python-can's software filter dropped, a serial
+   adapter's answer line: :func:`omr_fw.busio.rx_pending_probe`) does not end it;
 2. offer a newly completed pose sample to the estimator, integrate odometry up to this tick
    (ticks the loop skipped included);
 3. judge freshness by the loop's own receive tick (never ``msg.timestamp``), and run the
+   monitors; a frame that waited in the receive queue looks fresh by its receive tick, so a
+   drain that ends at its bound with frames still queued for longer than
+   ``runtime.max_backlog_s`` (default: the shorter freshness timeout, the silence the loop
+   tolerates) makes every source stale (its timeout fault), and only the newest
+   frame of a source in a tick is used (the older ones are counted as superseded); then the
    monitors (:mod:`omr_fw.runtime.monitors`: runaway/stuck motors, slip, host heartbeat);
 4. run the state machine on the host command and the faults;
 5. step the controller on table row ``tick − start tick`` while running (zero otherwise), replace
@@ -34,7 +42,8 @@ machine latches it only while arming, running or stopping):
 * **FeedbackTimeout**: a wheel's feedback older than its timeout.
 * **SendError**: ``monitor.send_error_ticks`` consecutive ticks with a failed send.
 * **BadFrames**: an E2E-valid frame on an ID this firmware transmits, sent by another node (a
-  replay, a second firmware, a spoofer): the motor controllers cannot tell it from ours.
+  replay, a second firmware, a spoofer), classic or CAN FD: the motor controllers cannot tell
+  it from ours.
 * **MotorFault**: a motor not Enabled while it should be, or a wheel that does not turn as
   commanded (stuck); **MotorRunaway**: a wheel faster than commanded or turning while disabled.
 * **WheelSlip**: pose and wheel odometry disagree.
@@ -56,7 +65,7 @@ from typing import Any
 
 import can
 
-from omr_fw.busio import rx_pending_probe
+from omr_fw.busio import echoes_own_frames, rx_pending_probe
 from omr_fw.config import Config, resolve_timeouts
 from omr_fw.config_check import check_bus_range
 from omr_fw.controller import LtvController
@@ -69,6 +78,7 @@ from omr_fw.protocol.frame_buffer import FrameBuffer, TxMessage
 from omr_fw.protocol.host_link import HostCommandReceiver, StatusTransmitter
 from omr_fw.protocol.inbox import Inbox
 from omr_fw.protocol.omr_motors import OmrMotorLink
+from omr_fw.protocol.own_echo import OwnEchoes
 from omr_fw.protocol.pose_rx import PoseReceiver
 from omr_fw.runtime.blackbox import BlackBox
 from omr_fw.runtime.estimator import PoseEstimator
@@ -95,6 +105,7 @@ _CMD_NONE, _CMD_START, _CMD_RESET, _CMD_START_AT = (
     Command.NONE, Command.START, Command.RESET, Command.START_AT_START_POSE)
 _NO_FAULT = Fault.NONE
 _RX_UNHANDLED_ID = RxStatus.UNHANDLED_ID
+_RX_FD_FRAME = RxStatus.FD_FRAME
 #: Command member by code (the DBC's Host_Command values are 0..n-1).
 _COMMAND_OF: tuple[Command, ...] = tuple(Command(i) for i in range(len(Command)))
 
@@ -191,8 +202,17 @@ class Firmware:
         self._inputs = TickInputs()
         self._feedback_limit_ticks = self.timeouts.feedback_ticks
         self._max_frames_per_tick = cfg.runtime.max_frames_per_tick
-        #: Serial adapters only: whether bytes still wait after a None from recv(0).
+        #: A drain that ends at the bound for more ticks in a row than this: sources stale.
+        backlog_s = cfg.runtime.max_backlog_s
+        self._backlog_limit_ticks = (max(1, math.ceil(backlog_s / self.period_s - 1e-9))
+                                     if backlog_s > 0.0 else self.overrun_limit_ticks)
+        self._backlog_run = 0
+        #: Ticks whose drain ended at ``max_frames_per_tick`` with frames still queued.
+        self.backlog_ticks = 0
+        #: Where a None from recv(0) may not mean "empty": whether frames still wait.
         self._rx_pending = rx_pending_probe(bus)
+        #: On a bus that hands our own frames back unmarked (udp_multicast): what we sent.
+        self._echoes = OwnEchoes(self._own_codecs) if echoes_own_frames(bus) else None
         self._pose_samples_seen = 0
         self._enabled_sent: bool | None = None
         self._start_tick = 0
@@ -247,7 +267,12 @@ class Firmware:
         if gap > 0:
             self.ticks_skipped += gap
         self.tick_index = k
-        self._receive(k)
+        if self._receive(k):
+            self._backlog_run = 0
+        else:
+            self.backlog_ticks += 1
+            self._backlog_run += 1
+        backlogged = self._backlog_run > self._backlog_limit_ticks
         est = self.est
         speeds = self.motors.speed_rad_s
         est.on_tick(speeds, k)    # odometry up to t_k first, then fuse
@@ -256,7 +281,7 @@ class Firmware:
         # Staleness is judged before this tick's sample: the estimator re-acquires a stale
         # pose with whatever sample comes next (a jump included), so judged after it a pose
         # that jumped for longer than the timeout would never look stale.
-        pose_stale = needs_pose and not est.pose_fresh(k)
+        pose_stale = needs_pose and (backlogged or not est.pose_fresh(k))
         jumped = est.jumps_rejected > self._jumps_at_accept
         pose_rx = self.pose_rx
         if pose_rx.samples != self._pose_samples_seen:
@@ -267,8 +292,8 @@ class Firmware:
                 self.slip_mon.on_pose(pose_rx.x_m, pose_rx.y_m, pose_rx.phi_rad, pose_rx.age_s,
                                       k)
 
-        fb_fresh = self._feedback_fresh(k)
-        pose_fresh = est.pose_fresh(k) if needs_pose else fb_fresh
+        fb_fresh = not backlogged and self._feedback_fresh(k)
+        pose_fresh = (not backlogged and est.pose_fresh(k)) if needs_pose else fb_fresh
         motors_enabled = self._motors_enabled()
         fault = self._judge(k, gap, fb_fresh, pose_fresh and not pose_stale, jumped=jumped,
                             motors_enabled=motors_enabled)
@@ -349,29 +374,41 @@ class Firmware:
             fault = Fault.HOST_TIMEOUT
         return fault
 
-    def _receive(self, k: int) -> None:
+    def _receive(self, k: int) -> bool:
+        """Step 1 of the tick; False when it stopped at the bound with frames still queued."""
         bus = self.bus
         inbox = self.inbox
         log = self._logger
         own = self._own_codecs
         pending = self._rx_pending
+        echoes = self._echoes
         for _ in range(self._max_frames_per_tick):
             try:
                 msg = bus.recv(0.0)
             except (can.CanError, OSError):
                 self.inbox.counters["recv_error"] = self.inbox.counters.get("recv_error", 0) + 1
-                return
+                return True
             if msg is None:
                 if pending is None or not pending():
-                    return
-                continue    # an slcan answer line, frames behind it (busio.rx_pending_probe)
-            if inbox.feed(msg, k) == _RX_UNHANDLED_ID:
+                    return True
+                continue    # a dropped frame or answer line, more behind it (busio)
+            if not msg.is_rx or (echoes is not None and echoes.take(msg.arbitration_id,
+                                                                    msg.data)):
+                counters = inbox.counters     # our own frame handed back (busio, own_echo)
+                counters["own_echo"] = counters.get("own_echo", 0) + 1
+                continue
+            status = inbox.feed(msg, k)
+            # A frame on an ID this firmware sends, E2E-valid, is another node's, CAN FD or not:
+            # a motor controller that also speaks FD could take it for a command.
+            if status == _RX_UNHANDLED_ID or (status == _RX_FD_FRAME
+                                              and not msg.is_extended_id):
                 codec = own.get(msg.arbitration_id)
                 if codec is not None and codec.crc_ok(msg.data):
                     self.own_id_frames += 1
                     self._own_id_seen = True
             if log is not None:
                 log.on_message_received(msg)
+        return pending is not None and not pending()    # at the bound: emptied only if known
 
     def _take_command(self, k: int) -> Command:
         """The host command accepted this tick; an emergency stop wins over anything else."""
@@ -472,6 +509,8 @@ class Firmware:
             self.send_errors += 1
             return False
         self.frames_tx += 1
+        if self._echoes is not None:
+            self._echoes.note(frame_id, data)
         if self._logger is not None:
             self._logger.on_message_received(msg)
         return True

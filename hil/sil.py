@@ -32,6 +32,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import can
@@ -144,8 +145,13 @@ class Rig:
 
     def __init__(self, cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
                  logger: Any = None, inject: Sequence[Injection] = (),
-                 with_node: bool = False) -> None:
-        """Build everything; ``with_node`` adds the third node even without node faults."""
+                 with_node: bool = False, blackbox_path: str | Path | None = None) -> None:
+        """Build everything; ``with_node`` adds the third node even without node faults.
+
+        ``logger`` gets the firmware's traffic stamped with simulated time (:attr:`now_s`, from
+        0 at tick 0), on the virtual :attr:`channel`; ``blackbox_path``: the firmware's black
+        box (its exit dump; fault dumps beside it).
+        """
         self.cfg = cfg
         self.plant = plant
         self.db = db = load_dbc()
@@ -153,6 +159,10 @@ class Rig:
         validate_plant(plant, rate_hz, cfg=cfg, db=db)
         self.period_ns = round(1e9 / rate_hz)
         channel = f"omr-sil-{next(_channels)}"
+        #: The virtual bus channel every node of this rig is on.
+        self.channel = channel
+        #: Simulated time of the tick being run [s].
+        self.now_s = 0.0
         self.digest = hashlib.sha256()
         self.bus_fw = _HashingBus(can.Bus(interface="virtual", channel=channel), self.digest)
         self.bus_emu = _HashingBus(can.Bus(interface="virtual", channel=channel), self.digest)
@@ -163,7 +173,9 @@ class Rig:
             self.cols = reference_columns(tables)
             self.start_pose = (self.cols["x_m"][0], self.cols["y_m"][0],
                                self.cols["phi_rad"][0])
-            self.fw = Firmware(cfg, tables, self.fault_bus, db=db, logger=logger)
+            self.fw = Firmware(cfg, tables, self.fault_bus, db=db, logger=logger,
+                               blackbox_path=blackbox_path, log_time=self._log_time,
+                               log_channel=channel)
             self.emu = Emulator(cfg, plant, self.bus_emu, rate_hz=rate_hz,
                                 initial_pose=self.start_pose, seed=seed, db=db)
             if with_node or any(_by_node(i) for i in inject):
@@ -181,9 +193,13 @@ class Rig:
         robot = cfg.robot
         self._half_span_m = 0.5 * (robot.wheelbase_m + robot.track_width_m)
 
+    def _log_time(self) -> float:
+        return self.now_s
+
     def step(self, k: int) -> list[int]:
         """Simulate tick ``k``; returns the indices of the injections that started now."""
         t_ns = k * self.period_ns
+        self.now_s = t_ns * 1e-9
         started = self.runner.begin_tick(k, t_ns)
         self.emu.run_until(t_ns)
         if k >= self._skip_until:
@@ -445,7 +461,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             progress: Callable[[float], None] | None = None,
             inject: Sequence[Injection] = (),
             observer: Callable[[int, Firmware, Emulator], None] | None = None,
-            stop_after_s: float | None = None) -> SilResult:
+            stop_after_s: float | None = None,
+            blackbox_path: str | Path | None = None) -> SilResult:
     """Run the whole mission through firmware and emulator; returns the report.
 
     The firmware starts itself (``--autostart``) as soon as pose and feedback are fresh; the
@@ -454,8 +471,11 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
     faults (:func:`hil.faults.parse_injection`); ``observer(k, fw, emu)`` is called after
     every tick (tests watch the firmware tick by tick with it); ``stop_after_s`` ends the run
     at that simulated time at the latest (a fault test need not fly the whole mission).
+    ``blackbox_path``: the firmware's black box (fault dumps; the exit dump is the caller's
+    ``Firmware.shutdown``).
     """
-    rig = Rig(cfg, plant, tables, seed=seed, logger=logger, inject=inject)
+    rig = Rig(cfg, plant, tables, seed=seed, logger=logger, inject=inject,
+              blackbox_path=blackbox_path)
     try:
         fw, emu = rig.fw, rig.emu
         fw.request_autostart()

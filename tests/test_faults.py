@@ -52,10 +52,10 @@ class Watch:
     ticks: list[dict[str, Any]] = field(default_factory=list)
     applied: list[tuple[int, tuple[float, ...]]] = field(default_factory=list)
 
-    # python-can listener interface: the firmware logs what it sends and what it receives;
-    # a received frame went through the virtual bus, which names its channel.
+    # python-can listener interface: the firmware logs what it sends (is_rx False) and what it
+    # receives.
     def on_message_received(self, msg: can.Message) -> None:
-        if msg.channel is None:
+        if not msg.is_rx:
             self.sent.append((msg.arbitration_id, bytes(msg.data)))
 
     def observe(self, k: int, fw: Firmware, emu: Any) -> None:

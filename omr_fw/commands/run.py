@@ -5,6 +5,12 @@ job), the DBC and the config, opens the bus as python-can does, prints what it i
 (config, tables header, bus load), then ticks on absolute deadlines. SIGINT, SIGTERM and any
 exception end in :meth:`Firmware.shutdown`: zero setpoints and disable are sent, the traffic log
 and the black box are closed, then it exits.
+
+The first SIGINT/SIGTERM ends the loop at the next tick; a second one during the loop (a tick
+that hangs) aborts the tick, which still ends in the shutdown. Once the shutdown has begun, no
+signal can cut it short: :meth:`Firmware.shutdown` defers them until zero setpoints, disable and
+the black box are out (:mod:`omr_fw.runtime.signals`), and this command's handler then only
+records them.
 """
 
 from __future__ import annotations
@@ -48,8 +54,10 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--exit-on-finish", action="store_true",
                         help="exit when the mission has finished")
     parser.add_argument("--blackbox", metavar="FILE",
-                        help="black-box file (default: [runtime] blackbox_dir/"
-                             "blackbox-<time>.csv)")
+                        help="black-box exit dump (default: [runtime] blackbox_dir/"
+                             "blackbox-<start time>.csv); each fault's dump goes beside it, "
+                             "<stem>-fault-t<loop time>s-<fault>.csv; files are never "
+                             "overwritten or written through a symlink")
     parser.add_argument("--kernel-filter", action=argparse.BooleanOptionalAction, default=False,
                         help="receive only the frames the DBC addresses to the firmware (wheel "
                              "feedback, pose, host command): filtered in the kernel on "
@@ -105,6 +113,7 @@ def _run(args: argparse.Namespace) -> int:
     import can
 
     from omr_fw.busio import describe_filters, firmware_rx_filters, open_bus
+    from omr_fw.runtime.blackbox import check_writable
     from omr_fw.runtime.deploy_opts import apply_deploy_options
     from omr_fw.runtime.firmware import Firmware
 
@@ -139,7 +148,11 @@ def _run(args: argparse.Namespace) -> int:
                     from None
         bb = args.blackbox or str(Path(cfg.runtime.blackbox_dir) /
                                   time.strftime("blackbox-%Y%m%d-%H%M%S.csv"))
-        fw = Firmware(cfg, tables, bus, db=db, logger=logger, blackbox_path=bb)
+        problem = check_writable(bb)
+        print(f"  black box: {bb}" if problem is None else
+              f"warning: the black box cannot be written: {problem}, {bb}", file=sys.stderr)
+        fw = Firmware(cfg, tables, bus, db=db, logger=logger, blackbox_path=bb,
+                      log_channel=_log_channel(args, cfg, channel))
         if args.autostart:
             fw.request_autostart()
         rt = cfg.runtime
@@ -152,6 +165,17 @@ def _run(args: argparse.Namespace) -> int:
         if logger is not None:
             logger.stop()
         _close_bus(bus)
+
+
+def _log_channel(args: argparse.Namespace, cfg: Config, fallback: str) -> str:
+    """The channel the traffic log names: the one opened (``can0``, ``/dev/ttyACM0``)."""
+    from omr_fw.busio import resolve_bus
+    from omr_fw.errors import BusError
+
+    try:
+        return resolve_bus(args.interface, args.channel, args.bitrate, cfg.bus).channel
+    except BusError:
+        return fallback
 
 
 def _close_bus(bus: Any) -> None:
@@ -169,34 +193,58 @@ def _close_bus(bus: Any) -> None:
         print(f"warning: closing the bus failed ({exc})", file=sys.stderr)
 
 
+class _StopRequest:
+    """The signal handler of the loop: the first signal asks to stop, a second aborts the tick.
+
+    Once :attr:`stopping` is set (the shutdown has begun) every signal is only counted.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.stopping = False
+        self.signals = 0
+
+    def __call__(self, _signum: int, _frame: FrameType | None) -> None:
+        self.signals += 1
+        if self.requested and not self.stopping:
+            raise KeyboardInterrupt
+        self.requested = True
+
+
 def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:
     from omr_fw.runtime.clock import RealTimeClock
     from omr_fw.runtime.states import State
 
-    stop = {"requested": False}
-
-    def on_signal(_signum: int, _frame: FrameType | None) -> None:
-        if stop["requested"]:
-            raise KeyboardInterrupt
-        stop["requested"] = True
-
-    old_int = signal.signal(signal.SIGINT, on_signal)
-    old_term = signal.signal(signal.SIGTERM, on_signal)
+    stop = _StopRequest()
+    old_int = signal.signal(signal.SIGINT, stop)
+    old_term = signal.signal(signal.SIGTERM, stop)
     clock = RealTimeClock(cfg.period_s)
     end_tick = None if args.duration is None else round(args.duration * cfg.controller.rate_hz)
+    started = False
+    waiting = 0
+    running = State.RUNNING
     try:
         clock.start()
         print("running; SIGINT or SIGTERM stops with zero setpoints and disabled motors",
               file=sys.stderr)
-        while not stop["requested"]:
+        while not stop.requested:
             k = clock.wait_next()
             if end_tick is not None and k >= end_tick:
                 break
             fw.overruns = clock.stats.overruns
             fw.tick(k)
+            if not started:
+                started = fw.sm.state == running
+                waits = fw.autostart_wait()
+                if waits != waiting:
+                    waiting = waits
+                    if waits:
+                        print(f"autostart: waiting for {fw.describe_wait(waits)}",
+                              file=sys.stderr)
             if args.exit_on_finish and fw.sm.state == State.FINISHED:
                 break
     finally:
+        stop.stopping = True        # first: from here on a signal cannot interrupt the stop
         fw.shutdown()
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
@@ -205,4 +253,21 @@ def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:
               f"{fw.frames_tx}, received frames rejected {fw.inbox.rejected_total}"
               + (f", black box {fw.blackbox_written}" if fw.blackbox_written else ""),
               file=sys.stderr)
+        if fw.blackbox_error:
+            print(f"warning: the black box was not written ({fw.blackbox_error})",
+                  file=sys.stderr)
+        if args.autostart and not started:
+            print(f"autostart: never started: {_never_started(fw)}", file=sys.stderr)
     return 0
+
+
+def _never_started(fw: Any) -> str:
+    """Why an ``--autostart`` run never reached RUNNING, for the last line of the run."""
+    if fw.autostart_pending:
+        bits = fw.autostart_wait()
+        return (f"still waiting for {fw.describe_wait(bits)}" if bits
+                else "stopped before its first tick")
+    refusal = fw.sm.refusal
+    if refusal.name != "NONE":
+        return f"the Start was refused ({refusal.name})"
+    return f"the Start led to state {fw.sm.state.name} (fault {fw.sm.fault.name})"

@@ -12,6 +12,9 @@ the round ``--repeat`` times, 10 ms apart: this sender's counters start at 0, wh
 firmware's had got to, so a motor's counter check rejects the first frame of each message as a
 wrong sequence (and, with AUTOSAR's resync, the next as syncing) and accepts the rest.
 
+SIGINT/SIGTERM while the rounds go out do not cut them short: they are deferred until the last
+round is sent (:func:`omr_fw.runtime.signals.run_uninterrupted`) and then only reported.
+
 The configuration is read only for the ``[bus]`` section; a configuration that does not load
 does not stop the stop: the flags and defaults open the bus instead.
 """
@@ -19,6 +22,7 @@ does not stop the stop: the flags and defaults open the bus instead.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from collections.abc import Callable
@@ -104,6 +108,7 @@ def _safe_stop(args: argparse.Namespace) -> int:
     from omr_fw.busio import open_bus
     from omr_fw.protocol.dbc import load_dbc
     from omr_fw.protocol.omr_motors import OmrMotorLink
+    from omr_fw.runtime.signals import run_uninterrupted
 
     if args.repeat < 1:
         raise UsageError(f"--repeat must be at least 1, got {args.repeat}", "--repeat")
@@ -111,10 +116,17 @@ def _safe_stop(args: argparse.Namespace) -> int:
     cfg_bus = _bus_config(args)
     bus = open_bus(args.interface, args.channel, args.bitrate, cfg_bus)
     channel = f"bus {bus.channel_info}"
+    reports: list[StopReport] = []
     try:
-        report = send_safe_stop(bus, link, args.repeat)
+        deferred = run_uninterrupted(
+            lambda: reports.append(send_safe_stop(bus, link, args.repeat)), redeliver=False)
     finally:
         bus.shutdown()
+    report = reports[-1]        # a restarted sequence: the last, complete one
+    if deferred:
+        names = ", ".join(signal.Signals(s).name for s in deferred)
+        print(f"safe-stop: {names} arrived while sending; the stop was completed first",
+              file=sys.stderr)
     total = report.sent + report.failed
     if report.failed:
         raise BusError(f"{report.failed} of {total} safe-stop frames could not be sent (last: "

@@ -15,10 +15,16 @@ delay triples the tracking error, so the frames sampled at t_k must be used at t
    a non-finite result by zero and latch a fault;
 6. send both setpoint halves every tick, the enable frame on change and at its cycle, status and
    telemetry at their cycles and on every state change;
-7. record the tick in the black box (written out on a fault and at exit).
+7. record the tick in the black box (written out on a fault and at exit, each to its own file).
 
 :meth:`shutdown` is the exit path of every way the loop ends (signal, exception, end of run):
-zero setpoints and disable go out before anything else is closed.
+zero setpoints and disable go out before anything else is closed, with SIGINT/SIGTERM deferred
+until the sequence is complete (:func:`omr_fw.runtime.signals.run_uninterrupted`).
+
+The traffic log (``logger``, a python-can listener) gets every frame received, and a copy of every
+frame sent with ``is_rx = False``, the bus channel, and the time of the send: ``log_time()``
+(wall-clock time by default, python-can's own time base; the SIL passes simulated time, with
+which received frames are stamped too).
 
 Faults, in the order they are judged (the first one found is the one reported; the state
 machine latches it only while arming, running or stopping):
@@ -45,6 +51,8 @@ disable cannot be stopped by this firmware: that needs a hardware safe-torque-of
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -63,9 +71,11 @@ from omr_fw.protocol.host_link import HostCommandReceiver, StatusTransmitter
 from omr_fw.protocol.inbox import Inbox
 from omr_fw.protocol.omr_motors import OmrMotorLink
 from omr_fw.protocol.pose_rx import PoseReceiver
-from omr_fw.runtime.blackbox import BlackBox
+from omr_fw.runtime import blackbox as bb
+from omr_fw.runtime.blackbox import BlackBox, DumpNames
 from omr_fw.runtime.estimator import PoseEstimator
 from omr_fw.runtime.monitors import MOTOR_RUNAWAY, MOTOR_STUCK, MotorMonitor, SlipMonitor
+from omr_fw.runtime.signals import run_uninterrupted
 from omr_fw.runtime.states import MOTION_STATES, Command, Fault, State, StateMachine, TickInputs
 from omr_fw.tables import Tables
 
@@ -89,11 +99,16 @@ class Firmware:
     """The on-target firmware: one instance per bus, driven by a clock via :meth:`tick`."""
 
     def __init__(self, cfg: Config, tables: Tables, bus: can.BusABC, *, db: Any = None,
-                 logger: Any = None, blackbox_path: str | Path | None = None) -> None:
+                 logger: Any = None, blackbox_path: str | Path | None = None,
+                 log_time: Callable[[], float] | None = None,
+                 log_channel: str | None = None) -> None:
         """Build every part once; nothing is allocated per tick beyond frames and ints.
 
         Tables baked for another loop rate are refused here too (the commands check the whole
         bake first): row k must be tick k, or the robot runs the path at the wrong speed.
+        ``blackbox_path``: the exit dump; fault dumps go beside it (:class:`DumpNames`).
+        ``log_time``/``log_channel``: the traffic log's time stamp and channel (module docstring;
+        the channel defaults to the bus's ``channel_info``).
         """
         self.cfg = cfg
         self.db = db if db is not None else load_dbc()
@@ -150,7 +165,18 @@ class Firmware:
             if c.frame_id in (*self.motors.tx_frame_ids, *self.status_tx.tx_frame_ids)}
         self.blackbox = BlackBox(max(1, round(cfg.runtime.blackbox_s / self.period_s)))
         self.blackbox_path = Path(blackbox_path) if blackbox_path is not None else None
+        self._dump_names = DumpNames(self.blackbox_path) if self.blackbox_path else None
+        #: Every black-box file written, in order (fault dumps, then the exit dump).
+        self.blackbox_files: list[Path] = []
+        #: Why the last black-box dump failed ("" when none did).
+        self.blackbox_error = ""
+        self._fault_dumped: tuple[int, int] | None = None
+        self._exit_dumped = False
         self._logger = logger
+        self._log_time = log_time
+        self._restamp_rx = log_time is not None
+        self._log_channel = log_channel if log_channel is not None else str(
+            getattr(bus, "channel_info", "") or "")
         self._enable_every = self._ticks_of("MotorEnable")
         self._status_every = self._ticks_of("FwStatus")
         self._telemetry_every = self._ticks_of("FwTelemetry")
@@ -203,6 +229,46 @@ class Firmware:
     def request_autostart(self) -> None:
         """Issue one Start by itself as soon as pose and feedback are fresh (``--autostart``)."""
         self._autostart = True
+
+    @property
+    def autostart_pending(self) -> bool:
+        """Whether ``--autostart``'s Start has not been issued yet."""
+        return self._autostart
+
+    def autostart_wait(self) -> int:
+        """What the pending autostart waits for, as bits (0: nothing, or no autostart pending).
+
+        Bit 0: the state machine is not IDLE; bit 1: no fresh pose; bits 2-5: no fresh feedback
+        of wheel 1-4. Cheap enough for every tick; :meth:`describe_wait` words it.
+        """
+        if not self._autostart:
+            return 0
+        k = self.tick_index
+        bits = 0 if self.sm.state == _IDLE else 1
+        if self._needs_pose and not self.est.pose_fresh(k):
+            bits |= 2
+        limit = self._feedback_limit_ticks
+        for i, t in enumerate(self.motors.rx_tick):
+            if t < 0 or k - t > limit:
+                bits |= 4 << i
+        return bits
+
+    def describe_wait(self, bits: int) -> str:
+        """:meth:`autostart_wait`'s bits in words, e.g. ``a fresh pose (PoseA/PoseB) ...``."""
+        parts = []
+        if bits & 1:
+            parts.append(f"state IDLE (it is {self.sm.state.name}, fault "
+                         f"{self.sm.fault.name}: send Reset)")
+        if bits & 2:
+            seen = "none accepted yet" if self.est.last_sample_tick < 0 else "the last is stale"
+            parts.append(f"a fresh pose (PoseA/PoseB; {seen})")
+        wheels = [i for i in range(4) if bits & (4 << i)]
+        if wheels:
+            never = [i for i in wheels if self.motors.rx_tick[i] < 0]
+            names = ", ".join(f"WheelFb{i + 1}" for i in wheels)
+            seen = "none accepted yet" if len(never) == len(wheels) else "some stale"
+            parts.append(f"wheel feedback ({names}; {seen})")
+        return " and ".join(parts) if parts else "nothing"
 
     def _ticks_of(self, name: str) -> int:
         cycle = cycle_time_s(self.db, name)
@@ -277,7 +343,7 @@ class Firmware:
         self.motor_mon.advance(self.cmd_rad_s, enabled=bool(self._enabled_sent))
         self._record_tick(k)
         if sm.changed and sm.state in _LATCHED_STATES:
-            self.write_blackbox()
+            self.write_fault_dump()
 
     def _judge(self, k: int, gap: int, fb_fresh: bool, pose_fresh: bool, *,
                jumped: bool, motors_enabled: bool) -> Fault:
@@ -331,7 +397,7 @@ class Firmware:
                     self.own_id_frames += 1
                     self._own_id_seen = True
             if log is not None:
-                log.on_message_received(msg)
+                self._log_rx(msg)
 
     def _take_command(self, k: int) -> Command:
         """The host command accepted this tick; an emergency stop wins over anything else."""
@@ -367,7 +433,7 @@ class Firmware:
             out = self.ctrl.step(self.row, self.est.x_m, self.est.y_m, self.est.phi_rad)
             if self.ctrl.nonfinite:
                 self.sm.latch_fault(Fault.NON_FINITE)
-                self.write_blackbox()
+                self.write_fault_dump()
             cmd[0], cmd[1], cmd[2], cmd[3] = out[0], out[1], out[2], out[3]
             if self.sm.state != _RUNNING:
                 cmd[0] = cmd[1] = cmd[2] = cmd[3] = 0.0
@@ -428,48 +494,75 @@ class Firmware:
             return False
         self.frames_tx += 1
         if self._logger is not None:
-            self._logger.on_message_received(msg)
+            self._log_tx(msg)
         return True
 
+    def _log_tx(self, msg: can.Message) -> None:
+        """Log a copy of a sent frame: the reused message's timestamp and direction are not its."""
+        t = self._log_time() if self._log_time is not None else time.time()
+        self._logger.on_message_received(can.Message(
+            timestamp=t, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
+            data=bytes(msg.data), is_rx=False, channel=self._log_channel))
+
+    def _log_rx(self, msg: can.Message) -> None:
+        """Log a received frame, on the log's time base and with the bus channel."""
+        if self._restamp_rx or msg.channel is None:
+            t = self._log_time() if self._log_time is not None else msg.timestamp
+            msg = can.Message(
+                timestamp=t, arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame, is_fd=msg.is_fd,
+                bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator,
+                dlc=msg.dlc, data=bytes(msg.data), is_rx=True,
+                channel=msg.channel if msg.channel is not None else self._log_channel)
+        self._logger.on_message_received(msg)
+
     def _record_tick(self, k: int) -> None:
+        """One black-box row, each value into its field's slot (by name: blackbox.SLOT)."""
         r = self._record
         sp = self.motors.speed_rad_s
         c = self.cmd_rad_s
         ctrl = self.ctrl
         est = self.est
         sm = self.sm
-        r[0] = k
-        r[1] = sm.state
-        r[2] = sm.fault
-        r[3] = self.row
-        r[4] = est.x_m
-        r[5] = est.y_m
-        r[6] = est.phi_rad
+        r[bb.TICK] = k
+        r[bb.STATE] = sm.state
+        r[bb.FAULT] = sm.fault
+        r[bb.ROW] = self.row
+        r[bb.X_M] = est.x_m
+        r[bb.Y_M] = est.y_m
+        r[bb.PHI_RAD] = est.phi_rad
         last = est.last_sample_tick
-        r[7] = k - last if last >= 0 else -1
-        r[8] = sp[0]
-        r[9] = sp[1]
-        r[10] = sp[2]
-        r[11] = sp[3]
-        r[12] = ctrl.e_xr_m
-        r[13] = ctrl.e_yr_m
-        r[14] = ctrl.e_phi_rad
-        r[15] = c[0]
-        r[16] = c[1]
-        r[17] = c[2]
-        r[18] = c[3]
-        r[19] = 1.0 if self._enabled_sent else 0.0
-        r[20] = self.inbox.rejected_total
+        r[bb.POSE_AGE_TICKS] = k - last if last >= 0 else -1
+        r[bb.FB_W1] = sp[0]
+        r[bb.FB_W2] = sp[1]
+        r[bb.FB_W3] = sp[2]
+        r[bb.FB_W4] = sp[3]
+        r[bb.E_XR_M] = ctrl.e_xr_m
+        r[bb.E_YR_M] = ctrl.e_yr_m
+        r[bb.E_PHI_RAD] = ctrl.e_phi_rad
+        r[bb.CMD_W1] = c[0]
+        r[bb.CMD_W2] = c[1]
+        r[bb.CMD_W3] = c[2]
+        r[bb.CMD_W4] = c[3]
+        r[bb.ENABLED] = 1.0 if self._enabled_sent else 0.0
+        r[bb.RX_REJECTED] = self.inbox.rejected_total
         self.blackbox.record(r)
 
     # ------------------------------------------------------------------ exit
     def shutdown(self) -> None:
-        """Zero setpoints and disable on the bus, then write the black box.
+        """Zero setpoints and disable on the bus, then write the exit dump of the black box.
 
-        Called on every exit path; safe to call twice. Send failures here are counted, not
-        raised: there is nothing better to do on the way out than try, and the motors' own
-        command timeout stops the robot if the bus is gone.
+        Called on every exit path; safe to call twice, and runs to its end whatever
+        SIGINT/SIGTERM arrive meanwhile (:func:`~omr_fw.runtime.signals.run_uninterrupted`:
+        they are deferred, and the sequence restarts if one got through before). Send failures
+        here are counted, not raised: there is nothing better to do on the way out than try,
+        and the motors' own command timeout stops the robot if the bus is gone.
         """
+        run_uninterrupted(self._stop_sequence)
+
+    def _stop_sequence(self) -> None:
+        """The idempotent exit sequence: two rounds of zero setpoints and disable, the dump."""
         z = self._zero
         self.cmd_rad_s[:] = z
         for _ in range(2):
@@ -478,14 +571,29 @@ class Firmware:
             self._send(*b)
             self._send(*self.motors.enable_frame(enabled=False))
         self._enabled_sent = False
-        self.write_blackbox()
+        if not self._exit_dumped:
+            self._exit_dumped = True
+            if self._dump_names is not None:
+                self._dump(self._dump_names.exit_path)
 
-    def write_blackbox(self) -> Path | None:
-        """Write the black box to its file (if one was configured); returns the path."""
-        if self.blackbox_path is None or self.blackbox.count == 0:
+    def write_fault_dump(self) -> Path | None:
+        """Write the black box to this fault's own file (once per fault); returns the path."""
+        names = self._dump_names
+        key = (self.tick_index, int(self.sm.fault))
+        if names is None or key == self._fault_dumped:
+            return None
+        self._fault_dumped = key
+        return self._dump(names.fault_path(max(0, self.tick_index) * self.period_s,
+                                           self.sm.fault.name.lower()))
+
+    def _dump(self, path: Path) -> Path | None:
+        if self.blackbox.count == 0:
             return None
         try:
-            self.blackbox_written = self.blackbox.dump(self.blackbox_path)
-        except OSError:
+            written = self.blackbox.dump(path)
+        except OSError as exc:
+            self.blackbox_error = f"{path}: {exc.strerror or exc}"
             return None
-        return self.blackbox_written
+        self.blackbox_files.append(written)
+        self.blackbox_written = written
+        return written

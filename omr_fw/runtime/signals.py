@@ -1,0 +1,67 @@
+"""Running a safety sequence to its end whatever SIGINT/SIGTERM arrive meanwhile.
+
+Two quick Ctrl-C presses are normal operator behaviour. A Python signal handler that raises
+(``KeyboardInterrupt`` from the default SIGINT handler, or a loop's "second signal aborts"
+handler) interrupts whatever bytecode runs, so a zero-and-disable sequence cut in the middle
+would leave wheels commanded and the motors enabled. :func:`run_uninterrupted` therefore:
+
+* swaps in, for SIGINT and SIGTERM, a handler that only records the signal, for as long as the
+  sequence runs (Python runs every handler in the main thread, from the handler installed at
+  the moment it runs it, so a signal already pending is recorded too);
+* runs the sequence again from its start if a ``KeyboardInterrupt`` still got through (a
+  signal handled before the swap took effect): the sequence must be idempotent;
+* hands the recorded signals, once each, to the handlers that were installed before, after the
+  sequence has completed (``redeliver``): a caller that wanted to be interrupted still is, after
+  the stop. A command whose whole job is the sequence (``omr-fw safe-stop``) keeps them instead.
+
+Signals are handled in the main thread only; from another thread the sequence simply runs
+(the main thread's handlers cannot interrupt it there).
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from collections.abc import Callable
+from types import FrameType
+
+#: The signals that stop the firmware (``omr-fw run``, systemd's stop).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def run_uninterrupted(sequence: Callable[[], None], *,
+                      redeliver: bool = True) -> tuple[int, ...]:
+    """Run ``sequence`` to completion with :data:`STOP_SIGNALS` deferred; returns them.
+
+    The returned tuple lists the signals that arrived while it ran (each once, in arrival
+    order). With ``redeliver`` they have been re-raised to the previous handlers before
+    returning, so with the default SIGINT handler this raises ``KeyboardInterrupt`` after the
+    sequence completed.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        sequence()
+        return ()
+    caught: list[int] = []
+
+    def record(signum: int, _frame: FrameType | None) -> None:
+        if signum not in caught:
+            caught.append(signum)
+
+    previous: dict[int, Callable[[int, FrameType | None], object] | int | None] = {}
+    done = False
+    while not done:
+        try:
+            for signum in STOP_SIGNALS:
+                if signum not in previous:
+                    previous[signum] = signal.signal(signum, record)
+            sequence()
+            done = True
+        except KeyboardInterrupt:
+            if signal.SIGINT not in caught:
+                caught.append(signal.SIGINT)
+    for restored, handler in previous.items():
+        signal.signal(restored, handler)
+    if redeliver:
+        for pending in caught:
+            signal.raise_signal(pending)
+    return tuple(caught)

@@ -21,6 +21,10 @@ robot speed fell below :data:`STOP_SPEED_M_S` (``stop_latency_s``; null where th
 no stop and none came), and whether that matches the fault's expected reaction. The report's
 ``frames`` block accounts for every frame: what each node sent is what the others received,
 plus what the faults dropped or still hold.
+
+The report's ``outcome`` (:mod:`hil.outcome`) says whether the run did what was asked of it:
+the mission finished, or every injected fault got its expected reaction; ``outcome_reason``
+says why not otherwise.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ import numpy as np
 
 from hil.emulator import Emulator
 from hil.faults import Context, Env, Expectation, FaultBus, FaultRunner, Injection, InjectorNode
+from hil.outcome import judge
 from hil.plant_config import PlantConfig, resolve_motor_timeout_s, validate_plant
 from omr_fw.config import Config
 from omr_fw.protocol.dbc import load_dbc, source_cycles
@@ -495,6 +500,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             max_ticks = min(max_ticks, round(stop_after_s / period_s) + 1)
         left_tick: int | None = None
         was_running = False
+        finished = False
+        fault_tick: int | None = None
         k = 0
         for k in range(max_ticks):
             for i in rig.step(k):
@@ -505,6 +512,10 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             if observer is not None:
                 observer(k, fw, emu)
             state = fw.sm.state
+            if state == State.FINISHED:
+                finished = True
+            elif fault_tick is None and state in (State.FAULT, State.EMERGENCY_STOP):
+                fault_tick = k
             if state == State.RUNNING:
                 if not was_running:
                     stats.start_tick = k
@@ -530,6 +541,11 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
         report["faults"] = [t.entry() if t is not None else _never_started(inj)
                             for t, inj in zip(trackers, injections, strict=True)]
         report["frames"] = rig.frames()
+        report["finished"] = finished
+        report["fault_at_s"] = None if fault_tick is None else round(fault_tick * period_s, 9)
+        judged = judge(report, n_rows=tables.n_rows)
+        report["outcome"] = judged.name
+        report["outcome_reason"] = judged.reason
         report["monitors"] = {
             "motor_worst_rad_s": fw.motor_mon.worst_rad_s,
             "slip_worst_m_s": fw.slip_mon.worst_m_s,

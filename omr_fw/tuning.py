@@ -49,7 +49,8 @@ DEFAULT_GS = (1e-5, 1.5e-5, 2e-5, 2.5e-5, 3e-5)
 DEFAULT_FLOORS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0)
 #: Report keys kept per point.
 METRICS = ("max_pos_err_m", "rms_pos_err_m", "max_heading_err_deg", "rms_heading_err_deg",
-           "max_speed_err_m_s", "max_yaw_rate_err_rad_s", "pos_err_settle_s", "final_state")
+           "max_speed_err_m_s", "max_yaw_rate_err_rad_s", "pos_err_settle_s", "final_state",
+           "outcome", "outcome_reason")
 
 
 @dataclass(frozen=True)
@@ -155,8 +156,8 @@ def run(cfg: Config, plant: Any, sweeps: Sequence[Sweep], *, criterion: str = "m
     """Run every point (``workers`` processes; 1 = in this process) and pick each sweep's best.
 
     Returns the JSON-ready result: the plant, rate, design, criterion and, per sweep, its
-    points with their figures and the index of the best one by ``criterion`` (None when no
-    point ran).
+    points with their figures and the index of the best one by ``criterion`` among the points
+    whose mission finished (None when none did).
     """
     if criterion not in CRITERIA:
         raise UsageError(f"unknown criterion {criterion!r} (known: {', '.join(CRITERIA)})",
@@ -189,7 +190,10 @@ def run(cfg: Config, plant: Any, sweeps: Sequence[Sweep], *, criterion: str = "m
     for s in sweeps:
         rows = [r for r in results[i:i + len(s.points)] if r is not None]
         i += len(s.points)
-        scored = [(r[key], j) for j, r in enumerate(rows) if r.get(key) is not None]
+        # Only a point whose mission finished can be the best: a run cut short by a fault has
+        # small errors because it stopped early.
+        scored = [(r[key], j) for j, r in enumerate(rows)
+                  if r.get(key) is not None and r.get("outcome") == "finished"]
         out_sweeps.append({"name": s.name, "parameter": s.parameter, "fixed": s.fixed,
                            "points": rows, "best": min(scored)[1] if scored else None})
     return {
@@ -223,7 +227,8 @@ def format_result(result: dict[str, Any]) -> str:
                 f"{head} {100 * r['max_pos_err_m']:>9.4f} {100 * r['rms_pos_err_m']:>9.4f} "
                 f"{r['max_heading_err_deg']:>9.4f} {r['rms_heading_err_deg']:>9.4f} "
                 f"{'never' if settle is None else f'{settle:.2f}':>7}"
-                + ("" if r["final_state"] == "finished" else f"  ({r['final_state']})"))
+                + ("" if r.get("outcome") == "finished" else
+                   f"  ({r.get('outcome')}: {r.get('outcome_reason')})"))
     lines += ["", (f"{result['points']} points in {result['wall_s']:.1f} s with "
                    f"{result['workers']} worker(s)")]
     return "\n".join(lines)

@@ -6,6 +6,11 @@ effective configuration (or loads ``--tables``, refusing ones baked for another 
 runs the trajectory on a named or custom plant and prints the paper's figures beside this run's.
 Faults are injected by name (``--inject``, ``--list-faults``: :mod:`hil.faults`); the report's
 ``faults`` list says what each one caused.
+
+The exit code says what the run came to (:mod:`hil.outcome`, table in the help's epilog): 0 when
+the mission finished or every injected fault got its expected reaction, 6-9 for a run that
+faulted, never started, reacted otherwise than expected or ended early, with the reason as the
+last line (``error: ...``). The paper's figures are printed beside a run that finished only.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import json
 import sys
 from typing import Any
 
+from hil.outcome import EXIT_CODE_HELP, EXIT_CODES  # a table only: not the SIL harness
 from omr_fw.commands._common import add_config_args, config_with_design_and_rate
 from omr_fw.config import DESIGNS, Config
 from omr_fw.errors import UsageError
@@ -26,7 +32,8 @@ def add_subparser(subparsers: Any) -> None:
         "sim", help="simulate the mission: firmware + emulator in lockstep, with a report",
         description="Run the firmware against the motor/odometry emulator on python-can's "
                     "virtual bus, in lockstep on a simulated clock, and report the tracking "
-                    "errors against the ground truth.")
+                    "errors against the ground truth.",
+        epilog=EXIT_CODE_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(parser)
     parser.add_argument("--plant", default="default", metavar="ideal|default|FILE",
                         help="plant: a named one or a TOML file with a [plant] table "
@@ -82,6 +89,11 @@ def _sim(args: argparse.Namespace) -> int:
 
         both = compare(cfg, plant, seed=args.seed, plant_name=str(args.plant))
         print(json.dumps(both, sort_keys=True) if args.json else format_compare(both))
+        failed = [(name, r) for name, r in both["designs"].items()
+                  if _exit_code(r["outcome"]) != 0]
+        if failed:
+            name, r = failed[0]
+            return _fail(f"{name} design: {r['outcome_reason']}", r["outcome"])
         return 0
     tables = _tables(args, cfg)
     _print_bus_load(cfg)
@@ -108,7 +120,20 @@ def _sim(args: argparse.Namespace) -> int:
         print(json.dumps(report, sort_keys=True))
     else:
         print(format_report(report))
+    if _exit_code(report["outcome"]) != 0:
+        return _fail(report["outcome_reason"], report["outcome"])
     return 0
+
+
+def _exit_code(outcome: str) -> int:
+    return EXIT_CODES[outcome]
+
+
+def _fail(reason: str, outcome: str) -> int:
+    """Print the reason as the run's last line (after the report) and return the exit code."""
+    sys.stdout.flush()
+    print(f"error: {reason}, omr-fw sim (outcome {outcome})", file=sys.stderr)
+    return _exit_code(outcome)
 
 
 def _tables(args: argparse.Namespace, cfg: Config) -> Any:
@@ -184,10 +209,17 @@ def format_report(r: dict[str, Any]) -> str:
         ("max yaw-rate error", PAPER_REPORTED["max_yaw_rate_err_rad_s"],
          r["max_yaw_rate_err_rad_s"], "rad/s", 1.0),
     ]
+    # The paper's figures beside a mission that finished only: an aborted run's errors are
+    # not comparable with them.
+    finished = r.get("outcome", "finished") == "finished"
+
+    def paper(v: Any, unit: str, scale: float) -> str:
+        return fmt(v, unit, scale) if finished else ""
     lines = [(f"plant {r['plant']}, {r['rate_hz']:g} Hz, ζ = {r['zeta']:g}, g = {r['g']:g}, "
              f"pose source {r['pose_source']}, seed {r['seed']}"),
-             f"{'':22} {'paper':>14} {'this run':>14}"]
-    lines += [f"{name:22} {fmt(p, u, s):>14} {fmt(v, u, s):>14}" for name, p, v, u, s in rows]
+             f"{'':22} {'paper' if finished else '':>14} {'this run':>14}"]
+    lines += [f"{name:22} {paper(p, u, s):>14} {fmt(v, u, s):>14}"
+              for name, p, v, u, s in rows]
     settle = r["pos_err_settle_s"]
     lines += [
         f"{'RMS position error':22} {'':>14} {fmt(r['rms_pos_err_m'], 'cm', 100.0):>14}",

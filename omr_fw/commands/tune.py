@@ -19,6 +19,9 @@ from omr_fw.commands._common import add_config_args, config_with_design_and_rate
 from omr_fw.config import DESIGNS
 from omr_fw.errors import UsageError
 
+#: Exit code when a sweep has no point whose mission finished (as omr-fw sim's "faulted").
+NO_FINISHED_POINT = 6
+
 
 def add_subparser(subparsers: Any) -> None:
     """Register ``tune``."""
@@ -27,7 +30,11 @@ def add_subparser(subparsers: Any) -> None:
         description="Reproduce the paper's tuning: run the whole mission through firmware and "
                     "emulator for every point of each sweep and report the tracking errors. "
                     "Sweeps: zeta (g at the eq. 20 bound for the smallest ζ), g (at "
-                    "--zeta-at, default 0.19), floor (controller.omega_n_floor_1_s).")
+                    "--zeta-at, default 0.19), floor (controller.omega_n_floor_1_s). Only a "
+                    "point whose mission finished can be a sweep's best.",
+        epilog="exit codes: 0 every sweep has a best point; 6 a sweep has no point whose "
+               "mission finished (each point's outcome is in the table and the JSON); 1-5 "
+               "errors in the input, as every omr-fw command; 130 interrupted")
     add_config_args(parser)
     parser.add_argument("--design", choices=DESIGNS,
                         help="controller design (sets controller.design; default: the config's)")
@@ -121,6 +128,12 @@ def _tune(args: argparse.Namespace) -> int:
         print(json.dumps(result, sort_keys=True, allow_nan=False))
     else:
         print(tuning.format_result(result))
+    empty = [s["name"] for s in result["sweeps"] if s["best"] is None]
+    if empty:
+        sys.stdout.flush()
+        print(f"error: no point of the {', '.join(empty)} sweep finished the mission, omr-fw "
+              "tune", file=sys.stderr)
+        return NO_FINISHED_POINT
     return 0
 
 

@@ -80,8 +80,11 @@ def open_bus(interface: str | None, channel: str, bitrate: int | None) -> Any:
             interface = "socketcan"
     where = f"interface {interface}, channel {channel}"
     if interface == "socketcan" and not _has_socketcan():
-        raise BusError("this machine has no SocketCAN (the kernel lacks AF_CAN); use "
-                       "-i virtual in one process, or a serial CAN adapter (-i slcan)", where)
+        raise BusError("this machine has no SocketCAN (the kernel lacks AF_CAN); to drive a "
+                       "real firmware use a serial CAN adapter (-i slcan); for several processes "
+                       "on this machine use -i udp_multicast inside a network namespace with "
+                       "only loopback (unshare -n, then ip link set lo up); to simulate "
+                       "firmware and emulator together use omr-fw sim", where)
     kwargs: dict[str, Any] = {"interface": interface, "channel": channel}
     if bitrate is not None:
         kwargs["bitrate"] = bitrate

@@ -117,6 +117,15 @@ def resolve_bus(interface: str | None, channel: str | None, bitrate: int | None,
     return BusSettings(interface=iface, channel=chan, bitrate=rate, source=source, extra=extra)
 
 
+#: What works without SocketCAN. Not ``-i virtual``: that bus exists inside one process, so
+#: a firmware on it hears no motor, pose source or host and sits idle.
+NO_SOCKETCAN_HINT = (
+    "this machine has no SocketCAN (AF_CAN); on real hardware use a serial adapter (-i slcan "
+    "-c /dev/ttyACM0); for several processes on this machine use -i udp_multicast inside a "
+    "network namespace with only loopback (unshare -n, then ip link set lo up); to simulate "
+    "the whole robot use omr-fw sim")
+
+
 def _hint(settings: BusSettings, exc: BaseException) -> str:
     """What to try, for the usual ways opening a bus fails."""
     iface, chan = settings.interface, settings.channel
@@ -125,8 +134,7 @@ def _hint(settings: BusSettings, exc: BaseException) -> str:
         code = exc.__cause__.errno
     if iface == "socketcan":
         if code == errno.EAFNOSUPPORT:
-            return ("this machine has no SocketCAN (AF_CAN); use a serial adapter (-i slcan -c "
-                    "/dev/ttyACM0) or -i virtual for an in-process bus")
+            return NO_SOCKETCAN_HINT
         if code in (errno.EPERM, errno.EACCES):
             return ("permission denied: raw SocketCAN sockets need no group or capability, so a "
                     "security policy or sandbox refuses them (SELinux, AppArmor, seccomp)")

@@ -141,10 +141,14 @@ def check_design(*, zeta: float, g: float, rho_max_m: float, fallback: str,
             f"|Ωd| < ωn sqrt(1 − ζ²), at standstill and on straight segments at least; ways "
             f"out: {ways_out(zeta)}, or no floor", where_zeta)
     if inflection is not None:
+        # Most real paths have an inflection or a straight piece: the design made for them
+        # comes first.
         raise DesignError(
             f"the path has a straight segment or an inflection point ({inflection}): there "
             f"Ωd = 0 and the curvature radius is infinite, so eq. 20 admits no g > 0 with "
-            f"ζ = {zeta:g} < 1; ways out: {ways_out(zeta)}", where_zeta)
+            f"ζ = {zeta:g} < 1; ways out: first the improved design, made for such paths "
+            f"(--design improved, or controller.design = \"improved\": ζ = 1 with a floor on "
+            f"ωn), else {ways_out(zeta)}", where_zeta)
     if g > bound:
         raise DesignError(
             f"g = {g:g} 1/m² is above the eq. 20 bound for ζ = {zeta:g} on this path "

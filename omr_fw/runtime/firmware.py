@@ -432,8 +432,7 @@ class Firmware:
             self.row = k - self._start_tick
             out = self.ctrl.step(self.row, self.est.x_m, self.est.y_m, self.est.phi_rad)
             if self.ctrl.nonfinite:
-                self.sm.latch_fault(Fault.NON_FINITE)
-                self.write_fault_dump()
+                self.sm.latch_fault(Fault.NON_FINITE)   # dumped at the tick's end, row included
             cmd[0], cmd[1], cmd[2], cmd[3] = out[0], out[1], out[2], out[3]
             if self.sm.state != _RUNNING:
                 cmd[0] = cmd[1] = cmd[2] = cmd[3] = 0.0
@@ -518,7 +517,7 @@ class Firmware:
         self._logger.on_message_received(msg)
 
     def _record_tick(self, k: int) -> None:
-        """One black-box row, each value into its field's slot (by name: blackbox.SLOT)."""
+        """One black-box row, each value into its field's named slot (blackbox.SLOT)."""
         r = self._record
         sp = self.motors.speed_rad_s
         c = self.cmd_rad_s

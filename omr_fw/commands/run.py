@@ -46,9 +46,12 @@ def add_subparser(subparsers: Any) -> None:
                         help="baked tables (default: $OMR_FW_TABLES, else "
                              "$XDG_DATA_HOME/omr-fw/tables.omrt)")
     parser.add_argument("--log", metavar="FILE",
-                        help="log bus traffic with python-can's loggers (.blf, .asc, .log)")
+                        help="log bus traffic with python-can's loggers (.blf, .asc, .log): "
+                             "received frames as Rx, sent ones as Tx with their send time, "
+                             "on the channel opened")
     parser.add_argument("--autostart", action="store_true",
-                        help="start the mission by itself once pose and feedback are fresh")
+                        help="start the mission by itself once pose and feedback are fresh "
+                             "(says what it waits for, and at exit why it never started)")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="stop (as on SIGTERM) after S seconds")
     parser.add_argument("--exit-on-finish", action="store_true",
@@ -246,8 +249,6 @@ def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:
     finally:
         stop.stopping = True        # first: from here on a signal cannot interrupt the stop
         fw.shutdown()
-        signal.signal(signal.SIGINT, old_int)
-        signal.signal(signal.SIGTERM, old_term)
         print(f"stopped at tick {fw.tick_index}: state {fw.sm.state.name}, fault "
               f"{fw.sm.fault.name}, overruns {clock.stats.overruns}, frames sent "
               f"{fw.frames_tx}, received frames rejected {fw.inbox.rejected_total}"
@@ -258,6 +259,9 @@ def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:
                   file=sys.stderr)
         if args.autostart and not started:
             print(f"autostart: never started: {_never_started(fw)}", file=sys.stderr)
+        # Last: a signal during the lines above is only counted, and does not cut them short.
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
     return 0
 
 

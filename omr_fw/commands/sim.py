@@ -45,7 +45,9 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--seed", type=int, default=0, metavar="N",
                         help="seed of the plant's noise (default 0)")
     parser.add_argument("--log", metavar="FILE",
-                        help="log the bus traffic with python-can's loggers (.blf, .asc, .log)")
+                        help="log the firmware's bus traffic with python-can's loggers (.blf, "
+                             ".asc, .log), stamped with simulated time from 0: received frames "
+                             "Rx, sent ones Tx")
     parser.add_argument("--plot", metavar="DIR", help="write PNG figures to DIR (matplotlib)")
     parser.add_argument("--json", action="store_true",
                         help="print the report as one JSON object on one line of stdout")

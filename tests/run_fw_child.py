@@ -11,6 +11,7 @@ would.
 from __future__ import annotations
 
 import json
+import signal
 import sys
 from pathlib import Path
 
@@ -45,6 +46,10 @@ def run() -> int:
                      # the fake robot turns its wheels but keeps its pose: not slip
                      "--set", "monitor.slip_tolerance_m_s=100"])
     finally:
+        # A signal after the command returned is for this harness's epilogue, not omr-fw's:
+        # ignored, so the records and the exit code are written whatever an operator presses.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         robot.stop()
         Path(out).write_text(json.dumps([[r.t_s, r.name, r.values] for r in robot.records]))
         print(f"child exit {code}", file=sys.stderr)

@@ -170,3 +170,78 @@ def test_a_signal_does_not_cut_safe_stop_short(cli: Any, monkeypatch: pytest.Mon
     assert last["MotorCmdB"]["W3_SpeedCmd"] == 0
     assert last["MotorCmdB"]["W4_SpeedCmd"] == 0
     assert last["MotorEnable"]["Motor_Enable"] == 0
+
+
+@pytest.mark.parametrize("gap_s", [0.0, 0.002, 0.02])
+def test_two_quick_signals_from_outside(tables_path: Path, tmp_path: Path, gap_s: float) -> None:
+    """Two Ctrl-C presses, as an operator gives them, to the real process: whenever the second
+    comes, the safe stop and the black box are complete."""
+    import time
+
+    from tests.test_run import records, start_child, wait_running
+
+    out = tmp_path / "frames.json"
+    child = start_child(tables_path, out)
+    wait_running(child, 2.5)
+    child.send_signal(signal.SIGINT)
+    if gap_s:
+        time.sleep(gap_s)
+    child.send_signal(signal.SIGINT)
+    _, err = child.communicate(timeout=30)
+    assert child.returncode == 0, err
+    assert "stopped at tick" in err
+    assert "Traceback" not in err
+    assert_safe_stop(records(out))
+    assert out.with_suffix(".csv").exists()
+
+
+def test_a_signal_aborts_a_stuck_tick_and_the_stop_still_completes(
+        cli: Any, tables_path: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A tick stuck in Python: the first signal cannot end the loop, a later one aborts the
+    tick (exit 130), and the shutdown still sends zero and disable and writes the black box."""
+    import os
+    import threading
+    import time
+
+    from omr_fw.commands.run import STUCK_S
+
+    real_tick = Firmware.tick
+    stuck = threading.Event()
+
+    def tick(self: Firmware, k: int) -> None:
+        if k == 20:
+            stuck.set()
+            while True:             # a bug: never returns
+                time.sleep(0.005)
+        real_tick(self, k)
+
+    monkeypatch.setattr(Firmware, "tick", tick)
+
+    def press_twice() -> None:
+        stuck.wait(30)
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(STUCK_S + 0.3)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    channel = f"omr-stuck-{next(_channels)}"
+    listener = can.Bus(interface="virtual", channel=channel)
+    presser = threading.Thread(target=press_twice, daemon=True)
+    presser.start()
+    try:
+        res = cli("run", "-i", "virtual", "-c", channel, "--tables", str(tables_path),
+                  "--blackbox", str(tmp_path / "bb.csv"))
+        frames = []
+        while (msg := listener.recv(timeout=0.1)) is not None:
+            frames.append(msg)
+    finally:
+        presser.join(timeout=10)
+        listener.shutdown()
+    assert res.code == 130, res.err
+    assert "stopped at tick 19" in res.err
+    assert (tmp_path / "bb.csv").exists()
+    from omr_fw.protocol.dbc import load_dbc
+    db = load_dbc()
+    names = [db.get_message_by_frame_id(m.arbitration_id).name for m in frames[-3:]]
+    assert names == ["MotorCmdA", "MotorCmdB", "MotorEnable"]
+    last = db.decode_message(frames[-1].arbitration_id, frames[-1].data, decode_choices=False)
+    assert last["Motor_Enable"] == 0

@@ -121,3 +121,10 @@ def test_tune_never_picks_a_point_that_did_not_finish(cli: Any) -> None:
     assert result["sweeps"][0]["best"] is None
     assert res.err.strip().splitlines()[-1] == (
         "error: no point of the zeta sweep finished the mission, omr-fw tune")
+
+
+def test_compare_fails_when_a_design_did_not_finish(cli: Any) -> None:
+    res = cli("sim", "--compare", *FAST, "--set", "plant.wheel_slip=0.5")
+    assert res.code == 6
+    assert res.err.strip().splitlines()[-1].startswith(
+        "error: paper design: the firmware faulted (wheel_slip)")

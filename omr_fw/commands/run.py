@@ -6,11 +6,12 @@ job), the DBC and the config, opens the bus as python-can does, prints what it i
 exception end in :meth:`Firmware.shutdown`: zero setpoints and disable are sent, the traffic log
 and the black box are closed, then it exits.
 
-The first SIGINT/SIGTERM ends the loop at the next tick; a second one during the loop (a tick
-that hangs) aborts the tick, which still ends in the shutdown. Once the shutdown has begun, no
-signal can cut it short: :meth:`Firmware.shutdown` defers them until zero setpoints, disable and
-the black box are out (:mod:`omr_fw.runtime.signals`), and this command's handler then only
-records them.
+The first SIGINT/SIGTERM ends the loop at the next tick. A further one aborts the tick only when
+the loop has not come round to its stop check for :data:`STUCK_S` (a tick stuck in Python code),
+which still ends in the shutdown, exit 130; two quick Ctrl-C presses just stop (exit 0). Once
+the shutdown has begun, no signal can cut it short: :meth:`Firmware.shutdown` defers them until
+zero setpoints, disable and the black box are out (:mod:`omr_fw.runtime.signals`), and this
+command's handler then only records them.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import argparse
 import signal
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -30,6 +32,8 @@ from omr_fw.errors import ConfigError, TablesError, UsageError
 from omr_fw.protocol.busload import bus_load, max_rate_hz
 from omr_fw.protocol.dbc import dbc_version, load_dbc, source_cycles
 
+#: A stop request older than this, the loop not out yet: a further signal aborts the tick [s].
+STUCK_S = 1.0
 #: Load above which a real bus gets a warning at start-up.
 BUS_LOAD_WARN = 0.70
 
@@ -197,21 +201,28 @@ def _close_bus(bus: Any) -> None:
 
 
 class _StopRequest:
-    """The signal handler of the loop: the first signal asks to stop, a second aborts the tick.
+    """The signal handler of the loop: the first signal asks to stop (see the module docstring).
 
-    Once :attr:`stopping` is set (the shutdown has begun) every signal is only counted.
+    A further signal raises ``KeyboardInterrupt`` (aborting the tick) only when the request is
+    older than :data:`STUCK_S` and the shutdown has not begun: a loop that does not come round
+    to its stop check. Once :attr:`stopping` is set every signal is only counted.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
         self.requested = False
         self.stopping = False
         self.signals = 0
+        self._clock = clock
+        self._requested_at = 0.0
 
     def __call__(self, _signum: int, _frame: FrameType | None) -> None:
         self.signals += 1
-        if self.requested and not self.stopping:
+        now = self._clock()
+        if not self.requested:
+            self.requested = True
+            self._requested_at = now
+        elif not self.stopping and now - self._requested_at > STUCK_S:
             raise KeyboardInterrupt
-        self.requested = True
 
 
 def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:

@@ -21,10 +21,8 @@ delay triples the tracking error, so the frames sampled at t_k must be used at t
 zero setpoints and disable go out before anything else is closed, with SIGINT/SIGTERM deferred
 until the sequence is complete (:func:`omr_fw.runtime.signals.run_uninterrupted`).
 
-The traffic log (``logger``, a python-can listener) gets every frame received, and a copy of every
-frame sent with ``is_rx = False``, the bus channel, and the time of the send: ``log_time()``
-(wall-clock time by default, python-can's own time base; the SIL passes simulated time, with
-which received frames are stamped too).
+The traffic log (``logger``, a python-can listener) gets every frame received and sent, stamped
+and marked by :class:`~omr_fw.runtime.traffic_log.TrafficLog` (the SIL passes simulated time).
 
 Faults, in the order they are judged (the first one found is the one reported; the state
 machine latches it only while arming, running or stopping):
@@ -51,7 +49,6 @@ disable cannot be stopped by this firmware: that needs a hardware safe-torque-of
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -77,6 +74,7 @@ from omr_fw.runtime.estimator import PoseEstimator
 from omr_fw.runtime.monitors import MOTOR_RUNAWAY, MOTOR_STUCK, MotorMonitor, SlipMonitor
 from omr_fw.runtime.signals import run_uninterrupted
 from omr_fw.runtime.states import MOTION_STATES, Command, Fault, State, StateMachine, TickInputs
+from omr_fw.runtime.traffic_log import TrafficLog
 from omr_fw.tables import Tables
 
 #: W*_Status value of an enabled motor controller (DBC value table).
@@ -172,11 +170,9 @@ class Firmware:
         self.blackbox_error = ""
         self._fault_dumped: tuple[int, int] | None = None
         self._exit_dumped = False
-        self._logger = logger
-        self._log_time = log_time
-        self._restamp_rx = log_time is not None
-        self._log_channel = log_channel if log_channel is not None else str(
-            getattr(bus, "channel_info", "") or "")
+        self._log = None if logger is None else TrafficLog(
+            logger, log_channel if log_channel is not None else str(
+                getattr(bus, "channel_info", "") or ""), log_time)
         self._enable_every = self._ticks_of("MotorEnable")
         self._status_every = self._ticks_of("FwStatus")
         self._telemetry_every = self._ticks_of("FwTelemetry")
@@ -378,7 +374,7 @@ class Firmware:
     def _receive(self, k: int) -> None:
         bus = self.bus
         inbox = self.inbox
-        log = self._logger
+        log = self._log
         own = self._own_codecs
         pending = self._rx_pending
         for _ in range(self._max_frames_per_tick):
@@ -397,7 +393,7 @@ class Firmware:
                     self.own_id_frames += 1
                     self._own_id_seen = True
             if log is not None:
-                self._log_rx(msg)
+                log.received(msg)
 
     def _take_command(self, k: int) -> Command:
         """The host command accepted this tick; an emergency stop wins over anything else."""
@@ -492,29 +488,9 @@ class Firmware:
             self.send_errors += 1
             return False
         self.frames_tx += 1
-        if self._logger is not None:
-            self._log_tx(msg)
+        if self._log is not None:
+            self._log.sent(msg)
         return True
-
-    def _log_tx(self, msg: can.Message) -> None:
-        """Log a copy of a sent frame: the reused message's timestamp and direction are not its."""
-        t = self._log_time() if self._log_time is not None else time.time()
-        self._logger.on_message_received(can.Message(
-            timestamp=t, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-            data=bytes(msg.data), is_rx=False, channel=self._log_channel))
-
-    def _log_rx(self, msg: can.Message) -> None:
-        """Log a received frame, on the log's time base and with the bus channel."""
-        if self._restamp_rx or msg.channel is None:
-            t = self._log_time() if self._log_time is not None else msg.timestamp
-            msg = can.Message(
-                timestamp=t, arbitration_id=msg.arbitration_id,
-                is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                is_error_frame=msg.is_error_frame, is_fd=msg.is_fd,
-                bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator,
-                dlc=msg.dlc, data=bytes(msg.data), is_rx=True,
-                channel=msg.channel if msg.channel is not None else self._log_channel)
-        self._logger.on_message_received(msg)
 
     def _record_tick(self, k: int) -> None:
         """One black-box row, each value into its field's named slot (blackbox.SLOT)."""

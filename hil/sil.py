@@ -327,8 +327,7 @@ class FaultTracker:
         self.start_tick = tick
         self.period_s = rig.cfg.period_s
         fw = rig.fw
-        per = fw.kin.motor_per_wheel
-        w = [fw.cmd_rad_s[i] / per[i] for i in range(4)]
+        w = fw.cmd_rad_s
         ctx = dataclasses.replace(ctx, wheel_rad_s=(w[0], w[1], w[2], w[3]))
         self.expectation: Expectation = inj.spec.expectation(inj.params, inj.for_s, ctx)
         self._fw0 = self._fw_evidence()
@@ -470,7 +469,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             blackbox_path: str | Path | None = None) -> SilResult:
     """Run the whole mission through firmware and emulator; returns the report.
 
-    The firmware starts itself (``--autostart``) as soon as pose and feedback are fresh; the
+    The firmware starts itself (``--autostart``, with the start-pose assertion an honest
+    operator would give: :func:`honest_at_start`) as soon as pose and feedback are fresh; the
     run ends ``TAIL_S`` after the firmware leaves the running state (and after the last
     injection ended), or when it never gets there within the arming allowance. ``inject``:
     faults (:func:`hil.faults.parse_injection`); ``observer(k, fw, emu)`` is called after
@@ -483,7 +483,7 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
               blackbox_path=blackbox_path)
     try:
         fw, emu = rig.fw, rig.emu
-        fw.request_autostart()
+        fw.request_autostart(at_start=honest_at_start(cfg, plant))
         ctx = rig.context()
         injections = rig.runner.injections
         trackers: list[FaultTracker | None] = [None] * len(injections)
@@ -552,12 +552,27 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             "own_id_frames": fw.own_id_frames,
             "ticks_skipped": fw.ticks_skipped,
             "pose_jumps_rejected": fw.est.jumps_rejected,
+            "pose_ages_rejected": fw.est.ages_rejected,
+            "path_worst_m": fw.path_mon.worst_m,
+            "path_worst_deg": math.degrees(fw.path_mon.worst_rad),
             "host_rate_limited": fw.host_rx.rate_limited,
             "send_errors": fw.send_errors,
         }
     finally:
         rig.shutdown()
     return SilResult(report=report, series=series)
+
+
+def honest_at_start(cfg: Config, plant: PlantConfig) -> bool:
+    """Whether an honest operator would assert that the robot stands at the start.
+
+    The simulation knows the truth: the plant's start offset within the start tolerances.
+    With ``pose.source = "odometry"`` only such an assertion starts the mission; a plant placed
+    further off gets a plain Start, which the firmware refuses there.
+    """
+    dist_m = math.hypot(plant.start_offset_x_m, plant.start_offset_y_m)
+    return (dist_m <= cfg.start.position_tolerance_m
+            and abs(plant.start_offset_deg) <= cfg.start.heading_tolerance_deg)
 
 
 def _never_started(inj: Injection) -> dict[str, Any]:

@@ -61,8 +61,9 @@ def test_autostart_says_when_what_it_waits_for_changes(cli: Any, tables_path: Pa
     lines = res.err.strip().splitlines()
     assert lines.count(WAITING_FOR_ALL) == 1
     assert not any("never started" in line for line in lines)
-    assert "state RUNNING" in res.err or "state FINISHED" in res.err or \
-        "state STOPPING" in res.err, res.err
+    # it started (the fake robot's pose stands still: later states vary, IDLE is not one)
+    stop_line = next(line for line in lines if line.startswith("stopped at tick"))
+    assert "state IDLE" not in stop_line, res.err
 
 
 def test_autostart_names_a_refused_start(cli: Any, tables_path: Path, tmp_path: Path) -> None:

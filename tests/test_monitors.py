@@ -11,6 +11,7 @@ from functools import cache
 from typing import Any
 
 import can
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -19,10 +20,10 @@ from hil.faults import parse_injection
 from hil.plant_config import load_plant
 from hil.sil import Rig, run_sil
 from omr_fw.bake import bake
-from omr_fw.config import Config, load_config
+from omr_fw.config import Config, cross_check, load_config
 from omr_fw.kinematics import MecanumKinematics
 from omr_fw.protocol.codec import build_codecs
-from omr_fw.protocol.dbc import load_dbc
+from omr_fw.protocol.dbc import load_dbc, source_cycles
 from omr_fw.protocol.e2e import RxStatus
 from omr_fw.protocol.host_link import HostCommandReceiver, HostCommandTransmitter
 from omr_fw.runtime.monitors import (
@@ -31,6 +32,7 @@ from omr_fw.runtime.monitors import (
     MOTOR_STUCK,
     SLIP_WINDOW_S,
     MotorMonitor,
+    PathToleranceMonitor,
     SlipMonitor,
 )
 from omr_fw.runtime.states import Fault, State
@@ -49,7 +51,7 @@ def setup(*overrides: str) -> tuple[Config, Tables]:
 
 
 def motor_monitor(tol: float = 5.0, time_s: float = 0.2) -> MotorMonitor:
-    return MotorMonitor(KIN, TS, wheel_accel_limit_rad_s2=60.0, tolerance_rad_s=tol,
+    return MotorMonitor(TS, wheel_accel_limit_rad_s2=60.0, tolerance_rad_s=tol,
                         time_s=time_s)
 
 
@@ -285,15 +287,21 @@ def test_no_host_frame_moves_an_idle_robot_but_start() -> None:
     try:
         tx = HostCommandTransmitter(DB, CODECS)
         k = 30
-        for code in [0, *range(2, 256)]:
+        for code in [0, *range(2, 6), *range(7, 256)]:
             send_host(rig, tx, code)
             for _ in range(2):
                 rig.step(k)
                 k += 1
                 assert rig.fw.cmd_rad_s == [0.0, 0.0, 0.0, 0.0]
                 assert not rig.fw.enable_sent
-        assert rig.fw.inbox.counters["out_of_range"] == 251      # 0 and 6..255: no such code
-        send_host(rig, tx, 1)
+        assert rig.fw.inbox.counters["out_of_range"] == 250      # 0 and 7..255: no such code
+        # The EmergencyStop (3) among them latched; the Reset after it came within the hold.
+        assert rig.fw.sm.state == State.EMERGENCY_STOP
+        for code, ticks in ((4, 210), (1, 110)):       # past the hold, past the start delay
+            for _ in range(ticks):
+                rig.step(k)
+                k += 1
+            send_host(rig, tx, code)
         for _ in range(20):
             rig.step(k)
             k += 1
@@ -337,7 +345,7 @@ def test_reset_clears_the_motors_latched_command_timeout() -> None:
         assert rig.emu.motor_status[0].name == "CMD_TIMEOUT"
         tx = HostCommandTransmitter(DB, CODECS)
         rig.emu.place(rig.start_pose)
-        for _ in range(50):
+        for _ in range(200):                 # past monitor.fault_hold_s (2 s)
             rig.step(k)
             k += 1
         send_host(rig, tx, 4)
@@ -346,6 +354,9 @@ def test_reset_clears_the_motors_latched_command_timeout() -> None:
             k += 1
         assert rig.fw.sm.state == State.IDLE
         assert rig.emu.motor_status[0].name == "DISABLED"
+        for _ in range(100):                 # past monitor.start_after_reset_s (1 s)
+            rig.step(k)
+            k += 1
         send_host(rig, tx, 1)
         for _ in range(30):
             rig.step(k)
@@ -402,8 +413,9 @@ def test_slip_keys_set_tolerance_and_time() -> None:
     b = first_fault("wheel-slip:at=5,for=2", "monitor.slip_time_s=1.0")
     assert a["fault"] == b["fault"] == "wheel_slip"
     assert b["detection_latency_s"] - a["detection_latency_s"] == pytest.approx(0.5, abs=0.1)
+    # Past the slip monitor, the robot slides off its path: the path tolerance is the net.
     assert first_fault("wheel-slip:at=5,for=2", "monitor.slip_tolerance_m_s=0.3")["fault"] \
-        is None
+        == "path_tolerance"
 
 
 def test_host_heartbeat_timeout_s_requires_a_host_while_moving() -> None:
@@ -439,3 +451,111 @@ def test_host_command_interval_s_is_the_receivers_interval() -> None:
     finally:
         rig.shutdown()
     assert math.isclose(setup()[0].monitor.host_command_interval_s, 0.1)
+
+
+def stop_under_delay(delay_s: float, *extra: str) -> tuple[State, Fault]:
+    """The improved design stopped by the host at 5 s while every command arrives late."""
+    cfg, tables = setup("controller.design=improved")
+    inject = [parse_injection(f"cmd-delay:at=0,for=100,delay={delay_s}")]
+    inject += [parse_injection(text) for text in extra]
+    rig = Rig(cfg, load_plant("default"), tables, with_node=True, inject=inject)
+    try:
+        rig.fw.request_autostart(at_start=True)
+        tx = HostCommandTransmitter(DB, CODECS)
+        for k in range(800):
+            if k == 500:
+                send_host(rig, tx, tx.codes.stop)
+            rig.step(k)
+            if rig.fw.sm.state == State.FAULT:
+                break
+        return rig.fw.sm.state, rig.fw.sm.fault
+    finally:
+        rig.shutdown()
+
+
+@pytest.mark.parametrize("delay_s", [0.05, 0.09])
+def test_a_command_delay_below_the_motor_timeout_during_a_stop_is_no_fault(
+        delay_s: float) -> None:
+    """The review's case: a 50 ms cmd-delay during a controlled stop was a MotorRunaway (the
+    wheel 50 ms behind the ramp plus its speed loop's lag, more than the tolerance)."""
+    assert stop_under_delay(delay_s) == (State.IDLE, Fault.NONE)
+
+
+def test_a_runaway_during_a_delayed_stop_is_still_caught() -> None:
+    assert stop_under_delay(0.05, "motor-runaway:at=5.1,for=2") == (
+        State.FAULT, Fault.MOTOR_RUNAWAY)
+
+
+def test_the_band_spans_the_command_delay() -> None:
+    """A wheel that follows the commands 80 ms late is inside the band of a 0.1 s delay, and
+    outside the band of none."""
+    late = 8
+    for delay_s, trips in ((0.1, False), (0.0, True)):
+        mon = MotorMonitor(TS, wheel_accel_limit_rad_s2=60.0, tolerance_rad_s=1.0,
+                           time_s=0.05, command_delay_s=delay_s)
+        preds: list[float] = []
+        results = []
+        cmd = 30.0
+        for k in range(100):
+            measured = preds[k - late] if k >= late else 0.0
+            results.append(mon.check([measured] * 4, fresh=True))
+            cmd = max(0.0, cmd - 60.0 * TS) if k > 50 else cmd
+            mon.advance([cmd] * 4, enabled=True)
+            preds.append(mon.predicted_rad_s[0])
+        assert any(r != MOTOR_OK for r in results) == trips
+
+
+# --------------------------------------------------------------------------- path tolerance
+
+def test_the_path_tolerance_trips_after_its_time_and_not_one_tick_less() -> None:
+    mon = PathToleranceMonitor(TS, tolerance_m=0.3, tolerance_rad=math.radians(15),
+                               time_s=0.5)
+    for _ in range(49):
+        assert not mon.update(0.25, 0.2, 0.0)            # |(0.25, 0.2)| = 0.32 m
+    assert mon.update(0.25, 0.2, 0.0)
+    mon.idle()
+    assert not mon.tripped
+    for _ in range(49):
+        assert not mon.update(0.0, 0.0, math.radians(16))
+    assert not mon.update(0.0, 0.0, math.radians(14))     # back inside: starts afresh
+    assert not mon.update(0.0, 0.0, math.radians(16))
+    assert mon.worst_m == pytest.approx(math.hypot(0.25, 0.2))
+    assert mon.worst_rad == pytest.approx(math.radians(16))
+
+
+def rows_edited(tables: Tables, column: str, rows: slice, delta: float) -> Tables:
+    data = np.array(tables.data, dtype=np.float32)
+    data[rows, tables.col(column)] += delta
+    return Tables(tables.header, data)
+
+
+@pytest.mark.parametrize(("column", "delta", "rows"), [
+    ("x_m", 5.0, slice(300, None)),                  # the review's 5 m jump
+    ("k3_1_s", -0.5, slice(None)),                   # a negative K3 (heading diverges)
+    ("phi_rad", math.radians(30), slice(300, None)),
+])
+def test_rows_that_drive_the_robot_off_its_path_are_a_path_tolerance_fault(
+        column: str, delta: float, rows: slice) -> None:
+    """Tables the load check would refuse, run anyway: the robot does not follow them."""
+    cfg, tables = setup()
+    bad = rows_edited(tables, column, rows, delta)
+    rig = Rig(cfg, load_plant("default"), bad)
+    try:
+        rig.fw.request_autostart()
+        for k in range(3000):
+            rig.step(k)
+            if rig.fw.sm.state == State.FAULT:
+                break
+        assert rig.fw.sm.fault == Fault.PATH_TOLERANCE
+        assert rig.fw.cmd_rad_s == [0.0, 0.0, 0.0, 0.0]
+        assert not rig.fw.enable_sent
+    finally:
+        rig.shutdown()
+
+
+def test_the_path_tolerance_is_above_the_start_tolerance() -> None:
+    cycles = source_cycles(DB)
+    assert cross_check(Config(), cycles) == []
+    cfg = load_config(None, ["monitor.path_tolerance_m=0.2", "monitor.path_tolerance_deg=5"])
+    assert [p.key for p in cross_check(cfg, cycles)] == [
+        "monitor.path_tolerance_m", "monitor.path_tolerance_deg"]

@@ -32,7 +32,9 @@ machine latches it only while arming, running or stopping):
   socket during the stall would otherwise look fresh). A shorter jump is only counted
   (:attr:`Firmware.ticks_skipped`).
 * **PoseTimeout** / **PoseJump**: no pose sample accepted for the pose timeout; PoseJump when
-  samples did arrive but were rejected as physically impossible jumps.
+  samples did arrive but were rejected as physically impossible jumps. Samples older than
+  ``pose.max_age_s`` by their own ``Pose_Age`` are rejected (``est.ages_rejected``), so a source
+  that only sends those times out.
 * **FeedbackTimeout**: a wheel's feedback older than its timeout.
 * **SendError**: ``monitor.send_error_ticks`` consecutive ticks with a failed send.
 * **BadFrames**: an E2E-valid frame on an ID this firmware transmits, sent by another node (a
@@ -41,6 +43,10 @@ machine latches it only while arming, running or stopping):
   commanded (stuck); **MotorRunaway**: a wheel faster than commanded or turning while disabled.
 * **WheelSlip**: pose and wheel odometry disagree.
 * **HostTimeout**: no valid host frame for ``monitor.host_heartbeat_timeout_s`` (when set).
+* **PathTolerance**: the controller's tracking error beyond ``monitor.path_tolerance_m`` /
+  ``monitor.path_tolerance_deg`` for ``monitor.path_tolerance_time_s``
+  (:class:`omr_fw.runtime.monitors.PathToleranceMonitor`); judged on the controller's error of
+  this tick, after the others, and latched in the same tick like NonFinite.
 
 Every reaction is the same: zero setpoints and disable in the same tick. A motor that ignores
 disable cannot be stopped by this firmware: that needs a hardware safe-torque-off.
@@ -57,8 +63,9 @@ import can
 
 from omr_fw.busio import rx_pending_probe
 from omr_fw.config import Config, resolve_timeouts
+from omr_fw.config_check import check_bus_range
 from omr_fw.controller import LtvController
-from omr_fw.errors import TablesError
+from omr_fw.errors import ConfigError, TablesError
 from omr_fw.kinematics import MecanumKinematics
 from omr_fw.protocol.codec import MessageCodec, build_codecs
 from omr_fw.protocol.dbc import cycle_time_s, load_dbc, source_cycles
@@ -71,7 +78,13 @@ from omr_fw.protocol.pose_rx import PoseReceiver
 from omr_fw.runtime import blackbox as bb
 from omr_fw.runtime.blackbox import BlackBox, DumpNames
 from omr_fw.runtime.estimator import PoseEstimator
-from omr_fw.runtime.monitors import MOTOR_RUNAWAY, MOTOR_STUCK, MotorMonitor, SlipMonitor
+from omr_fw.runtime.monitors import (
+    MOTOR_RUNAWAY,
+    MOTOR_STUCK,
+    MotorMonitor,
+    PathToleranceMonitor,
+    SlipMonitor,
+)
 from omr_fw.runtime.signals import run_uninterrupted
 from omr_fw.runtime.states import MOTION_STATES, Command, Fault, State, StateMachine, TickInputs
 from omr_fw.runtime.traffic_log import TrafficLog
@@ -86,7 +99,8 @@ _IDLE, _ARMED, _RUNNING, _STOPPING = State.IDLE, State.ARMED, State.RUNNING, Sta
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
 _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
 _DRIVING_STATES = (State.RUNNING, State.STOPPING)
-_CMD_NONE, _CMD_START, _CMD_RESET = Command.NONE, Command.START, Command.RESET
+_CMD_NONE, _CMD_START, _CMD_RESET, _CMD_START_AT = (
+    Command.NONE, Command.START, Command.RESET, Command.START_AT_START_POSE)
 _NO_FAULT = Fault.NONE
 _RX_UNHANDLED_ID = RxStatus.UNHANDLED_ID
 #: Command member by code (the DBC's Host_Command values are 0..n-1).
@@ -103,7 +117,9 @@ class Firmware:
         """Build every part once; nothing is allocated per tick beyond frames and ints.
 
         Tables baked for another loop rate are refused here too (the commands check the whole
-        bake first): row k must be tick k, or the robot runs the path at the wrong speed.
+        bake first): row k must be tick k, or the robot runs the path at the wrong speed. So is
+        a wheel-speed limit the DBC cannot carry (:func:`~omr_fw.config_check.check_bus_range`,
+        which ``config check`` and ``run`` apply first): the codec would clip wheels one by one.
         ``blackbox_path``: the exit dump; fault dumps go beside it (:class:`DumpNames`).
         ``log_time``/``log_channel``: the traffic log's time stamp and channel (module docstring;
         the channel defaults to the bus's ``channel_info``).
@@ -125,6 +141,9 @@ class Firmware:
         self.timeouts = resolve_timeouts(cfg, source_cycles(self.db))
         codecs = build_codecs(self.db)
         self.motors = OmrMotorLink(self.db, codecs)
+        beyond = check_bus_range(cfg, self.db)
+        if beyond:
+            raise ConfigError(beyond[0].reason, beyond[0].key)
         self.pose_rx = PoseReceiver(self.db, codecs, period_s=self.period_s)
         mon = cfg.monitor
         self.host_rx = HostCommandReceiver(self.db, codecs, period_s=self.period_s,
@@ -139,17 +158,23 @@ class Firmware:
             max_speed_m_s=r * w_max, max_yaw_rate_rad_s=r * w_max / k_m,
             jump_margin_m=cfg.pose.jump_margin_m,
             jump_margin_rad=math.radians(cfg.pose.jump_margin_deg),
-            stale_after_ticks=self.timeouts.pose_ticks)
-        self.sm = StateMachine(arming_timeout_ticks=max(
-            1, round(cfg.runtime.arming_timeout_s / self.period_s)))
+            stale_after_ticks=self.timeouts.pose_ticks, max_age_s=cfg.pose.max_age_s)
+        self.sm = StateMachine(
+            arming_timeout_ticks=max(1, round(cfg.runtime.arming_timeout_s / self.period_s)),
+            fault_hold_ticks=math.ceil(mon.fault_hold_s / self.period_s - 1e-9),
+            start_after_reset_ticks=math.ceil(mon.start_after_reset_s / self.period_s - 1e-9))
         self.motor_mon = MotorMonitor(
-            self.kin, self.period_s, wheel_accel_limit_rad_s2=cfg.limits.wheel_accel_limit_rad_s2,
-            tolerance_rad_s=mon.runaway_tolerance_rad_s, time_s=mon.runaway_time_s)
+            self.period_s, wheel_accel_limit_rad_s2=cfg.limits.wheel_accel_limit_rad_s2,
+            tolerance_rad_s=mon.runaway_tolerance_rad_s, time_s=mon.runaway_time_s,
+            command_delay_s=self.timeouts.motor_cmd_s)
         self.slip_mon = SlipMonitor(
             self.kin, self.period_s, tolerance_m_s=mon.slip_tolerance_m_s, time_s=mon.slip_time_s,
             pose_cycle_s=cycle_time_s(self.db, "PoseA") or self.period_s,
             max_age_s=cfg.pose.max_age_s,
             half_diagonal_m=0.5 * math.hypot(cfg.robot.wheelbase_m, cfg.robot.track_width_m))
+        self.path_mon = PathToleranceMonitor(
+            self.period_s, tolerance_m=mon.path_tolerance_m,
+            tolerance_rad=math.radians(mon.path_tolerance_deg), time_s=mon.path_tolerance_time_s)
         self._send_error_ticks = mon.send_error_ticks
         self._heartbeat_ticks = (math.ceil(mon.host_heartbeat_timeout_s / self.period_s - 1e-9)
                                  if mon.host_heartbeat_timeout_s > 0.0 else 0)
@@ -216,15 +241,22 @@ class Firmware:
         self._tol_rad = math.radians(cfg.start.heading_tolerance_deg)
         self.blackbox_written: Path | None = None
         self._autostart = False
+        self._autostart_command = _CMD_START
 
     @property
     def enable_sent(self) -> bool:
         """Whether the last MotorEnable frame sent asked for enabled motors."""
         return bool(self._enabled_sent)
 
-    def request_autostart(self) -> None:
-        """Issue one Start by itself as soon as pose and feedback are fresh (``--autostart``)."""
+    def request_autostart(self, *, at_start: bool = False) -> None:
+        """Issue one Start by itself as soon as pose and feedback are fresh (``--autostart``).
+
+        ``at_start``: a StartAtStartPose instead, the operator's assertion that the robot stands
+        at the trajectory's start (``--assume-at-start``; needed with ``pose.source =
+        "odometry"``, see :mod:`omr_fw.runtime.states`).
+        """
         self._autostart = True
+        self._autostart_command = _CMD_START_AT if at_start else _CMD_START
 
     @property
     def autostart_pending(self) -> bool:
@@ -308,7 +340,7 @@ class Firmware:
         command = self._take_command(k)
         if command == _CMD_NONE and self._autostart and before == _IDLE \
                 and pose_fresh and fb_fresh:
-            command = _CMD_START
+            command = self._autostart_command
             self._autostart = False
         inputs = self._inputs
         inputs.command = command
@@ -316,15 +348,22 @@ class Firmware:
         inputs.pose_fresh = pose_fresh
         inputs.feedback_fresh = fb_fresh
         # Only a Start is judged by the distance to the path's start (the state machine reads
-        # near_start nowhere else), so the distance is computed only then.
-        inputs.near_start = command == _CMD_START and self._near_start()
+        # near_start nowhere else), so the distance is computed only then. Without an absolute
+        # pose only the operator's assertion places the robot (states module docstring).
+        asserted = command == _CMD_START_AT
+        starting = asserted or command == _CMD_START
+        inputs.start_pose_unknown = starting and not needs_pose and not asserted
+        if needs_pose:
+            inputs.near_start = starting and self._near_start()
+        else:   # a pose sample, when one is fresh, must agree with the operator's word
+            inputs.near_start = asserted and (not est.pose_fresh(k)
+                                              or self._is_near_start(*est.last_sample))
         inputs.motors_enabled = motors_enabled
         inputs.trajectory_done = before == _RUNNING and k - self._start_tick >= self.ctrl.n_rows
         inputs.stopped = self._stopped
-        if command == _CMD_START and before in _STARTABLE_STATES and not needs_pose \
-                and not est.pose_fresh(k):
-            est.seed(*self._start_pose)
         state = sm.step(inputs)
+        if asserted and not needs_pose and sm.changed and state == _ARMED:
+            est.seed(*self._start_pose)     # the operator's word is the only pose there is
         if sm.entered_running:
             self._start_tick = k
             self.ctrl.reset()
@@ -334,6 +373,7 @@ class Firmware:
             self._clear_motor_fault = True      # also clears the motors' latched CmdTimeout
             self.motor_mon.reset()
             self.slip_mon.reset()
+            self.path_mon.reset()
         self._compute_outputs(k, state)
         self._publish(k)
         self.motor_mon.advance(self.cmd_rad_s, enabled=bool(self._enabled_sent))
@@ -415,35 +455,40 @@ class Firmware:
                 and s[3] == MOTOR_ENABLED)
 
     def _near_start(self) -> bool:
-        x0, y0, phi0 = self._start_pose
         est = self.est
-        if not est.valid:
-            return False
-        dphi = abs((phi0 - est.phi_rad + math.pi) % (2 * math.pi) - math.pi)
-        return math.hypot(est.x_m - x0, est.y_m - y0) <= self._tol_m and dphi <= self._tol_rad
+        return est.valid and self._is_near_start(est.x_m, est.y_m, est.phi_rad)
+
+    def _is_near_start(self, x_m: float, y_m: float, phi_rad: float) -> bool:
+        x0, y0, phi0 = self._start_pose
+        dphi = abs((phi0 - phi_rad + math.pi) % (2 * math.pi) - math.pi)
+        return math.hypot(x_m - x0, y_m - y0) <= self._tol_m and dphi <= self._tol_rad
 
     def _compute_outputs(self, k: int, state: State) -> None:
         cmd = self.cmd_rad_s
         if state == _RUNNING:
             self.row = k - self._start_tick
-            out = self.ctrl.step(self.row, self.est.x_m, self.est.y_m, self.est.phi_rad)
-            if self.ctrl.nonfinite:
+            ctrl = self.ctrl
+            out = ctrl.step(self.row, self.est.x_m, self.est.y_m, self.est.phi_rad)
+            if ctrl.nonfinite:
                 self.sm.latch_fault(Fault.NON_FINITE)   # dumped at the tick's end, row included
+            elif self.path_mon.update(ctrl.e_xr_m, ctrl.e_yr_m, ctrl.e_phi_rad):
+                self.sm.latch_fault(Fault.PATH_TOLERANCE)     # zero and disable this tick
             cmd[0], cmd[1], cmd[2], cmd[3] = out[0], out[1], out[2], out[3]
             if self.sm.state != _RUNNING:
                 cmd[0] = cmd[1] = cmd[2] = cmd[3] = 0.0
             self._stopped = False
         elif state == _STOPPING:
+            self.path_mon.idle()
             self._ramp_down(cmd)
         else:
+            self.path_mon.idle()
             cmd[0] = cmd[1] = cmd[2] = cmd[3] = 0.0
             self._stopped = True
 
     def _ramp_down(self, cmd: list[float]) -> None:
         """Controlled stop: all four wheels toward zero at the wheel acceleration limit."""
         step = self.cfg.limits.wheel_accel_limit_rad_s2 * self.period_s
-        per = self.kin.motor_per_wheel
-        peak = max(abs(cmd[i]) / per[i] for i in range(4))
+        peak = max(abs(cmd[0]), abs(cmd[1]), abs(cmd[2]), abs(cmd[3]))
         if peak <= step:
             cmd[0] = cmd[1] = cmd[2] = cmd[3] = 0.0
             self._stopped = True

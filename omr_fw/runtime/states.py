@@ -8,8 +8,24 @@ Rules:
 * EmergencyStop from any state -> EMERGENCY_STOP, latched until Reset. Never rate-limited.
 * A fault while armed, running or stopping -> FAULT, latched until Reset. In IDLE or FINISHED a
   stale pose or feedback is not a fault: it only refuses Start.
+* A person in the loop after a fault: a Reset sooner than the fault hold (``fault_hold_ticks``,
+  from ``monitor.fault_hold_s``) after FAULT or EMERGENCY_STOP was entered is ignored and
+  counted (:attr:`StateMachine.resets_held`); after a Reset that cleared one, a Start sooner
+  than ``start_after_reset_ticks`` (``monitor.start_after_reset_s``) is refused
+  TooSoonAfterReset. The Start must be a new command: one taken before the Reset is gone (the
+  host receiver hands each command out once), and the loop's ``--autostart`` fires only once,
+  from IDLE. So a host script looping Reset/Start re-arms a faulting robot at most once per
+  hold plus start delay; it does not make a person look (SECURITY.md).
 * Start is accepted in IDLE and FINISHED (a new run of the mission) and refused otherwise, with a
-  reason: FaultLatched (FAULT / EMERGENCY_STOP), NotIdle, NoPose, NoFeedback, FarFromStart.
+  reason: FaultLatched (FAULT / EMERGENCY_STOP), NotIdle, NoPose, NoFeedback,
+  NeedsStartAtStartPose, FarFromStart.
+* StartAtStartPose is a Start that carries the operator's assertion that the robot stands at the
+  trajectory's start. Without an absolute pose (``pose.source = "odometry"``) the firmware cannot
+  know where the robot is, so there only StartAtStartPose is accepted (the estimate is then set
+  to the start pose) and a plain Start is refused NeedsStartAtStartPose. With a pose source the
+  assertion changes nothing: the measured pose is judged against the start either way. No check
+  leaves anything behind that a repeated Start could pass on: a refused Start is refused again
+  until what it was refused for has changed.
 * ARMED enables the motors and waits until all four report Enabled -> RUNNING; if they do not
   within the arming timeout -> IDLE with refusal MotorsNotEnabled.
 * Stop: ARMED -> IDLE; RUNNING -> STOPPING (ramp to zero) -> IDLE once the setpoints are zero.
@@ -50,6 +66,7 @@ class Fault(IntEnum):
     SEND_ERROR = 9
     OVERRUN = 10
     HOST_TIMEOUT = 11
+    PATH_TOLERANCE = 12
 
 
 class Refusal(IntEnum):
@@ -62,6 +79,8 @@ class Refusal(IntEnum):
     NO_FEEDBACK = 4
     NOT_IDLE = 5
     MOTORS_NOT_ENABLED = 6
+    NEEDS_START_AT_START_POSE = 7
+    TOO_SOON_AFTER_RESET = 8
 
 
 class Command(IntEnum):
@@ -73,6 +92,7 @@ class Command(IntEnum):
     EMERGENCY_STOP = 3
     RESET = 4
     HEARTBEAT = 5
+    START_AT_START_POSE = 6
 
 
 MOTION_STATES = frozenset({State.ARMED, State.RUNNING, State.STOPPING})
@@ -86,8 +106,9 @@ _IDLE, _ARMED, _RUNNING, _FINISHED, _STOPPING, _FAULT, _ESTOP = (
 _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
 _RESETTABLE_STATES = (State.FAULT, State.EMERGENCY_STOP, State.FINISHED)
-_CMD_START, _CMD_STOP, _CMD_ESTOP, _CMD_RESET = (
-    Command.START, Command.STOP, Command.EMERGENCY_STOP, Command.RESET)
+_CMD_START, _CMD_STOP, _CMD_ESTOP, _CMD_RESET, _CMD_START_AT = (
+    Command.START, Command.STOP, Command.EMERGENCY_STOP, Command.RESET,
+    Command.START_AT_START_POSE)
 _NO_FAULT = Fault.NONE
 
 
@@ -103,6 +124,9 @@ class TickInputs:
     pose_fresh: bool = False
     feedback_fresh: bool = False
     near_start: bool = False
+    #: A Start without the start-pose assertion where only one with it can be judged (no
+    #: absolute pose): refused NeedsStartAtStartPose.
+    start_pose_unknown: bool = False
     motors_enabled: bool = False
     trajectory_done: bool = False
     stopped: bool = False
@@ -111,12 +135,25 @@ class TickInputs:
 class StateMachine:
     """Transitions of :class:`State` (see the module docstring); ``step`` once per tick."""
 
-    def __init__(self, arming_timeout_ticks: int) -> None:
-        """``arming_timeout_ticks``: how long ARMED waits for the motors to report Enabled."""
+    def __init__(self, arming_timeout_ticks: int, *, fault_hold_ticks: int = 0,
+                 start_after_reset_ticks: int = 0) -> None:
+        """``arming_timeout_ticks``: how long ARMED waits for the motors to report Enabled.
+
+        ``fault_hold_ticks`` / ``start_after_reset_ticks``: the person-in-the-loop delays of
+        the module docstring, in steps (one step per executed tick: a tick the loop skipped
+        makes them longer in time, never shorter).
+        """
         self.state = State.IDLE
         self.fault = Fault.NONE
         self.refusal = Refusal.NONE
         self.arming_timeout_ticks = arming_timeout_ticks
+        self.fault_hold_ticks = fault_hold_ticks
+        self.start_after_reset_ticks = start_after_reset_ticks
+        #: Resets ignored because the fault hold had not passed.
+        self.resets_held = 0
+        self._step = 0
+        self._latched_step = -fault_hold_ticks - 1
+        self._reset_step = -start_after_reset_ticks - 1
         self._armed_ticks = 0
         self.entered_running = False
         self.changed = False
@@ -125,18 +162,25 @@ class StateMachine:
         """Apply one tick's inputs; returns the new state (``changed`` tells if it moved)."""
         before = state = self.state
         self.entered_running = False
+        self._step += 1
         cmd = inp.command
         if cmd == _CMD_ESTOP:
             self.state = _ESTOP
+            self._latched_step = self._step
         elif state in MOTION_STATES and inp.fault != _NO_FAULT:
             self.state = _FAULT
             self.fault = inp.fault
+            self._latched_step = self._step
         elif cmd == _CMD_RESET:
-            if state in _RESETTABLE_STATES:
-                self.state = _IDLE
-                self.fault = Fault.NONE
-                self.refusal = Refusal.NONE
-        elif cmd == _CMD_START:
+            if state in _LATCHED_STATES:
+                if self._step - self._latched_step < self.fault_hold_ticks:
+                    self.resets_held += 1
+                else:
+                    self._reset_step = self._step
+                    self._clear()
+            elif state in _RESETTABLE_STATES:
+                self._clear()
+        elif cmd in (_CMD_START, _CMD_START_AT):
             self._start(inp)
         elif cmd == _CMD_STOP:
             if state == _ARMED:
@@ -147,15 +191,24 @@ class StateMachine:
         self.changed = self.state != before
         return self.state
 
+    def _clear(self) -> None:
+        self.state = _IDLE
+        self.fault = Fault.NONE
+        self.refusal = Refusal.NONE
+
     def _start(self, inp: TickInputs) -> None:
         if self.state in _LATCHED_STATES:
             self.refusal = Refusal.FAULT_LATCHED
         elif self.state not in _STARTABLE_STATES:
             self.refusal = Refusal.NOT_IDLE
+        elif self._step - self._reset_step < self.start_after_reset_ticks:
+            self.refusal = Refusal.TOO_SOON_AFTER_RESET
         elif not inp.pose_fresh:
             self.refusal = Refusal.NO_POSE
         elif not inp.feedback_fresh:
             self.refusal = Refusal.NO_FEEDBACK
+        elif inp.start_pose_unknown:
+            self.refusal = Refusal.NEEDS_START_AT_START_POSE
         elif not inp.near_start:
             self.refusal = Refusal.FAR_FROM_START
         else:
@@ -186,6 +239,7 @@ class StateMachine:
         if self.state in MOTION_STATES:
             self.state = _FAULT
             self.fault = fault
+            self._latched_step = self._step
             self.changed = True
 
     @property

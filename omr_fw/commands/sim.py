@@ -20,10 +20,10 @@ import json
 import sys
 from typing import Any
 
-from hil.outcome import EXIT_CODE_HELP, EXIT_CODES  # a table only: not the SIL harness
 from omr_fw.commands._common import add_config_args, config_with_design_and_rate
 from omr_fw.config import DESIGNS, Config
 from omr_fw.errors import UsageError
+from omr_fw.sim_outcomes import EXIT_CODE_HELP, EXIT_CODES
 
 
 def add_subparser(subparsers: Any) -> None:

@@ -18,9 +18,10 @@ from typing import Any
 from omr_fw.commands._common import add_config_args, config_with_design_and_rate
 from omr_fw.config import DESIGNS
 from omr_fw.errors import UsageError
+from omr_fw.sim_outcomes import EXIT_CODES
 
 #: Exit code when a sweep has no point whose mission finished (as omr-fw sim's "faulted").
-NO_FINISHED_POINT = 6
+NO_FINISHED_POINT = EXIT_CODES["faulted"]
 
 
 def add_subparser(subparsers: Any) -> None:

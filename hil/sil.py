@@ -21,6 +21,10 @@ robot speed fell below :data:`STOP_SPEED_M_S` (``stop_latency_s``; null where th
 no stop and none came), and whether that matches the fault's expected reaction. The report's
 ``frames`` block accounts for every frame: what each node sent is what the others received,
 plus what the faults dropped or still hold.
+
+The report's ``outcome`` (:mod:`hil.outcome`) says whether the run did what was asked of it:
+the mission finished, or every injected fault got its expected reaction; ``outcome_reason``
+says why not otherwise.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import can
@@ -39,6 +44,7 @@ import numpy as np
 
 from hil.emulator import Emulator
 from hil.faults import Context, Env, Expectation, FaultBus, FaultRunner, Injection, InjectorNode
+from hil.outcome import judge
 from hil.plant_config import PlantConfig, resolve_motor_timeout_s, validate_plant
 from omr_fw.config import Config
 from omr_fw.protocol.dbc import dbc_sha256_of, load_dbc_for, source_cycles
@@ -144,8 +150,13 @@ class Rig:
 
     def __init__(self, cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
                  logger: Any = None, inject: Sequence[Injection] = (),
-                 with_node: bool = False) -> None:
-        """Build everything; ``with_node`` adds the third node even without node faults."""
+                 with_node: bool = False, blackbox_path: str | Path | None = None) -> None:
+        """Build everything; ``with_node`` adds the third node even without node faults.
+
+        ``logger`` gets the firmware's traffic stamped with simulated time (:attr:`now_s`, from
+        0 at tick 0), on the virtual :attr:`channel`; ``blackbox_path``: the firmware's black
+        box (its exit dump; fault dumps beside it).
+        """
         self.cfg = cfg
         self.plant = plant
         self.db = db = load_dbc_for(cfg.bus)
@@ -153,6 +164,10 @@ class Rig:
         validate_plant(plant, rate_hz, cfg=cfg, db=db)
         self.period_ns = round(1e9 / rate_hz)
         channel = f"omr-sil-{next(_channels)}"
+        #: The virtual bus channel every node of this rig is on.
+        self.channel = channel
+        #: Simulated time of the tick being run [s].
+        self.now_s = 0.0
         self.digest = hashlib.sha256()
         self.bus_fw = _HashingBus(can.Bus(interface="virtual", channel=channel), self.digest)
         self.bus_emu = _HashingBus(can.Bus(interface="virtual", channel=channel), self.digest)
@@ -163,7 +178,9 @@ class Rig:
             self.cols = reference_columns(tables)
             self.start_pose = (self.cols["x_m"][0], self.cols["y_m"][0],
                                self.cols["phi_rad"][0])
-            self.fw = Firmware(cfg, tables, self.fault_bus, db=db, logger=logger)
+            self.fw = Firmware(cfg, tables, self.fault_bus, db=db, logger=logger,
+                               blackbox_path=blackbox_path, log_time=self._log_time,
+                               log_channel=channel)
             self.emu = Emulator(cfg, plant, self.bus_emu, rate_hz=rate_hz,
                                 initial_pose=self.start_pose, seed=seed, db=db)
             if with_node or any(_by_node(i) for i in inject):
@@ -181,9 +198,13 @@ class Rig:
         robot = cfg.robot
         self._half_span_m = 0.5 * (robot.wheelbase_m + robot.track_width_m)
 
+    def _log_time(self) -> float:
+        return self.now_s
+
     def step(self, k: int) -> list[int]:
         """Simulate tick ``k``; returns the indices of the injections that started now."""
         t_ns = k * self.period_ns
+        self.now_s = t_ns * 1e-9
         started = self.runner.begin_tick(k, t_ns)
         self.emu.run_until(t_ns)
         if k >= self._skip_until:
@@ -444,7 +465,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             progress: Callable[[float], None] | None = None,
             inject: Sequence[Injection] = (),
             observer: Callable[[int, Firmware, Emulator], None] | None = None,
-            stop_after_s: float | None = None) -> SilResult:
+            stop_after_s: float | None = None,
+            blackbox_path: str | Path | None = None) -> SilResult:
     """Run the whole mission through firmware and emulator; returns the report.
 
     The firmware starts itself (``--autostart``, with the start-pose assertion an honest
@@ -454,8 +476,11 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
     faults (:func:`hil.faults.parse_injection`); ``observer(k, fw, emu)`` is called after
     every tick (tests watch the firmware tick by tick with it); ``stop_after_s`` ends the run
     at that simulated time at the latest (a fault test need not fly the whole mission).
+    ``blackbox_path``: the firmware's black box (fault dumps; the exit dump is the caller's
+    ``Firmware.shutdown``).
     """
-    rig = Rig(cfg, plant, tables, seed=seed, logger=logger, inject=inject)
+    rig = Rig(cfg, plant, tables, seed=seed, logger=logger, inject=inject,
+              blackbox_path=blackbox_path)
     try:
         fw, emu = rig.fw, rig.emu
         fw.request_autostart(at_start=honest_at_start(cfg, plant))
@@ -475,6 +500,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             max_ticks = min(max_ticks, round(stop_after_s / period_s) + 1)
         left_tick: int | None = None
         was_running = False
+        finished = False
+        fault_tick: int | None = None
         k = 0
         for k in range(max_ticks):
             for i in rig.step(k):
@@ -485,6 +512,10 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             if observer is not None:
                 observer(k, fw, emu)
             state = fw.sm.state
+            if state == State.FINISHED:
+                finished = True
+            elif fault_tick is None and state in (State.FAULT, State.EMERGENCY_STOP):
+                fault_tick = k
             if state == State.RUNNING:
                 if not was_running:
                     stats.start_tick = k
@@ -510,6 +541,11 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
         report["faults"] = [t.entry() if t is not None else _never_started(inj)
                             for t, inj in zip(trackers, injections, strict=True)]
         report["frames"] = rig.frames()
+        report["finished"] = finished
+        report["fault_at_s"] = None if fault_tick is None else round(fault_tick * period_s, 9)
+        judged = judge(report, n_rows=tables.n_rows)
+        report["outcome"] = judged.name
+        report["outcome_reason"] = judged.reason
         report["monitors"] = {
             "motor_worst_rad_s": fw.motor_mon.worst_rad_s,
             "slip_worst_m_s": fw.slip_mon.worst_m_s,

@@ -77,3 +77,23 @@ def test_nothing_in_the_repository_points_outside_it() -> None:
 def test_readme_stays_an_entry_page() -> None:
     lines = (ROOT / "README.md").read_text(encoding="utf-8").count("\n")
     assert lines <= 220, f"README.md has {lines} lines: reference belongs under docs/"
+
+
+_TEST_REF = re.compile(r"`(tests/[\w/]+\.py)(?:::(test_\w+))?")
+_BARE_TEST = re.compile(r"`(test_\w+)`")
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_every_test_a_page_names_exists(page: Path) -> None:
+    """A claim backed by a named test is only as good as the name: it must exist."""
+    text = page.read_text(encoding="utf-8")
+    defined = {m for f in (ROOT / "tests").rglob("test_*.py")
+               for m in re.findall(r"^def (test_\w+)", f.read_text(encoding="utf-8"), re.M)}
+    for path, name in _TEST_REF.findall(text):
+        file = ROOT / path
+        assert file.exists(), f"{page.name} names {path}, which does not exist"
+        if name:
+            assert re.search(rf"^def {name}\b", file.read_text(encoding="utf-8"), re.M), \
+                f"{page.name} names {path}::{name}, which does not exist"
+    for name in _BARE_TEST.findall(text):
+        assert name in defined, f"{page.name} names {name}, which no test file defines"

@@ -15,7 +15,7 @@ from hil.sil import run_sil
 from omr_fw.bake import bake
 from omr_fw.config import DESIGNS, Config, with_design
 
-#: What the paper reports (section "Simulation results", Ts not stated), paper-notes.md.
+#: What the paper reports (section "Simulation results", Ts not stated) (docs/derivation.md).
 PAPER_REPORTED: dict[str, float] = {
     "max_pos_err_m": 0.017,
     "max_heading_err_deg": 0.3,

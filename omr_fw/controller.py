@@ -11,7 +11,7 @@ Per tick, with table row k = (x_d, y_d, φ_d, Vxd, Vyd, Ωd, K1, K2, K3):
     e_r    = R(φ)ᵀ e                       (robot frame, eq. 4), e_φ wrapped to [−π, π)
     Vx     = Vxd cos e_φ − Vyd sin e_φ + K1 e_xr     (eq. 9: u = −K e_r with the paper's
     Vy     = Vxd sin e_φ + Vyd cos e_φ + K2 e_yr      input u = Q(e_φ) q̇_d − q̇ of eqs. 6
-    Ω      = Ωd + K3 e_φ                              and 8, signs as paper-notes.md)
+    Ω      = Ωd + K3 e_φ                              and 8, signs as docs/derivation.md)
 
 (``feedforward="linear"`` drops the rotation, Vx = Vxd + K1 e_xr: the same to first order; on
 the ideal plant at 10 Hz it gives 1.56 cm instead of 1.46 cm, see the README.)

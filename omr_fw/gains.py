@@ -1,4 +1,4 @@
-"""The LTV gains of paper eqs. 18-20, per table row (paper-notes.md, "Gains").
+"""The LTV gains of paper eqs. 18-20, per table row (docs/derivation.md, "The gains").
 
 ``A − K`` has the characteristic polynomial ``(s + K3)(s² + (K1 + K2) s + K1 K2 + Ωd²)``;
 matching ``(s + 2ζωn)(s² + 2ζωn s + ωn²)`` with ``ωn = sqrt(Ωd² + g V²)`` gives

@@ -3,7 +3,8 @@
 Why a sweep through the SIL and not a formula: the paper chose ζ = 0.19 and g = 3e-5 from
 simulations whose figures are missing from the text. Re-running them on a stated plant is the
 only honest check, and on the ideal plant at 10 Hz it does not find the paper's optimum: the
-error falls steadily as ζ rises and is almost flat in g (paper-notes.md, "Tuning").
+error falls steadily as ζ rises and is almost flat in g (docs/derivation.md, "The paper's tuning,
+swept").
 
 Sweeps (each point is one bake and one whole mission on the plant):
 

@@ -1,7 +1,7 @@
 """The bake: golden figures of the paper's curve, straight and figure-eight paths, limits.
 
-Golden figures (paper-notes.md) at the stated digits. Path length, T, speed range, ρ range and
-the g bound come from the bake's dense, refined float64 evaluation (the header); K ranges, max
+Golden figures (docs/derivation.md, "The reference") at the stated digits. Path length, T, speed
+range, ρ range and the g bound come from the bake's dense, refined float64 evaluation (the header); K ranges, max
 |Ωd| and the max wheel speed from the stored rows of the 100 Hz table.
 """
 

@@ -55,7 +55,7 @@ def make(table64: np.ndarray, feedforward: str = "rotated", **kw: float) -> LtvC
 
 def reference_step(row: np.ndarray, x: float, y: float, phi: float,
                    feedforward: str) -> np.ndarray:
-    """Eqs. 4, 6, 8, 9 of paper-notes.md in float64 numpy, written independently.
+    """Eqs. 4, 6, 8, 9 of docs/derivation.md in float64 numpy, written independently.
 
     A compensated row (15 values) takes its error against the delayed pose (columns 9-11) and
     its feedforward from columns 12-14; the gains are the row's.

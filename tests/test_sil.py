@@ -39,7 +39,7 @@ def ideal_report(rate_hz: float) -> dict[str, object]:
     return run_sil(cfg, IDEAL, tables, plant_name="ideal").report
 
 
-# paper-notes.md, "an independent reproduction": exact integration, ZOH at Ts, paper gains.
+# docs/derivation.md, "What the paper reports": exact integration, ZOH at Ts, paper gains.
 @pytest.mark.parametrize(("key", "expected"), [
     ("max_pos_err_m", 0.01464), ("max_heading_err_deg", 0.152),
     ("max_speed_err_m_s", 0.000395), ("max_yaw_rate_err_rad_s", 0.0000565)])
@@ -213,7 +213,7 @@ def test_sim_design_flag_and_compare(cli) -> None:
     assert res.code == 0, res.err
     assert "paper design" in res.out
     assert "improved design" in res.out
-    assert "1.464" in res.out                      # the paper's design, as paper-notes
+    assert "1.464" in res.out                      # paper design, 10 Hz (docs/derivation.md)
     res = cli("sim", "--compare", "--plot", "x")
     assert res.code == 2
     assert "--compare" in res.err

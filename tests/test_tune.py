@@ -1,5 +1,5 @@
 """``omr-fw tune``: the paper's sweeps through the SIL on the ideal plant at 10 Hz (coarse grid,
-one process), what they find (paper-notes.md, "Tuning"), and every bad input."""
+one process), what they find (docs/derivation.md, "The paper's tuning, swept"), and every bad input."""
 
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ def test_zeta_sweep_falls_steadily_and_misses_the_papers_optimum(coarse) -> None
     assert (zeta["name"], zeta["parameter"]) == ("zeta", "zeta")
     assert f"{zeta['fixed']['g']:.3g}" == "4.66e-07"           # eq. 20 bound at ζ = 0.01
     errs = [p["max_pos_err_m"] for p in zeta["points"]]
-    # paper-notes.md: 1.98 cm at 0.01, 1.47 at 0.19, 1.04 at 0.99.
+    # docs/derivation.md: 1.98 cm at 0.01, 1.47 at 0.19, 1.04 at 0.99.
     assert errs[0] == pytest.approx(0.0198, rel=0.03)
     assert errs[1] == pytest.approx(0.0147, rel=0.03)
     assert errs[2] == pytest.approx(0.0104, rel=0.05)

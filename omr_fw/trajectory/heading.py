@@ -11,7 +11,7 @@
   (Ωd / V = dφ/ds does not depend on the timing).
 
 The last two need ζ >= 1, the critical fallback or a floor on ωn for their gains: with Ωd = 0,
-eq. 19's radicand is negative for ζ < 1 (paper-notes.md, "Gains").
+eq. 19's radicand is negative for ζ < 1 (docs/derivation.md, "The gains").
 """
 
 from __future__ import annotations

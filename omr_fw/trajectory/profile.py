@@ -2,7 +2,7 @@
 
 Why: the paper's uniform scaling starts and ends at full speed (0.6 m/s at t = 0). A real robot
 starts at rest, and with the emulator's default plant (60 rad/s² at the wheel) reaching that
-speed costs about v²/2a ≈ 10 cm of tracking error whatever the controller (paper-notes.md).
+speed costs about v²/2a ≈ 10 cm of tracking error whatever the controller (docs/derivation.md).
 
 The path speed V(s) is a function of the arc length s, found by the classic forward/backward
 pass (as in time-optimal path parameterisation, constraints linear in the acceleration and V²):

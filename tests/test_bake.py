@@ -1,8 +1,8 @@
 """The bake: golden figures of the paper's curve, straight and figure-eight paths, limits.
 
 Golden figures (docs/derivation.md, "The reference") at the stated digits. Path length, T, speed
-range, ρ range and the g bound come from the bake's dense, refined float64 evaluation (the header); K ranges, max
-|Ωd| and the max wheel speed from the stored rows of the 100 Hz table.
+range, ρ range and the g bound come from the bake's dense, refined float64 evaluation (the
+header); K ranges, max |Ωd| and the max wheel speed from the stored rows of the 100 Hz table.
 """
 
 from __future__ import annotations

@@ -1,5 +1,6 @@
 """``omr-fw tune``: the paper's sweeps through the SIL on the ideal plant at 10 Hz (coarse grid,
-one process), what they find (docs/derivation.md, "The paper's tuning, swept"), and every bad input."""
+one process), what they find (docs/derivation.md, "The paper's tuning, swept"), and every bad
+input."""
 
 from __future__ import annotations
 

@@ -128,3 +128,14 @@ def test_compare_fails_when_a_design_did_not_finish(cli: Any) -> None:
     assert res.code == 6
     assert res.err.strip().splitlines()[-1].startswith(
         "error: paper design: the firmware faulted (wheel_slip)")
+
+
+def test_another_robots_run_has_no_paper_column(cli: Any) -> None:
+    """The paper's figures belong beside the paper's robot and path only."""
+    res = cli("sim", *FAST, "--set", "robot.wheel_radius_m=0.05")
+    assert res.code == 0, res.err
+    header = next(line for line in res.out.splitlines() if "this run" in line)
+    assert "paper" not in header
+    res = cli("sim", *FAST)
+    header = next(line for line in res.out.splitlines() if "this run" in line)
+    assert "paper" in header

@@ -121,10 +121,21 @@ def _sim(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report, sort_keys=True))
     else:
-        print(format_report(report))
+        print(format_report(report, papers_mission=_is_papers_mission(cfg)))
     if _exit_code(report["outcome"]) != 0:
         return _fail(report["outcome_reason"], report["outcome"])
     return 0
+
+
+def _is_papers_mission(cfg: Any) -> bool:
+    """Whether this is the paper's robot on the paper's path at its speed: only then are the
+    paper's figures a comparison rather than noise beside another robot's run."""
+    from omr_fw.config import Config
+
+    paper = Config()
+    return (cfg.robot == paper.robot and cfg.trajectory.control_points_m
+            == paper.trajectory.control_points_m
+            and cfg.trajectory.speed_limit_m_s == paper.trajectory.speed_limit_m_s)
 
 
 def _exit_code(outcome: str) -> int:
@@ -197,8 +208,12 @@ def _progress_bar() -> Any:
     return show
 
 
-def format_report(r: dict[str, Any]) -> str:
-    """The human-readable report: the paper's figures beside this run's."""
+def format_report(r: dict[str, Any], *, papers_mission: bool = True) -> str:
+    """The human-readable report: the paper's figures beside this run's.
+
+    ``papers_mission``: the run is the paper's robot and path; another mission's errors are not
+    comparable with the paper's, and its report has no paper column.
+    """
     from hil.compare import PAPER_REPORTED  # the one copy of the paper's figures
 
     def fmt(v: Any, unit: str, scale: float = 1.0, digits: int = 4) -> str:
@@ -215,7 +230,7 @@ def format_report(r: dict[str, Any]) -> str:
     ]
     # The paper's figures beside a mission that finished only: an aborted run's errors are
     # not comparable with them.
-    finished = r.get("outcome", "finished") == "finished"
+    finished = r.get("outcome", "finished") == "finished" and papers_mission
 
     def paper(v: Any, unit: str, scale: float) -> str:
         return fmt(v, unit, scale) if finished else ""

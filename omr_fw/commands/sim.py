@@ -127,15 +127,15 @@ def _sim(args: argparse.Namespace) -> int:
     return 0
 
 
-def _is_papers_mission(cfg: Any) -> bool:
-    """Whether this is the paper's robot on the paper's path at its speed: only then are the
-    paper's figures a comparison rather than noise beside another robot's run."""
-    from omr_fw.config import Config
+def _is_papers_mission(cfg: Config) -> bool:
+    """Whether this is the paper's robot on the paper's path at its speed.
 
+    Only then are the paper's figures a comparison rather than noise beside another robot's run.
+    """
     paper = Config()
-    return (cfg.robot == paper.robot and cfg.trajectory.control_points_m
-            == paper.trajectory.control_points_m
-            and cfg.trajectory.speed_limit_m_s == paper.trajectory.speed_limit_m_s)
+    return bool(cfg.robot == paper.robot
+                and cfg.trajectory.control_points_m == paper.trajectory.control_points_m
+                and cfg.trajectory.speed_limit_m_s == paper.trajectory.speed_limit_m_s)
 
 
 def _exit_code(outcome: str) -> int:

@@ -35,7 +35,7 @@ import os
 import struct
 import zlib
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, TypeGuard, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -43,8 +43,13 @@ import numpy.typing as npt
 from omr_fw import __version__
 from omr_fw.config import Config, effective
 from omr_fw.errors import TablesError
+from omr_fw.files import TABLES_FILE_CAP_BYTES, read_regular_file
 
 MAGIC = b"\x89OMRTBL\n"
+#: Largest row or column count a header may state (the file's size is checked against it).
+_MAX_DIMENSION = 1 << 31
+#: Largest header read [bytes]; a baked header is about 3 kB.
+MAX_HEADER_BYTES = 1 << 20
 FORMAT_VERSION = 1
 _PREAMBLE = struct.Struct("<8sII")
 _CRC = struct.Struct("<I")
@@ -201,6 +206,9 @@ def tables_from_bytes(b: bytes | bytearray | memoryview, where: str) -> Tables:
                           f"version {FORMAT_VERSION}: bake the tables again with this version",
                           where)
     data_at = _PREAMBLE.size + head_len
+    if head_len > MAX_HEADER_BYTES:
+        raise TablesError(f"bad header: {head_len} bytes, more than the {MAX_HEADER_BYTES}-byte "
+                          f"limit", where)
     if data_at + _CRC.size > size:
         raise TablesError(f"truncated: the {head_len}-byte header runs past the end of the "
                           f"file ({size} bytes)", where)
@@ -258,16 +266,18 @@ def write_tables(path: str | Path, tables: Tables) -> None:
 
 
 def read_tables(path: str | Path) -> Tables:
-    """Read and verify a tables file (magic, version, sizes, CRC, header, finite data)."""
+    """Read and verify a tables file (magic, version, sizes, CRC, header, finite data).
+
+    Only a regular file of at most :data:`~omr_fw.files.TABLES_FILE_CAP_BYTES` is read.
+    """
     where = str(path)
     try:
-        image = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise TablesError("file not found (bake one with `omr-fw bake-tables`)", where) from None
-    except IsADirectoryError:
-        raise TablesError("is a directory, expected a tables file", where) from None
-    except OSError as exc:
-        raise TablesError(f"cannot read ({exc.strerror or exc})", where) from None
+        image = read_regular_file(path, TABLES_FILE_CAP_BYTES, TablesError, "a tables file")
+    except TablesError as exc:
+        if exc.what == "file not found":
+            raise TablesError("file not found (bake one with `omr-fw bake-tables`)",
+                              where) from None
+        raise
     return tables_from_bytes(image, where)
 
 
@@ -440,21 +450,27 @@ def _parse_header(raw: bytes, where: str) -> dict[str, Any]:
         header = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise TablesError(f"corrupted header (not UTF-8 JSON: {exc})", where) from None
+    except RecursionError:
+        raise TablesError("corrupted header (JSON nested too deeply)", where) from None
+    except ValueError:      # an integer of more than 4300 digits
+        raise TablesError("corrupted header (a number too long to read)", where) from None
     if not isinstance(header, dict):
         raise TablesError("corrupted header (not a JSON object)", where)
     for key in ("n_rows", "n_cols"):
         v = header.get(key)
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise TablesError(f"bad header: {key} must be a positive integer, got {v!r}", where)
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= _MAX_DIMENSION:
+            raise TablesError(f"bad header: {key} must be a positive integer (at most "
+                              f"{_MAX_DIMENSION}), got {_brief(v)}", where)
     return header
 
 
 def _check_header(h: dict[str, Any], where: str) -> tuple[float, tuple[str, ...]]:
     """Validate the layout keys; returns the rate and the column names."""
     rate = h.get("rate_hz")
-    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (
-            math.isfinite(rate) and rate > 0):
-        raise TablesError(f"bad header: rate_hz must be a positive number, got {rate!r}", where)
+    if not _is_number(rate) or not rate > 0:
+        raise TablesError(f"bad header: rate_hz must be a positive number, got {_brief(rate)}",
+                          where)
+    _check_header_fields(h, where)
     if h.get("dtype") != "float32" or h.get("byte_order") != "little":
         raise TablesError(f"bad header: data must be little-endian float32, got "
                           f"{h.get('byte_order')!r} {h.get('dtype')!r}", where)
@@ -473,6 +489,59 @@ def _check_header(h: dict[str, Any], where: str) -> tuple[float, tuple[str, ...]
     if missing:
         raise TablesError(f"lacks the column(s) {', '.join(missing)} the firmware needs", where)
     return float(rate), names
+
+
+#: Header fields of the bake's summary by the JSON type they must have when present (the
+#: commands print and compare them: a string where a number belongs must be refused, not
+#: crash the report).
+_NUMBER_FIELDS = ("duration_s", "min_duration_s", "path_length_m", "v_max_m_s", "speed_min_m_s",
+                  "speed_max_m_s", "zeta", "g", "max_wheel_speed_rad_s", "max_motor_speed_rad_s",
+                  "wheel_speed_limit_rad_s", "omega_n_floor_1_s", "lag_compensation_s",
+                  "pose_delay_s")
+_NULLABLE_NUMBER_FIELDS = ("g_bound", "rho_min_m", "rho_max_m")
+_STRING_FIELDS = ("format", "config_hash", "controller_design", "created", "gain_fallback",
+                  "heading_mode", "time_scaling", "tool_version")
+_NULLABLE_STRING_FIELDS = ("zero_curvature",)
+
+
+def _check_header_fields(h: dict[str, Any], where: str) -> None:
+    """Each summary field present has its type: a finite number, an integer, a string."""
+    for key in (*_NUMBER_FIELDS, *_NULLABLE_NUMBER_FIELDS):
+        if key in h and not (_is_number(h[key]) or (h[key] is None
+                                                      and key in _NULLABLE_NUMBER_FIELDS)):
+            raise TablesError(f"bad header: {key} must be a finite number, got "
+                              f"{_brief(h[key])}", where)
+    for key in (*_STRING_FIELDS, *_NULLABLE_STRING_FIELDS):
+        if key in h and not (isinstance(h[key], str) or (h[key] is None
+                                                         and key in _NULLABLE_STRING_FIELDS)):
+            raise TablesError(f"bad header: {key} must be a string, got {_brief(h[key])}", where)
+    rows = h.get("fallback_rows", 0)
+    if isinstance(rows, bool) or not isinstance(rows, int) or rows < 0:
+        raise TablesError(f"bad header: fallback_rows must be a count, got {_brief(rows)}",
+                          where)
+    if not isinstance(h.get("hold_compensation", False), bool):
+        raise TablesError(f"bad header: hold_compensation must be true or false, got "
+                          f"{_brief(h['hold_compensation'])}", where)
+    if not isinstance(h.get("design", {}), dict):
+        raise TablesError(f"bad header: design must be an object, got {_brief(h['design'])}",
+                          where)
+
+
+def _is_number(v: Any) -> TypeGuard[float]:
+    """A JSON number that is a finite float (an integer of 400 digits is not)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
+
+
+def _brief(v: Any) -> str:
+    """A header value for a message, cut short (a corrupted header can hold anything)."""
+    text = repr(v) if not isinstance(v, int) or abs(v) < 10**15 else \
+        f"an integer of {len(str(abs(v)))} digits"
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _check_finite(arr: npt.NDArray[np.float32], names: tuple[str, ...], where: str) -> None:

@@ -15,6 +15,7 @@ import cantools
 
 from omr_fw.config import SourceCycles
 from omr_fw.errors import ProtocolError
+from omr_fw.files import TEXT_FILE_CAP_BYTES, read_regular_file
 
 #: The protocol version this firmware speaks (the DBC's ``OmrDbcVersion`` attribute).
 SUPPORTED_DBC_VERSION = 1
@@ -34,16 +35,29 @@ def load_dbc(path: str | None = None) -> Any:
     """
     p = str(path) if path is not None else str(default_dbc_path())
     try:
-        db = cantools.database.load_file(p, database_format="dbc", strict=True)
-    except FileNotFoundError:
-        raise ProtocolError("DBC file not found", p) from None
+        data = read_regular_file(p, TEXT_FILE_CAP_BYTES, ProtocolError, "a DBC file")
+    except ProtocolError as exc:
+        if exc.what == "file not found":
+            raise ProtocolError("DBC file not found", p) from None
+        raise
+    try:
+        # cp1252: the encoding cantools' load_file reads a DBC file with.
+        db = cantools.database.load_string(data.decode("cp1252"), database_format="dbc",
+                                           strict=True)
+    except RecursionError:
+        raise ProtocolError("not a valid DBC (nested too deeply)", p) from None
     except Exception as exc:  # cantools raises many types for a malformed file
-        raise ProtocolError(f"not a valid DBC ({exc})", p) from None
+        raise ProtocolError(f"not a valid DBC ({_brief(exc)})", p) from None
     version = dbc_version(db)
     if version != SUPPORTED_DBC_VERSION:
         raise ProtocolError(
             f"DBC has OmrDbcVersion {version}, this firmware speaks {SUPPORTED_DBC_VERSION}", p)
     return db
+
+
+def _brief(exc: Exception) -> str:
+    text = str(exc).replace("\n", " ")
+    return text if len(text) <= 200 else text[:197] + "..."
 
 
 def dbc_version(db: Any) -> int | None:

@@ -49,7 +49,8 @@ from hil.soak import add_arguments as add_soak_arguments
 from hil.soak import run_from_args as run_soak_from_args
 from hil.truth_log import TruthLog
 from omr_fw import __version__
-from omr_fw.cli import run_parser
+from omr_fw.cli import ArgumentParser, run_parser
+from omr_fw.commands._common import check_seed, flag_number
 from omr_fw.config import Config, load_config
 from omr_fw.errors import BusError, ConfigError, UsageError
 
@@ -66,6 +67,10 @@ def nominal_start_pose(cfg: Config) -> tuple[float, float, float]:
         if (x1, y1) != (x0, y0):
             return (x0, y0, math.atan2(y1 - y0, x1 - x0))
     return (x0, y0, 0.0)
+
+
+#: Largest |x| or |y| of ``--initial-pose`` [m]: within the pose frame's ±838.86 m.
+MAX_START_OFFSET_M = 800.0
 
 
 def open_bus(interface: str | None, channel: str, bitrate: int | None) -> Any:
@@ -133,7 +138,7 @@ def _add_realtime_args(parser: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``omr-hil`` parser."""
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="omr-hil", description="Emulator of the omr-fw robot's motor controllers, body and "
         "pose source on a CAN bus.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -193,9 +198,9 @@ def _load(args: argparse.Namespace) -> tuple[Config, PlantConfig, float]:
     overrides = list(args.overrides)
     cfg = load_config(args.config, overrides)
     plant = load_plant(args.plant, overrides)
-    rate = args.rate if args.rate is not None else cfg.controller.rate_hz
-    if not (math.isfinite(rate) and rate > 0):
-        raise UsageError(f"must be a positive number, got {rate}", "--rate")
+    rate = cfg.controller.rate_hz
+    if args.rate is not None:
+        rate = flag_number(str(args.rate), "--rate", cfg, "controller", "rate_hz")
     try:
         validate_plant(plant, rate, cfg=cfg)
     except ConfigError as exc:
@@ -252,6 +257,14 @@ def _check_realtime_args(args: argparse.Namespace) -> None:
                          "--duration")
     if not (math.isfinite(args.step) and 0 < args.step <= 0.1):
         raise UsageError(f"must be in (0, 0.1] s, got {args.step}", "--step")
+    check_seed(args.seed)
+    if args.initial_pose is not None:
+        for name, value, high in zip(("X_M", "Y_M", "PHI_DEG"), args.initial_pose,
+                                     (MAX_START_OFFSET_M, MAX_START_OFFSET_M, 360.0),
+                                     strict=True):
+            if not (math.isfinite(value) and abs(value) <= high):
+                raise UsageError(f"{name} must be a finite number from {-high:g} to {high:g}, "
+                                 f"got {value}", "--initial-pose")
 
 
 def _start_pose(args: argparse.Namespace, cfg: Config) -> tuple[float, float, float]:

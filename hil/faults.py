@@ -48,6 +48,11 @@ FLAG = "--inject"
 DEFAULT_AT_S = 10.0
 #: Default duration of a fault [s].
 DEFAULT_FOR_S = 1.0
+#: Largest ``at`` and ``for`` a fault is parsed with [s]; :func:`check_within` then bounds them
+#: by the mission.
+MAX_FAULT_TIME_S = 86400.0
+#: Largest pose-jump offset [m]: the pose frame's signals carry ±838.86 m.
+MAX_JUMP_M = 100.0
 #: Margin on every expected stop latency, for the tick quantisation of detection and stop [s].
 STOP_MARGIN_S = 0.05
 
@@ -387,8 +392,9 @@ _SPECS: tuple[FaultSpec, ...] = (
               "localisation that snaps to the wrong place", "every sample further than the "
               "robot can move is rejected and counted (pose_jumps); PoseJump once none has been "
               "accepted for the pose timeout. A jump within the noise margin is taken", "rx",
-              (Param("dx", 0.5, "m", "offset in world x"), Param("dy", 0.0, "m",
-               "offset in world y"), Param("dphi", 0.0, "deg", "heading offset")),
+              (Param("dx", 0.5, "m", "offset in world x", lo=-MAX_JUMP_M, hi=MAX_JUMP_M),
+               Param("dy", 0.0, "m", "offset in world y", lo=-MAX_JUMP_M, hi=MAX_JUMP_M),
+               Param("dphi", 0.0, "deg", "heading offset", lo=-360.0, hi=360.0)),
               _expect_pose_jump),
     FaultSpec("cmd-loss", "the firmware's command frames (setpoints and enable) are lost",
               "the motor controllers stop by themselves after their command timeout (ramp to "
@@ -448,7 +454,7 @@ _SPECS: tuple[FaultSpec, ...] = (
               "time: zero and disable; the drive brakes. A drive that ignores disable keeps "
               "turning: only a hardware safe-torque-off stops it", "plant",
               (_WHEEL, Param("speed", 30.0, "rad/s", "target of the runaway, at the wheel "
-                             "(clamped to the plant's speed limit)"),
+                             "(clamped to the plant's speed limit)", lo=-100.0, hi=100.0),
                Param("obey_disable", 1, "", "1 = disable still brakes it, 0 = it does not",
                      lo=0, hi=1)),
               _expect_motor_runaway),
@@ -524,7 +530,7 @@ def parse_injection(text: str, flag: str = FLAG) -> Injection:
             raise UsageError(f"{key} given twice", where)
         seen.add(key)
         if key in ("at", "for"):
-            value = Param(key, 0.0, "s", "", lo=0.0).parse(raw, where)
+            value = Param(key, 0.0, "s", "", lo=0.0, hi=MAX_FAULT_TIME_S).parse(raw, where)
             if key == "at":
                 at_s = float(value)
             else:
@@ -535,6 +541,20 @@ def parse_injection(text: str, flag: str = FLAG) -> Injection:
             known = ", ".join(["at", "for", *by_name])
             raise UsageError(f"{spec.name} has no parameter {key!r} (it takes {known})", where)
     return Injection(spec=spec, at_s=at_s, for_s=for_s, params=values, text=text)
+
+
+def check_within(injections: Sequence[Injection], end_s: float, what: str,
+                 flag: str = FLAG) -> None:
+    """Refuse an injection that ends after ``end_s``, the end of the mission's run [s].
+
+    The run goes on until the last injection has ended (so that its effect is seen), so an
+    ``at`` of 1e9 s would simulate 1e9 s of standstill: bounded by the mission instead.
+    ``what`` says how ``end_s`` is made up, for the message.
+    """
+    for inj in injections:
+        if inj.at_s + inj.for_s > end_s:
+            raise UsageError(f"at + for = {inj.at_s + inj.for_s:g} s is after the end of the "
+                             f"run at {end_s:g} s ({what})", f"{flag} {inj.text}")
 
 
 def describe_faults() -> str:

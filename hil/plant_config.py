@@ -24,7 +24,7 @@ from typing import Any
 
 from omr_fw.config import MOTOR_CMD_TIMEOUT_FLOOR_S, MOTOR_CMD_TIMEOUT_PERIODS, Config
 from omr_fw.errors import ConfigError
-from omr_fw.protocol.dbc import load_dbc
+from omr_fw.protocol.dbc import load_dbc, message
 from omr_fw.schema import build_section, load_toml, parse_override, spec, to_toml
 
 #: The TOML table a plant file holds its knobs in (and the prefix of ``--set plant.KEY=VALUE``).
@@ -35,6 +35,12 @@ PER_WHEEL_KEYS = ("wheel_radius_scale", "wheel_slip")
 
 #: The command frames' cycle the timeout must cover twice (the DBC's GenMsgCycleTime of these).
 COMMAND_MESSAGES = ("MotorCmdA", "MotorCmdB")
+
+#: Largest start offset [m]: the pose frame's signals carry ±838.86 m.
+MAX_OFFSET_M = 800.0
+#: Shortest integration sub-step [s]: the paper's 141 s mission at 0.1 ms is 1.4 million
+#: sub-steps (65 s of `omr-fw sim` on a shared 2-core machine); 1e-12 s would never finish.
+MIN_INTEGRATION_STEP_S = 1e-4
 
 
 @dataclass(frozen=True)
@@ -48,20 +54,22 @@ class PlantConfig:
                               "response to its setpoint; 0 = none", ge=0.0, le=10.0)
     wheel_accel_limit_rad_s2: float = spec(60.0, "rad/s^2", "largest wheel acceleration (at the "
                                            "wheel); also the braking ramp when disabled; "
-                                           "0 = unlimited", ge=0.0)
+                                           "0 = unlimited", ge=0.0, le=1e5)
     wheel_speed_limit_rad_s: float = spec(30.0, "rad/s", "setpoints are clamped to +-this at the "
                                           "wheel; 0 = unlimited (the bus signal's +-83.9 rad/s "
-                                          "remains)", ge=0.0)
+                                          "remains)", ge=0.0, le=1000.0)
     encoder_counts_per_rev: int = spec(4096, "counts/rev", "motor-shaft encoder resolution, the "
                                        "angle truncated to whole counts like an incremental "
                                        "encoder; must equal robot.encoder_counts_per_rev; 0 = "
                                        "exact: that resolution rounded to the nearest count "
-                                       "(the finest the integer signal carries)", ge=0)
+                                       "(the finest the integer signal carries)", ge=0,
+                                       le=1 << 24)
     speed_noise_rad_s: float = spec(0.02, "rad/s", "sigma of Gaussian noise on the measured "
-                                    "motor-shaft speed W*_Speed", ge=0.0)
+                                    "motor-shaft speed W*_Speed", ge=0.0, le=100.0)
     pose_noise_m: float = spec(0.001, "m", "sigma of Gaussian noise on Pose_X and on Pose_Y",
-                               ge=0.0)
-    pose_noise_deg: float = spec(0.05, "deg", "sigma of Gaussian noise on Pose_Phi", ge=0.0)
+                               ge=0.0, le=100.0)
+    pose_noise_deg: float = spec(0.05, "deg", "sigma of Gaussian noise on Pose_Phi", ge=0.0,
+                                 le=360.0)
     pose_delay_s: float = spec(0.01, "s", "the pose frame sent at t carries the truth of "
                                "t - delay, and Pose_Age = delay", ge=0.0, le=6.5)
     cmd_latency_s: float = spec(0.0, "s", "command frames take effect this long after they "
@@ -73,21 +81,24 @@ class PlantConfig:
                                          "lost to the floor; one value or four (wheels 1..4)",
                                          ge=0.0, le=0.95)
     start_offset_x_m: float = spec(0.0, "m", "initial pose offset, forward in the robot frame "
-                                   "of the nominal start pose")
+                                   "of the nominal start pose", ge=-MAX_OFFSET_M,
+                                   le=MAX_OFFSET_M)
     start_offset_y_m: float = spec(0.0, "m", "initial pose offset, left in the robot frame of "
-                                   "the nominal start pose")
+                                   "the nominal start pose", ge=-MAX_OFFSET_M, le=MAX_OFFSET_M)
     start_offset_deg: float = spec(0.0, "deg", "initial heading offset from the nominal start "
-                                   "heading (counter-clockwise)")
+                                   "heading (counter-clockwise)", ge=-360.0, le=360.0)
     motor_timeout_s: float | None = spec(None, "s", "no valid complete setpoint set for longer "
                                          "than this while enabled: ramp to zero, disable, "
                                          "latch CmdTimeout; auto = timeouts.motor_cmd_timeout_s "
                                          "of the config if set, else max(10 loop periods, "
-                                         "100 ms)", gt=0.0)
+                                         "100 ms)", gt=0.0, le=10.0)
     max_delta: int = spec(3, "", "alive-counter window: (new - last) mod 16 in 1..max_delta is "
                           "accepted (frames lost in between tolerated)", ge=1, le=15)
     integration_step_s: float = spec(0.005, "s", "longest integration sub-step while wheel "
                                      "speeds vary (constant speeds are integrated as one exact "
-                                     "arc)", gt=0.0, le=0.01)
+                                     "arc); at least 0.1 ms, since a mission costs its "
+                                     "simulated time over this many sub-steps",
+                                     ge=MIN_INTEGRATION_STEP_S, le=0.01)
 
     def __post_init__(self) -> None:
         for key in PER_WHEEL_KEYS:
@@ -253,7 +264,7 @@ def validate_plant(plant: PlantConfig, rate_hz: float, *, cfg: Config | None = N
     if db is None:
         db = load_dbc()
     for name in COMMAND_MESSAGES:
-        cycle_ms = db.get_message_by_name(name).cycle_time
+        cycle_ms = message(db, name).cycle_time
         if cycle_ms and timeout_s < 2 * cycle_ms / 1000.0 - 1e-12:
             raise ConfigError(f"{timeout_s:g} s is shorter than two {name} cycles "
                               f"({2 * cycle_ms / 1000.0:g} s): one late frame would trip it", key)

@@ -43,6 +43,7 @@ from hil.codec import FrameCodec, choice_value
 from hil.faults import REGISTRY, Injection
 from hil.plant_config import load_plant
 from hil.sil import STOP_SPEED_M_S, FaultTracker, Rig
+from omr_fw.commands._common import check_seed
 from omr_fw.config import Config, load_config, replace
 from omr_fw.errors import UsageError
 from omr_fw.runtime.states import State
@@ -397,6 +398,7 @@ def run_from_args(args: argparse.Namespace) -> int:
                          "--hours/--minutes")
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise UsageError(f"must be a positive number of Hz, got {args.rate}", "--rate")
+    check_seed(args.seed)
     from omr_fw.bake import bake  # noqa: PLC0415 (offline maths: only when soaking)
 
     cfg = replace(load_config(), "controller", rate_hz=float(args.rate))

@@ -23,7 +23,14 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from omr_fw.errors import ConfigError
-from omr_fw.schema import apply_overrides, build_section, load_toml, spec, to_toml
+from omr_fw.schema import (
+    apply_overrides,
+    build_section,
+    load_toml,
+    safety_bounds,
+    spec,
+    to_toml,
+)
 
 CORNERS = ("rear-left", "rear-right", "front-right", "front-left")
 
@@ -42,7 +49,7 @@ class RobotConfig:
     wheelbase_m: float = spec(0.316, "m", "L: distance between front and rear axles", gt=0.0)
     track_width_m: float = spec(0.270, "m", "d: distance between left and right wheels", gt=0.0)
     encoder_counts_per_rev: int = spec(4096, "counts/rev", "encoder resolution at the motor "
-                                       "shaft", gt=0)
+                                       "shaft", gt=0, le=1 << 24)
 
 
 @dataclass(frozen=True)
@@ -98,6 +105,16 @@ HEADING_MODES = ("tangent", "constant", "scheduled")
 TIME_SCALINGS = ("uniform", "profile")
 
 
+#: Most control points of the trajectory's Bézier curve. Evaluating a curve of degree n costs
+#: O(n²) (de Casteljau's convex combinations, kept for their rounding, see
+#: :mod:`omr_fw.trajectory.bezier`), so the bake's time grows with the square of the count:
+#: 64 points bake in about 1.3 s at 100 Hz, 2000 would take many minutes. The paper's path has
+#: 14; a longer path is better split into missions than drawn as one curve of high degree.
+MAX_CONTROL_POINTS = 64
+#: Most knots of ``trajectory.heading_schedule``.
+MAX_HEADING_KNOTS = 1000
+
+
 @dataclass(frozen=True)
 class TrajectoryConfig:
     """The reference path: a Bézier curve, the robot's heading along it and how it is timed."""
@@ -132,6 +149,13 @@ class TrajectoryConfig:
         if len(self.control_points_m) < 2:
             raise ConfigError(
                 f"need at least two control points, got {len(self.control_points_m)}")
+        if len(self.control_points_m) > MAX_CONTROL_POINTS:
+            raise ConfigError(
+                f"at most {MAX_CONTROL_POINTS} control points (a Bézier curve of degree "
+                f"{MAX_CONTROL_POINTS - 1}), got {len(self.control_points_m)}")
+        if len(self.heading_schedule) > MAX_HEADING_KNOTS:
+            raise ConfigError(f"heading_schedule: at most {MAX_HEADING_KNOTS} knots, got "
+                              f"{len(self.heading_schedule)}")
         previous = -math.inf
         for i, (fraction, _) in enumerate(self.heading_schedule):
             if not 0.0 <= fraction <= 1.0:
@@ -146,6 +170,12 @@ class TrajectoryConfig:
                               "deg] knot in heading_schedule")
 
 
+#: Slowest loop rate [Hz]: below it a tick is longer than the safety bound of every watchdog.
+MIN_RATE_HZ = 1.0
+#: Fastest loop rate [Hz].
+MAX_RATE_HZ = 10000.0
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """The LTV state-feedback controller (eqs. 9, 18-20) and its loop.
@@ -155,7 +185,8 @@ class ControllerConfig:
     the overrides leave it out (:func:`config_from_dict`; :func:`with_design` in code).
     """
 
-    rate_hz: float = spec(100.0, "Hz", "control loop rate", gt=0.0, le=10000.0)
+    rate_hz: float = spec(100.0, "Hz", "control loop rate (1 Hz up to 10 kHz)", ge=MIN_RATE_HZ,
+                          le=MAX_RATE_HZ)
     design: str = spec("paper", "", "paper: the paper's design, reproduced; improved: a speed "
                        "profile from rest, lag and pose-delay compensation, gains that "
                        "correct at any speed; the keys left automatic follow it",
@@ -195,9 +226,17 @@ class PoseConfig:
     source: str = spec("pose_frame", "", "pose_frame, odometry (from wheel feedback) or both",
                        choices=("pose_frame", "odometry", "both"))
     jump_margin_m: float = spec(0.01, "m", "margin for pose noise above the largest physically "
-                                "possible motion in one tick", ge=0.0)
-    jump_margin_deg: float = spec(2.0, "deg", "the same margin for the heading", ge=0.0)
-    max_age_s: float = spec(0.05, "s", "largest sample age the pose source may report", gt=0.0)
+                                "possible motion in one tick", ge=0.0, safe_le=1.0)
+    jump_margin_deg: float = spec(2.0, "deg", "the same margin for the heading", ge=0.0,
+                                  safe_le=45.0)
+    max_age_s: float = spec(0.05, "s", "largest sample age the pose source may report", gt=0.0,
+                            safe_le=0.5)
+
+
+#: Safety bound of every watchdog [s]: freshness and command timeouts, the time a monitor
+#: waits before its fault, set or automatic. Beyond it the robot drives blind for longer than
+#: a stop takes to matter (at the default 0.6 m/s, 1.2 m); ``[unsafe] allow`` lifts it by key.
+MAX_WATCHDOG_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -205,12 +244,14 @@ class TimeoutsConfig:
     """Freshness and command timeouts; unset = automatic (see :func:`resolve_timeouts`)."""
 
     loop_periods: int = spec(5, "ticks", "automatic freshness timeouts are at least this many "
-                             "loop periods", ge=1)
-    pose_timeout_s: float | None = spec(None, "s", "pose older than this is stale", gt=0.0)
+                             "loop periods", ge=1, le=1000)
+    pose_timeout_s: float | None = spec(None, "s", "pose older than this is stale", gt=0.0,
+                                        safe_le=MAX_WATCHDOG_S)
     feedback_timeout_s: float | None = spec(None, "s", "wheel feedback older than this is "
-                                            "stale", gt=0.0)
+                                            "stale", gt=0.0, safe_le=MAX_WATCHDOG_S)
     motor_cmd_timeout_s: float | None = spec(None, "s", "motor controllers stop by themselves "
-                                             "when no valid set arrives for this long", gt=0.0)
+                                             "when no valid set arrives for this long", gt=0.0,
+                                             safe_le=MAX_WATCHDOG_S)
 
 
 #: The motors' command timeout is never automatically set below this [s].
@@ -223,8 +264,10 @@ MOTOR_CMD_TIMEOUT_PERIODS = 10
 class StartConfig:
     """How close to the trajectory's start pose the robot must be for Start to be accepted."""
 
-    position_tolerance_m: float = spec(0.2, "m", "largest distance from the start point", gt=0.0)
-    heading_tolerance_deg: float = spec(10.0, "deg", "largest heading error at start", gt=0.0)
+    position_tolerance_m: float = spec(0.2, "m", "largest distance from the start point", gt=0.0,
+                                       safe_le=1.0)
+    heading_tolerance_deg: float = spec(10.0, "deg", "largest heading error at start", gt=0.0,
+                                        safe_le=45.0)
 
 
 @dataclass(frozen=True)
@@ -247,42 +290,67 @@ class MonitorConfig:
     runaway_tolerance_rad_s: float = spec(5.0, "rad/s", "a wheel measured this much faster "
                                           "than commanded (or turning while disabled) runs "
                                           "away; this much slower is stuck (MotorFault)",
-                                          gt=0.0)
+                                          gt=0.0, safe_le=30.0)
     runaway_time_s: float = spec(0.2, "s", "for this long before it is a MotorRunaway (or "
-                                 "MotorFault) fault", gt=0.0)
+                                 "MotorFault) fault", gt=0.0, safe_le=MAX_WATCHDOG_S)
     slip_tolerance_m_s: float = spec(0.05, "m/s", "wheel odometry and pose velocities "
-                                     "disagreeing by more than this is slip", gt=0.0)
+                                     "disagreeing by more than this is slip", gt=0.0,
+                                     safe_le=1.0)
     slip_time_s: float = spec(0.5, "s", "for this long before it is a WheelSlip fault",
-                              gt=0.0)
+                              gt=0.0, safe_le=MAX_WATCHDOG_S)
     send_error_ticks: int = spec(3, "ticks", "consecutive ticks with a failed send before a "
-                                 "SendError fault", gt=0)
+                                 "SendError fault (and at most 2 s of them at the loop rate)",
+                                 gt=0, le=1_000_000, safe_le=100)
     host_command_interval_s: float = spec(0.1, "s", "a Start or Reset closer than this to the "
                                           "previous one is dropped (Stop, EmergencyStop and "
-                                          "Heartbeat never are)", ge=0.0)
+                                          "Heartbeat never are)", ge=0.0, le=60.0)
     host_heartbeat_timeout_s: float = spec(0.0, "s", "while arming, running or stopping, no "
                                            "valid host frame for this long is a HostTimeout "
-                                           "fault; 0 = not required", ge=0.0)
+                                           "fault; 0 = not required", ge=0.0,
+                                           safe_le=MAX_WATCHDOG_S)
+
+
+#: Most ticks the black box keeps: 21 doubles a tick, so about 34 MB (20 s at 10 kHz).
+BLACKBOX_MAX_ROWS = 200_000
 
 
 @dataclass(frozen=True)
 class RuntimeConfig:
     """How the loop runs on the target: deployment options, black box, arming."""
 
-    realtime_priority: int = spec(0, "", "SCHED_FIFO priority 1..99; 0 = normal scheduling",
-                                  ge=0, le=99)
-    cpu_affinity: tuple[int, ...] = spec((), "", "CPUs the loop may run on; [] = any", ge=0)
+    realtime_priority: int = spec(0, "", "SCHED_FIFO priority 1..49 (from 50, the priority "
+                                  "of PREEMPT_RT's interrupt threads, the loop can starve "
+                                  "them); 0 = normal scheduling", ge=0, le=99, safe_le=49)
+    cpu_affinity: tuple[int, ...] = spec((), "", "CPUs the loop may run on; [] = any", ge=0,
+                                         le=4095)
     gc_freeze: bool = spec(default=True, unit="",
                            doc="gc.freeze() after start-up (fewer collector pauses)")
     mlockall: bool = spec(default=False, unit="",
                           doc="lock all memory (no page faults in the loop)")
-    blackbox_s: float = spec(10.0, "s", "seconds of ticks the black box keeps", gt=0.0)
+    blackbox_s: float = spec(10.0, "s", "seconds of ticks the black box keeps (preallocated: "
+                             f"at most {BLACKBOX_MAX_ROWS} ticks at the loop rate)", gt=0.0,
+                             le=3600.0)
     blackbox_dir: str = spec("blackbox", "", "where black-box files are written on fault and "
                              "exit")
     arming_timeout_s: float = spec(1.0, "s", "how long Start waits for all motors to report "
-                                   "Enabled", gt=0.0)
+                                   "Enabled", gt=0.0, safe_le=10.0)
     max_frames_per_tick: int = spec(256, "frames", "receive calls per tick at most: frames, and a "
                                     "serial adapter's answer lines "
-                                    "(a flood cannot starve the loop)", gt=0)
+                                    "(a flood cannot starve the loop)", gt=0, le=65536)
+
+
+@dataclass(frozen=True)
+class UnsafeConfig:
+    """Safety bounds lifted by name: the one place a configuration goes beyond them.
+
+    A monitor's timeout, count or tolerance beyond its safety bound (``safe_le`` in
+    :mod:`omr_fw.schema`) switches it off in effect; such a value is refused unless its dotted
+    key is listed here, and ``omr-fw run`` names every lifted bound in its start-up report.
+    """
+
+    allow: tuple[str, ...] = spec((), "", "dotted keys whose safety bound is lifted, e.g. "
+                                  "[\"timeouts.pose_timeout_s\"]; automatic timeouts resolved "
+                                  "from the DBC's cycle times fall under their key")
 
 
 @dataclass(frozen=True)
@@ -300,6 +368,7 @@ class Config:
     bus: BusConfig = BusConfig()
     monitor: MonitorConfig = MonitorConfig()
     runtime: RuntimeConfig = RuntimeConfig()
+    unsafe: UnsafeConfig = UnsafeConfig()
 
     @property
     def period_s(self) -> float:
@@ -361,7 +430,7 @@ def cross_check(cfg: Config, cycles: SourceCycles) -> list[Problem]:
     Checks that need other pieces (the bus load of the DBC's frame set, the trajectory's
     wheel-speed demand) are in :mod:`omr_fw.config_check`, which owns those imports.
     """
-    problems: list[Problem] = []
+    problems = safety_problems(cfg, cycles)
     ts = cfg.period_s
     t = cfg.timeouts
     if t.pose_timeout_s is not None and t.pose_timeout_s < 2 * cycles.pose_s:
@@ -377,6 +446,53 @@ def cross_check(cfg: Config, cycles: SourceCycles) -> list[Problem]:
                                 f"{t.motor_cmd_timeout_s} s is shorter than two loop periods "
                                 f"({2 * ts:g} s at {cfg.controller.rate_hz:g} Hz)"))
     return problems
+
+
+def safety_problems(cfg: Config, cycles: SourceCycles) -> list[Problem]:
+    """The safety and resource bounds of values no single key holds.
+
+    Timeouts left automatic are resolved from the loop rate and the DBC's cycle times (a DBC
+    with ``GenMsgCycleTime`` 65535 gives a 196 s feedback timeout), so the resolved ones are
+    checked against :data:`MAX_WATCHDOG_S`, as are the ticks of ``monitor.send_error_ticks``;
+    the key's entry in ``[unsafe] allow`` lifts its bound. The black box's preallocated ticks
+    are bounded by :data:`BLACKBOX_MAX_ROWS`, without exception.
+    """
+    problems: list[Problem] = []
+    allowed = set(cfg.unsafe.allow)
+    tmo = resolve_timeouts(cfg, cycles)
+    ts = cfg.period_s
+    for key, value_s, origin in (
+            ("timeouts.pose_timeout_s", tmo.pose_s, cfg.timeouts.pose_timeout_s),
+            ("timeouts.feedback_timeout_s", tmo.feedback_s, cfg.timeouts.feedback_timeout_s),
+            ("timeouts.motor_cmd_timeout_s", tmo.motor_cmd_s, cfg.timeouts.motor_cmd_timeout_s)):
+        if key not in allowed and value_s > MAX_WATCHDOG_S:
+            how = ("" if origin is not None else
+                   " (automatic: from the loop rate, the DBC's cycle times and pose.max_age_s)")
+            problems.append(Problem(key, f"{value_s:g} s{how} is beyond the "
+                                         f"{MAX_WATCHDOG_S:g} s safety bound{_LIFT.format(key)}"))
+    send_s = cfg.monitor.send_error_ticks * ts
+    key = "monitor.send_error_ticks"
+    if key not in allowed and send_s > MAX_WATCHDOG_S * (1 + 1e-9):
+        problems.append(Problem(key, f"{cfg.monitor.send_error_ticks} ticks are {send_s:g} s at "
+                                     f"{cfg.controller.rate_hz:g} Hz, beyond the "
+                                     f"{MAX_WATCHDOG_S:g} s safety bound{_LIFT.format(key)}"))
+    rows = cfg.runtime.blackbox_s * cfg.controller.rate_hz
+    if rows > BLACKBOX_MAX_ROWS:
+        problems.append(Problem("runtime.blackbox_s",
+                                f"{cfg.runtime.blackbox_s:g} s are {rows:.0f} ticks at "
+                                f"{cfg.controller.rate_hz:g} Hz, more than the black box's "
+                                f"{BLACKBOX_MAX_ROWS} (it is preallocated)"))
+    return problems
+
+
+_LIFT = " (to go beyond it, name the key in the configuration's [unsafe] allow = [\"{}\"])"
+
+
+def check_safety(cfg: Config, cycles: SourceCycles, source: str) -> None:
+    """Raise the first of :func:`safety_problems` as a :class:`ConfigError` at ``source``."""
+    problems = safety_problems(cfg, cycles)
+    if problems:
+        raise ConfigError(problems[0].reason, f"{source}: {problems[0].key}")
 
 
 #: Keys whose value, when the file and the overrides leave them out, is the design's. They
@@ -459,7 +575,9 @@ def with_design(cfg: Config, design: str) -> Config:
 def config_from_dict(raw: dict[str, Any], source: str) -> Config:
     """Build and validate a :class:`Config` from parsed TOML; ``source`` names its origin.
 
-    The design's preset values (:data:`DESIGN_PRESETS`) fill the keys the table leaves out.
+    The design's preset values (:data:`DESIGN_PRESETS`) fill the keys the table leaves out;
+    the ``[unsafe] allow`` list is read first, since it decides which values the other keys may
+    take (:func:`unsafe_keys`).
     """
     controller = raw.get("controller", {})
     design = controller.get("design", "paper") if isinstance(controller, dict) else None
@@ -471,7 +589,21 @@ def config_from_dict(raw: dict[str, Any], source: str) -> Config:
             table = raw.get(section, {})
             if isinstance(table, dict):
                 raw[section] = {**keys, **table}
-    return build_section(Config, raw, source)
+    return build_section(Config, raw, source, unsafe=unsafe_keys(raw, source))
+
+
+def unsafe_keys(raw: dict[str, Any], source: str) -> frozenset[str]:
+    """The keys ``[unsafe] allow`` names, each checked to be a key with a safety bound."""
+    table = raw.get("unsafe", {})
+    allow = table.get("allow", ()) if isinstance(table, dict) else ()
+    if not isinstance(allow, (list, tuple)):
+        return frozenset()          # build_section names the key and the type it needs
+    bounded = safety_bounds(Config)
+    for i, key in enumerate(allow):
+        if isinstance(key, str) and key not in bounded:
+            raise ConfigError(f"{key!r} has no safety bound to lift (keys with one: "
+                              f"{', '.join(sorted(bounded))})", f"{source}: unsafe.allow[{i}]")
+    return frozenset(k for k in allow if isinstance(k, str))
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None,

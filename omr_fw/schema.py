@@ -5,7 +5,13 @@ and the key in the message (unknown keys, wrong types, non-finite numbers, out-o
 and the same metadata prints the documented configuration (``omr-fw config show``).
 
 Field metadata keys: ``unit`` (str), ``doc`` (str), ``gt`` / ``ge`` / ``le`` (float bounds),
-``choices`` (tuple of allowed strings).
+``choices`` (tuple of allowed strings), ``safe_le`` (a safety bound, see below).
+
+Two kinds of upper bound. ``le`` is what the firmware can represent or compute with at all; no
+configuration goes beyond it. ``safe_le`` bounds a monitor's timeout, count or tolerance: a value
+beyond it switches the monitor off in effect (a pose timeout of 1e300 s never trips), so it is
+refused unless the configuration lifts that key's bound by name, in one place: the ``[unsafe]``
+table's ``allow`` list (:data:`UNSAFE_SECTION`), passed to :func:`build_section` as ``unsafe``.
 """
 
 from __future__ import annotations
@@ -16,10 +22,10 @@ import tomllib
 import types
 import typing
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any, TypeVar
 
 from omr_fw.errors import ConfigError
+from omr_fw.files import TEXT_FILE_CAP_BYTES, read_regular_file
 
 T = TypeVar("T")
 
@@ -33,10 +39,11 @@ def spec(
     ge: float | None = None,
     le: float | None = None,
     choices: tuple[str, ...] | None = None,
+    safe_le: float | None = None,
 ) -> Any:
     """A dataclass field with its unit, meaning and bounds (see the module docstring)."""
     meta: dict[str, Any] = {"unit": unit, "doc": doc, "gt": gt, "ge": ge, "le": le,
-                            "choices": choices}
+                            "choices": choices, "safe_le": safe_le}
     if isinstance(default, (list, dict)):
         raise TypeError("mutable defaults are not allowed: use tuples")
     return dataclasses.field(default=default, metadata=meta)
@@ -83,9 +90,14 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"expected a number, got {value!r}", where)
-        if not math.isfinite(value):
+        try:
+            number = float(value)
+        except OverflowError:
+            raise ConfigError(f"expected a finite number, got an integer of "
+                              f"{len(str(abs(value)))} digits", where) from None
+        if not math.isfinite(number):
             raise ConfigError(f"expected a finite number, got {value!r}", where)
-        return float(value)
+        return number
     if tp is str:
         if not isinstance(value, str):
             raise ConfigError(f"expected a string, got {value!r}", where)
@@ -93,7 +105,12 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     raise TypeError(f"unsupported field type {tp}")
 
 
-def _check_bounds(value: Any, meta: Mapping[str, Any], where: str) -> None:
+#: The table whose ``allow`` list names the keys whose safety bound (``safe_le``) is lifted.
+UNSAFE_SECTION = "unsafe"
+
+
+def _check_bounds(value: Any, meta: Mapping[str, Any], where: str, *,
+                  unsafe_ok: bool = False) -> None:
     choices = meta.get("choices")
     if choices is not None and value not in choices:
         raise ConfigError(f"must be one of {', '.join(choices)}, got {value!r}", where)
@@ -104,17 +121,31 @@ def _check_bounds(value: Any, meta: Mapping[str, Any], where: str) -> None:
         if ge is not None and not value >= ge:
             raise ConfigError(f"must be at least {ge}, got {value}", where)
         if le is not None and not value <= le:
-            raise ConfigError(f"must be at most {le}, got {value}", where)
+            raise ConfigError(f"must be at most {le}, got {_show(value)}", where)
+        safe = meta.get("safe_le")
+        if safe is not None and not unsafe_ok and not value <= safe:
+            key = where.rpartition(": ")[2].split("[")[0]
+            raise ConfigError(f"must be at most {safe:g}, its safety bound, got {_show(value)} "
+                              f"(to go beyond it, name the key in the configuration's "
+                              f"[{UNSAFE_SECTION}] allow = [\"{key}\"])", where)
+
+
+def _show(value: float) -> str:
+    """A number for a message: an integer of hundreds of digits by its size only."""
+    if isinstance(value, int) and abs(value) >= 10**15:
+        return f"an integer of {len(str(abs(value)))} digits"
+    return f"{value}"
 
 
 def build_section(cls: type[T], data: Any, source: str, prefix: str = "",
-                  base: T | None = None) -> T:
+                  base: T | None = None, *, unsafe: frozenset[str] = frozenset()) -> T:
     """Build dataclass ``cls`` from a TOML table, rejecting unknown keys and bad values.
 
     ``source`` names the origin (a file path, ``defaults``); ``prefix`` is the dotted key of this
     table. Messages name the place as ``SOURCE: dotted.key``. Nested dataclass fields are built
     recursively from sub-tables, starting from the parent's default for that table (wheel 3's
-    defaults are wheel 3's, not a generic wheel's); ``base`` is that default.
+    defaults are wheel 3's, not a generic wheel's); ``base`` is that default. ``unsafe``
+    holds the dotted keys whose safety bound (``safe_le``) is lifted.
     """
     here = f"{source}: {prefix}" if prefix else source
     if not isinstance(data, Mapping):
@@ -137,13 +168,14 @@ def build_section(cls: type[T], data: Any, source: str, prefix: str = "",
         if dataclasses.is_dataclass(tp):
             default = getattr(base, f.name) if base is not None else f.default
             kwargs[f.name] = build_section(typing.cast(type[Any], tp), data[f.name], source, key,
-                                           None if default is dataclasses.MISSING else default)
+                                           None if default is dataclasses.MISSING else default,
+                                           unsafe=unsafe)
             continue
         key_where = f"{source}: {key}"
         value = _coerce(data[f.name], tp, key_where)
-        _check_bounds(value, f.metadata, key_where)
+        _check_bounds(value, f.metadata, key_where, unsafe_ok=key in unsafe)
         if isinstance(value, tuple):
-            _check_items(value, f.metadata, key_where)
+            _check_items(value, f.metadata, key_where, key in unsafe)
         kwargs[f.name] = value
     try:
         if base is not None:
@@ -155,12 +187,27 @@ def build_section(cls: type[T], data: Any, source: str, prefix: str = "",
         raise
 
 
-def _check_items(value: tuple[Any, ...], meta: Mapping[str, Any], where: str) -> None:
+def _check_items(value: tuple[Any, ...], meta: Mapping[str, Any], where: str,
+                 unsafe_ok: bool) -> None:
     for i, item in enumerate(value):
         if isinstance(item, tuple):
-            _check_items(item, meta, f"{where}[{i}]")
+            _check_items(item, meta, f"{where}[{i}]", unsafe_ok)
         elif isinstance(item, (int, float)):
-            _check_bounds(item, meta, f"{where}[{i}]")
+            _check_bounds(item, meta, f"{where}[{i}]", unsafe_ok=unsafe_ok)
+
+
+def safety_bounds(cls: type[Any], prefix: str = "") -> dict[str, float]:
+    """Every dotted key of the dataclass tree ``cls`` that has a safety bound, with the bound."""
+    out: dict[str, float] = {}
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        key = f"{prefix}.{f.name}" if prefix else f.name
+        tp = hints[f.name]
+        if dataclasses.is_dataclass(tp):
+            out.update(safety_bounds(typing.cast(type[Any], tp), key))
+        elif f.metadata.get("safe_le") is not None:
+            out[key] = float(f.metadata["safe_le"])
+    return out
 
 
 def parse_override(text: str, where: str = "--set") -> tuple[list[str], Any]:
@@ -175,6 +222,9 @@ def parse_override(text: str, where: str = "--set") -> tuple[list[str], Any]:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw.strip()
+    except (RecursionError, ValueError):
+        raise ConfigError(f"the value of {key.strip()} is not usable (nested too deeply or an "
+                          f"integer too long)", where) from None
     return path, value
 
 
@@ -205,20 +255,35 @@ def _deep_copy(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def load_toml(path: str) -> dict[str, Any]:
-    """Read a TOML file, turning every failure into a :class:`ConfigError` naming the file."""
+    """Read a TOML file, turning every failure into a :class:`ConfigError` naming the file.
+
+    The file must be a regular file of at most :data:`~omr_fw.files.TEXT_FILE_CAP_BYTES`
+    (:func:`~omr_fw.files.read_regular_file`).
+    """
+    data = read_regular_file(path, TEXT_FILE_CAP_BYTES, ConfigError, "a TOML file")
     try:
-        with Path(path).open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError("file not found", path) from None
-    except IsADirectoryError:
-        raise ConfigError("is a directory, expected a TOML file", path) from None
-    except PermissionError:
-        raise ConfigError("permission denied", path) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML ({exc})", path) from None
+        text = data.decode("utf-8")
     except UnicodeDecodeError:
         raise ConfigError("not valid TOML (not UTF-8 text)", path) from None
+    return parse_toml(text, path)
+
+
+def parse_toml(text: str, where: str) -> dict[str, Any]:
+    """Parse TOML text; every failure is a :class:`ConfigError` at ``where``.
+
+    tomllib recurses once per nesting level and converts integers with ``int()``: arrays
+    nested thousands deep raise RecursionError, an integer of more than 4300 digits ValueError.
+    """
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML ({exc})", where) from None
+    except RecursionError:
+        raise ConfigError("not usable TOML (arrays or tables nested too deeply)", where) \
+            from None
+    except ValueError:
+        raise ConfigError("not usable TOML (an integer of more digits than Python converts, "
+                          "4300)", where) from None
 
 
 def to_toml(obj: Any, resolved: Mapping[str, str] | None = None) -> str:
@@ -255,7 +320,10 @@ def _emit(obj: Any, prefix: str, lines: list[str], resolved: Mapping[str, str]) 
         key = f"{prefix}.{f.name}" if prefix else f.name
         unit = f.metadata.get("unit", "")
         doc = f.metadata.get("doc", "")
-        comment = " ".join(p for p in (f"[{unit}]" if unit else "", doc) if p)
+        safe = f.metadata.get("safe_le")
+        bound = f"(safety bound {safe:g}: [{UNSAFE_SECTION}] allow lifts it)" if safe is not None \
+            else ""
+        comment = " ".join(p for p in (f"[{unit}]" if unit else "", doc, bound) if p)
         if value is None:
             shown = resolved.get(key, "automatic")
             scalars.append(f"# {f.name} = (automatic: {shown})" + (f"  # {comment}" if comment

@@ -42,7 +42,9 @@ def run() -> int:
                      "--autostart", "--blackbox", str(Path(out).with_suffix(".csv")),
                      "--set", "timeouts.pose_timeout_s=1.0",
                      "--set", "timeouts.feedback_timeout_s=1.0",
-                     # the fake robot turns its wheels but keeps its pose: not slip
+                     # the fake robot turns its wheels but keeps its pose: not slip (a
+                     # tolerance beyond the safety bound: the monitor is off, by name)
+                     "--set", 'unsafe.allow=["monitor.slip_tolerance_m_s"]',
                      "--set", "monitor.slip_tolerance_m_s=100"])
     finally:
         robot.stop()

@@ -192,8 +192,8 @@ def test_unwritable_csv(cli, table_file: Path, tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("flag", "value", "what"), [
-    ("--rate", "0", "greater than 0"),
-    ("--rate", "-5", "greater than 0"),
+    ("--rate", "0", "at least 1"),
+    ("--rate", "-5", "at least 1"),
     ("--rate", "20000", "at most 10000"),
     ("--rate", "abc", "expected a number, got 'abc'"),
     ("--rate", "inf", "finite"),

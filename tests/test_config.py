@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
+import typing
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from hil.plant_config import PlantConfig
 from omr_fw.config import (
     PAPER_CONTROL_POINTS_M,
     Config,
@@ -14,7 +18,10 @@ from omr_fw.config import (
     load_config,
     render,
     resolve_timeouts,
+    safety_problems,
 )
+from omr_fw.errors import ConfigError
+from omr_fw.protocol.dbc import default_dbc_path
 
 CYCLES = SourceCycles(pose_s=0.01, feedback_s=0.01)
 
@@ -156,3 +163,148 @@ def test_version_and_help(cli) -> None:
     res = cli("--help")
     assert res.code == 0
     assert "config" in res.out
+
+
+# --------------------------------------------------------------------------- issue 17, finding 5
+# Monitors that a typo could switch off: every timeout, count and tolerance has a safe upper
+# bound; beyond it a value is refused unless [unsafe] allow names its key.
+
+
+def _leaves(cls: type[Any], prefix: str = "") -> list[tuple[str, Any, Any]]:
+    """(dotted key, field, type) of every leaf of a schema dataclass tree."""
+    out: list[tuple[str, Any, Any]] = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        key = f"{prefix}.{f.name}" if prefix else f.name
+        if dataclasses.is_dataclass(hints[f.name]):
+            out.extend(_leaves(hints[f.name], key))
+        else:
+            out.append((key, f, hints[f.name]))
+    return out
+
+
+@pytest.mark.parametrize("cls", [Config, PlantConfig])
+def test_every_timeout_and_count_has_an_upper_bound(cls: type[Any]) -> None:
+    unbounded = []
+    for key, f, tp in _leaves(cls):
+        unit = f.metadata.get("unit", "")
+        numeric = tp in (int, float, int | None, float | None) or tp == tuple[int, ...]
+        if numeric and (unit in ("s", "ticks", "frames", "counts/rev") or tp in (int, int | None)) \
+                and f.metadata.get("le") is None and f.metadata.get("safe_le") is None \
+                and not f.metadata.get("choices") and key != "wheels.w1.direction" \
+                and not key.endswith(".direction"):
+            unbounded.append(key)
+    assert unbounded == []
+
+
+@pytest.mark.parametrize(("override", "key"), [
+    ("timeouts.pose_timeout_s=1e300", "timeouts.pose_timeout_s"),
+    ("timeouts.feedback_timeout_s=196", "timeouts.feedback_timeout_s"),
+    ("timeouts.motor_cmd_timeout_s=60", "timeouts.motor_cmd_timeout_s"),
+    ("monitor.send_error_ticks=4611686018427387904", "monitor.send_error_ticks"),
+    ("monitor.send_error_ticks=1000", "monitor.send_error_ticks"),
+    ("runtime.realtime_priority=99", "runtime.realtime_priority"),
+    ("runtime.realtime_priority=50", "runtime.realtime_priority"),
+    ("monitor.runaway_time_s=1e9", "monitor.runaway_time_s"),
+    ("monitor.slip_tolerance_m_s=100", "monitor.slip_tolerance_m_s"),
+    ("monitor.host_heartbeat_timeout_s=3600", "monitor.host_heartbeat_timeout_s"),
+    ("pose.jump_margin_m=1e6", "pose.jump_margin_m"),
+    ("pose.max_age_s=6.5", "pose.max_age_s"),
+    ("runtime.arming_timeout_s=1e6", "runtime.arming_timeout_s"),
+])
+def test_config_check_refuses_values_beyond_their_bound(cli, tmp_path: Path, override: str,
+                                                         key: str) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text("")
+    res = cli("config", "check", str(path), "--set", override)
+    assert res.code == 2, res.err
+    line = res.err.strip().splitlines()[-1]
+    assert line.startswith("error: "), line
+    assert line.endswith(f"{path} with --set: {key}"), line
+    assert "at most" in line
+
+
+@pytest.mark.parametrize(("override", "key"), [
+    ("timeouts.pose_timeout_s=5", "timeouts.pose_timeout_s"),
+    ("runtime.realtime_priority=80", "runtime.realtime_priority"),
+    ("monitor.slip_tolerance_m_s=100", "monitor.slip_tolerance_m_s"),
+])
+def test_unsafe_allow_lifts_a_safety_bound_by_name(cli, tmp_path: Path, override: str,
+                                                   key: str) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(f'[unsafe]\nallow = ["{key}"]\n')
+    res = cli("config", "check", str(path), "--set", override)
+    assert res.code == 0, res.err
+    # another key's bound stays in force
+    other = "pose.jump_margin_m=1e6" if key != "pose.jump_margin_m" else "pose.max_age_s=9"
+    assert cli("config", "check", str(path), "--set", override, "--set", other).code == 2
+
+
+def test_unsafe_allow_names_keys_with_a_safety_bound_only(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError) as exc:
+        load_config(None, ['unsafe.allow=["controller.zeta"]'])
+    assert "has no safety bound" in exc.value.what
+    assert exc.value.where == "defaults with --set: unsafe.allow[0]"
+    # hard bounds stay hard: the priority never goes beyond 99, the rate beyond 10 kHz
+    with pytest.raises(ConfigError):
+        load_config(None, ['unsafe.allow=["runtime.realtime_priority"]',
+                           "runtime.realtime_priority=100"])
+
+
+def test_resolved_timeouts_and_tick_counts_are_bounded() -> None:
+    slow = SourceCycles(pose_s=0.01, feedback_s=65.535)   # GenMsgCycleTime 65535 ms
+    problems = safety_problems(Config(), slow)
+    assert [p.key for p in problems] == ["timeouts.feedback_timeout_s"]
+    assert "196.605 s (automatic" in problems[0].reason
+    allowed = load_config(None, ['unsafe.allow=["timeouts.feedback_timeout_s"]'])
+    assert safety_problems(allowed, slow) == []
+    # 100 ticks are 1 s at 100 Hz, 10 s at 10 Hz
+    assert safety_problems(load_config(None, ["monitor.send_error_ticks=100"]), CYCLES) == []
+    at10 = load_config(None, ["monitor.send_error_ticks=100", "controller.rate_hz=10"])
+    assert [p.key for p in safety_problems(at10, CYCLES)] == ["monitor.send_error_ticks"]
+    # automatic motor timeout at 2 Hz: ten periods, 5 s
+    at2 = load_config(None, ["controller.rate_hz=2"])
+    assert "timeouts.motor_cmd_timeout_s" in [p.key for p in safety_problems(at2, CYCLES)]
+
+
+def _dbc_with_feedback_cycle(tmp_path: Path, ms: int) -> Path:
+    text = default_dbc_path().read_text(encoding="utf-8")
+    for frame_id in (385, 386, 387, 388):
+        text = text.replace(f'BA_ "GenMsgCycleTime" BO_ {frame_id} 10;',
+                            f'BA_ "GenMsgCycleTime" BO_ {frame_id} {ms};')
+    path = tmp_path / "slow.dbc"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("command", ["run", "sim", "config"])
+def test_a_dbc_cycle_time_of_65535_ms_is_refused(cli, tmp_path: Path, command: str,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    import omr_fw.protocol.dbc as dbc_module
+
+    path = _dbc_with_feedback_cycle(tmp_path, 65535)
+    tables = tmp_path / "t.omrt"
+    assert cli("bake-tables", "--rate", "10", "-o", str(tables)).code == 0
+    monkeypatch.setattr(dbc_module, "default_dbc_path", lambda: path)
+    dbc_module.load_dbc.cache_clear()
+    try:
+        empty = tmp_path / "c.toml"
+        empty.write_text("")
+        argv = {"run": ["run", "-i", "virtual", "-c", "slow-dbc", "--set",
+                        "controller.rate_hz=10", "--tables", str(tables), "--duration", "0.1"],
+                "sim": ["sim", "--rate", "10", "--tables", str(tables)],
+                "config": ["config", "check", str(empty)]}[command]
+        res = cli(*argv)
+        assert res.code == 2, res.err
+        line = res.err.strip().splitlines()[-1]
+        assert line.startswith("error: 196.605 s (automatic"), line
+        assert line.endswith("timeouts.feedback_timeout_s"), line
+    finally:
+        dbc_module.load_dbc.cache_clear()
+
+
+def test_a_flag_takes_the_bounds_of_its_key(cli) -> None:
+    res = cli("sim", "--rate", "0.5")
+    assert res.code == 2
+    assert res.err.strip().splitlines()[-1].endswith(
+        "at least 1 and at most 10000 (controller.rate_hz), got '0.5', --rate")

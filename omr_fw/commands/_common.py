@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 
 from omr_fw.config import Config, load_config, replace
@@ -39,7 +40,61 @@ def config_with_design_and_rate(args: argparse.Namespace) -> Config:
     """``--config``, then ``--design``, then ``--set``, then ``--rate`` (for sim and tune)."""
     cfg = load_config(args.config, list(args.overrides), design=args.design)
     if args.rate is not None:
-        if not (math.isfinite(args.rate) and args.rate > 0):
-            raise UsageError(f"must be a positive number of Hz, got {args.rate}", "--rate")
-        cfg = replace(cfg, "controller", rate_hz=float(args.rate))
+        rate = flag_number(str(args.rate), "--rate", cfg, "controller", "rate_hz")
+        cfg = replace(cfg, "controller", rate_hz=rate)
     return cfg
+
+
+def flag_number(text: str, flag: str, cfg: Config, section: str, key: str) -> float:
+    """Parse a flag's number and check it against the schema's bounds for ``section.key``.
+
+    A flag that stands for a configuration key (``--rate`` for ``controller.rate_hz``) takes
+    exactly the values the key takes, its safety bound included (lifted by ``[unsafe] allow``).
+    """
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"expected a number, got {text!r}", flag) from None
+    field = next(f for f in dataclasses.fields(getattr(cfg, section)) if f.name == key)
+    meta = field.metadata
+    dotted = f"{section}.{key}"
+    gt, ge = meta.get("gt"), meta.get("ge")
+    le = meta.get("le")
+    if meta.get("safe_le") is not None and dotted not in cfg.unsafe.allow:
+        le = meta["safe_le"] if le is None else min(le, meta["safe_le"])
+    limits = " and ".join(p for p in (f"greater than {gt:g}" if gt is not None else "",
+                                      f"at least {ge:g}" if ge is not None else "",
+                                      f"at most {le:g}" if le is not None else "") if p)
+    if not math.isfinite(value) or (gt is not None and not value > gt) or (
+            ge is not None and not value >= ge) or (le is not None and not value <= le):
+        raise UsageError(f"expected a finite number{' ' + limits if limits else ''} "
+                         f"({dotted}), got {text!r}", flag)
+    return value
+
+
+#: Largest noise seed: numpy's generators take any integer from 0, the seed is kept to 64 bits.
+MAX_SEED = 2**64 - 1
+
+
+def check_seed(seed: int, flag: str = "--seed") -> int:
+    """A noise seed from 0 to :data:`MAX_SEED`; :class:`UsageError` naming ``flag`` otherwise."""
+    if not 0 <= seed <= MAX_SEED:
+        raise UsageError(f"must be an integer from 0 to 2**64 - 1, got {seed}", flag)
+    return seed
+
+
+def check_seconds(value: float | None, flag: str, *, low_s: float = 0.0, high_s: float,
+                  zero_ok: bool = False) -> float | None:
+    """A time flag: finite, above ``low_s`` (or equal to it with ``zero_ok``), at most ``high_s``.
+
+    None (the flag not given) passes. Infinite or NaN seconds, or a time no clock or counter of
+    ours can hold, is a :class:`UsageError` naming the flag.
+    """
+    if value is None:
+        return None
+    above = value >= low_s if zero_ok else value > low_s
+    if not (math.isfinite(value) and above and value <= high_s):
+        low = f"at least {low_s:g}" if zero_ok else f"more than {low_s:g}"
+        raise UsageError(f"must be a number of seconds, {low} and at most {high_s:g}, got "
+                         f"{value}", flag)
+    return value

@@ -10,15 +10,13 @@ lists its commands: ``omr-fw run`` on the robot builds the same parser and must 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import math
 from pathlib import Path
 from typing import Any
 
-from omr_fw.commands._common import add_config_args
-from omr_fw.config import DESIGNS, Config, load_config, replace
+from omr_fw.commands._common import add_config_args, flag_number
+from omr_fw.config import DESIGNS, load_config, replace
 from omr_fw.config_check import check_config
-from omr_fw.errors import ConfigError, UsageError
+from omr_fw.errors import ConfigError
 from omr_fw.protocol.dbc import load_dbc
 from omr_fw.tables import TABLES_ENV, default_tables_path, write_tables
 
@@ -55,23 +53,6 @@ def add_subparser(subparsers: Any) -> None:
     parser.set_defaults(func=_run)
 
 
-def _flag_number(text: str, flag: str, cfg: Config, section: str, key: str) -> float:
-    """Parse a flag's number and check it against the schema's bounds for its key."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise UsageError(f"expected a number, got {text!r}", flag) from None
-    field = next(f for f in dataclasses.fields(getattr(cfg, section)) if f.name == key)
-    gt, le = field.metadata.get("gt"), field.metadata.get("le")
-    limits = " and ".join(p for p in (f"greater than {gt:g}" if gt is not None else "",
-                                      f"at most {le:g}" if le is not None else "") if p)
-    if not math.isfinite(value) or (gt is not None and not value > gt) or (
-            le is not None and not value <= le):
-        raise UsageError(f"expected a finite number{' ' + limits if limits else ''} "
-                         f"({section}.{key}), got {text!r}", flag)
-    return value
-
-
 def _run(args: argparse.Namespace) -> int:
     from omr_fw.bake import bake_report
 
@@ -82,7 +63,7 @@ def _run(args: argparse.Namespace) -> int:
         text = getattr(args, dest)
         if text is None:
             continue
-        cfg = replace(cfg, section, **{key: _flag_number(text, flag, cfg, section, key)})
+        cfg = replace(cfg, section, **{key: flag_number(text, flag, cfg, section, key)})
         flagged[f"{section}.{key}"] = flag
 
     def key_where(key: str) -> str:

@@ -16,7 +16,7 @@ from typing import Any
 import can
 
 from omr_fw.busio import BusSettings, open_settings, resolve_bus
-from omr_fw.commands._common import add_bus_args, add_config_args, config_from_args
+from omr_fw.commands._common import add_bus_args, add_config_args, check_seconds, config_from_args
 from omr_fw.errors import BusError, UsageError
 from omr_fw.protocol.codec import build_codecs
 from omr_fw.protocol.dbc import dbc_version, load_dbc
@@ -29,6 +29,10 @@ ACTIONS = {"start": "Start", "stop": "Stop", "estop": "EmergencyStop", "reset": 
 #: Frames sent per run when --repeat is not given.
 DEFAULT_REPEAT = {"estop": 2}
 SEND_TIMEOUT_S = 1.0
+#: Longest ``--interval`` between frames [s].
+MAX_INTERVAL_S = 3600.0
+#: Longest ``watch --timeout`` [s] (a day).
+MAX_TIMEOUT_S = 86400.0
 #: How long one ``recv`` waits before the watch loop looks at its timeout again [s].
 RECV_POLL_S = 0.1
 
@@ -72,8 +76,7 @@ def _send(args: argparse.Namespace) -> int:
         raise UsageError(f"counter must be 0..15, got {args.counter}", "flag --counter")
     if args.repeat < 0:
         raise UsageError(f"repeat must be >= 0, got {args.repeat}", "flag --repeat")
-    if not args.interval >= 0.0:
-        raise UsageError(f"interval must be >= 0, got {args.interval}", "flag --interval")
+    check_seconds(args.interval, "flag --interval", high_s=MAX_INTERVAL_S, zero_ok=True)
     settings = _bus_settings(args)
     tx = HostCommandTransmitter(load_dbc(), first_counter=args.counter)
     code = {name: value for value, name in tx.codes.names.items()}[args.choice]
@@ -101,8 +104,7 @@ def _send(args: argparse.Namespace) -> int:
 def _watch(args: argparse.Namespace) -> int:
     if args.count is not None and args.count < 1:
         raise UsageError(f"count must be >= 1, got {args.count}", "flag --count")
-    if args.timeout is not None and not args.timeout > 0.0:
-        raise UsageError(f"timeout must be > 0, got {args.timeout}", "flag --timeout")
+    check_seconds(args.timeout, "flag --timeout", high_s=MAX_TIMEOUT_S)
     settings = _bus_settings(args)
     db = load_dbc()
     rx = FirmwareStatusReceiver(db, build_codecs(db))

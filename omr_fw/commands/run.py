@@ -17,13 +17,20 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from omr_fw.commands._common import add_bus_args, add_config_args, config_from_args
+from omr_fw.commands._common import (
+    add_bus_args,
+    add_config_args,
+    check_seconds,
+    config_from_args,
+)
 from omr_fw.config import Config, resolve_timeouts
 from omr_fw.config_check import check_config
 from omr_fw.errors import ConfigError, TablesError, UsageError
 from omr_fw.protocol.busload import bus_load, max_rate_hz
 from omr_fw.protocol.dbc import dbc_version, load_dbc, source_cycles
 
+#: Longest ``--duration`` [s] (a year); without the flag the firmware runs until a signal.
+MAX_DURATION_S = 365 * 86400.0
 #: Load above which a real bus gets a warning at start-up.
 BUS_LOAD_WARN = 0.70
 
@@ -87,6 +94,9 @@ def _startup_report(cfg: Config, tables: Any, path: Path, db: Any, *, interface:
           f"{tables.duration_s:.3f} s, max wheel speed {h.get('max_wheel_speed_rad_s', 0):.2f} "
           f"rad/s, baked by omr-fw {h.get('tool_version', '?')}", file=sys.stderr)
     print(f"  DBC: OmrDbcVersion {dbc_version(db)}", file=sys.stderr)
+    if cfg.unsafe.allow:
+        print(f"warning: safety bounds lifted by [unsafe] allow: {', '.join(cfg.unsafe.allow)}",
+              file=sys.stderr)
     load = bus_load(db, c.rate_hz, bitrate)
     print(f"  bus: {interface} {channel} at {bitrate} bit/s, load {load.fraction:.1%} "
           f"({load.frames_per_s:.0f} frames/s, worst-case stuffing)", file=sys.stderr)
@@ -108,8 +118,7 @@ def _run(args: argparse.Namespace) -> int:
     from omr_fw.runtime.deploy_opts import apply_deploy_options
     from omr_fw.runtime.firmware import Firmware
 
-    if args.duration is not None and not args.duration > 0:
-        raise UsageError(f"--duration must be positive, got {args.duration}", "--duration")
+    check_seconds(args.duration, "--duration", high_s=MAX_DURATION_S)
     cfg = config_from_args(args)
     db = load_dbc()
     problems = check_config(cfg, db, with_trajectory=False)

@@ -15,7 +15,7 @@ import json
 import sys
 from typing import Any
 
-from omr_fw.commands._common import add_config_args, config_with_design_and_rate
+from omr_fw.commands._common import add_config_args, check_seed, config_with_design_and_rate
 from omr_fw.config import DESIGNS, Config
 from omr_fw.errors import UsageError
 
@@ -71,8 +71,10 @@ def _sim(args: argparse.Namespace) -> int:
     if args.list_faults:
         print(describe_faults())
         return 0
+    check_seed(args.seed)
     inject = [parse_injection(text) for text in args.inject]
     cfg = config_with_design_and_rate(args)
+    _check_safety(cfg, args.config or "defaults")
     plant = load_plant(args.plant, list(args.overrides))
     if args.compare:
         if args.tables or args.plot or args.log or inject:
@@ -84,6 +86,7 @@ def _sim(args: argparse.Namespace) -> int:
         print(json.dumps(both, sort_keys=True) if args.json else format_compare(both))
         return 0
     tables = _tables(args, cfg)
+    _check_injections(inject, cfg, tables)
     _print_bus_load(cfg)
     if args.plot:
         _check_matplotlib()
@@ -121,6 +124,28 @@ def _tables(args: argparse.Namespace, cfg: Config) -> Any:
     from omr_fw.bake import bake
 
     return bake(cfg)
+
+
+def _check_safety(cfg: Config, source: str) -> None:
+    """The safety bounds of the resolved timeouts and the black box's size, as ``run`` has.
+
+    Not all of ``run``'s checks: the bus load of the real bus is only reported here.
+    """
+    from omr_fw.config import check_safety
+    from omr_fw.protocol.dbc import load_dbc, source_cycles
+
+    check_safety(cfg, source_cycles(load_dbc()), source)
+
+
+def _check_injections(inject: list[Any], cfg: Config, tables: Any) -> None:
+    """Every injection ends within the run of the mission (:func:`hil.faults.check_within`)."""
+    from hil.faults import check_within
+    from hil.sil import TAIL_S
+
+    arming_s = cfg.runtime.arming_timeout_s + 1.0
+    check_within(inject, arming_s + tables.duration_s + 2 * TAIL_S,
+                 f"{arming_s:g} s of arming, the mission's {tables.duration_s:g} s and "
+                 f"{2 * TAIL_S:g} s after it")
 
 
 def _print_bus_load(cfg: Config) -> None:

@@ -15,9 +15,12 @@ import math
 import sys
 from typing import Any
 
-from omr_fw.commands._common import add_config_args, config_with_design_and_rate
+from omr_fw.commands._common import add_config_args, check_seed, config_with_design_and_rate
 from omr_fw.config import DESIGNS
 from omr_fw.errors import UsageError
+
+#: Most worker processes of a sweep (each runs whole missions).
+MAX_WORKERS = 64
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -93,6 +96,9 @@ def _tune(args: argparse.Namespace) -> int:
 
     if args.workers < 1:
         raise UsageError(f"must be at least 1, got {args.workers}", "--workers")
+    if args.workers > MAX_WORKERS:
+        raise UsageError(f"must be at most {MAX_WORKERS}, got {args.workers}", "--workers")
+    check_seed(args.seed)
     cfg = config_with_design_and_rate(args)
     plant = load_plant(args.plant, list(args.overrides))
     validate_plant(plant, cfg.controller.rate_hz, cfg=cfg)

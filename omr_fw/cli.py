@@ -56,6 +56,7 @@ def run_parser(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> i
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
+        print(f"error: no command given, {parser.prog}", file=sys.stderr)
         return 2
     try:
         result: int = args.func(args)

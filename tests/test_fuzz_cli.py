@@ -30,12 +30,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from hil import cli as hil_cli
-from hil.plant_config import PlantConfig
+from hil.plant_config import PlantConfig, validate_plant
 from omr_fw import cli as fw_cli
 from omr_fw.bake import bake
-from omr_fw.config import Config, load_config
-from omr_fw.protocol.dbc import default_dbc_path, load_dbc
+from omr_fw.config import Config, load_config, safety_problems
+from omr_fw.errors import ConfigError
+from omr_fw.protocol.dbc import default_dbc_path, load_dbc, source_cycles
 from omr_fw.tables import _CRC, _PREAMBLE, FORMAT_VERSION, MAGIC, tables_to_bytes
+from tests.test_bad_files import without_message
 
 FUZZ = settings(max_examples=120, deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow,
@@ -255,6 +257,13 @@ def header_image(header: dict[str, Any], data: bytes) -> bytes:
     return body + _CRC.pack(zlib.crc32(body))
 
 
+def raw_header_image(text: bytes) -> bytes:
+    """A tables image with this header text and no data, its sizes and CRC consistent."""
+    head = text + b" " * (-(_PREAMBLE.size + len(text)) % 16)
+    body = _PREAMBLE.pack(MAGIC, FORMAT_VERSION, len(head)) + head
+    return body + _CRC.pack(zlib.crc32(body))
+
+
 def test_fuzz_tables_files(tables_file: Path, tmp_path: Path, accept_at_work: None,
                            capsys: pytest.CaptureFixture[str]) -> None:
     good = tables_file.read_bytes()
@@ -262,12 +271,17 @@ def test_fuzz_tables_files(tables_file: Path, tmp_path: Path, accept_at_work: No
 
     base = read_tables(tables_file)
     data = base.data.astype("<f4").tobytes()
-    headers = st.tuples(st.sampled_from(sorted(base.header)), JSON).map(
+    # a field replaced by any JSON value, or by a troublemaker of the wrong type
+    values = st.one_of(JSON, st.sampled_from(["abc", None, [1], {"a": 1}, 10**400, True]))
+    headers = st.tuples(st.sampled_from(sorted(base.header)), values).map(
         lambda kv: header_image({**base.header, kv[0]: kv[1]}, data))
+    nested = st.integers(1, 100_000).map(
+        lambda n: raw_header_image(b"[" * n + b"]" * n))
     path = tmp_path / "fuzz.omrt"
 
     @FUZZ
-    @given(image=st.one_of(st.just(good), st.binary(max_size=512), mutated(good), headers),
+    @given(image=st.one_of(st.just(good), st.binary(max_size=512), mutated(good), headers,
+                           headers, nested),
            command=st.sampled_from(["info", "sim", "run"]))
     def one(image: bytes, command: str) -> None:
         path.write_bytes(image)
@@ -289,12 +303,25 @@ CONFIG_TEXT = (b'[controller]\nrate_hz = 10.0\nzeta = 0.5\n[timeouts]\npose_time
 PLANT_TEXT = b"[plant]\nmotor_lag_s = 0.05\nwheel_slip = [0.0, 0.1, 0.0, 0.0]\n"
 
 
+#: TOML values of every kind of trouble: nesting, integers beyond floats and beyond int(),
+#: wrong types, values beyond bounds.
+TOML_TROUBLE = ["[" * 3000 + "]" * 3000, "{a = " * 2000 + "1" + "}" * 2000, "1" + "0" * 400,
+                "-1" + "0" * 400, "9" * 5000, "nan", "inf", "-inf", "1e308", "-1", "0",
+                "1e-12", "4611686018427387904", '"x"', "true", "[]", "[[0, 0]]", "1e5", "99",
+                "65535", "20000"]
+#: Documents of one key set to a troublemaker, for every key of the schemas.
+toml_docs = st.tuples(st.sampled_from(KEYS), st.sampled_from(TOML_TROUBLE)).map(
+    lambda kv: f"[{kv[0].rpartition('.')[0]}]\n{kv[0].rpartition('.')[2]} = {kv[1]}\n"
+    .encode() if "." in kv[0] else f"{kv[0]} = {kv[1]}\n".encode())
+
+
 def test_fuzz_configuration_and_plant_files(tmp_path: Path, accept_at_work: None,
                                             capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "fuzz.toml"
 
     @FUZZ
-    @given(text=st.one_of(st.binary(max_size=256), mutated(CONFIG_TEXT), mutated(PLANT_TEXT)),
+    @given(text=st.one_of(st.binary(max_size=256), mutated(CONFIG_TEXT), mutated(PLANT_TEXT),
+                          toml_docs, toml_docs),
            argv=st.sampled_from([["config", "check", "{}"], ["config", "show", "--config", "{}"],
                                  ["sim", "--rate", "10", "--plant", "{}"],
                                  ["sim", "--config", "{}"]]))
@@ -312,20 +339,32 @@ def test_fuzz_dbc_files(tmp_path: Path) -> None:
     from omr_fw.errors import ProtocolError
 
     good = default_dbc_path().read_bytes()
+    text = good.decode("cp1252")
+    ids = [int(line.split()[1]) for line in text.splitlines() if line.startswith("BO_ ")]
     path = tmp_path / "fuzz.dbc"
+    # a message taken out, or a cycle time changed: the DBC loads, its users must refuse it
+    edited = st.one_of(
+        st.sampled_from(ids).map(lambda fid: without_message(text, fid).encode("cp1252")),
+        st.tuples(st.sampled_from(ids), st.sampled_from([1, 65535, 5000])).map(
+            lambda t: text.replace(f'BA_ "GenMsgCycleTime" BO_ {t[0]} ',
+                                   f'BA_ "GenMsgCycleTime" BO_ {t[0]} {t[1]};\n//').encode()))
 
     @settings(FUZZ, max_examples=60)
-    @given(image=st.one_of(st.binary(max_size=256), mutated(good)))
+    @given(image=st.one_of(st.binary(max_size=256), mutated(good), edited))
     def one(image: bytes) -> None:
         path.write_bytes(image)
         load_dbc.cache_clear()
-        where = str(path)
+        where: str | None = str(path)
         try:
-            load_dbc(str(path))
+            db = load_dbc(str(path))
+            safety_problems(Config(), source_cycles(db))
+            validate_plant(PlantConfig(), 100.0, cfg=Config(), db=db)
         except ProtocolError as exc:
-            where = str(exc.where)
+            where = str(exc.where) if exc.where in (str(path), "DBC") else None
+        except ConfigError as exc:
+            where = exc.where
         finally:
             load_dbc.cache_clear()
-        assert where == str(path)
+        assert where is not None
 
     one()

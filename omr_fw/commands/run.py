@@ -28,6 +28,7 @@ from typing import Any
 from omr_fw.commands._common import (
     add_bus_args,
     add_config_args,
+    check_seconds,
     config_from_args,
     describe_config,
 )
@@ -45,6 +46,8 @@ from omr_fw.protocol.dbc import (
 
 #: A stop request older than this, the loop not out yet: a further signal aborts the tick [s].
 STUCK_S = 1.0
+#: Longest ``--duration`` [s] (a year); without the flag the firmware runs until a signal.
+MAX_DURATION_S = 365 * 86400.0
 #: Load above which a real bus gets a warning at start-up.
 BUS_LOAD_WARN = 0.70
 
@@ -122,6 +125,9 @@ def _startup_report(cfg: Config, tables: Any, path: Path, db: Any, *, interface:
     print(f"  DBC: OmrDbcVersion {dbc_version(db)}, "
           f"{ident.describe() if ident else 'identity unknown'}; tables baked against "
           f"{h.get('dbc_sha256') or 'a DBC they do not record'}", file=sys.stderr)
+    if cfg.unsafe.allow:
+        print(f"warning: safety bounds lifted by [unsafe] allow: {', '.join(cfg.unsafe.allow)}",
+              file=sys.stderr)
     load = bus_load(db, c.rate_hz, bitrate)
     print(f"  bus: {interface} {channel} at {bitrate} bit/s, load {load.fraction:.1%} "
           f"({load.frames_per_s:.0f} frames/s, worst-case stuffing)", file=sys.stderr)
@@ -145,8 +151,7 @@ def _run(args: argparse.Namespace) -> int:
     from omr_fw.runtime.firmware import Firmware
     from omr_fw.tables import check_tables_dbc
 
-    if args.duration is not None and not args.duration > 0:
-        raise UsageError(f"--duration must be positive, got {args.duration}", "--duration")
+    check_seconds(args.duration, "--duration", high_s=MAX_DURATION_S)
     cfg = config_from_args(args)
     if args.assume_at_start and not args.autostart:
         raise UsageError("only with --autostart (host start --at-start is its counterpart "

@@ -25,6 +25,7 @@ import cantools
 
 from omr_fw.config import BusConfig, SourceCycles
 from omr_fw.errors import ConfigError, ProtocolError
+from omr_fw.files import TEXT_FILE_CAP_BYTES, read_regular_file
 
 #: The protocol version this firmware speaks (the DBC's ``OmrDbcVersion`` attribute).
 SUPPORTED_DBC_VERSION = 2
@@ -55,11 +56,13 @@ class DbcIdentity:
 
 
 def file_sha256(path: str | Path) -> str:
-    """SHA-256 (hex) of a file's bytes; ProtocolError naming the file when it cannot be read."""
-    try:
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    except OSError as exc:
-        raise ProtocolError(f"cannot read the DBC ({exc.strerror or exc})", str(path)) from None
+    """SHA-256 (hex) of a file's bytes; ProtocolError naming the file when it cannot be read.
+
+    Read as every DBC is (:func:`omr_fw.files.read_regular_file`): a FIFO or a device named as
+    the DBC is refused, not read forever.
+    """
+    data = read_regular_file(str(path), TEXT_FILE_CAP_BYTES, ProtocolError, "a DBC file")
+    return hashlib.sha256(data).hexdigest()
 
 
 def dbc_identity(bus: BusConfig) -> DbcIdentity:
@@ -134,11 +137,19 @@ def load_dbc(path: str | None = None) -> Any:
     ident = dbc_identity(BusConfig()) if path is None else None
     p = str(path) if path is not None else str(default_dbc_path())
     try:
-        db = cantools.database.load_file(p, database_format="dbc", strict=True)
-    except FileNotFoundError:
-        raise ProtocolError("DBC file not found", p) from None
+        data = read_regular_file(p, TEXT_FILE_CAP_BYTES, ProtocolError, "a DBC file")
+    except ProtocolError as exc:
+        if exc.what == "file not found":
+            raise ProtocolError("DBC file not found", p) from None
+        raise
+    try:
+        # cp1252: the encoding cantools' load_file reads a DBC file with.
+        db = cantools.database.load_string(data.decode("cp1252"), database_format="dbc",
+                                           strict=True)
+    except RecursionError:
+        raise ProtocolError("not a valid DBC (nested too deeply)", p) from None
     except Exception as exc:  # cantools raises many types for a malformed file
-        raise ProtocolError(f"not a valid DBC ({exc})", p) from None
+        raise ProtocolError(f"not a valid DBC ({_brief(exc)})", p) from None
     version = dbc_version(db)
     if version != SUPPORTED_DBC_VERSION:
         raise ProtocolError(
@@ -146,6 +157,11 @@ def load_dbc(path: str | None = None) -> Any:
     if ident is not None:
         setattr(db, _IDENTITY_ATTR, ident)
     return db
+
+
+def _brief(exc: Exception) -> str:
+    text = str(exc).replace("\n", " ")
+    return text if len(text) <= 200 else text[:197] + "..."
 
 
 def dbc_version(db: Any) -> int | None:

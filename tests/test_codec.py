@@ -2,6 +2,9 @@
 
 Reference for every comparison: cantools ``Message.encode`` (strict) of the clamped physical
 values plus cantools' ``apply_profile2_crc``, and ``Message.decode(decode_choices=False)``.
+Every shipped message is checked twice: through the checked-in generated module
+(``build_codecs`` of the shipped DBC) and through the same source compiled at run time (``<name>
+@runtime``, what a DBC named in ``[bus] dbc`` gets); the synthetic messages only at run time.
 """
 
 from __future__ import annotations
@@ -59,6 +62,8 @@ UNALIGNED_DB: Any = cantools.database.load_string(UNALIGNED_DBC, database_format
                                                   strict=True)
 ALL: dict[str, tuple[Any, MessageCodec]] = {
     **{name: (DB.get_message_by_name(name), CODECS[name]) for name in NAMES},
+    **{f"{name}@runtime": (msg, MessageCodec(msg))
+       for name, msg in ((n, DB.get_message_by_name(n)) for n in NAMES)},
     "Mixed": (MIXED_DB.get_message_by_name("Mixed"), MessageCodec(MIXED_DB.messages[0])),
     "Odd": (UNALIGNED_DB.get_message_by_name("Odd"), MessageCodec(UNALIGNED_DB.messages[0])),
 }
@@ -190,8 +195,12 @@ def test_saturation_at_the_limits() -> None:
     assert out == pytest.approx([83.88607, -83.88607], abs=1e-12)
 
 
-def test_nan_encodes_as_zero_and_is_counted() -> None:
-    codec = MessageCodec(DB.get_message_by_name("MotorCmdB"))
+@pytest.mark.parametrize("make", [
+    lambda: build_codecs(load_dbc())["MotorCmdB"],            # the checked-in module
+    lambda: MessageCodec(DB.get_message_by_name("MotorCmdB")),  # compiled at run time
+], ids=["generated", "runtime"])
+def test_nan_encodes_as_zero_and_is_counted(make: Any) -> None:
+    codec: MessageCodec = make()
     out = codec.new_values()
     assert codec.decode_into(codec.encode([math.nan, 1.0], 0), out) == RxStatus.OK
     assert out == [0.0, pytest.approx(1.0)]
@@ -261,7 +270,9 @@ def test_out_of_range_values_with_a_good_crc_are_rejected() -> None:
     assert codec.decode_into(crc_valid(fb, codec, {"W2_Status": 3}, 5), out) == RxStatus.OK
     host = DB.get_message_by_name("HostCommand")
     hc = CODECS["HostCommand"]
-    for code in (0, 6, 255):
+    listed = host.get_signal_by_name("Host_Command").choices
+    for code in (0, max(listed) + 1, 255):   # below, just above and far above the table
+        assert code not in listed
         assert hc.decode_into(crc_valid(host, hc, {"Host_Command": code}, 0),
                               hc.new_values()) == RxStatus.OUT_OF_RANGE
 

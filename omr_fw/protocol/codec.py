@@ -27,22 +27,28 @@ from typing import Any
 
 from omr_fw.errors import ProtocolError
 from omr_fw.protocol.codegen import (
+    Bytes,
     CheckedUnpacker,
+    DecField,
+    EncField,
+    MessageFunctions,
+    MessageLayout,
     Packer,
-    build_checked_unpacker,
-    build_packer,
-    build_unpacker,
+    SignalDoc,
+    Unpacker,
+    compile_message,
 )
+from omr_fw.protocol.dbc import dbc_sha256_of
 from omr_fw.protocol.e2e import CounterCheck, RxStatus, crc8_profile2, data_ids_of
 from omr_fw.protocol.frame_buffer import FrameBuffer
+from omr_fw.protocol.generated import omr_codec
 
-__all__ = ["MessageCodec", "RxStatus", "build_codecs"]
+__all__ = ["MessageCodec", "RxStatus", "build_codecs", "message_layout"]
 
 #: Profile 2 layout every message must have: (start bit, length) of the CRC and the counter.
 CRC_LAYOUT = (0, 8)
 COUNTER_LAYOUT = (8, 4)
 
-Bytes = bytes | bytearray | memoryview
 # Members the per-frame methods return, as module globals (a class-attribute read of an enum
 # member costs ~70 ns in CPython 3.11).
 _RX_BAD_LENGTH = RxStatus.BAD_LENGTH
@@ -83,93 +89,113 @@ def _raw_bounds(signal: Any, where: str) -> tuple[int, int, float, float]:
     return raw_lo, raw_hi, float(phys_lo), float(phys_hi)
 
 
+def _check_e2e_layout(message: Any, where: str) -> None:
+    """ProtocolError unless ``message`` carries profile 2's CRC and counter where it puts them."""
+    for suffix, (start, length) in (("CRC", CRC_LAYOUT), ("Counter", COUNTER_LAYOUT)):
+        name = f"{message.name}_{suffix}"
+        try:
+            sig = message.get_signal_by_name(name)
+        except KeyError:
+            raise ProtocolError(f"no signal {name}: E2E profile 2 needs a CRC in byte 0 "
+                                f"and a counter in the low nibble of byte 1", where) from None
+        if (sig.byte_order != "little_endian" or sig.start != start or sig.length != length
+                or sig.is_signed or sig.scale != 1 or sig.offset != 0):
+            raise ProtocolError(f"signal {name} must be unsigned Intel {start}|{length} "
+                                f"(1,0) for E2E profile 2", where)
+    if int(message.length) < 2:
+        raise ProtocolError("E2E profile 2 needs at least 2 bytes", where)
+
+
+def _payload(message: Any) -> list[Any]:
+    """The signals of ``message`` without its E2E CRC and counter, in DBC order."""
+    e2e_names = {f"{message.name}_CRC", f"{message.name}_Counter"}
+    return [s for s in message.signals if s.name not in e2e_names]
+
+
+def message_layout(message: Any) -> MessageLayout:
+    """The layout the generated code of ``message`` (a cantools ``Message``) is written from.
+
+    ProtocolError naming the message when it is unfit: multiplexed, extended, FD or longer than
+    8 bytes, without profile 2's CRC and counter, with a float signal or a range that is not a
+    multiple of its factor or does not fit its bits.
+    """
+    where = f"DBC message {message.name}"
+    if message.is_container or message.is_multiplexed():
+        raise ProtocolError("multiplexed and container messages are not supported", where)
+    if message.is_extended_frame or message.is_fd or message.length > 8:
+        raise ProtocolError("this bus is classic CAN with 11-bit IDs and <= 8 bytes", where)
+    data_ids = data_ids_of(message)
+    _check_e2e_layout(message, where)
+    enc: list[EncField] = []
+    dec: list[DecField] = []
+    docs: list[SignalDoc] = []
+    total_bits = 8 * int(message.length)
+    for idx, sig in enumerate(_payload(message)):
+        if sig.is_float:
+            raise ProtocolError(f"signal {sig.name}: float signals are not supported", where)
+        length = int(sig.length)
+        mask = (1 << length) - 1
+        big = sig.byte_order == "big_endian"
+        # Little endian: bit i of the payload's little-endian integer is DBC bit i. Big
+        # endian: cantools counts bits MSB-first over the big-endian integer.
+        shift = total_bits - _sequential_start(sig) - length if big else int(sig.start)
+        raw_lo, raw_hi, phys_lo, phys_hi = _raw_bounds(sig, where)
+        zero = min(max(0.0, phys_lo), phys_hi)
+        enc.append((idx, big, shift, mask, phys_lo, phys_hi, zero, sig.offset, sig.scale))
+        sign_bit = (1 << (length - 1)) if sig.is_signed else 0
+        allowed = frozenset(int(k) for k in sig.choices) if sig.choices else None
+        dec.append((idx, big, shift, mask, sign_bit, raw_lo, raw_hi, sig.scale, sig.offset,
+                    allowed))
+        docs.append(SignalDoc(str(sig.name), str(sig.unit or ""), int(sig.start), length, big,
+                              bool(sig.is_signed)))
+    return MessageLayout(str(message.name), int(message.frame_id), int(message.length),
+                         data_ids, tuple(enc), tuple(dec), tuple(docs))
+
+
 class MessageCodec:
     """Packer/unpacker of one E2E-protected message, built from its cantools definition.
 
     ``signals`` are the payload signals in DBC order, without ``<Msg>_CRC`` and
     ``<Msg>_Counter``; value sequences are in that order. The per-call methods build no
     containers (only the ints/floats of the arithmetic and encoding's one ``int.to_bytes``).
-    Their bodies are generated from the layout at construction (:mod:`omr_fw.protocol.codegen`:
-    straight-line code with the shifts and limits as constants, no per-signal loop).
+    Their bodies are straight-line code written from the layout (:mod:`omr_fw.protocol.codegen`):
+    ``functions`` when given (the checked-in module's, for the DBC it was generated from),
+    else compiled at construction.
     """
 
-    __slots__ = ("_dec", "_enc", "_nan_count", "_unpack", "choices", "data_ids",
-                 "decode_checked", "frame_id", "length", "maxima", "message", "minima", "name",
-                 "pack", "signals", "units")
+    __slots__ = ("_nan_count", "_unpack", "choices", "data_ids", "decode_checked", "frame_id",
+                 "layout", "length", "maxima", "message", "minima", "name", "pack", "signals",
+                 "units")
 
-    def __init__(self, message: Any) -> None:
-        """Derive the layout from ``message`` (a cantools ``Message``); ProtocolError if unfit."""
-        where = f"DBC message {message.name}"
-        if message.is_container or message.is_multiplexed():
-            raise ProtocolError("multiplexed and container messages are not supported", where)
-        if message.is_extended_frame or message.is_fd or message.length > 8:
-            raise ProtocolError("this bus is classic CAN with 11-bit IDs and <= 8 bytes", where)
+    def __init__(self, message: Any, functions: MessageFunctions | None = None) -> None:
+        """Derive the layout from ``message`` (a cantools ``Message``); ProtocolError if unfit.
+
+        ``functions`` must have been generated from this very layout (the checked-in module is
+        matched to its DBC by SHA-256 in :func:`build_codecs`).
+        """
+        self.layout = layout = message_layout(message)
         self.message = message
-        self.name: str = message.name
-        self.frame_id: int = int(message.frame_id)
-        self.length: int = int(message.length)
-        self.data_ids: tuple[int, ...] = data_ids_of(message)
-        self._check_e2e_layout(message, where)
-        e2e_names = {f"{self.name}_CRC", f"{self.name}_Counter"}
-        payload = [s for s in message.signals if s.name not in e2e_names]
+        self.name: str = layout.name
+        self.frame_id: int = layout.frame_id
+        self.length: int = layout.length
+        self.data_ids: tuple[int, ...] = layout.data_ids
+        payload = _payload(message)
         self.signals: tuple[str, ...] = tuple(s.name for s in payload)
         self.units: tuple[str, ...] = tuple(s.unit or "" for s in payload)
         self.choices: tuple[dict[int, str] | None, ...] = tuple(
             ({int(k): str(v) for k, v in s.choices.items()} if s.choices else None)
             for s in payload)
-        enc: list[tuple[int, bool, int, int, float, float, float, float, float]] = []
-        dec: list[tuple[int, bool, int, int, int, int, int, Any, Any, frozenset[int] | None]] = []
-        minima: list[float] = []
-        maxima: list[float] = []
-        total_bits = 8 * self.length
-        for idx, sig in enumerate(payload):
-            if sig.is_float:
-                raise ProtocolError(f"signal {sig.name}: float signals are not supported", where)
-            length = int(sig.length)
-            mask = (1 << length) - 1
-            big = sig.byte_order == "big_endian"
-            # Little endian: bit i of the payload's little-endian integer is DBC bit i. Big
-            # endian: cantools counts bits MSB-first over the big-endian integer.
-            shift = total_bits - _sequential_start(sig) - length if big else int(sig.start)
-            raw_lo, raw_hi, phys_lo, phys_hi = _raw_bounds(sig, where)
-            zero = min(max(0.0, phys_lo), phys_hi)
-            enc.append((idx, big, shift, mask, phys_lo, phys_hi, zero, sig.offset, sig.scale))
-            sign_bit = (1 << (length - 1)) if sig.is_signed else 0
-            allowed = frozenset(int(k) for k in sig.choices) if sig.choices else None
-            dec.append((idx, big, shift, mask, sign_bit, raw_lo, raw_hi, sig.scale, sig.offset,
-                        allowed))
-            minima.append(phys_lo)
-            maxima.append(phys_hi)
-        self._enc = tuple(enc)
-        self._dec = tuple(dec)
-        label = f"{self.name} 0x{self.frame_id:03X}"
+        self.minima: tuple[float, ...] = tuple(f[4] for f in layout.enc)
+        self.maxima: tuple[float, ...] = tuple(f[5] for f in layout.enc)
+        make_packer, unpack, decode_checked = functions or compile_message(layout)
         self._nan_count = [0]
         #: :meth:`encode_into` as a plain function ``(values, counter, out)``: the generated
         #: code itself, for transmitters on the tick path (one call less per frame).
-        self.pack: Packer = build_packer(self._enc, self.length, self.data_ids, label,
-                                         self._nan_count)
-        self._unpack = build_unpacker(self._dec, label)
+        self.pack: Packer = make_packer(self._nan_count)
+        self._unpack: Unpacker = unpack
         #: :meth:`decode_checked_into` as a plain function ``(data, check, out) -> status``:
         #: the generated code itself, for receivers on the tick path (one call less per frame).
-        self.decode_checked: CheckedUnpacker = build_checked_unpacker(
-            self._dec, self.length, self.data_ids, label)
-        self.minima: tuple[float, ...] = tuple(minima)
-        self.maxima: tuple[float, ...] = tuple(maxima)
-
-    def _check_e2e_layout(self, message: Any, where: str) -> None:
-        for suffix, (start, length) in (("CRC", CRC_LAYOUT), ("Counter", COUNTER_LAYOUT)):
-            name = f"{message.name}_{suffix}"
-            try:
-                sig = message.get_signal_by_name(name)
-            except KeyError:
-                raise ProtocolError(f"no signal {name}: E2E profile 2 needs a CRC in byte 0 "
-                                    f"and a counter in the low nibble of byte 1", where) from None
-            if (sig.byte_order != "little_endian" or sig.start != start or sig.length != length
-                    or sig.is_signed or sig.scale != 1 or sig.offset != 0):
-                raise ProtocolError(f"signal {name} must be unsigned Intel {start}|{length} "
-                                    f"(1,0) for E2E profile 2", where)
-        if self.length < 2:
-            raise ProtocolError("E2E profile 2 needs at least 2 bytes", where)
+        self.decode_checked: CheckedUnpacker = decode_checked
 
     @property
     def nonfinite_count(self) -> int:
@@ -256,9 +282,14 @@ def build_codecs(db: Any) -> dict[str, MessageCodec]:
     """A :class:`MessageCodec` per DBC message, by name; ProtocolError if any is unfit.
 
     Each message must be E2E profile 2 protected: CRC and counter signals where profile 2 puts
-    them and an ``E2E_DataIDs`` attribute of 16 integers 0..255.
+    them and an ``E2E_DataIDs`` attribute of 16 integers 0..255. A database loaded by
+    :func:`~omr_fw.protocol.dbc.load_dbc` or :func:`~omr_fw.protocol.dbc.load_dbc_for` whose
+    SHA-256 is the one :mod:`omr_fw.protocol.generated.omr_codec` was generated from (the
+    shipped DBC) gets that module's functions; any other database gets functions compiled from
+    the same generator at run time.
     """
-    return {m.name: MessageCodec(m) for m in db.messages}
+    generated = omr_codec.MESSAGES if dbc_sha256_of(db) == omr_codec.DBC_SHA256 else {}
+    return {m.name: MessageCodec(m, generated.get(m.name)) for m in db.messages}
 
 
 def choice_code(codec: MessageCodec, signal: str, name: str) -> int:

@@ -45,8 +45,10 @@ def test_check_command_fails_on_a_changed_file_naming_the_command(
     capsys.readouterr()
     assert codegen.main(["--check", "--output", str(out)]) == 1
     err = capsys.readouterr().err
-    assert err.startswith("error: ") and err.count("\n") == 1
-    assert str(out) in err and codegen.WRITE_COMMAND in err
+    assert err.startswith("error: ")
+    assert err.count("\n") == 1
+    assert str(out) in err
+    assert codegen.WRITE_COMMAND in err
     assert codegen.main(["--check", "--output", str(tmp_path / "missing.py")]) == 1
     assert codegen.WRITE_COMMAND in capsys.readouterr().err
 
@@ -115,7 +117,8 @@ def test_dbc_text_reaches_the_source_only_as_harmless_characters() -> None:
         doc._replace(name=evil, unit=evil), *layout.docs[1:]))
     source = codegen.message_source(hostile)
     assert '"""\n' not in source.replace('    """\n', "")   # only the generator's own
-    assert "\nimport os" not in source and "\\" not in source
+    assert "\nimport os" not in source
+    assert "\\" not in source
     make_packer, _unpack, _decode = codegen.compile_message(hostile)
     out = bytearray(8)
     make_packer([0])([0.5, 1.0], 3, out)

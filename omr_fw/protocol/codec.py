@@ -1,11 +1,13 @@
 """Fast per-message packers/unpackers derived from cantools' own signal definitions.
 
-The DBC is the one description of every frame (rule 4). At start-up :func:`build_codecs` reads
-each cantools ``Message`` — start bit, length, byte order, signedness, factor, offset, minimum,
-maximum, value table — and turns it into precomputed shifts and masks, so the per-tick path pays
-neither cantools' per-call overhead (dicts, range checks, bitstruct) nor crccheck's. A Hypothesis
-test proves encode and decode bit-exact against ``Message.encode``/``Message.decode`` over the
-full signal ranges.
+The DBC is the one description of every frame (rule 4). :func:`message_layout` reads each
+cantools ``Message`` — start bit, length, byte order, signedness, factor, offset, minimum,
+maximum, value table — into shifts, masks and limits, and :mod:`omr_fw.protocol.codegen` writes
+straight-line code from them, so the per-tick path pays neither cantools' per-call overhead
+(dicts, range checks, bitstruct) nor crccheck's. For the shipped DBC that code is the checked-in
+:mod:`omr_fw.protocol.generated.omr_codec`; any other DBC gets the same code compiled at start-up
+(:func:`build_codecs`). Hypothesis tests prove encode and decode bit-exact against
+``Message.encode``/``Message.decode`` over the full signal ranges, for both.
 
 Encoding matches cantools exactly: a physical value ``v`` is clamped to the signal's
 ``[minimum, maximum]`` and then ``raw = round((v - offset) / factor)``, Python's ``round``, i.e.
@@ -41,7 +43,6 @@ from omr_fw.protocol.codegen import (
 from omr_fw.protocol.dbc import dbc_sha256_of
 from omr_fw.protocol.e2e import CounterCheck, RxStatus, crc8_profile2, data_ids_of
 from omr_fw.protocol.frame_buffer import FrameBuffer
-from omr_fw.protocol.generated import omr_codec
 
 __all__ = ["MessageCodec", "RxStatus", "build_codecs", "message_layout"]
 
@@ -288,6 +289,10 @@ def build_codecs(db: Any) -> dict[str, MessageCodec]:
     shipped DBC) gets that module's functions; any other database gets functions compiled from
     the same generator at run time.
     """
+    # Imported here, not at the top: `python -m omr_fw.protocol.codegen --write` imports this
+    # module and must run when the generated file is missing or broken.
+    from omr_fw.protocol.generated import omr_codec  # noqa: PLC0415
+
     generated = omr_codec.MESSAGES if dbc_sha256_of(db) == omr_codec.DBC_SHA256 else {}
     return {m.name: MessageCodec(m, generated.get(m.name)) for m in db.messages}
 

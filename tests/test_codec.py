@@ -60,12 +60,25 @@ BA_ "E2E_DataIDs" BO_ 101 "1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,201";
 '''
 UNALIGNED_DB: Any = cantools.database.load_string(UNALIGNED_DBC, database_format="dbc",
                                                   strict=True)
+# A frame shorter than 8 bytes: the generated code's word-and-crc8_profile2 path.
+SHORT_DBC = MIXED_DBC.replace("BO_ 100 Mixed: 8 A", "BO_ 102 Short: 5 A").split(
+    " SG_ Flag")[0].replace("Mixed_", "Short_") + \
+    ''' SG_ Short_A : 12|4@1+ (1,0) [0|15] "" B
+ SG_ Short_B : 23|10@0- (0.5,-3) [-259|252.5] "V" B
+ SG_ Short_C : 26|4@1+ (2,0) [0|30] "" B
+ SG_ Short_D : 33|7@1- (1,0) [-64|63] "" B
+BA_DEF_ BO_ "E2E_DataIDs" STRING ;
+BA_DEF_DEF_ "E2E_DataIDs" "";
+BA_ "E2E_DataIDs" BO_ 102 "9,8,7,6,5,4,3,2,1,0,10,11,12,13,14,202";
+'''
+SHORT_DB: Any = cantools.database.load_string(SHORT_DBC, database_format="dbc", strict=True)
 ALL: dict[str, tuple[Any, MessageCodec]] = {
     **{name: (DB.get_message_by_name(name), CODECS[name]) for name in NAMES},
     **{f"{name}@runtime": (msg, MessageCodec(msg))
        for name, msg in ((n, DB.get_message_by_name(n)) for n in NAMES)},
     "Mixed": (MIXED_DB.get_message_by_name("Mixed"), MessageCodec(MIXED_DB.messages[0])),
     "Odd": (UNALIGNED_DB.get_message_by_name("Odd"), MessageCodec(UNALIGNED_DB.messages[0])),
+    "Short": (SHORT_DB.get_message_by_name("Short"), MessageCodec(SHORT_DB.messages[0])),
 }
 
 

@@ -17,10 +17,17 @@ The loop rate is 20 Hz and every freshness/command timeout and monitor time is 2
 in seconds"), so that Python's pauses on a slow machine do not trip the watchdogs. The slip
 monitor's tolerance is 0.3 m/s: it compares the firmware's tick clock with the emulator's
 simulated time, and on an emulated CPU those drift apart by more than real slip would; the
-emulator steps every 20 ms (its frames still go out at their DBC cycle, sampled at their own
-times) so that its loop keeps up with wall time on an emulated CPU. Waits are for states (the
-robot moved, the process printed its banner) with limits that only bound a hang: five times
-longer in the VM (``OMR_VM=1``, set by ``tests/vm/run-in-vm.sh``).
+emulator steps every 50 ms, the firmware's period (its frames still go out at their DBC cycle,
+sampled at their own times; a command acts within one firmware period), so that it wakes and
+polls the bus 20 times a second rather than 50. Waits are for states (the robot moved, the
+process printed its banner) with limits that only bound a hang: five times longer in the VM
+(``OMR_VM=1``, set by ``tests/vm/run-in-vm.sh``).
+
+A slow machine is judged apart from a defect (:func:`judge_rejections`): the loop's overruns
+and the emulator's late steps are counted (:class:`Pace`, with each process's CPU share over
+the run: the headroom), and the only rejections tolerated are the counter jumps such stalls
+cause, as many as they can explain. A fault, any other rejection, or a wrong last frame on
+the wire fails, and the failure names the rejections by reason and the overruns.
 """
 
 from __future__ import annotations
@@ -50,8 +57,8 @@ OVERRIDES = (f"controller.rate_hz={RATE_HZ}", "timeouts.pose_timeout_s=2",
              "timeouts.feedback_timeout_s=2", "timeouts.motor_cmd_timeout_s=2",
              "runtime.arming_timeout_s=10", "monitor.runaway_time_s=2",
              "monitor.slip_time_s=2", "monitor.slip_tolerance_m_s=0.3")
-#: The emulator's real-time step [s] in these runs.
-EMULATOR_STEP_S = 0.02
+#: The emulator's real-time step [s] in these runs: the firmware's period (see above).
+EMULATOR_STEP_S = 1.0 / RATE_HZ
 #: Upper bounds of the waits [s]: they end a hang, they are not performance requirements
 #: (a process starts in ~1 s on a workstation, in up to a minute under qemu's emulated CPU).
 _SLOWDOWN = 5.0 if os.environ.get("OMR_VM") == "1" else 1.0
@@ -71,6 +78,9 @@ FIRMWARE_FRAMES = ("MotorEnable", "MotorCmdA", "MotorCmdB", "FwStatus", "FwTelem
 EMULATOR_FRAMES = ("WheelFb1", "WheelFb2", "WheelFb3", "WheelFb4", "PoseA", "PoseB")
 STATE_RUNNING = 2
 STATUS_ENABLED = 1
+#: Marks the line in a real-bus test's output with its :class:`Pace` figures as JSON (read by
+#: tests/test_socketcan_vm.py from the VM's console).
+HEADROOM_MARK = "omr-headroom:"
 
 
 def set_args() -> list[str]:
@@ -121,6 +131,19 @@ class Proc:
 
     def alive(self) -> bool:
         return self.popen.poll() is None
+
+    def cpu_s(self) -> float:
+        """CPU time the (running) process has used so far [s], user plus system, from /proc.
+
+        Its growth over a stretch of wall time is the process's share of a CPU there: the
+        headroom figure of a real-time run (near or above 1.0 it cannot keep up on this
+        machine). 0.0 where /proc is not there or the process has gone.
+        """
+        try:
+            fields = Path(f"/proc/{self.popen.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            return 0.0
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
     def text(self) -> str:
         return "\n".join([f"{self.name} ({' '.join(self.argv[:3])} ...):", *self.out,
@@ -401,18 +424,135 @@ def check_safe_stop_on_the_wire(cap: Capture) -> None:
     assert en["Motor_Enable"] == 0, en
 
 
-_STOPPED = re.compile(r"stopped at tick (?P<tick>\d+): state (?P<state>\w+), fault (?P<fault>\w+),"
-                      r" overruns (?P<overruns>\d+), frames sent (?P<sent>\d+), received frames "
-                      r"rejected (?P<rejected>\d+)")
+_STOPPED = re.compile(r"stopped at tick (?P<tick>-?\d+): state (?P<state>\w+), fault "
+                      r"(?P<fault>\w+), overruns (?P<overruns>\d+), ticks skipped "
+                      r"(?P<skipped>\d+), frames sent (?P<sent>\d+), received frames rejected "
+                      r"(?P<rejected>\d+)"
+                      r"(?: \((?P<reasons>[\w ,]+)\))?(?:, extra counts \((?P<extra>[\w ,]+)\))?")
+
+
+def parse_stop_line(line: str) -> dict[str, str] | None:
+    """The fields of ``omr-fw run``'s stop line ``stopped at tick ...``; None for another line.
+
+    ``reasons`` and ``extra`` are the parenthesised ``name count`` lists ("" when absent):
+    read them with :func:`counts_of`.
+    """
+    m = _STOPPED.search(line)
+    return None if m is None else {k: v or "" for k, v in m.groupdict().items()}
 
 
 def firmware_stop_line(fw: Proc) -> dict[str, str]:
-    """The fields of ``omr-fw run``'s last line, ``stopped at tick ...``."""
+    """The fields of the last stop line ``omr-fw run`` printed (see :func:`parse_stop_line`)."""
     for line in reversed(fw.err):
-        m = _STOPPED.search(line)
-        if m:
-            return m.groupdict()
+        fields = parse_stop_line(line)
+        if fields is not None:
+            return fields
     raise AssertionError(f"omr-fw run printed no stop line\n{fw.text()}")
+
+
+def counts_of(items: str) -> dict[str, int]:
+    """``"wrong_sequence 12, syncing 56"`` as ``{"wrong_sequence": 12, "syncing": 56}``."""
+    out: dict[str, int] = {}
+    for item in filter(None, (i.strip() for i in items.split(","))):
+        name, _, count = item.rpartition(" ")
+        out[name] = int(count)
+    return out
+
+
+#: The rejections a stall causes by itself. The firmware's receive queue in the kernel holds a
+#: bounded number of frames; while its loop stalls (overruns) or the emulator sends the frames
+#: of its late steps in one burst, the queue fills and the kernel drops frames, so a stream's
+#: alive counter jumps: WRONG_SEQUENCE, then SYNCING for the next frame (CounterCheck's resync,
+#: ``sync_frames`` = 1). Any other reason is a defect (a bad CRC, a repeated frame, a value out
+#: of range: the sender or the receiver is wrong), slow machine or not.
+STALL_REASONS = ("wrong_sequence", "syncing")
+#: Streams whose counters the firmware checks in these runs: one jump each per stall at most.
+CHECKED_STREAMS = len(EMULATOR_FRAMES)
+_PACE = re.compile(r"simulated (?P<sim>[\d.]+) s in (?P<wall>[\d.]+) s "
+                   r"\((?P<late>\d+) late steps\)")
+
+
+@dataclass(frozen=True)
+class Pace:
+    """How well both processes kept up with wall time: the headroom of a real-time run."""
+
+    ticks: int              #: loop ticks due until the stop (the stop line's tick + 1)
+    overruns: int           #: of them, skipped because the loop was a whole period late
+    emulator_steps: int     #: the emulator's steps (simulated time / step)
+    emulator_late: int      #: of them, begun more than one step late
+    firmware_cpu: float     #: CPU share of the firmware's loop (1.0 = one CPU busy)
+    emulator_cpu: float     #: CPU share of the emulator meanwhile
+
+    def __str__(self) -> str:
+        return (f"firmware {self.overruns} overruns in {self.ticks} ticks "
+                f"({_pct(self.overruns, self.ticks)}), {self.firmware_cpu:.0%} of a CPU; "
+                f"emulator {self.emulator_late} late steps of {self.emulator_steps} "
+                f"({_pct(self.emulator_late, self.emulator_steps)}), "
+                f"{self.emulator_cpu:.0%} of a CPU")
+
+    def figures(self) -> dict[str, float]:
+        """The figures as fractions, for a machine-read summary."""
+        return {"overrun_fraction": self.overruns / max(1, self.ticks),
+                "emulator_late_fraction": self.emulator_late / max(1, self.emulator_steps),
+                "firmware_cpu": self.firmware_cpu, "emulator_cpu": self.emulator_cpu}
+
+
+def _pct(part: int, whole: int) -> str:
+    return f"{part / whole:.1%}" if whole else "-"
+
+
+class CpuShare:
+    """The CPU shares of processes over a stretch of wall time (from :meth:`start` on)."""
+
+    def __init__(self, *procs: Proc) -> None:
+        self.procs = procs
+        self._t0_s = 0.0
+        self._cpu0_s: list[float] = []
+
+    def start(self) -> None:
+        self._t0_s = time.monotonic()
+        self._cpu0_s = [p.cpu_s() for p in self.procs]
+
+    def shares(self) -> tuple[float, ...]:
+        """Each process's CPU time since :meth:`start` over the wall time since (1.0 = a CPU)."""
+        wall_s = max(1e-9, time.monotonic() - self._t0_s)
+        return tuple((p.cpu_s() - c0) / wall_s for p, c0 in zip(self.procs, self._cpu0_s,
+                                                                 strict=True))
+
+
+def pace(stop: dict[str, str], emulator_out: Sequence[str], step_s: float,
+         cpu: tuple[float, ...]) -> Pace:
+    """The :class:`Pace` of a run from the firmware's stop line and the emulator's stdout (its
+    run summary); ``cpu`` is the two processes' CPU shares (firmware, emulator)."""
+    m = next((m for line in emulator_out if (m := _PACE.search(line))), None)
+    if m is None:
+        raise AssertionError("omr-hil printed no run summary:\n" + "\n".join(emulator_out))
+    return Pace(ticks=int(stop["tick"]) + 1, overruns=int(stop["overruns"]),
+                emulator_steps=round(float(m["sim"]) / step_s), emulator_late=int(m["late"]),
+                firmware_cpu=cpu[0], emulator_cpu=cpu[1])
+
+
+def judge_rejections(stop: dict[str, str], run: Pace) -> str:
+    """Fail unless the firmware's rejections are what the run's stalls explain; a summary.
+
+    Tolerated: :data:`STALL_REASONS` only, and only as many as stalls can cause. Every stall
+    (a skipped tick of the firmware, a late step of the emulator) can make each checked
+    stream's counter jump once, and every jump costs one WRONG_SEQUENCE and at most one
+    SYNCING frame. A run without a single stall must have no rejection at all.
+    """
+    reasons = counts_of(stop["reasons"])
+    rejected = int(stop["rejected"])
+    summary = (f"{rejected} received frames rejected "
+               f"({', '.join(f'{k} {v}' for k, v in reasons.items()) or 'none'}); {run}")
+    assert sum(reasons.values()) == rejected, f"the reasons do not add up: {summary}"
+    other = {k: v for k, v in reasons.items() if k not in STALL_REASONS}
+    assert not other, f"rejections that no stall explains ({other}): {summary}"
+    jumps, syncing = reasons.get("wrong_sequence", 0), reasons.get("syncing", 0)
+    stalls = run.overruns + run.emulator_late
+    assert jumps <= CHECKED_STREAMS * stalls, \
+        f"more counter jumps than {CHECKED_STREAMS} streams x {stalls} stalls explain: {summary}"
+    assert syncing <= jumps, f"more syncing frames than counter jumps: {summary}"
+    return summary
 
 
 def emulator_final(emu: Proc) -> str:

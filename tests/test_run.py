@@ -136,3 +136,43 @@ def test_a_bus_that_fails_to_close_is_reported_not_raised(
     _close_bus(Unplugged())
     assert "warning: closing the bus failed (Could not write to serial device)" in \
         capsys.readouterr().err
+
+
+def test_the_stop_line_names_rejections_by_reason_and_the_overruns() -> None:
+    """A counter jump (one wrong_sequence, then one syncing frame) and a corrupt frame (bad_crc)
+    fed to a real firmware's inbox, and receive errors of the bus: the stop line lists each
+    reason with its count, the other counts, the overruns and skipped ticks, and
+    tests/realbus.py reads every field back."""
+    import uuid
+
+    from omr_fw.bake import bake
+    from omr_fw.commands.run import stop_line
+    from omr_fw.config import load_config
+    from omr_fw.runtime.firmware import Firmware
+    from tests.fake_nodes import encode
+    from tests.realbus import counts_of, parse_stop_line
+
+    cfg = load_config(None, ["controller.rate_hz=10"])
+    bus = can.Bus(interface="virtual", channel=f"stop-{uuid.uuid4().hex}")
+    try:
+        fw = Firmware(cfg, bake(cfg), bus)
+        wheel = fw.db.get_message_by_name("WheelFb1")
+        frames = [encode(wheel, {"W1_Status": 1, "W1_Speed": 0, "W1_Position": 0}, c)
+                  for c in (0, 1, 5, 6, 7)]
+        frames.append(bytes([frames[-1][0] ^ 0xFF]) + frames[-1][1:])
+        for data in frames:
+            fw.inbox.feed(can.Message(arbitration_id=wheel.frame_id, is_extended_id=False,
+                                      data=data), 0)
+        fw.inbox.counters["recv_error"] = 2       # as Firmware._receive counts them
+        fw.ticks_skipped = 4
+        line = stop_line(fw, 4)
+    finally:
+        bus.shutdown()
+    assert "received frames rejected 3 (bad_crc 1, wrong_sequence 1, syncing 1)" in line, line
+    assert "overruns 4, ticks skipped 4" in line, line
+    stop = parse_stop_line(line)
+    assert stop is not None, line
+    assert (stop["tick"], stop["overruns"], stop["skipped"], stop["rejected"]) == \
+        ("-1", "4", "4", "3")
+    assert counts_of(stop["reasons"]) == {"bad_crc": 1, "wrong_sequence": 1, "syncing": 1}
+    assert counts_of(stop["extra"]) == {"recv_error": 2}

@@ -22,6 +22,7 @@ from tests.realbus import (
     PATH_TOLERANCE_M,
     START_LIMIT_S,
     STOP_LIMIT_S,
+    CpuShare,
     Proc,
     Processes,
     TruthFollower,
@@ -32,6 +33,9 @@ from tests.realbus import (
     emulator_final,
     emulator_pace,
     firmware_stop_line,
+    has_line,
+    judge_rejections,
+    pace,
     report,
     script,
     set_args,
@@ -64,10 +68,14 @@ def test_firmware_drives_the_emulated_robot_through_a_serial_adapter(
             script("omr-fw"), "run", "-i", "slcan", "-c", pty, "--autostart",
             "--tables", str(tables20), "--blackbox", str(tmp_path / "blackbox.csv"),
             *set_args()]))
+        wait_for("omr-fw run's loop", has_line(fw, "running;"), run.procs, START_LIMIT_S)
+        cpu = CpuShare(fw, emu)          # over the loop, not the start-up's imports
+        cpu.start()
         follower = TruthFollower(truth)
         wait_for(f"robot {MOVE_TARGET_M} m from its start",
                  lambda: follower.distance_from_start_m() >= MOVE_TARGET_M, run.procs,
                  START_LIMIT_S + MOVE_LIMIT_S)
+        shares = cpu.shares()
         assert fw.signal_and_wait() == 0, fw.text()
         rows_at_stop = len(follower.poll())
         wait_for("robot at rest after the stop", lambda: follower.at_rest_after(rows_at_stop),
@@ -75,7 +83,9 @@ def test_firmware_drives_the_emulated_robot_through_a_serial_adapter(
         assert emu.signal_and_wait() == 0, emu.text()
 
     stop = firmware_stop_line(fw)
-    assert (stop["state"], stop["fault"], stop["rejected"]) == ("RUNNING", "NONE", "0"), stop
+    run_pace = pace(stop, emu.out, EMULATOR_STEP_S, shares)
+    assert (stop["state"], stop["fault"]) == ("RUNNING", "NONE"), f"{stop}; {run_pace}"
+    rejections = judge_rejections(stop, run_pace)
     assert emulator_final(emu) == "final: motors disabled, setpoints in force [rad/s]: 0 0 0 0"
     assert "timeouts: 0" in emu.out, emu.text()                   # no command timeout tripped
     adapter = next(line for line in emu.out if line.startswith("adapter: "))
@@ -85,12 +95,12 @@ def test_firmware_drives_the_emulated_robot_through_a_serial_adapter(
     check_safe_stop_on_the_wire(cap)
     n_e2e = check_e2e(cap, FIRMWARE_FRAMES)
     track = tracking(follower, tables20)
-    context = f"{track}; {emulator_pace(emu)}; firmware {stop}"
+    context = f"{track}; {rejections}"
     assert track.progress_m >= 0.8 * MOVE_TARGET_M, context
     assert track.max_path_dist_m < PATH_TOLERANCE_M, context
     counts = ", ".join(f"{n} {cap.count(n)}" for n in (*FIRMWARE_FRAMES, *EMULATOR_FRAMES))
     report(capsys, f"slcan ({dialect}) {pty}: {track}; {cap.lines} frames through the adapter, "
                    f"all decode with cantools ({counts}); {n_e2e} firmware frames E2E-valid; "
-                   f"firmware stopped at tick {stop['tick']} ({stop['sent']} sent, 0 rejected); "
-                   f"{emulator_pace(emu)}; last "
+                   f"firmware stopped at tick {stop['tick']} ({stop['sent']} sent); "
+                   f"{rejections}; {emulator_pace(emu)}; last "
                    f"MotorCmdA/B 0 rad/s, last MotorEnable 0; emulator {emulator_final(emu)}")

@@ -14,6 +14,7 @@ firmware's stop line, the emulator's final state) and on the truth log.
 
 from __future__ import annotations
 
+import json
 import shutil
 import socket
 import subprocess
@@ -31,12 +32,14 @@ from tests.realbus import (
     EMULATOR_FRAMES,
     EMULATOR_STEP_S,
     FIRMWARE_FRAMES,
+    HEADROOM_MARK,
     MOVE_LIMIT_S,
     MOVE_TARGET_M,
     PATH_TOLERANCE_M,
     START_LIMIT_S,
     STATUS_ENABLED,
     STOP_LIMIT_S,
+    CpuShare,
     Proc,
     Processes,
     TruthFollower,
@@ -48,6 +51,8 @@ from tests.realbus import (
     emulator_pace,
     firmware_stop_line,
     has_line,
+    judge_rejections,
+    pace,
     report,
     script,
     set_args,
@@ -142,6 +147,8 @@ def test_firmware_and_emulator_as_two_processes_on_vcan0(
             # Record from the firmware's first ticks on (not the emulator's start-up: under
             # qemu that is a minute of frames nobody needs).
             wait_for("omr-fw run's loop", has_line(fw, "running;"), run.procs, START_LIMIT_S)
+            cpu = CpuShare(fw, emu)          # over the loop, not the start-up's imports
+            cpu.start()
             with capture.open("wb") as out:
                 dump = subprocess.Popen([candump(), "-L", CHANNEL], stdout=out)
             follower = TruthFollower(truth)
@@ -149,6 +156,7 @@ def test_firmware_and_emulator_as_two_processes_on_vcan0(
                      lambda: follower.distance_from_start_m() >= MOVE_TARGET_M, run.procs,
                      START_LIMIT_S + MOVE_LIMIT_S, check=watch.no_fault)
             watch.no_fault()
+            shares = cpu.shares()
             assert fw.signal_and_wait() == 0, fw.text()
             rows_at_stop = len(follower.poll())
             wait_for("robot at rest after the stop",
@@ -163,9 +171,12 @@ def test_firmware_and_emulator_as_two_processes_on_vcan0(
             dump.wait()
 
     stop = firmware_stop_line(fw)
-    assert (stop["state"], stop["fault"], stop["rejected"]) == ("RUNNING", "NONE", "0"), stop
+    run_pace = pace(stop, emu.out, EMULATOR_STEP_S, shares)
+    assert (stop["state"], stop["fault"]) == ("RUNNING", "NONE"), f"{stop}; {run_pace}"
+    rejections = judge_rejections(stop, run_pace)
     assert emulator_final(emu) == "final: motors disabled, setpoints in force [rad/s]: 0 0 0 0"
     assert "timeouts: 0" in emu.out, emu.text()
+    assert "send_errors: 0" in emu.out, emu.text()
 
     cap = decode_capture(capture)
     check_safe_stop_on_the_wire(cap)
@@ -178,16 +189,17 @@ def test_firmware_and_emulator_as_two_processes_on_vcan0(
     assert sorted(last_status) == [f"WheelFb{i}" for i in range(1, 5)], last_status
     assert all(s != STATUS_ENABLED for s in last_status.values()), last_status
     track = tracking(follower, tables20)
-    context = f"{track}; {emulator_pace(emu)}; firmware {stop}"
+    context = f"{track}; {rejections}"
     assert track.progress_m >= 0.8 * MOVE_TARGET_M, context
     assert track.max_path_dist_m < PATH_TOLERANCE_M, context
     counts = ", ".join(f"{n} {cap.count(n)}" for n in (*FIRMWARE_FRAMES, *EMULATOR_FRAMES))
     report(capsys, f"vcan0: {track}; candump captured {cap.lines} frames, all decode with "
                    f"cantools ({counts}); {n_e2e} firmware frames E2E-valid; firmware stopped "
-                   f"at tick {stop['tick']} ({stop['sent']} sent, 0 rejected, {stop['overruns']} "
-                   f"overruns); {emulator_pace(emu)}; last MotorCmdA/B 0 rad/s, last "
+                   f"at tick {stop['tick']} ({stop['sent']} sent); {rejections}; "
+                   f"{emulator_pace(emu)}; last MotorCmdA/B 0 rad/s, last "
                    f"MotorEnable 0, then W1..4_Status {sorted(set(last_status.values()))}; "
                    f"emulator {emulator_final(emu)}")
+    report(capsys, f"{HEADROOM_MARK} {json.dumps(run_pace.figures())}")
 
 
 def test_the_receive_filter_is_installed_in_the_kernel() -> None:

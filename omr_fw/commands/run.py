@@ -200,9 +200,33 @@ def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:
         fw.shutdown()
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
-        print(f"stopped at tick {fw.tick_index}: state {fw.sm.state.name}, fault "
-              f"{fw.sm.fault.name}, overruns {clock.stats.overruns}, frames sent "
-              f"{fw.frames_tx}, received frames rejected {fw.inbox.rejected_total}"
-              + (f", black box {fw.blackbox_written}" if fw.blackbox_written else ""),
-              file=sys.stderr)
+        print(stop_line(fw, clock.stats.overruns), file=sys.stderr)
     return 0
+
+
+def stop_line(fw: Any, overruns: int) -> str:
+    """The last line of a run: where it stopped, and the counts that tell a slow host from a bug.
+
+    Rejected frames are given by reason (the inbox's counters), because the reason is the
+    diagnosis: a loop that stalled loses frames in the receive queue, which shows as
+    ``wrong_sequence`` and ``syncing``, whereas ``bad_crc`` or ``repeated`` point at a sender.
+    Overruns (deadlines missed by a whole period) and the ticks the firmware saw skipped are
+    given together, so that a rejection can be set against the stalls that explain it. The
+    other nonzero counters (halves without a partner, receive errors) follow as extra counts.
+    """
+    from omr_fw.protocol.e2e import RxStatus
+
+    reasons = {s.name.lower() for s in RxStatus if s != RxStatus.OK}
+    counters = fw.inbox.counters
+    by_reason = [f"{k} {v}" for k, v in counters.items() if k in reasons and v]
+    extra = [f"{k} {v}" for k, v in counters.items() if k not in reasons and v]
+    line = (f"stopped at tick {fw.tick_index}: state {fw.sm.state.name}, fault "
+            f"{fw.sm.fault.name}, overruns {overruns}, ticks skipped {fw.ticks_skipped}, "
+            f"frames sent {fw.frames_tx}, received frames rejected {fw.inbox.rejected_total}")
+    if by_reason:
+        line += f" ({', '.join(by_reason)})"
+    if extra:
+        line += f", extra counts ({', '.join(extra)})"
+    if fw.blackbox_written:
+        line += f", black box {fw.blackbox_written}"
+    return line

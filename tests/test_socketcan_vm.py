@@ -12,16 +12,24 @@ the very files a developer with ``vcan0`` runs directly.
   skipped with the reason, except with ``CI=true``, where it fails: CI must prove the real bus.
 * the VM does not boot, a test inside fails or is skipped, or the run exceeds its bound: fails.
 
-``--disable-kvm`` always (on these machines a KVM guest hangs before the kernel prints), so the
-CPU is emulated: slow (pure Python runs ~20 times slower than here), never a reason to fail by
-itself. The emulated CPU is a Nehalem (``-cpu Nehalem``: x86-64-v2, no AVX) rather than
-virtme-ng's ``max``: qemu's TCG emulates AVX slowly, and glibc and numpy pick AVX code when the
-CPU offers it (numpy's small-array operations ran about 3 times faster without). The guest
-kernel runs with ``mitigations=off`` (see :data:`VM_KERNEL_ARGS`).
+``--disable-kvm`` always (on these machines a KVM guest hangs before the kernel prints: a
+bounded probe, ``vng`` with KVM and a 100 s limit, printed nothing), so the CPU is emulated:
+slow, and slower still when the host is busy, never a reason to fail by itself. How slow is
+measured and printed (``omr-vm-summary:``, and in ``$OMR_VM_FIGURES`` for ``.ci/run``):
+``tests/vm/speed.py`` timed here and in the VM (interpreted Python, and system calls, which
+the emulation slows down more), and the headroom of every real-time run inside (overruns,
+late emulator steps, CPU shares; :class:`tests.realbus.Pace`).
+
+The emulated CPU is a Nehalem (``-cpu Nehalem``: x86-64-v2, no AVX) rather than virtme-ng's
+``max``: qemu's TCG emulates AVX slowly, and glibc and numpy pick AVX code when the CPU offers
+it (numpy's small-array operations ran about 3 times faster without). The guest kernel runs
+with ``mitigations=off`` (see :data:`VM_KERNEL_ARGS`), and every socket's receive queue is
+8 MiB (``tests/vm/run-in-vm.sh``), so that a stall does not make the kernel drop frames.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import queue
 import re
@@ -34,17 +42,22 @@ import threading
 import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from tests.realbus import HEADROOM_MARK
 from tests.test_socketcan import vcan0_missing
+from tests.vm import speed
 
 ROOT = Path(__file__).resolve().parents[1]
 WRAPPER = ROOT / "tests" / "vm" / "run-in-vm.sh"
+SPEED_PROBE = ROOT / "tests" / "vm" / "speed.py"
 #: Bounds against a hang [s], not performance requirements (measured on a 2-core machine:
-#: vcan0 up after 19-36 s, the whole leg 2-5 min depending on what else the host runs).
+#: vcan0 up after 19-47 s, the whole leg 2-5 min when the host is quiet and 8.5 min at a load
+#: average of 11; the bounds leave three times that).
 BOOT_LIMIT_S = 240.0
-TOTAL_LIMIT_S = 900.0
+TOTAL_LIMIT_S = 1800.0
 VM_MEMORY = "1G"
 VM_CPU = "Nehalem"
 #: A throwaway VM running only this checkout's tests: no Spectre/Meltdown mitigations, whose
@@ -128,7 +141,13 @@ def test_socketcan_suite_in_vm(tmp_path: Path, capsys: pytest.CaptureFixture[str
     env = dict(os.environ, PATH=f"{Path(exe).parent}{os.pathsep}{os.environ.get('PATH', '')}")
     subprocess.run([sys.executable, "-m", "compileall", "-q", "omr_fw", "hil"], cwd=ROOT,
                    check=False, capture_output=True)    # the VM cannot write bytecode caches
+    host_speed = host_speed_s()
     lines, booted_s, total_s, code = _run_streaming(cmd, env, capsys)
+    figures = vm_figures(lines, host_speed, booted_s, total_s)
+    figures["summary"] = describe(figures)
+    with capsys.disabled():
+        print(f"\n  {SUMMARY_MARK} {figures['summary']}", flush=True)
+    write_figures(figures)
     tail = "\n".join(lines[-60:])
     assert booted_s is not None, f"the VM did not bring up vcan0 (vng exited {code}):\n{tail}"
     assert code == 0, f"the SocketCAN tests failed in the VM (exit {code}):\n{tail}"
@@ -143,6 +162,56 @@ def test_socketcan_suite_in_vm(tmp_path: Path, capsys: pytest.CaptureFixture[str
     with capsys.disabled():
         print(f"\n  SocketCAN VM: {kernel.name}, {counts['tests']} tests passed; vcan0 up after "
               f"{booted_s:.0f} s, whole VM leg {total_s:.0f} s", flush=True)
+
+
+#: Marks the VM leg's one-line summary in pytest's output (speed, headroom, times).
+SUMMARY_MARK = "omr-vm-summary:"
+#: With this variable set to a file name, the summary's figures are also written there as JSON
+#: (``.ci/run`` prints them at its end).
+FIGURES_ENV = "OMR_VM_FIGURES"
+
+
+def host_speed_s() -> tuple[float, float] | None:
+    """``tests/vm/speed.py``'s figures on this host, now [s]; None if the probe fails."""
+    proc = subprocess.run([sys.executable, str(SPEED_PROBE)], capture_output=True, text=True,
+                          check=False, timeout=120)
+    found = speed.parse(proc.stdout.splitlines())
+    return found[0] if found else None
+
+
+def vm_figures(lines: list[str], host: tuple[float, float] | None, booted_s: float | None,
+               total_s: float) -> dict[str, Any]:
+    """The VM leg's figures: its speed against the host, each run's headroom, its times.
+
+    ``slowdown`` is the VM's time for each speed probe over the host's, as [python, syscalls]
+    pairs (before and after the tests in the VM: the host's load may change meanwhile);
+    ``headroom`` lists the :class:`tests.realbus.Pace` figures of every real-time run inside.
+    """
+    vm = speed.parse(lines)
+    headroom = [json.loads(line.split(HEADROOM_MARK, 1)[1]) for line in lines
+                if HEADROOM_MARK in line]
+    slowdown = [[round(v / h, 1) for v, h in zip(pair, host, strict=True)] for pair in vm] \
+        if host else []
+    return {"host_speed_s": host, "vm_speed_s": vm, "slowdown": slowdown,
+            "headroom": headroom, "boot_s": booted_s, "total_s": round(total_s, 1)}
+
+
+def describe(f: dict[str, Any]) -> str:
+    """The figures as one line for a log."""
+    slow = " and ".join(f"{p:g}x (system calls {c:g}x)" for p, c in f["slowdown"]) or "?"
+    runs = "; ".join(f"{h['overrun_fraction']:.1%} of ticks overrun, emulator "
+                     f"{h['emulator_late_fraction']:.1%} of steps late, firmware "
+                     f"{h['firmware_cpu']:.0%} and emulator {h['emulator_cpu']:.0%} of a CPU"
+                     for h in f["headroom"]) or "no real-time run reported"
+    boot = f"{f['boot_s']:.0f} s" if f["boot_s"] is not None else "never"
+    return (f"VM slower than the host by {slow} (tests/vm/speed.py before and after the "
+            f"tests); {runs}; vcan0 up after {boot}, VM leg {f['total_s']:.0f} s")
+
+
+def write_figures(figures: dict[str, Any]) -> None:
+    target = os.environ.get(FIGURES_ENV)
+    if target:
+        Path(target).write_text(json.dumps(figures) + "\n", encoding="utf-8")
 
 
 def _run_streaming(cmd: list[str], env: dict[str, str], capsys: pytest.CaptureFixture[str]

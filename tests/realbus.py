@@ -13,10 +13,11 @@ anything happened (under qemu's emulated CPU a second of Python may take a minut
 * the processes' **last words**: the firmware's stop line (state, fault, rejected frames) and
   the emulator's final state (motors disabled, setpoints in force zero).
 
-The loop rate is 20 Hz and every freshness/command timeout and monitor time is 2 s ("timeouts
-in seconds"), so that Python's pauses on a slow machine do not trip the watchdogs. The slip
-monitor's tolerance is 0.3 m/s: it compares the firmware's tick clock with the emulator's
-simulated time, and on an emulated CPU those drift apart by more than real slip would; the
+The loop rate is 20 Hz and every freshness/command timeout and monitor time is 2 s (5 s in
+the VM: :data:`WATCHDOG_S`), so that Python's pauses on a slow machine do not trip the
+watchdogs. The slip monitor's tolerance is 0.3 m/s: it compares the firmware's tick clock with
+the emulator's simulated time, and on an emulated CPU those drift apart by more than real slip
+would; the
 emulator steps every 50 ms, the firmware's period (its frames still go out at their DBC cycle,
 sampled at their own times; a command acts within one firmware period), so that it wakes and
 polls the bus 20 times a second rather than 50. Waits are for states (the robot moved, the
@@ -52,16 +53,25 @@ from cantools.autosar.end_to_end import compute_profile2_crc
 ROOT = Path(__file__).resolve().parents[1]
 DBC = ROOT / "dbc" / "omr.dbc"
 RATE_HZ = 20
+_IN_VM = os.environ.get("OMR_VM") == "1"
+#: Watchdog and monitor times of these runs [s]. In the VM, 5 s: on a busy host the emulated
+#: CPU stalls a process for over a second at a time (measured: the firmware's loop skipped up to
+#: 25 ticks at once, 1.25 s, and the emulator was late meanwhile, so its 2 s motor timeout
+#: tripped and the firmware saw a motor fault). Watchdog timing is tested on the simulated
+#: clock; a stall longer than this still faults the run, and fails it.
+WATCHDOG_S = 5.0 if _IN_VM else 2.0
 #: The configuration of every real-bus run: 20 Hz, and watchdogs in seconds.
-OVERRIDES = (f"controller.rate_hz={RATE_HZ}", "timeouts.pose_timeout_s=2",
-             "timeouts.feedback_timeout_s=2", "timeouts.motor_cmd_timeout_s=2",
-             "runtime.arming_timeout_s=10", "monitor.runaway_time_s=2",
-             "monitor.slip_time_s=2", "monitor.slip_tolerance_m_s=0.3")
+OVERRIDES = (f"controller.rate_hz={RATE_HZ}", f"timeouts.pose_timeout_s={WATCHDOG_S:g}",
+             f"timeouts.feedback_timeout_s={WATCHDOG_S:g}",
+             f"timeouts.motor_cmd_timeout_s={WATCHDOG_S:g}",
+             f"runtime.arming_timeout_s={5 * WATCHDOG_S:g}",
+             f"monitor.runaway_time_s={WATCHDOG_S:g}", f"monitor.slip_time_s={WATCHDOG_S:g}",
+             "monitor.slip_tolerance_m_s=0.3")
 #: The emulator's real-time step [s] in these runs: the firmware's period (see above).
 EMULATOR_STEP_S = 1.0 / RATE_HZ
 #: Upper bounds of the waits [s]: they end a hang, they are not performance requirements
 #: (a process starts in ~1 s on a workstation, in up to a minute under qemu's emulated CPU).
-_SLOWDOWN = 5.0 if os.environ.get("OMR_VM") == "1" else 1.0
+_SLOWDOWN = 5.0 if _IN_VM else 1.0
 START_LIMIT_S = 60.0 * _SLOWDOWN
 MOVE_LIMIT_S = 60.0 * _SLOWDOWN
 STOP_LIMIT_S = 30.0 * _SLOWDOWN
@@ -482,19 +492,47 @@ class Pace:
     emulator_late: int      #: of them, begun more than one step late
     firmware_cpu: float     #: CPU share of the firmware's loop (1.0 = one CPU busy)
     emulator_cpu: float     #: CPU share of the emulator meanwhile
+    emulator_pace: float = 1.0  #: the emulator's simulated time over its wall time
 
     def __str__(self) -> str:
         return (f"firmware {self.overruns} overruns in {self.ticks} ticks "
                 f"({_pct(self.overruns, self.ticks)}), {self.firmware_cpu:.0%} of a CPU; "
                 f"emulator {self.emulator_late} late steps of {self.emulator_steps} "
                 f"({_pct(self.emulator_late, self.emulator_steps)}), "
-                f"{self.emulator_cpu:.0%} of a CPU")
+                f"{self.emulator_cpu:.0%} of a CPU, simulated time {self.emulator_pace:.0%} of "
+                f"wall time")
 
-    def figures(self) -> dict[str, float]:
+    @property
+    def emulator_kept_up(self) -> bool:
+        """Whether the robot lived in (nearly) real time: see :data:`KEPT_UP_PACE`."""
+        return self.emulator_pace >= KEPT_UP_PACE
+
+    def figures(self) -> dict[str, float | bool]:
         """The figures as fractions, for a machine-read summary."""
         return {"overrun_fraction": self.overruns / max(1, self.ticks),
                 "emulator_late_fraction": self.emulator_late / max(1, self.emulator_steps),
-                "firmware_cpu": self.firmware_cpu, "emulator_cpu": self.emulator_cpu}
+                "firmware_cpu": self.firmware_cpu, "emulator_cpu": self.emulator_cpu,
+                "emulator_pace": self.emulator_pace, "tracking_judged": self.emulator_kept_up}
+
+
+#: Below this ratio of simulated to wall time the emulator could not keep up even by catching
+#: up (each step still costs its CPU): the robot moves in slow motion while the firmware's
+#: reference runs on wall time, so how closely it follows the path says nothing about the
+#: firmware, and is reported but not judged (a real-time claim this machine cannot test).
+#: Measured in the VM on a busy host: 0.83 tracked to 104 mm of the path, 100 % late steps
+#: left it by 569 mm.
+KEPT_UP_PACE = 0.8
+
+
+def judge_tracking(track: Tracking, run: Pace, context: str) -> str:
+    """Fail unless the robot moved along the path; only its progress when the emulator did not
+    keep up (:data:`KEPT_UP_PACE`). Returns what was judged, for the report."""
+    assert track.progress_m >= 0.8 * MOVE_TARGET_M, context
+    if not run.emulator_kept_up:
+        return (f"distance to the path not judged: the emulator simulated only "
+                f"{run.emulator_pace:.0%} of wall time (below {KEPT_UP_PACE:.0%})")
+    assert track.max_path_dist_m < PATH_TOLERANCE_M, context
+    return f"distance to the path judged (below {PATH_TOLERANCE_M * 1000:.0f} mm)"
 
 
 def _pct(part: int, whole: int) -> str:
@@ -529,7 +567,8 @@ def pace(stop: dict[str, str], emulator_out: Sequence[str], step_s: float,
         raise AssertionError("omr-hil printed no run summary:\n" + "\n".join(emulator_out))
     return Pace(ticks=int(stop["tick"]) + 1, overruns=int(stop["overruns"]),
                 emulator_steps=round(float(m["sim"]) / step_s), emulator_late=int(m["late"]),
-                firmware_cpu=cpu[0], emulator_cpu=cpu[1])
+                firmware_cpu=cpu[0], emulator_cpu=cpu[1],
+                emulator_pace=float(m["sim"]) / max(1e-9, float(m["wall"])))
 
 
 def judge_rejections(stop: dict[str, str], run: Pace) -> str:

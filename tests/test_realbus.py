@@ -10,7 +10,14 @@ from __future__ import annotations
 
 import pytest
 
-from tests.realbus import Pace, judge_rejections, pace, parse_stop_line
+from tests.realbus import (
+    Pace,
+    Tracking,
+    judge_rejections,
+    judge_tracking,
+    pace,
+    parse_stop_line,
+)
 
 
 def stop(reasons: str, overruns: int, tick: int = 199) -> dict[str, str]:
@@ -77,10 +84,32 @@ def test_pace_reads_the_stop_line_and_the_emulators_summary() -> None:
     out = ["simulated 9.800 s in 10.000 s (7 late steps)", "frames_sent: 5880"]
     got = pace(stop("", 3, tick=199), out, 0.05, (0.25, 0.5))
     assert got == Pace(ticks=200, overruns=3, emulator_steps=196, emulator_late=7,
-                       firmware_cpu=0.25, emulator_cpu=0.5)
+                       firmware_cpu=0.25, emulator_cpu=0.5, emulator_pace=9.8 / 10.0)
     assert got.figures()["overrun_fraction"] == pytest.approx(0.015)
 
 
 def test_a_missing_emulator_summary_fails() -> None:
     with pytest.raises(AssertionError, match="no run summary"):
         pace(stop("", 0), ["final: motors disabled"], 0.05, (0.0, 0.0))
+
+
+def track(path_dist_m: float, progress_m: float = 2.6) -> Tracking:
+    return Tracking(rows=150, moved_m=2.6, progress_m=progress_m, max_path_dist_m=path_dist_m,
+                    rms_path_dist_m=path_dist_m / 2, max_heading_err_deg=1.0)
+
+
+def test_the_path_is_judged_when_the_emulator_kept_up() -> None:
+    kept_up = Pace(200, 0, 200, 0, 0.3, 0.5, emulator_pace=0.95)
+    assert judge_tracking(track(0.05), kept_up, "ctx").startswith("distance to the path judged")
+    with pytest.raises(AssertionError, match="ctx"):
+        judge_tracking(track(0.45), kept_up, "ctx")
+
+
+def test_the_path_is_reported_not_judged_when_the_emulator_fell_behind() -> None:
+    behind = Pace(200, 120, 150, 150, 0.8, 0.9, emulator_pace=0.6)
+    assert judge_tracking(track(0.45), behind, "ctx") == (
+        "distance to the path not judged: the emulator simulated only 60% of wall time "
+        "(below 80%)")
+    assert behind.figures()["tracking_judged"] is False
+    with pytest.raises(AssertionError, match="ctx"):       # progress is judged all the same
+        judge_tracking(track(0.45, progress_m=1.0), behind, "ctx")

@@ -19,7 +19,6 @@ from tests.realbus import (
     FIRMWARE_FRAMES,
     MOVE_LIMIT_S,
     MOVE_TARGET_M,
-    PATH_TOLERANCE_M,
     START_LIMIT_S,
     STOP_LIMIT_S,
     CpuShare,
@@ -35,6 +34,7 @@ from tests.realbus import (
     firmware_stop_line,
     has_line,
     judge_rejections,
+    judge_tracking,
     pace,
     report,
     script,
@@ -95,12 +95,10 @@ def test_firmware_drives_the_emulated_robot_through_a_serial_adapter(
     check_safe_stop_on_the_wire(cap)
     n_e2e = check_e2e(cap, FIRMWARE_FRAMES)
     track = tracking(follower, tables20)
-    context = f"{track}; {rejections}"
-    assert track.progress_m >= 0.8 * MOVE_TARGET_M, context
-    assert track.max_path_dist_m < PATH_TOLERANCE_M, context
+    judged = judge_tracking(track, run_pace, f"{track}; {rejections}")
     counts = ", ".join(f"{n} {cap.count(n)}" for n in (*FIRMWARE_FRAMES, *EMULATOR_FRAMES))
     report(capsys, f"slcan ({dialect}) {pty}: {track}; {cap.lines} frames through the adapter, "
                    f"all decode with cantools ({counts}); {n_e2e} firmware frames E2E-valid; "
                    f"firmware stopped at tick {stop['tick']} ({stop['sent']} sent); "
-                   f"{rejections}; {emulator_pace(emu)}; last "
+                   f"{rejections}; {judged}; {emulator_pace(emu)}; last "
                    f"MotorCmdA/B 0 rad/s, last MotorEnable 0; emulator {emulator_final(emu)}")

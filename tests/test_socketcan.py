@@ -35,7 +35,6 @@ from tests.realbus import (
     HEADROOM_MARK,
     MOVE_LIMIT_S,
     MOVE_TARGET_M,
-    PATH_TOLERANCE_M,
     START_LIMIT_S,
     STATUS_ENABLED,
     STOP_LIMIT_S,
@@ -52,6 +51,7 @@ from tests.realbus import (
     firmware_stop_line,
     has_line,
     judge_rejections,
+    judge_tracking,
     pace,
     report,
     script,
@@ -189,13 +189,11 @@ def test_firmware_and_emulator_as_two_processes_on_vcan0(
     assert sorted(last_status) == [f"WheelFb{i}" for i in range(1, 5)], last_status
     assert all(s != STATUS_ENABLED for s in last_status.values()), last_status
     track = tracking(follower, tables20)
-    context = f"{track}; {rejections}"
-    assert track.progress_m >= 0.8 * MOVE_TARGET_M, context
-    assert track.max_path_dist_m < PATH_TOLERANCE_M, context
+    judged = judge_tracking(track, run_pace, f"{track}; {rejections}")
     counts = ", ".join(f"{n} {cap.count(n)}" for n in (*FIRMWARE_FRAMES, *EMULATOR_FRAMES))
     report(capsys, f"vcan0: {track}; candump captured {cap.lines} frames, all decode with "
                    f"cantools ({counts}); {n_e2e} firmware frames E2E-valid; firmware stopped "
-                   f"at tick {stop['tick']} ({stop['sent']} sent); {rejections}; "
+                   f"at tick {stop['tick']} ({stop['sent']} sent); {rejections}; {judged}; "
                    f"{emulator_pace(emu)}; last MotorCmdA/B 0 rad/s, last "
                    f"MotorEnable 0, then W1..4_Status {sorted(set(last_status.values()))}; "
                    f"emulator {emulator_final(emu)}")

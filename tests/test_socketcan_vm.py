@@ -202,6 +202,9 @@ def describe(f: dict[str, Any]) -> str:
     runs = "; ".join(f"{h['overrun_fraction']:.1%} of ticks overrun, emulator "
                      f"{h['emulator_late_fraction']:.1%} of steps late, firmware "
                      f"{h['firmware_cpu']:.0%} and emulator {h['emulator_cpu']:.0%} of a CPU"
+                     + ("" if h.get("tracking_judged", True) else
+                        f", path tracking not judged (emulator at {h['emulator_pace']:.0%} of "
+                        "wall time)")
                      for h in f["headroom"]) or "no real-time run reported"
     boot = f"{f['boot_s']:.0f} s" if f["boot_s"] is not None else "never"
     return (f"VM slower than the host by {slow} (tests/vm/speed.py before and after the "
@@ -274,3 +277,23 @@ def _run_streaming(cmd: list[str], env: dict[str, str], capsys: pytest.CaptureFi
     if problem:
         pytest.fail(f"{problem}; killed it:\n" + "\n".join(lines[-60:]))
     return lines, booted_s, time.monotonic() - start, code
+
+
+def test_the_vm_figures_come_from_its_console() -> None:
+    """The speed probe's lines and each real-time run's headroom line, as the VM prints them,
+    become the figures .ci/run prints (no VM needed: its console is given here)."""
+    console = ["omr-vm: vcan0 up, kernel 6.1.0-58-amd64, 2 CPUs",
+               f"{speed.MARK} 0.120000 s python, 0.046000 s syscalls",
+               "  " + HEADROOM_MARK + ' {"overrun_fraction": 0.25, "emulator_late_fraction": '
+               '0.5, "firmware_cpu": 0.4, "emulator_cpu": 0.6}',
+               f"{speed.MARK} 0.240000 s python, 0.092000 s syscalls"]
+    f = vm_figures(console, (0.012, 0.0023), 40.0, 300.04)
+    assert f["slowdown"] == [[10.0, 20.0], [20.0, 40.0]]
+    assert f["headroom"] == [{"overrun_fraction": 0.25, "emulator_late_fraction": 0.5,
+                              "firmware_cpu": 0.4, "emulator_cpu": 0.6}]
+    assert describe(f) == (
+        "VM slower than the host by 10x (system calls 20x) and 20x (system calls 40x) "
+        "(tests/vm/speed.py before and after the tests); 25.0% of ticks overrun, emulator "
+        "50.0% of steps late, firmware 40% and emulator 60% of a CPU; vcan0 up after 40 s, "
+        "VM leg 300 s")
+    assert vm_figures(console[:1], None, None, 9.0)["slowdown"] == []

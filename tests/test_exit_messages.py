@@ -31,6 +31,7 @@ def run_args(tables: Path, channel: str, tmp_path: Path, duration_s: float) -> l
     return ["run", "-i", "virtual", "-c", channel, "--tables", str(tables), "--autostart",
             "--duration", str(duration_s), "--blackbox", str(tmp_path / "bb.csv"),
             "--set", "timeouts.pose_timeout_s=1.0", "--set", "timeouts.feedback_timeout_s=1.0",
+            "--set", 'unsafe.allow=["monitor.slip_tolerance_m_s"]',
             "--set", "monitor.slip_tolerance_m_s=100"]
 
 

@@ -114,6 +114,7 @@ def test_second_signal_anywhere_in_shutdown(cli: Any, tables_path: Path, tmp_pat
                   "--autostart", "--blackbox", str(blackbox), "--duration", "20",
                   "--set", "timeouts.pose_timeout_s=1.0",
                   "--set", "timeouts.feedback_timeout_s=1.0",
+                  "--set", 'unsafe.allow=["monitor.slip_tolerance_m_s"]',
                   "--set", "monitor.slip_tolerance_m_s=100")
     finally:
         robot.stop()

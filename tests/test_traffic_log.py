@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import itertools
+import re
 import statistics
 import sys
 import time
@@ -84,8 +85,15 @@ def test_cantools_decode_and_plot_see_the_timeline(sim_log: tuple[Path, str, flo
     from cantools.subparsers import plot
 
     path, _, period_s = sim_log
+    text = path.read_text()
+    if int(cantools.__version__.split(".")[0]) < 40:
+        # cantools 39 (the lowest supported) reads neither the direction python-can writes
+        # after the data nor a channel name with '-' or '/' in it; newer versions read both,
+        # and for them the log goes in as it is.
+        text = re.sub(r" [RT]$", "", text, flags=re.M)
+        text = re.sub(r"^(\(\S+\)) \S+ ", r"\1 can0 ", text, flags=re.M)
     out = subprocess.run([sys.executable, "-m", "cantools", "decode", str(default_dbc_path())],
-                         stdin=path.open(), capture_output=True, text=True, check=True).stdout
+                         input=text, capture_output=True, text=True, check=True).stdout
     assert "(0.010000)" in out
     assert "MotorCmdA(" in out
     assert "W1_SpeedCmd" in out
@@ -96,6 +104,7 @@ def test_cantools_decode_and_plot_see_the_timeline(sim_log: tuple[Path, str, flo
         seen.append((timestamp, frame_id))
         real_add(self, timestamp, frame_id, data)
 
+    pytest.importorskip("matplotlib", reason="cantools plot needs matplotlib (the plot extra)")
     monkeypatch.setenv("MPLBACKEND", "Agg")
     monkeypatch.setattr(plot.Plotter, "add_msg", add_msg)
     png = tmp_path / "w1.png"

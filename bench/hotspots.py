@@ -368,9 +368,9 @@ def micro(cap: Capture) -> list[tuple[str, float]]:
                     and rx[2] >= 0 and k - rx[2] <= lim and rx[3] >= 0 and k - rx[3] <= lim)
 
         out.append(("  the bare comparisons, for scale", _ns(unrolled)))
-        out.append(("Firmware._motors_enabled (unrolled)",
-                    _ns(fw._motors_enabled)))
-        codec = fw.motors._fb_codecs[0]
+        out.append(("MotorLink.motors_enabled (omr backend, unrolled)",
+                    _ns(fw.motors.motors_enabled)))
+        codec = fw.motors._fb_codecs[0]  # type: ignore[attr-defined]  # the omr backend's
         vals = codec.new_values()
         data = cap.ticks[200].rx[0][1]
         out.append(("MessageCodec.unpack_into, WheelFb (3 signals)",

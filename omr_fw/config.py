@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from omr_fw.errors import ConfigError
+from omr_fw.protocol.motor_link import MOTOR_PROTOCOLS
 from omr_fw.schema import apply_overrides, build_section, load_toml, spec, to_toml
 
 CORNERS = ("rear-left", "rear-right", "front-right", "front-left")
@@ -242,6 +243,15 @@ class BusConfig:
 
 
 @dataclass(frozen=True)
+class MotorsConfig:
+    """The motor controllers' protocol on the bus (a backend of ``omr_fw.protocol.motor_link``)."""
+
+    protocol: str = spec(MOTOR_PROTOCOLS[0], "", "how the firmware talks to the motor "
+                         "controllers: setpoint, enable and feedback frames",
+                         choices=MOTOR_PROTOCOLS)
+
+
+@dataclass(frozen=True)
 class MonitorConfig:
     """Fault monitors of the running firmware and the host link's protection.
 
@@ -326,6 +336,7 @@ class Config:
     timeouts: TimeoutsConfig = TimeoutsConfig()
     start: StartConfig = StartConfig()
     bus: BusConfig = BusConfig()
+    motors: MotorsConfig = MotorsConfig()
     monitor: MonitorConfig = MonitorConfig()
     runtime: RuntimeConfig = RuntimeConfig()
 

@@ -124,10 +124,10 @@ def test_feedback_updates_only_its_wheel() -> None:
     assert link.position_counts == [0, 0, -4096, 0]
     assert link.status == [0, 0, 1, 0]
     assert link.rx_tick == [-1, -1, 7, -1]
-    assert not link.all_enabled()
+    assert not link.motors_enabled()
     for n in (1, 2, 4):
         assert link.accept(fid(f"WheelFb{n}"), fb(n, 5), 8) == 0
-    assert link.all_enabled()
+    assert link.motors_enabled()
     assert link.status_codes == {"Disabled": 0, "Enabled": 1, "CmdTimeout": 2, "Fault": 3}
 
 

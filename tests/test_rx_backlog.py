@@ -21,6 +21,7 @@ import cantools
 from omr_fw.bake import bake
 from omr_fw.config import load_config
 from omr_fw.protocol.dbc import default_dbc_path
+from omr_fw.protocol.omr_motors import OmrMotorLink
 from omr_fw.runtime.firmware import Firmware
 from tests.fake_nodes import encode
 
@@ -111,7 +112,9 @@ def test_only_the_newest_frame_of_a_source_counts_the_older_are_superseded() -> 
         assert fw.inbox.superseded == 2 * 6
         assert fw.inbox.rejected_total == 0
         assert fw.pose_rx.samples == 3
-        assert fw.motors.checks[0].last_counter == 2
+        link = fw.motors
+        assert isinstance(link, OmrMotorLink)
+        assert link.checks[0].last_counter == 2
 
 
 def test_a_drain_that_empties_the_queue_at_its_bound_is_no_backlog() -> None:

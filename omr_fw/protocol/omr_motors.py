@@ -3,9 +3,9 @@
 This is the one module that knows how this project's motor controllers talk (rule 7): two
 setpoint frames per tick (``MotorCmdA`` = wheels 1-2, ``MotorCmdB`` = wheels 3-4, one shared
 counter tagging the set), one ``MotorEnable`` frame, and one ``WheelFb<n>`` feedback frame per
-wheel. A controller that speaks another protocol (ODrive CAN Simple, CiA 402, VESC) gets its own
-module with the same public surface (``setpoint_frames``, ``enable_frame``, ``accept``, the
-feedback lists, ``frame_ids``); the loop does not change.
+wheel. It is the ``omr`` backend of :class:`omr_fw.protocol.motor_link.MotorLink`; a controller
+that speaks another protocol (ODrive CAN Simple, CiA 402, VESC) gets its own backend module
+there, and the loop does not change.
 
 Speeds are wheel speeds [rad/s] as they go on the bus (positive drives the robot forward, see
 :mod:`omr_fw.kinematics`, which produces them); each motor controller applies its motor's direction
@@ -23,6 +23,7 @@ from typing import Any
 
 from omr_fw.errors import ProtocolError
 from omr_fw.protocol.codec import MessageCodec, build_codecs, choice_code
+from omr_fw.protocol.dbc import cycle_time_s
 from omr_fw.protocol.e2e import (
     DEFAULT_MAX_BAD_IN_ROW,
     DEFAULT_MAX_DELTA,
@@ -46,16 +47,19 @@ Frame = tuple[int, bytearray]
 class OmrMotorLink:
     """Setpoint/enable frames out, wheel feedback in, for the four OMR motor controllers.
 
-    Frames returned by :meth:`setpoint_frames` and :meth:`enable_frame` are preallocated and
-    rewritten by the next call: send them (python-can copies or serialises at ``send``) before
-    calling again, and do not keep a ``can.Message`` built on them across ticks.
+    Frames returned by :meth:`setpoint_frames`, :meth:`enable_frame` (and :meth:`arm_frames`,
+    :meth:`disarm_frames`, which wrap it) are preallocated and rewritten by the next call: send
+    them (python-can copies or serialises at ``send``) before calling again, and do not keep a
+    ``can.Message`` built on them across ticks.
 
     Feedback state, per wheel index 0..3 (wheel n at index n-1), updated only by accepted
     frames: :attr:`speed_rad_s`, :attr:`position_counts`, :attr:`status` (``W<n>_Status``:
     Disabled, Enabled, CmdTimeout, Fault) and :attr:`rx_tick` (tick of the last accepted frame,
-    -1 = never). :attr:`checks` holds each wheel's counter check (its ``faulted`` flag is for the
-    loop's BadFrames logic).
+    -1 = never). :attr:`checks` holds each wheel's counter check.
     """
+
+    #: The frames sent every tick (bus load): the setpoint set.
+    per_tick_messages: tuple[str, ...] = SETPOINT_MESSAGES
 
     def __init__(self, db: Any, codecs: dict[str, MessageCodec] | None = None, *,
                  max_delta: int = DEFAULT_MAX_DELTA,
@@ -97,7 +101,11 @@ class OmrMotorLink:
         self._clear_idx = ec.index("Motor_ClearFault")
         self._enable_values = ec.new_values()
         self._enable_frame: Frame = (ec.frame_id, FrameBuffer(ec.length))
+        self._enable_frames: tuple[Frame] = (self._enable_frame,)
         self._enable_counter = 0
+        #: MotorEnable's cycle [s] (None: every tick): the loop repeats the last arm or
+        #: disarm at it, so a motor controller that restarted learns the state again.
+        self.arm_cycle_s = cycle_time_s(db, ENABLE_MESSAGE)
 
         self._fb_codecs = tuple(fb)
         self._fb_slots = tuple((c.index(f"W{n}_Speed"), c.index(f"W{n}_Position"),
@@ -116,6 +124,10 @@ class OmrMotorLink:
             label: code for code, label in (fb[0].choices[self._fb_slots[0][2]] or {}).items()}
         self._enabled_code = choice_code(fb[0], "W1_Status", "Enabled")
         self._disabled_code = choice_code(fb[0], "W1_Status", "Disabled")
+        #: Statuses a motor controller reports for a fault of its own (its latched CmdTimeout
+        #: included): cleared by an enable frame with ``Motor_ClearFault``.
+        self._fault_codes = (choice_code(fb[0], "W1_Status", "CmdTimeout"),
+                             choice_code(fb[0], "W1_Status", "Fault"))
         self.checks = tuple(CounterCheck(max_delta, max_bad_in_row, sync_frames) for _ in fb)
         self.speed_rad_s: list[float] = [0.0, 0.0, 0.0, 0.0]
         self.position_counts: list[int] = [0, 0, 0, 0]
@@ -158,6 +170,21 @@ class OmrMotorLink:
         self._enable_counter = (self._enable_counter + 1) & 0x0F
         return frame
 
+    @property
+    def frames_per_tick(self) -> int:
+        """Frames of one setpoint set (both go out every tick)."""
+        return len(self._cmd_frames)
+
+    def arm_frames(self, *, clear_fault: bool = False) -> tuple[Frame]:
+        """:meth:`enable_frame` asking for enabled motors, as the one frame of a tuple."""
+        self.enable_frame(enabled=True, clear_fault=clear_fault)
+        return self._enable_frames
+
+    def disarm_frames(self, *, clear_fault: bool = False) -> tuple[Frame]:
+        """:meth:`enable_frame` asking for disabled motors, as the one frame of a tuple."""
+        self.enable_frame(enabled=False, clear_fault=clear_fault)
+        return self._enable_frames
+
     # -- rx -------------------------------------------------------------------------------
 
     def accept(self, frame_id: int, data: bytes | bytearray | memoryview, tick: int) -> int:
@@ -178,13 +205,21 @@ class OmrMotorLink:
         self.rx_tick[wheel] = tick
         return _RX_OK
 
-    def all_enabled(self) -> bool:
-        """True when every wheel has reported, and its last accepted status is Enabled.
+    def motors_enabled(self) -> bool:
+        """Every wheel's last accepted status is Enabled (unrolled: the loop asks every tick).
 
-        Freshness is the loop's business (compare :attr:`rx_tick` with its timeout).
+        A wheel that never reported holds Disabled. Freshness is the loop's business (compare
+        :attr:`rx_tick` with its timeout).
         """
+        s = self.status
         code = self._enabled_code
-        return all(t >= 0 for t in self.rx_tick) and all(s == code for s in self.status)
+        return s[0] == code and s[1] == code and s[2] == code and s[3] == code
+
+    def motors_faulted(self) -> bool:
+        """Some wheel's last accepted status is CmdTimeout or Fault (its controller latched it)."""
+        faults = self._fault_codes
+        s = self.status
+        return s[0] in faults or s[1] in faults or s[2] in faults or s[3] in faults
 
     @property
     def faulted(self) -> bool:

@@ -82,7 +82,7 @@ from omr_fw.protocol.e2e import RxStatus
 from omr_fw.protocol.frame_buffer import FrameBuffer, TxMessage
 from omr_fw.protocol.host_link import HostCommandReceiver, StatusTransmitter
 from omr_fw.protocol.inbox import Inbox
-from omr_fw.protocol.omr_motors import OmrMotorLink
+from omr_fw.protocol.motor_link import MotorLink, open_motor_link
 from omr_fw.protocol.own_echo import OwnEchoes
 from omr_fw.protocol.pose_rx import PoseReceiver
 from omr_fw.runtime import blackbox as bb
@@ -99,9 +99,6 @@ from omr_fw.runtime.signals import run_uninterrupted
 from omr_fw.runtime.states import MOTION_STATES, Command, Fault, State, StateMachine, TickInputs
 from omr_fw.runtime.traffic_log import TrafficLog
 from omr_fw.tables import Tables
-
-#: W*_Status value of an enabled motor controller (DBC value table).
-MOTOR_ENABLED = 1
 
 # Enum members the tick compares against, as module globals (a class-attribute read of an enum
 # member costs ~70 ns in CPython 3.11; the tick does dozens).
@@ -151,7 +148,7 @@ class Firmware:
             period_s=self.period_s, feedforward=cfg.controller.feedforward)
         self.timeouts = resolve_timeouts(cfg, source_cycles(self.db))
         codecs = build_codecs(self.db)
-        self.motors = OmrMotorLink(self.db, codecs)
+        self.motors: MotorLink = open_motor_link(cfg.motors.protocol, self.db, codecs)
         beyond = check_bus_range(cfg, self.db)
         if beyond:
             raise ConfigError(beyond[0].reason, beyond[0].key)
@@ -209,7 +206,7 @@ class Firmware:
         self._log = None if logger is None else TrafficLog(
             logger, log_channel if log_channel is not None else str(
                 getattr(bus, "channel_info", "") or ""), log_time)
-        self._enable_every = self._ticks_of("MotorEnable")
+        self._enable_every = self._ticks_of_cycle(self.motors.arm_cycle_s)
         self._status_every = self._ticks_of("FwStatus")
         self._telemetry_every = self._ticks_of("FwTelemetry")
         # One reusable can.Message per transmitted ID (python-can copies or serialises at send).
@@ -319,8 +316,10 @@ class Firmware:
         return " and ".join(parts) if parts else "nothing"
 
     def _ticks_of(self, name: str) -> int:
-        cycle = cycle_time_s(self.db, name)
-        return 1 if cycle is None else max(1, round(cycle / self.period_s))
+        return self._ticks_of_cycle(cycle_time_s(self.db, name))
+
+    def _ticks_of_cycle(self, cycle_s: float | None) -> int:
+        return 1 if cycle_s is None else max(1, round(cycle_s / self.period_s))
 
     # ------------------------------------------------------------------ the tick
     def tick(self, k: int) -> None:
@@ -356,7 +355,7 @@ class Firmware:
 
         fb_fresh = not backlogged and self._feedback_fresh(k)
         pose_fresh = (not backlogged and est.pose_fresh(k)) if needs_pose else fb_fresh
-        motors_enabled = self._motors_enabled()
+        motors_enabled = self.motors.motors_enabled()
         fault = self._judge(k, gap, fb_fresh, pose_fresh and not pose_stale, jumped=jumped,
                             motors_enabled=motors_enabled)
 
@@ -485,12 +484,6 @@ class Firmware:
         return (t0 >= 0 and t1 >= 0 and t2 >= 0 and t3 >= 0 and k - t0 <= limit
                 and k - t1 <= limit and k - t2 <= limit and k - t3 <= limit)
 
-    def _motors_enabled(self) -> bool:
-        """Every motor's last accepted status is Enabled (unrolled: hot)."""
-        s = self.motors.status
-        return (s[0] == MOTOR_ENABLED and s[1] == MOTOR_ENABLED and s[2] == MOTOR_ENABLED
-                and s[3] == MOTOR_ENABLED)
-
     def _near_start(self) -> bool:
         est = self.est
         return est.valid and self._is_near_start(est.x_m, est.y_m, est.phi_rad)
@@ -537,13 +530,16 @@ class Firmware:
 
     # ------------------------------------------------------------------ output
     def _publish(self, k: int) -> None:
-        a, b = self.motors.setpoint_frames(self.cmd_rad_s)
-        ok = self._send(a[0], a[1])
-        ok &= self._send(b[0], b[1])
+        motors = self.motors
+        ok = True
+        for frame_id, data in motors.setpoint_frames(self.cmd_rad_s):
+            ok &= self._send(frame_id, data)
         want = self.sm.motors_should_be_enabled
         clear = self._clear_motor_fault
         if want != self._enabled_sent or k % self._enable_every == 0 or clear:
-            ok &= self._send(*self.motors.enable_frame(enabled=want, clear_fault=clear))
+            for frame_id, data in (motors.arm_frames(clear_fault=clear) if want
+                                   else motors.disarm_frames(clear_fault=clear)):
+                ok &= self._send(frame_id, data)
             self._enabled_sent = want
             self._clear_motor_fault = False
         if self.sm.changed or k % self._status_every == 0:
@@ -624,11 +620,12 @@ class Firmware:
         """The idempotent exit sequence: two rounds of zero setpoints and disable, the dump."""
         z = self._zero
         self.cmd_rad_s[:] = z
+        motors = self.motors
         for _ in range(2):
-            a, b = self.motors.setpoint_frames(z)
-            self._send(*a)
-            self._send(*b)
-            self._send(*self.motors.enable_frame(enabled=False))
+            for frame_id, data in motors.setpoint_frames(z):
+                self._send(frame_id, data)
+            for frame_id, data in motors.disarm_frames():
+                self._send(frame_id, data)
         self._enabled_sent = False
         if not self._exit_dumped:
             self._exit_dumped = True

@@ -1,0 +1,125 @@
+"""The motor side's one seam: what the loop needs from a motor-controller protocol, by name.
+
+The loop shell (:mod:`omr_fw.runtime.firmware`) talks to the four motor controllers only through
+a :class:`MotorLink`: it sends the setpoint frames every tick, an arm or disarm frame on change
+and at its cycle, hands every frame on the link's feedback IDs to :meth:`MotorLink.accept`, and
+reads four wheels' feedback (speed, position, status) with the tick each was received. Whether a
+status means "enabled" or "faulted" is the backend's knowledge, not the loop's: status codes and
+frame layouts differ from protocol to protocol.
+
+A backend is a class in its own module, found by name in :data:`BACKENDS` and imported only when
+chosen (``[motors] protocol`` in the configuration), as python-can finds its interfaces: an
+unknown name, or a backend whose module does not import (a missing dependency), is a
+:class:`MotorProtocolError` naming the protocol, the key and the known names. This module
+depends on the standard library only, so the configuration can list the names without loading
+any backend.
+
+Frames are ``(arbitration_id, data)`` pairs whose buffers the backend preallocates and rewrites
+on the next call of the same method: the loop sends them before asking again, and nothing here
+allocates per tick.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+from omr_fw.errors import ConfigError
+
+Frame = tuple[int, bytearray]
+Bytes = bytes | bytearray | memoryview
+
+#: Motor protocols by name: (module, class). The first is the default.
+BACKENDS: dict[str, tuple[str, str]] = {
+    "omr": ("omr_fw.protocol.omr_motors", "OmrMotorLink"),
+}
+#: The names :data:`BACKENDS` knows, in order (the configuration's choices).
+MOTOR_PROTOCOLS: tuple[str, ...] = tuple(BACKENDS)
+#: The configuration key that selects the backend.
+PROTOCOL_KEY = "motors.protocol"
+
+
+class MotorProtocolError(ConfigError):
+    """The configured motor protocol is unknown, or its backend cannot be loaded."""
+
+
+class MotorLink(Protocol):
+    """What the loop needs from the motor controllers of the four wheels (index 0..3 = wheel 1..4).
+
+    Feedback lists are updated only by accepted frames and read by the loop every tick:
+    ``speed_rad_s`` (wheel speed as on the bus [rad/s]), ``position_counts``, ``status`` (the
+    protocol's own status code, for the black box and diagnostics) and ``rx_tick`` (loop tick
+    of the last accepted feedback frame, -1 = never; freshness is the loop's judgement).
+    """
+
+    #: Arbitration IDs whose frames :meth:`accept` consumes (the inbox routes them here).
+    frame_ids: tuple[int, ...]
+    #: Arbitration IDs this link sends (the loop watches them for another node's frames).
+    tx_frame_ids: tuple[int, ...]
+    #: DBC names of the frames sent every tick, whatever their cycle time (bus load).
+    per_tick_messages: tuple[str, ...]
+    #: Cycle [s] at which the loop repeats the last arm or disarm frames (None: every tick).
+    arm_cycle_s: float | None
+    speed_rad_s: list[float]
+    position_counts: list[int]
+    status: list[int]
+    rx_tick: list[int]
+
+    @property
+    def frames_per_tick(self) -> int:
+        """Frames :meth:`setpoint_frames` returns (sent every tick)."""
+        ...
+
+    def setpoint_frames(self, w_rad_s: Sequence[float]) -> tuple[Frame, ...]:
+        """The frames carrying one set of four wheel speeds [rad/s], in sending order."""
+        ...
+
+    def arm_frames(self, *, clear_fault: bool = False) -> tuple[Frame, ...]:
+        """The frames that enable the motors; ``clear_fault`` also clears their latched faults."""
+        ...
+
+    def disarm_frames(self, *, clear_fault: bool = False) -> tuple[Frame, ...]:
+        """The frames that disable the motors (the safe state: no torque); ``clear_fault`` too."""
+        ...
+
+    def accept(self, frame_id: int, data: Bytes, tick: int) -> int:
+        """Take one feedback frame received at loop tick ``tick``; returns an RxStatus."""
+        ...
+
+    def motors_enabled(self) -> bool:
+        """Every motor's last accepted status says it is enabled and driving."""
+        ...
+
+    def motors_faulted(self) -> bool:
+        """Some motor's last accepted status reports a fault of its own (diagnostics)."""
+        ...
+
+
+def motor_link_class(name: str) -> type[Any]:
+    """The backend class of motor protocol ``name``, its module imported now.
+
+    Raises :class:`MotorProtocolError` for a name :data:`BACKENDS` does not know and for a
+    backend whose module or class cannot be loaded (the missing module named).
+    """
+    try:
+        module_name, class_name = BACKENDS[name]
+    except KeyError:
+        raise MotorProtocolError(f"unknown motor protocol {name!r} (known: "
+                                 f"{', '.join(MOTOR_PROTOCOLS)})", PROTOCOL_KEY) from None
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise MotorProtocolError(f"motor protocol {name!r} is not available: its module "
+                                 f"{module_name} does not import ({exc})", PROTOCOL_KEY) from None
+    cls = getattr(module, class_name, None)
+    if not isinstance(cls, type):
+        raise MotorProtocolError(f"motor protocol {name!r} is not available: {module_name} has "
+                                 f"no class {class_name}", PROTOCOL_KEY)
+    return cls
+
+
+def open_motor_link(name: str, db: Any, codecs: Any = None) -> MotorLink:
+    """The motor link of protocol ``name`` on the frames of ``db`` (codecs shared when given)."""
+    link: MotorLink = motor_link_class(name)(db, codecs)
+    return link

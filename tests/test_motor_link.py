@@ -1,0 +1,126 @@
+"""The motor side's seam: backends by name, the configuration key, the loop through the seam only.
+
+A motor protocol other than ``omr`` must be a backend module and nothing else: these tests
+register a backend the loop has never heard of and check that the firmware uses it for every
+motor frame and every enabled/faulted judgement, and that a name the table does not know is
+refused with the known names.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, ClassVar
+
+import pytest
+
+from omr_fw.config import Config, load_config, replace
+from omr_fw.protocol import motor_link
+from omr_fw.protocol.dbc import load_dbc
+from omr_fw.protocol.motor_link import (
+    MOTOR_PROTOCOLS,
+    MotorLink,
+    MotorProtocolError,
+    motor_link_class,
+    open_motor_link,
+)
+from omr_fw.protocol.omr_motors import OmrMotorLink
+
+DB = load_dbc()
+
+
+class SpyLink(OmrMotorLink):
+    """The OMR frames, with every call the loop makes through the seam counted."""
+
+    instances: ClassVar[list[SpyLink]] = []
+
+    def __init__(self, db: Any, codecs: Any = None) -> None:
+        super().__init__(db, codecs)
+        self.calls: dict[str, int] = {}
+        SpyLink.instances.append(self)
+
+    def _count(self, name: str) -> None:
+        self.calls[name] = self.calls.get(name, 0) + 1
+
+    def setpoint_frames(self, w_rad_s: Sequence[float]) -> Any:
+        self._count("setpoint_frames")
+        return super().setpoint_frames(w_rad_s)
+
+    def arm_frames(self, *, clear_fault: bool = False) -> Any:
+        self._count("arm_frames")
+        return super().arm_frames(clear_fault=clear_fault)
+
+    def disarm_frames(self, *, clear_fault: bool = False) -> Any:
+        self._count("disarm_frames")
+        return super().disarm_frames(clear_fault=clear_fault)
+
+    def accept(self, frame_id: int, data: Any, tick: int) -> int:
+        self._count("accept")
+        return super().accept(frame_id, data, tick)
+
+    def motors_enabled(self) -> bool:
+        self._count("motors_enabled")
+        return super().motors_enabled()
+
+
+def test_the_backend_table_knows_omr_and_loads_it_lazily() -> None:
+    assert MOTOR_PROTOCOLS[0] == "omr"
+    assert motor_link_class("omr") is OmrMotorLink
+    link: MotorLink = open_motor_link("omr", DB)
+    assert isinstance(link, OmrMotorLink)
+    assert link.frames_per_tick == len(link.per_tick_messages) == 2
+
+
+def test_an_unknown_protocol_is_a_named_error_with_the_known_ones() -> None:
+    with pytest.raises(MotorProtocolError) as err:
+        motor_link_class("odrive")
+    assert str(err.value) == "unknown motor protocol 'odrive' (known: omr), motors.protocol"
+
+
+def test_a_backend_that_does_not_import_is_a_named_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(motor_link.BACKENDS, "cia402", ("omr_fw.protocol.no_such_backend", "X"))
+    with pytest.raises(MotorProtocolError, match=r"motor protocol 'cia402' is not available: "
+                       r"its module omr_fw\.protocol\.no_such_backend does not import"):
+        open_motor_link("cia402", DB)
+    monkeypatch.setitem(motor_link.BACKENDS, "vesc", ("omr_fw.protocol.omr_motors", "Nope"))
+    with pytest.raises(MotorProtocolError, match="has no class Nope"):
+        open_motor_link("vesc", DB)
+
+
+def test_the_loop_speaks_to_the_motors_only_through_the_configured_backend(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from bench.common import paper
+    from hil.plant_config import load_plant
+    from hil.sil import run_sil
+
+    monkeypatch.setitem(motor_link.BACKENDS, "spy", (__name__, "SpyLink"))
+    SpyLink.instances.clear()
+    cfg, tables = paper(100.0)
+    spy_cfg: Config = replace(cfg, "motors", protocol="spy")
+    seen: list[Any] = []
+    report = run_sil(spy_cfg, load_plant("default"), tables, stop_after_s=1.0,
+                     observer=lambda _k, fw, _emu: seen.append(fw) if not seen else None).report
+    assert report["final_state"] == "running"
+    (link,) = SpyLink.instances
+    assert seen[0].motors is link
+    ticks = 101                                          # 0 .. 1.0 s at 100 Hz
+    assert link.calls["setpoint_frames"] == ticks        # every tick
+    assert link.calls["motors_enabled"] == ticks         # the enabled judgement is the link's
+    assert link.calls["accept"] >= 4 * (ticks - 1)       # feedback reaches it through the inbox
+    assert link.calls["arm_frames"] >= 1
+    seen[0].shutdown()                                   # the exit path: zero and disarm, twice
+    assert link.calls["setpoint_frames"] == ticks + 2
+    assert link.calls["disarm_frames"] == 2
+
+
+def test_config_check_refuses_an_unknown_motor_protocol(tmp_path: Path) -> None:
+    path = tmp_path / "robot.toml"
+    path.write_text('[motors]\nprotocol = "odrive"\n')
+    res = subprocess.run([sys.executable, "-m", "omr_fw.cli", "config", "check", str(path)],
+                         capture_output=True, text=True, check=False)
+    assert res.returncode == 2
+    assert res.stderr.strip() == (f"error: must be one of omr, got 'odrive', {path}: "
+                                  "motors.protocol")
+    assert load_config(None, ["motors.protocol=omr"]).motors.protocol == "omr"

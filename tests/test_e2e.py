@@ -119,7 +119,7 @@ def test_repeated_counter_is_rejected_and_keeps_the_anchor() -> None:
     check = CounterCheck()
     assert run(check, [3, 3, 4]) == [OK, REPEATED, OK]
     assert check.last_counter == 4
-    assert not check.faulted
+    assert check.bad_in_row == 0
 
 
 def test_wrap_15_to_0_is_in_sequence() -> None:
@@ -152,17 +152,15 @@ def test_resync_restarts_on_a_second_jump() -> None:
         OK, WRONG, SYNCING, WRONG, SYNCING, OK]
 
 
-def test_bad_frames_in_a_row_latch_a_fault_then_data_resyncs() -> None:
+def test_bad_frames_in_a_row_demand_a_resync() -> None:
     check = CounterCheck(max_bad_in_row=3, sync_frames=1)
     assert run(check, [5, 5, 5]) == [OK, REPEATED, REPEATED]
-    assert not check.faulted
     assert check.check(5) == REPEATED
-    assert check.faulted
-    # The stream moves again: sync_frames in-sequence frames, then accepted; the fault stays.
+    assert check.bad_in_row == 3
+    # The stream moves again: sync_frames in-sequence frames, then accepted.
     assert run(check, [6, 7, 8]) == [SYNCING, OK, OK]
-    assert check.faulted
+    assert check.bad_in_row == 0
     check.reset()
-    assert not check.faulted
     assert check.last_counter == -1
     assert check.check(0) == OK  # first frame after reset syncs
 
@@ -175,14 +173,13 @@ def test_good_frame_clears_the_bad_count_but_syncing_does_not() -> None:
     assert check.bad_in_row == 0
     # Alternating jump / in-sequence never reaches OK, so it still faults.
     assert run(check, [8, 9, 3, 4, 12]) == [WRONG, SYNCING, WRONG, SYNCING, WRONG]
-    assert check.faulted
+    assert check.bad_in_row == 3
 
 
 def test_interleaved_second_sender_faults() -> None:
     check = CounterCheck()
     stream = [v for k in range(6) for v in (k, (k + 8) % 16)]
     results = run(check, stream)
-    assert check.faulted
     assert results.count(OK) < len(stream) // 2
 
 
@@ -191,7 +188,7 @@ def test_interleaved_second_sender_faults() -> None:
 def test_a_clean_sender_is_always_accepted(start: int, n: int, max_delta: int) -> None:
     check = CounterCheck(max_delta=max_delta)
     assert run(check, [(start + k) % 16 for k in range(n)]) == [OK] * n
-    assert not check.faulted
+    assert check.bad_in_row == 0
 
 
 @settings(max_examples=200, deadline=None)

@@ -207,10 +207,11 @@ def test_a_frame_of_another_message_on_an_id_fails_the_crc() -> None:
                 assert not codecs[name].crc_ok(data), (other, name)
 
 
-def test_a_stuck_feedback_frame_is_rejected_and_latches_the_fault() -> None:
+def test_a_stuck_feedback_frame_is_rejected_until_the_stream_moves_and_resyncs() -> None:
     link = motors()
     fid = PUBLIC.get_message_by_name("WheelFb1").frame_id
     frame = feedback(3, 2.0)
     assert link.accept(fid, frame, 0) == 0
     assert [link.accept(fid, frame, k) for k in range(1, 4)] == [RxStatus.REPEATED] * 3
-    assert link.checks[0].faulted
+    assert link.checks[0].bad_in_row == 3
+    assert link.accept(fid, feedback(4, 2.0), 4) == RxStatus.SYNCING

@@ -148,18 +148,14 @@ def test_rejected_feedback_changes_nothing() -> None:
     assert link.speed_rad_s[0] == pytest.approx(2.0)
 
 
-def test_stuck_feedback_latches_a_fault_until_reset() -> None:
+def test_stuck_feedback_is_not_used_and_ages_by_its_last_accepted_tick() -> None:
     link = OmrMotorLink(DB, CODECS)
     fb2 = fid("WheelFb2")
     link.accept(fb2, fb(2, 0), 0)
     for t in range(3):
-        assert link.accept(fb2, fb(2, 0), t + 1) == RxStatus.REPEATED
-    assert link.faulted
-    assert link.checks[1].faulted
-    link.reset()
-    assert not link.faulted
-    assert link.rx_tick == [-1, -1, -1, -1]
-    assert link.accept(fb2, fb(2, 0), 9) == 0
+        assert link.accept(fb2, fb(2, 0, speed=9.0), t + 1) == RxStatus.REPEATED
+    assert link.rx_tick == [-1, 0, -1, -1]      # the loop's feedback timeout judges it
+    assert link.speed_rad_s[1] == 0.0
 
 
 # -- pose ----------------------------------------------------------------------------------
@@ -336,7 +332,7 @@ def test_heartbeat_stream_within_a_session() -> None:
     for k in range(40):
         assert rx.accept(H, host(k % 16, 5), 10 * k) == 0
     assert rx.sequence == 40
-    assert not rx.faulted
+    assert rx.check.bad_in_row == 0
 
 
 @pytest.mark.parametrize("heartbeat_counter", range(16))

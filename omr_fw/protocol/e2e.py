@@ -170,15 +170,16 @@ class CounterCheck:
       (AUTOSAR's resync): the next ``sync_frames`` in-sequence frames are **SYNCING** (rejected,
       not yet trusted), then frames are accepted again. One stray frame therefore costs at most
       ``1 + sync_frames`` frames; a second sender on the same ID keeps failing.
-    * ``max_bad_in_row`` REPEATED/WRONG_SEQUENCE frames with no accepted frame between them set
-      :attr:`faulted` (latched until :meth:`reset`: the loop decides what a fault means) and
-      demand ``sync_frames`` in-sequence frames again. SYNCING frames neither count as bad nor
-      clear the count, so a stream that alternates resync and failure still faults.
+    * ``max_bad_in_row`` REPEATED/WRONG_SEQUENCE frames with no accepted frame between them
+      demand ``sync_frames`` in-sequence frames again (a repeating sender must prove it moves
+      before its data is used). SYNCING frames neither count as bad nor clear the count. There
+      is no fault latch here: a stream whose counters keep failing delivers no accepted frame,
+      and the loop's freshness timeouts (by receive tick) are the one verdict on a silent source.
 
     ``check`` returns an :class:`RxStatus` value (0 = accepted); it allocates nothing.
     """
 
-    __slots__ = ("_last", "_sync_left", "bad_in_row", "faulted", "max_bad_in_row", "max_delta",
+    __slots__ = ("_last", "_sync_left", "bad_in_row", "max_bad_in_row", "max_delta",
                  "sync_frames")
 
     def __init__(self, max_delta: int = DEFAULT_MAX_DELTA,
@@ -197,7 +198,6 @@ class CounterCheck:
         self._last = -1
         self._sync_left = 0
         self.bad_in_row = 0
-        self.faulted = False
 
     @property
     def last_counter(self) -> int:
@@ -205,11 +205,10 @@ class CounterCheck:
         return self._last
 
     def reset(self) -> None:
-        """Forget the sequence and clear the fault: the next frame is accepted and anchors."""
+        """Forget the sequence: the next frame is accepted and anchors it."""
         self._last = -1
         self._sync_left = 0
         self.bad_in_row = 0
-        self.faulted = False
 
     def check(self, counter: int) -> int:
         """Check one received counter (0..15); returns RxStatus.OK or the rejection reason."""
@@ -234,6 +233,5 @@ class CounterCheck:
     def _bad(self, status: RxStatus) -> int:
         self.bad_in_row += 1
         if self.bad_in_row >= self.max_bad_in_row:
-            self.faulted = True
             self._sync_left = self.sync_frames
         return status

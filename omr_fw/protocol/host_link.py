@@ -180,11 +180,6 @@ class HostCommandReceiver:
         self._pending = 0
         return code
 
-    @property
-    def faulted(self) -> bool:
-        """True when repeated frames in a row latched the counter check's fault."""
-        return self.check.faulted
-
 
 class HostCommandTransmitter:
     """Host side: HostCommand frames with counters from ``first_counter`` (+1 per frame)."""

@@ -220,18 +220,3 @@ class OmrMotorLink:
         faults = self._fault_codes
         s = self.status
         return s[0] in faults or s[1] in faults or s[2] in faults or s[3] in faults
-
-    @property
-    def faulted(self) -> bool:
-        """True when any wheel's counter check has latched a fault."""
-        return any(c.faulted for c in self.checks)
-
-    def reset(self) -> None:
-        """Forget feedback and counter history (after a host Reset): the next frames resync."""
-        for check in self.checks:
-            check.reset()
-        for i in range(4):
-            self.speed_rad_s[i] = 0.0
-            self.position_counts[i] = 0
-            self.status[i] = self._disabled_code
-            self.rx_tick[i] = -1

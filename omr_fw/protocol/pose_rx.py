@@ -144,14 +144,3 @@ class PoseReceiver:
         self.age_s = b[self._ib_age]
         self.rx_tick = tick
         self.samples += 1
-
-    @property
-    def faulted(self) -> bool:
-        """True when the counter check of either half has latched a fault."""
-        return self.checks[0].faulted or self.checks[1].faulted
-
-    def reset(self) -> None:
-        """Forget pending halves and counter history; the last sample stays (rx_tick ages it)."""
-        for check in self.checks:
-            check.reset()
-        self._half_counter[0] = self._half_counter[1] = -1

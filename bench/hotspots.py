@@ -249,7 +249,7 @@ def sectioned_sil(rate_hz: float, plant_name: str = "default") -> dict[str, Any]
             state = fw.sm.state
             if state == State.RUNNING:
                 was_running = True
-                _measure(stats, None, fw, emu, cols)
+                _measure(stats, None, fw.status(), emu, cols, period_s=cfg.period_s)
             elif was_running:
                 tail_left -= 1
                 stats.measure_stop(emu)

@@ -78,13 +78,13 @@ def run_child(rate_hz: float, duration_s: float, deploy: bool) -> dict[str, Any]
                 break
             t0 = pc()
             emu.run_until(k * period_ns)
-            fw.overruns = clock.stats.overruns
             fw.tick(k)
             emu.receive()
             work[i] = pc() - t0
             i += 1
         wall = time.perf_counter() - wall0
         fw.shutdown()
+        status = fw.status()
     finally:
         bus_fw.shutdown()
         bus_emu.shutdown()
@@ -100,8 +100,8 @@ def run_child(rate_hz: float, duration_s: float, deploy: bool) -> dict[str, Any]
         "overruns": clock.stats.overruns,
         "late_us": late,
         "work_us": us_stats(work[:i]),
-        "final_state": fw.sm.state.name.lower(),
-        "rejected_frames": fw.inbox.rejected_total,
+        "final_state": status.state.name.lower(),
+        "rejected_frames": status.frames_rejected,
     }
 
 

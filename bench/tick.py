@@ -90,12 +90,11 @@ def replay(cap: Capture, *, check: bool = True, trace_alloc: bool = False,
                 assert sent == frames.tx, (f"tick {k}: the firmware sent other frames than "
                                            f"in the SIL ({sent} vs {frames.tx})")
             out.tick_ns.append(dt)
-            out.running.append(fw.sm.state == State.RUNNING)
-            out.row.append(fw.row)
-            c = fw.cmd_rad_s
-            out.cmd_rad_s.append((c[0], c[1], c[2], c[3]))
-            est = fw.est
-            out.pose.append((est.x_m, est.y_m, est.phi_rad))
+            st = fw.status()
+            out.running.append(st.state == State.RUNNING)
+            out.row.append(st.row)
+            out.cmd_rad_s.append(st.cmd_rad_s)
+            out.pose.append((st.x_m, st.y_m, st.phi_rad))
     finally:
         if trace_alloc:
             tracemalloc.stop()

@@ -50,6 +50,7 @@ from omr_fw.config import Config
 from omr_fw.protocol.dbc import dbc_sha256_of, load_dbc_for, source_cycles
 from omr_fw.runtime.firmware import Firmware
 from omr_fw.runtime.states import State
+from omr_fw.runtime.status import FirmwareStatus
 from omr_fw.tables import Tables
 
 #: Below this position error [m] a run counts as settled (``pos_err_settle_s``).
@@ -212,8 +213,7 @@ class Rig:
             self.fw_ticks += 1
             skip = self.runner.skip_ticks()
             if skip:
-                self._skip_until = k + 1 + skip
-                self.fw.overruns += skip        # as the real-time clock counts them
+                self._skip_until = k + 1 + skip   # the firmware counts them from its tick index
         self.runner.end_tick()
         self.emu.receive()
         return started
@@ -256,12 +256,13 @@ class Rig:
         fw_unread = _drain(self.bus_fw)
         emu_unread = _drain(self.bus_emu)
         node_unread = _drain(self.bus_node) if self.bus_node is not None else 0
-        fw_received = fw.inbox.accepted_total + fw.inbox.rejected_total
+        st = fw.status()
+        fw_received = st.frames_accepted + st.frames_rejected
         emu_received = emu.frames_received
         to_fw = emu.stats.frames_sent + node_sent
         to_emu = fb.forwarded + node_sent
         out = {
-            "firmware_sent": fw.frames_tx,
+            "firmware_sent": st.frames_tx,
             "firmware_send_raised": fb.send_raised,
             "fault_dropped_tx": fb.tx_dropped,
             "fault_added_tx": fb.tx_added,
@@ -277,7 +278,7 @@ class Rig:
             "node_received": (self.node.received if self.node is not None else 0) + node_unread,
         }
         balanced = (
-            fw.frames_tx == fb.sent_by_firmware
+            st.frames_tx == fb.sent_by_firmware
             and fb.sent_by_firmware == fb.forwarded - fb.tx_added + fb.tx_dropped + fb.held
             and to_fw == fw_received + fb.rx_dropped + fw_unread
             and to_emu == emu_received + emu_unread
@@ -326,15 +327,14 @@ class FaultTracker:
         self.rig = rig
         self.start_tick = tick
         self.period_s = rig.cfg.period_s
-        fw = rig.fw
-        w = fw.cmd_rad_s
-        ctx = dataclasses.replace(ctx, wheel_rad_s=(w[0], w[1], w[2], w[3]))
+        st = rig.fw.status()
+        ctx = dataclasses.replace(ctx, wheel_rad_s=st.cmd_rad_s)
         self.expectation: Expectation = inj.spec.expectation(inj.params, inj.for_s, ctx)
-        self._fw0 = self._fw_evidence()
+        self._fw0 = self._fw_evidence(st)
         self._mot0 = self._motor_evidence()
-        self._base = self._counts()
+        self._base = self._counts(st)
         self.counts: dict[str, int] | None = None
-        self.was_faulted = rig.fw.sm.state in (State.FAULT, State.EMERGENCY_STOP)
+        self.was_faulted = st.state in (State.FAULT, State.EMERGENCY_STOP)
         self.detected_tick: int | None = None
         self.detected_by: str | None = None
         self.fault: str | None = None
@@ -343,36 +343,39 @@ class FaultTracker:
         self.motor_timeout_tick: int | None = None
         self.end_tick = tick + max(1, round(inj.for_s / self.period_s))
         self.done = False
+        self._st = st
 
-    def _fw_evidence(self) -> int:
-        fw = self.rig.fw
-        return (fw.inbox.rejected_total + fw.est.jumps_rejected + fw.own_id_frames
-                + fw.send_errors + fw.ticks_skipped + fw.host_rx.rate_limited)
+    @staticmethod
+    def _fw_evidence(st: FirmwareStatus) -> int:
+        return (st.frames_rejected + st.pose_jumps_rejected + st.own_id_frames
+                + st.send_errors + st.overruns + st.host_rate_limited)
 
     def _motor_evidence(self) -> int:
         emu = self.rig.emu
         return emu.rejected_total + emu.halves_dropped + emu.watchdog_trips
 
-    def _counts(self) -> dict[str, int]:
-        fw = self.rig.fw
+    def _counts(self, st: FirmwareStatus) -> dict[str, int]:
         emu = self.rig.emu
         fb = self.rig.fault_bus
-        return {"firmware_rejected": fw.inbox.rejected_total,
-                "pose_jumps_rejected": fw.est.jumps_rejected,
-                "own_id_frames": fw.own_id_frames, "send_errors": fw.send_errors,
-                "ticks_skipped": fw.ticks_skipped, "motor_rejected": emu.rejected_total,
+        return {"firmware_rejected": st.frames_rejected,
+                "pose_jumps_rejected": st.pose_jumps_rejected,
+                "own_id_frames": st.own_id_frames, "send_errors": st.send_errors,
+                "ticks_skipped": st.overruns, "motor_rejected": emu.rejected_total,
                 "motor_halves_dropped": emu.halves_dropped,
                 "motor_timeouts": emu.watchdog_trips, "dropped_rx": fb.rx_dropped,
                 "dropped_tx": fb.tx_dropped}
 
-    def update(self, k: int) -> None:
-        """Look at tick ``k`` (after it ran)."""
+    def update(self, k: int, st: FirmwareStatus | None = None) -> None:
+        """Look at tick ``k`` (after it ran); ``st``: the firmware's status after it, if taken."""
         if self.done:
             return
         rig = self.rig
+        if st is None:
+            st = rig.fw.status()
+        self._st = st
         if self.detected_tick is None:
-            if self._fw_evidence() != self._fw0 or (
-                    not self.was_faulted and rig.fw.sm.state == State.FAULT):
+            if self._fw_evidence(st) != self._fw0 or (
+                    not self.was_faulted and st.state == State.FAULT):
                 self.detected_tick, self.detected_by = k, "firmware"
             elif self._motor_evidence() != self._mot0:
                 self.detected_tick, self.detected_by = k, "motors"
@@ -381,9 +384,9 @@ class FaultTracker:
             self.motor_timeout_tick = k
         attributable = k <= self.end_tick + round(ATTRIBUTION_S / self.period_s)
         if (self.fault_tick is None and not self.was_faulted and attributable
-                and rig.fw.sm.state == State.FAULT):
+                and st.state == State.FAULT):
             self.fault_tick = k
-            self.fault = rig.fw.sm.fault.name.lower()
+            self.fault = st.fault.name.lower()
         # A stop is looked for while the fault may still cause one, or after a fault it caused
         # (a drive that ignores disable stops only when its fault ends).
         wants_stop = (self.expectation.stop and attributable) or self.fault_tick is not None
@@ -395,7 +398,7 @@ class FaultTracker:
             self.done = True
 
     def _delta(self) -> dict[str, int]:
-        now = self._counts()
+        now = self._counts(self._st)
         return {key: now[key] - self._base[key] for key in now}
 
     def entry(self) -> dict[str, Any]:
@@ -506,12 +509,13 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
         for k in range(max_ticks):
             for i in rig.step(k):
                 trackers[i] = FaultTracker(rig, injections[i], k, ctx)
+            st = fw.status()
             for tracker in trackers:
                 if tracker is not None:
-                    tracker.update(k)
+                    tracker.update(k, st)
             if observer is not None:
                 observer(k, fw, emu)
-            state = fw.sm.state
+            state = st.state
             if state == State.FINISHED:
                 finished = True
             elif fault_tick is None and state in (State.FAULT, State.EMERGENCY_STOP):
@@ -521,7 +525,7 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
                     stats.start_tick = k
                 was_running = True
                 left_tick = None
-                _measure(stats, series, fw, emu, rig.cols)
+                _measure(stats, series, st, emu, rig.cols, period_s=period_s)
             elif was_running:
                 if left_tick is None:
                     left_tick = k
@@ -535,9 +539,10 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
         wall_s = time.perf_counter() - wall0
         if progress is not None:
             progress(1.0)
-        report = _report(cfg, fw, emu, stats, plant_name=plant_name, seed=seed, ticks=k + 1,
+        st = fw.status()
+        report = _report(cfg, st, emu, stats, plant_name=plant_name, seed=seed, ticks=k + 1,
                          wall_s=wall_s, buses=(rig.bus_fw, rig.bus_emu),
-                         frames_sha256=rig.digest.hexdigest())
+                         frames_sha256=rig.digest.hexdigest(), dbc_sha256=dbc_sha256_of(fw.db))
         report["faults"] = [t.entry() if t is not None else _never_started(inj)
                             for t, inj in zip(trackers, injections, strict=True)]
         report["frames"] = rig.frames()
@@ -547,16 +552,16 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
         report["outcome"] = judged.name
         report["outcome_reason"] = judged.reason
         report["monitors"] = {
-            "motor_worst_rad_s": fw.motor_mon.worst_rad_s,
-            "slip_worst_m_s": fw.slip_mon.worst_m_s,
-            "own_id_frames": fw.own_id_frames,
-            "ticks_skipped": fw.ticks_skipped,
-            "pose_jumps_rejected": fw.est.jumps_rejected,
-            "pose_ages_rejected": fw.est.ages_rejected,
-            "path_worst_m": fw.path_mon.worst_m,
-            "path_worst_deg": math.degrees(fw.path_mon.worst_rad),
-            "host_rate_limited": fw.host_rx.rate_limited,
-            "send_errors": fw.send_errors,
+            "motor_worst_rad_s": st.motor_worst_rad_s,
+            "slip_worst_m_s": st.slip_worst_m_s,
+            "own_id_frames": st.own_id_frames,
+            "ticks_skipped": st.overruns,
+            "pose_jumps_rejected": st.pose_jumps_rejected,
+            "pose_ages_rejected": st.pose_ages_rejected,
+            "path_worst_m": st.path_worst_m,
+            "path_worst_deg": math.degrees(st.path_worst_rad),
+            "host_rate_limited": st.host_rate_limited,
+            "send_errors": st.send_errors,
         }
     finally:
         rig.shutdown()
@@ -606,9 +611,9 @@ class _Stats:
         self.final_speed_m_s = _stop_speed(emu)
 
 
-def _measure(st: _Stats, series: Series | None, fw: Firmware, emu: Emulator,
-             cols: dict[str, list[float]]) -> None:
-    """Add the errors of one running tick against table row ``fw.row``.
+def _measure(st: _Stats, series: Series | None, fw: FirmwareStatus, emu: Emulator,
+             cols: dict[str, list[float]], *, period_s: float) -> None:
+    """Add the errors of one running tick against table row ``fw.row`` (its status).
 
     ``cols``: :func:`reference_columns`. It runs every tick, so it reads the truth without
     building a :class:`~hil.plant.Truth` (the series needs the wheel speeds: it does).
@@ -628,7 +633,7 @@ def _measure(st: _Stats, series: Series | None, fw: Firmware, emu: Emulator,
     st.sum_head2 += head * head
     st.max_speed = max(st.max_speed, e_speed)
     st.max_yaw = max(st.max_yaw, e_yaw)
-    run_t = row * fw.period_s
+    run_t = row * period_s
     if st.first_s is None:
         st.first_s = run_t
     if pos >= SETTLE_POS_ERR_M:
@@ -658,9 +663,9 @@ def _stop_speed(emu: Emulator) -> float:
     return math.hypot(tr.vx_m_s, tr.vy_m_s)
 
 
-def _report(cfg: Config, fw: Firmware, emu: Emulator, st: _Stats, *, plant_name: str,
+def _report(cfg: Config, fw: FirmwareStatus, emu: Emulator, st: _Stats, *, plant_name: str,
             seed: int, ticks: int, wall_s: float, buses: tuple[_HashingBus, _HashingBus],
-            frames_sha256: str) -> dict[str, Any]:
+            frames_sha256: str, dbc_sha256: str | None) -> dict[str, Any]:
     bus_fw, bus_emu = buses
     es = emu.stats
     sim_time_s = ticks * cfg.period_s
@@ -671,8 +676,8 @@ def _report(cfg: Config, fw: Firmware, emu: Emulator, st: _Stats, *, plant_name:
     elif st.last_above_settle_s is None:
         settle = 0.0
     else:
-        settle = st.last_above_settle_s + fw.period_s
-        if settle > (st.n - 1) * fw.period_s:
+        settle = st.last_above_settle_s + cfg.period_s
+        if settle > (st.n - 1) * cfg.period_s:
             settle = None
     return {
         "plant": plant_name,
@@ -693,19 +698,19 @@ def _report(cfg: Config, fw: Firmware, emu: Emulator, st: _Stats, *, plant_name:
         "max_speed_err_m_s": st.max_speed,
         "max_yaw_rate_err_rad_s": st.max_yaw,
         "pos_err_settle_s": settle,
-        "final_state": fw.sm.state.name.lower(),
-        "final_fault": fw.sm.fault.name.lower(),
-        "start_refusal": fw.sm.refusal.name.lower(),
+        "final_state": fw.state.name.lower(),
+        "final_fault": fw.fault.name.lower(),
+        "start_refusal": fw.refusal.name.lower(),
         "final_speed_m_s": _stop_speed(emu),
         "frames_tx": bus_fw.sent + bus_emu.sent,
-        "frames_rx": fw.inbox.accepted_total + fw.inbox.rejected_total + es.cmd_frames_received,
-        "frames_rejected": fw.inbox.rejected_total + emu_rejected,
+        "frames_rx": fw.frames_accepted + fw.frames_rejected + es.cmd_frames_received,
+        "frames_rejected": fw.frames_rejected + emu_rejected,
         "firmware_frames_tx": bus_fw.sent,
-        "firmware_rejected": dict(fw.inbox.counters),
+        "firmware_rejected": fw.rejected_by_reason,
         "emulator_frames_tx": bus_emu.sent,
         "emulator_rejected": dict(es.rejected),
         "emulator_sets_applied": es.sets_applied,
         "motor_timeouts": es.timeouts,
         "frames_sha256": frames_sha256,
-        "dbc_sha256": dbc_sha256_of(fw.db),
+        "dbc_sha256": dbc_sha256,
     }

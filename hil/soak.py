@@ -190,21 +190,22 @@ def _soak(rig: Rig, duration_s: float, rng: np.random.Generator, *, seed: int,
     next_action = round(1.0 / period_s)
     fault_busy_until = -1
     starts = start_commands = finished = resets = placements = 0
-    was_state = fw.sm.state
+    was_state = fw.status().state
     x0, y0, phi0 = rig.start_pose
     wall0 = time.perf_counter()
     k = 0
     for k in range(ticks):
         for i in rig.step(k):
             trackers[i] = FaultTracker(rig, rig.runner.injection(i), k, ctx)
+        st = fw.status()
         for i in list(trackers):
             tracker = trackers[i]
-            tracker.update(k)
+            tracker.update(k, st)
             if tracker.done:
                 n_violations += _account(per_fault, tracker.entry(), violations)
                 del trackers[i]
                 rig.runner.forget(i)
-        state = fw.sm.state
+        state = st.state
         if state != was_state:
             if state == State.FINISHED:
                 finished += 1
@@ -214,12 +215,12 @@ def _soak(rig: Rig, duration_s: float, rng: np.random.Generator, *, seed: int,
                 n_unexpected += 1
                 if len(unexpected) < KEEP_VIOLATIONS:
                     unexpected.append({"t_s": round(k * period_s, 3),
-                                       "fault": fw.sm.fault.name.lower()})
+                                       "fault": st.fault.name.lower()})
             was_state = state
         # Faults: one at a time, while the mission runs.
         if state == State.RUNNING and not trackers and k >= next_fault and k > fault_busy_until:
             inj = _random_injection(rng, (k + 1) * period_s)
-            left = fw.ctrl.n_rows - fw.row
+            left = st.n_rows - st.row
             if left * period_s < inj.for_s + MISSION_LEFT_S:
                 # The mission's own end would stop the robot during the fault: next mission.
                 next_fault = k + left + round(_gap_s(rng, long_gap_share) / period_s)

@@ -275,28 +275,29 @@ def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:
             k = clock.wait_next()
             if end_tick is not None and k >= end_tick:
                 break
-            fw.overruns = clock.stats.overruns
             fw.tick(k)
+            state = fw.status().state
             if not started:
-                started = fw.sm.state == running
+                started = state == running
                 waits = fw.autostart_wait()
                 if waits != waiting:
                     waiting = waits
                     if waits:
                         print(f"autostart: waiting for {fw.describe_wait(waits)}",
                               file=sys.stderr)
-            if args.exit_on_finish and fw.sm.state == State.FINISHED:
+            if args.exit_on_finish and state == State.FINISHED:
                 break
     finally:
         stop.stopping = True        # first: from here on a signal cannot interrupt the stop
         fw.shutdown()
-        print(f"stopped at tick {fw.tick_index}: state {fw.sm.state.name}, fault "
-              f"{fw.sm.fault.name}, overruns {clock.stats.overruns}, frames sent "
-              f"{fw.frames_tx}, received frames rejected {fw.inbox.rejected_total}"
-              + (f", black box {fw.blackbox_written}" if fw.blackbox_written else ""),
+        st = fw.status()
+        print(f"stopped at tick {st.tick}: state {st.state.name}, fault "
+              f"{st.fault.name}, overruns {st.overruns}, frames sent "
+              f"{st.frames_tx}, received frames rejected {st.frames_rejected}"
+              + (f", black box {st.blackbox_written}" if st.blackbox_written else ""),
               file=sys.stderr)
-        if fw.blackbox_error:
-            print(f"warning: the black box was not written ({fw.blackbox_error})",
+        if st.blackbox_error:
+            print(f"warning: the black box was not written ({st.blackbox_error})",
                   file=sys.stderr)
         if args.autostart and not started:
             print(f"autostart: never started: {_never_started(fw)}", file=sys.stderr)
@@ -312,7 +313,7 @@ def _never_started(fw: Any) -> str:
         bits = fw.autostart_wait()
         return (f"still waiting for {fw.describe_wait(bits)}" if bits
                 else "stopped before its first tick")
-    refusal = fw.sm.refusal
-    if refusal.name != "NONE":
-        return f"the Start was refused ({refusal.name})"
-    return f"the Start led to state {fw.sm.state.name} (fault {fw.sm.fault.name})"
+    st = fw.status()
+    if st.refusal.name != "NONE":
+        return f"the Start was refused ({st.refusal.name})"
+    return f"the Start led to state {st.state.name} (fault {st.fault.name})"

@@ -38,7 +38,8 @@ machine latches it only while arming, running or stopping):
 * **Overrun**: the tick index jumped by more ticks than the shorter freshness timeout (a late
   real-time loop skips the ticks it missed and uses the row for *now*; frames that waited in the
   socket during the stall would otherwise look fresh). A shorter jump is only counted
-  (:attr:`Firmware.ticks_skipped`).
+  (:attr:`Firmware.ticks_skipped`, the one overrun count: a real-time clock skips exactly the
+  ticks it missed, so the jumps in the tick index are its overruns).
 * **PoseTimeout** / **PoseJump**: no pose sample accepted for the pose timeout; PoseJump when
   samples did arrive but were rejected as physically impossible jumps. Samples older than
   ``pose.max_age_s`` by their own ``Pose_Age`` are rejected (``est.ages_rejected``), so a source
@@ -97,6 +98,7 @@ from omr_fw.runtime.monitors import (
 )
 from omr_fw.runtime.signals import run_uninterrupted
 from omr_fw.runtime.states import MOTION_STATES, Command, Fault, State, StateMachine, TickInputs
+from omr_fw.runtime.status import FirmwareStatus
 from omr_fw.runtime.traffic_log import TrafficLog
 from omr_fw.tables import Tables
 
@@ -241,9 +243,8 @@ class Firmware:
         self.send_errors = 0
         self._send_fail_ticks = 0
         self._stopped = False
-        #: Deadline overruns as the loop shell's clock counts them (sent in FwTelemetry).
-        self.overruns = 0
-        #: Ticks the loop skipped, as this firmware sees them in its tick index.
+        #: Ticks the loop skipped, as this firmware sees them in its tick index (those before
+        #: the first tick included): the overruns FwTelemetry and :meth:`status` report.
         self.ticks_skipped = 0
         #: E2E-valid frames on this firmware's own IDs that another node sent.
         self.own_id_frames = 0
@@ -259,6 +260,26 @@ class Firmware:
         self.blackbox_written: Path | None = None
         self._autostart = False
         self._autostart_command = _CMD_START
+
+    def status(self) -> FirmwareStatus:
+        """The read port: one snapshot after the last tick (:mod:`omr_fw.runtime.status`)."""
+        sm = self.sm
+        est = self.est
+        inbox = self.inbox
+        c = self.cmd_rad_s
+        return FirmwareStatus(
+            tick=self.tick_index, state=sm.state, fault=sm.fault, refusal=sm.refusal,
+            row=self.row, n_rows=self.ctrl.n_rows, cmd_rad_s=(c[0], c[1], c[2], c[3]),
+            x_m=est.x_m, y_m=est.y_m, phi_rad=est.phi_rad, enable_sent=bool(self._enabled_sent),
+            motors_faulted=self.motors.motors_faulted(), overruns=self.ticks_skipped,
+            frames_tx=self.frames_tx, send_errors=self.send_errors,
+            frames_accepted=inbox.accepted_total, frames_rejected=inbox.rejected_total,
+            rejected_by_reason=dict(inbox.counters), own_id_frames=self.own_id_frames,
+            backlog_ticks=self.backlog_ticks, pose_jumps_rejected=est.jumps_rejected,
+            pose_ages_rejected=est.ages_rejected, host_rate_limited=self.host_rx.rate_limited,
+            motor_worst_rad_s=self.motor_mon.worst_rad_s, slip_worst_m_s=self.slip_mon.worst_m_s,
+            path_worst_m=self.path_mon.worst_m, path_worst_rad=self.path_mon.worst_rad,
+            blackbox_written=self.blackbox_written, blackbox_error=self.blackbox_error)
 
     @property
     def enable_sent(self) -> bool:
@@ -324,9 +345,10 @@ class Firmware:
     # ------------------------------------------------------------------ the tick
     def tick(self, k: int) -> None:
         """One control period at loop tick ``k`` (see the module docstring for the order)."""
-        gap = k - self.tick_index - 1 if self.tick_index >= 0 else 0
-        if gap > 0:
-            self.ticks_skipped += gap
+        skipped = k - self.tick_index - 1
+        if skipped > 0:
+            self.ticks_skipped += skipped
+        gap = skipped if self.tick_index >= 0 else 0    # a late first tick is no stall
         self.tick_index = k
         if self._receive(k):
             self._backlog_run = 0
@@ -554,7 +576,7 @@ class Firmware:
                 progress = 100.0
             ok &= self._send(*self.status_tx.telemetry_frame(
                 math.hypot(ctrl.e_xr_m, ctrl.e_yr_m), math.degrees(ctrl.e_phi_rad), progress,
-                self.overruns))
+                self.ticks_skipped))
         self._send_fail_ticks = 0 if ok else self._send_fail_ticks + 1
 
     def _send(self, frame_id: int, data: bytearray) -> bool:

@@ -1,0 +1,95 @@
+"""The firmware's read port: one immutable snapshot, and the overrun count with one owner.
+
+``run``, the SIL, the soak and the benches read the firmware only through
+:meth:`~omr_fw.runtime.firmware.Firmware.status`. The overruns a late loop causes are counted by
+the firmware from the jumps in its own tick index, whoever drives it: FwTelemetry and the
+snapshot carry that count without the caller setting anything.
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from functools import cache
+
+import can
+import pytest
+
+from omr_fw.bake import bake
+from omr_fw.config import Config, load_config
+from omr_fw.protocol.dbc import cycle_time_s, load_dbc
+from omr_fw.runtime.firmware import Firmware
+from omr_fw.runtime.states import Fault, State
+from omr_fw.runtime.status import FirmwareStatus
+from omr_fw.tables import Tables
+
+DB = load_dbc()
+TELEMETRY_ID = DB.get_message_by_name("FwTelemetry").frame_id
+
+
+@cache
+def paper_10hz() -> tuple[Config, Tables]:
+    cfg = load_config(None, ["controller.rate_hz=10"])
+    return cfg, bake(cfg)
+
+
+@contextmanager
+def firmware() -> Iterator[tuple[Firmware, can.BusABC]]:
+    """A firmware on a virtual bus and a second node on it that sees what it sends."""
+    cfg, tables = paper_10hz()
+    channel = f"status-{uuid.uuid4().hex}"
+    bus = can.Bus(interface="virtual", channel=channel)
+    node = can.Bus(interface="virtual", channel=channel)
+    try:
+        yield Firmware(cfg, tables, bus), node
+    finally:
+        bus.shutdown()
+        node.shutdown()
+
+
+def telemetry_overruns(node: can.BusABC) -> list[int]:
+    """Fw_Overruns of every FwTelemetry frame waiting at ``node``."""
+    out = []
+    while (msg := node.recv(0.0)) is not None:
+        if msg.arbitration_id == TELEMETRY_ID:
+            out.append(int(DB.decode_message(TELEMETRY_ID, msg.data)["Fw_Overruns"]))
+    return out
+
+
+def test_status_is_an_immutable_snapshot_of_the_last_tick() -> None:
+    with firmware() as (fw, _node):
+        fw.tick(0)
+        first = fw.status()
+        assert isinstance(first, FirmwareStatus)
+        assert (first.tick, first.state, first.fault, first.row) == (0, State.IDLE, Fault.NONE,
+                                                                     -1)
+        assert first.cmd_rad_s == (0.0, 0.0, 0.0, 0.0)
+        assert first.frames_tx == fw.frames_tx > 0
+        with pytest.raises(AttributeError):
+            first.state = State.RUNNING  # type: ignore[misc]
+        first.rejected_by_reason["bad_crc"] = 99      # a copy: the firmware's count is untouched
+        fw.tick(1)
+        second = fw.status()
+        assert second.tick == 1
+        assert first.tick == 0
+        assert second.frames_tx > first.frames_tx
+        assert second.rejected_by_reason.get("bad_crc", 0) == 0
+
+
+def test_skipped_ticks_are_the_overruns_telemetry_and_status_report() -> None:
+    with firmware() as (fw, node):
+        every = max(1, round((cycle_time_s(DB, "FwTelemetry") or 0.0) / fw.period_s))
+        fw.tick(0)
+        assert telemetry_overruns(node) == [0]
+        late = 4 * every                              # ticks 1 .. late-1 never ran
+        fw.tick(late)
+        assert fw.status().overruns == late - 1
+        assert telemetry_overruns(node) == [late - 1]
+
+
+def test_a_late_first_tick_counts_the_ticks_it_missed() -> None:
+    """As the real-time clock does: a first wake-up three periods late missed ticks 0..2."""
+    with firmware() as (fw, _node):
+        fw.tick(3)
+        assert fw.status().overruns == 3

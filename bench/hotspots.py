@@ -128,8 +128,8 @@ def sectioned_tick(cap: Capture) -> dict[str, float]:
         fw.request_autostart()
         for obj, name in ((fw, "_receive"), (fw.est, "on_tick"), (fw.est, "on_pose_sample"),
                           (fw, "_feedback_fresh"), (fw, "_near_start"), (fw, "_take_command"),
-                          (fw.sm, "step"), (fw, "_compute_outputs"), (fw, "_publish"),
-                          (fw, "_record_tick")):
+                          (fw.sm, "step"), (fw, "_act"), (fw, "_publish"),
+                          (fw, "_record")):
             wrap(obj, name, name)
         rx_msgs = [messages_of(t.rx) for t in cap.ticks]
         total = 0
@@ -491,10 +491,10 @@ def main(argv: list[str] | None = None) -> int:
                        ("_near_start", "_near_start"),
                        ("_take_command", "_take_command"),
                        ("step", "state machine step"),
-                       ("_compute_outputs", "_compute_outputs (controller step)"),
+                       ("_act", "_act (controller step or ramp)"),
                        ("_publish", "_publish (pack + E2E + send)"),
                        ("bus_send", "  of which python-can send"),
-                       ("_record_tick", "_record_tick (black box)")):
+                       ("_record", "_record (black box)")):
         v = st.get(key, 0.0)
         if not key.startswith("bus_"):
             own -= v

@@ -1,29 +1,41 @@
-"""The loop shell around the control law: read, judge freshness, decide, step, bound, publish.
+"""The loop shell around the control law: one tick as six named stages over preallocated records.
 
-One :meth:`Firmware.tick` per control period, in this order (paper-notes.md: one extra tick of
-delay triples the tracking error, so the frames sampled at t_k must be used at tick k):
+:class:`Firmware` is built once from the configuration, the DBC and the tables (every part and
+parameter below); :meth:`Firmware.tick` then runs, per control period, these stages in this
+order (paper-notes.md: one extra tick of delay triples the tracking error, so the frames sampled
+at t_k must be used at tick k):
 
-1. drain the bus (at most ``runtime.max_frames_per_tick`` frames) into the receivers; every bad
-   frame is counted and dropped, none raises; this firmware's own frames handed back by the
-   bus (``is_rx`` false, or on udp_multicast an exact copy of one it sent:
+1. **sense** (:meth:`~Firmware._sense`): count the ticks a late loop skipped; drain the bus (at
+   most ``runtime.max_frames_per_tick`` frames) into the receivers (motor link, pose, host),
+   which keep each source's newest accepted values with its receive tick; every bad frame is
+   counted and dropped, none raises; this firmware's own frames handed back by the bus
+   (``is_rx`` false, or on udp_multicast an exact copy of one it sent:
    :mod:`omr_fw.protocol.own_echo`) are counted as ``own_echo`` and skipped; a None from
    ``recv`` while frames still wait (a frame python-can's software filter dropped, a serial
-   adapter's answer line: :func:`omr_fw.busio.rx_pending_probe`) does not end it;
-2. offer a newly completed pose sample to the estimator, integrate odometry up to this tick
-   (ticks the loop skipped included);
-3. judge freshness by the loop's own receive tick (never ``msg.timestamp``), and run the
-   monitors; a frame that waited in the receive queue looks fresh by its receive tick, so a
-   drain that ends at its bound with frames still queued for longer than
+   adapter's answer line: :func:`omr_fw.busio.rx_pending_probe`) does not end it. Then
+   integrate odometry up to this tick (skipped ticks included) and offer a newly completed
+   pose sample to the estimator. What the receivers do not keep goes into one
+   :class:`SenseRecord`.
+2. **judge** (:meth:`~Firmware._judge`): freshness by the loop's own receive tick (never
+   ``msg.timestamp``); a frame that waited in the receive queue looks fresh by its receive
+   tick, so a drain that ends at its bound with frames still queued for longer than
    ``runtime.max_backlog_s`` (default: the shorter freshness timeout, the silence the loop
-   tolerates) makes every source stale (its timeout fault), and only the newest
-   frame of a source in a tick is used (the older ones are counted as superseded); then the
-   monitors (:mod:`omr_fw.runtime.monitors`: runaway/stuck motors, slip, host heartbeat);
-4. run the state machine on the host command and the faults;
-5. step the controller on table row ``tick − start tick`` while running (zero otherwise), replace
-   a non-finite result by zero and latch a fault;
-6. send both setpoint halves every tick, the enable frame on change and at its cycle, status and
-   telemetry at their cycles and on every state change;
-7. record the tick in the black box (written out on a fault and at exit, each to its own file).
+   tolerates) makes every source stale (its timeout fault). Then every monitor
+   (:mod:`omr_fw.runtime.monitors`: runaway/stuck motors, slip, host heartbeat), all into one
+   :class:`~omr_fw.runtime.states.FaultEvidence`, ranked by the one fault arbiter
+   :func:`~omr_fw.runtime.states.rank_faults`.
+3. **decide** (:meth:`~Firmware._decide`): the host command (or ``--autostart``'s Start) and the
+   fault into the state machine's :class:`~omr_fw.runtime.states.TickInputs`; the state machine
+   makes every state change.
+4. **act** (:meth:`~Firmware._act`): step the controller on table row ``tick − start tick``
+   while running; a non-finite result or a path beyond its tolerance is latched as a fault by
+   the state machine and zero goes out in the same tick; the controlled ramp to zero while
+   stopping; zero otherwise.
+5. **publish** (:meth:`~Firmware._publish`): the motor link's setpoint frames every tick, its
+   arm/disarm frames on change and at their cycle, status and telemetry at their cycles and on
+   every state change; the motor monitor learns what was sent.
+6. **record** (:meth:`~Firmware._record`): the tick's black-box row in its named slots, and a
+   fault's own dump when this tick latched one (the exit dump is :meth:`Firmware.shutdown`'s).
 
 :meth:`shutdown` is the exit path of every way the loop ends (signal, exception, end of run):
 zero setpoints and disable go out before anything else is closed, with SIGINT/SIGTERM deferred
@@ -32,8 +44,8 @@ until the sequence is complete (:func:`omr_fw.runtime.signals.run_uninterrupted`
 The traffic log (``logger``, a python-can listener) gets every frame received and sent, stamped
 and marked by :class:`~omr_fw.runtime.traffic_log.TrafficLog` (the SIL passes simulated time).
 
-Faults, in the order they are judged (the first one found is the one reported; the state
-machine latches it only while arming, running or stopping):
+Faults, in the order the arbiter ranks them (the first one found is the one reported; the
+state machine latches it only while arming, running or stopping):
 
 * **Overrun**: the tick index jumped by more ticks than the shorter freshness timeout (a late
   real-time loop skips the ticks it missed and uses the row for *now*; frames that waited in the
@@ -97,7 +109,16 @@ from omr_fw.runtime.monitors import (
     SlipMonitor,
 )
 from omr_fw.runtime.signals import run_uninterrupted
-from omr_fw.runtime.states import MOTION_STATES, Command, Fault, State, StateMachine, TickInputs
+from omr_fw.runtime.states import (
+    MOTION_STATES,
+    Command,
+    Fault,
+    FaultEvidence,
+    State,
+    StateMachine,
+    TickInputs,
+    rank_faults,
+)
 from omr_fw.runtime.status import FirmwareStatus
 from omr_fw.runtime.traffic_log import TrafficLog
 from omr_fw.tables import Tables
@@ -115,6 +136,23 @@ _RX_UNHANDLED_ID = RxStatus.UNHANDLED_ID
 _RX_FD_FRAME = RxStatus.FD_FRAME
 #: Command member by code (the DBC's Host_Command values are 0..n-1).
 _COMMAND_OF: tuple[Command, ...] = tuple(Command(i) for i in range(len(Command)))
+
+
+class SenseRecord:
+    """What the sense stage found beyond the receivers' own state (one instance, reused)."""
+
+    __slots__ = ("backlogged", "gap_ticks", "pose_jumped", "pose_stale_before_sample")
+
+    def __init__(self) -> None:
+        """Nothing sensed yet."""
+        #: Ticks skipped since the last tick (0 on the first: a late start is no stall).
+        self.gap_ticks = 0
+        #: The drain ended at its bound for longer than ``runtime.max_backlog_s``.
+        self.backlogged = False
+        #: The pose was stale before this tick's sample was offered (see :meth:`Firmware._sense`).
+        self.pose_stale_before_sample = False
+        #: Pose samples were rejected as jumps since the last accepted one.
+        self.pose_jumped = False
 
 
 class Firmware:
@@ -219,8 +257,11 @@ class Firmware:
             if c.frame_id in (*self.motors.tx_frame_ids, *self.status_tx.tx_frame_ids)}
         self.cmd_rad_s = [0.0, 0.0, 0.0, 0.0]
         self._zero = [0.0, 0.0, 0.0, 0.0]
-        self._record = self.blackbox.new_row()
+        self._bb_row = self.blackbox.new_row()
         self._inputs = TickInputs()
+        self._sensed = SenseRecord()
+        self._evidence = FaultEvidence()
+        self._evidence.pose_needed = self._needs_pose     # fixed by the configuration
         self._feedback_limit_ticks = self.timeouts.feedback_ticks
         self._max_frames_per_tick = cfg.runtime.max_frames_per_tick
         #: A drain that ends at the bound for more ticks in a row than this: sources stale.
@@ -344,28 +385,37 @@ class Firmware:
 
     # ------------------------------------------------------------------ the tick
     def tick(self, k: int) -> None:
-        """One control period at loop tick ``k`` (see the module docstring for the order)."""
+        """One control period at loop tick ``k``: the stages of the module docstring, in order."""
+        self._sense(k)
+        fault = self._judge(k)
+        state = self._decide(k, fault)
+        self._act(k, state)
+        self._publish(k)
+        self._record(k)
+
+    def _sense(self, k: int) -> None:
+        """Sense: count skipped ticks, drain the bus into the receivers, odometry, pose sample."""
+        sensed = self._sensed
         skipped = k - self.tick_index - 1
         if skipped > 0:
             self.ticks_skipped += skipped
-        gap = skipped if self.tick_index >= 0 else 0    # a late first tick is no stall
+        sensed.gap_ticks = skipped if self.tick_index >= 0 else 0   # a late first tick: no stall
         self.tick_index = k
         if self._receive(k):
             self._backlog_run = 0
         else:
             self.backlog_ticks += 1
             self._backlog_run += 1
-        backlogged = self._backlog_run > self._backlog_limit_ticks
+        backlogged = sensed.backlogged = self._backlog_run > self._backlog_limit_ticks
         est = self.est
-        speeds = self.motors.speed_rad_s
-        est.on_tick(speeds, k)    # odometry up to t_k first, then fuse
+        est.on_tick(self.motors.speed_rad_s, k)    # odometry up to t_k first, then fuse
         self.slip_mon.on_tick_body(est.body, est.phi_rad, k)   # the same speeds' body velocity
-        needs_pose = self._needs_pose
         # Staleness is judged before this tick's sample: the estimator re-acquires a stale
         # pose with whatever sample comes next (a jump included), so judged after it a pose
         # that jumped for longer than the timeout would never look stale.
-        pose_stale = needs_pose and (backlogged or not est.pose_fresh(k))
-        jumped = est.jumps_rejected > self._jumps_at_accept
+        sensed.pose_stale_before_sample = self._needs_pose and (backlogged
+                                                                or not est.pose_fresh(k))
+        sensed.pose_jumped = est.jumps_rejected > self._jumps_at_accept
         pose_rx = self.pose_rx
         if pose_rx.samples != self._pose_samples_seen:
             self._pose_samples_seen = pose_rx.samples
@@ -375,24 +425,54 @@ class Firmware:
                 self.slip_mon.on_pose(pose_rx.x_m, pose_rx.y_m, pose_rx.phi_rad, pose_rx.age_s,
                                       k)
 
-        fb_fresh = not backlogged and self._feedback_fresh(k)
-        pose_fresh = (not backlogged and est.pose_fresh(k)) if needs_pose else fb_fresh
-        motors_enabled = self.motors.motors_enabled()
-        fault = self._judge(k, gap, fb_fresh, pose_fresh and not pose_stale, jumped=jumped,
-                            motors_enabled=motors_enabled)
+    def _judge(self, k: int) -> Fault:
+        """Judge: freshness by receive tick, every monitor, then the one fault arbiter.
 
+        Fills the state machine's freshness and enabled inputs and the fault evidence; returns
+        the tick's fault (:func:`~omr_fw.runtime.states.rank_faults`).
+        """
+        sensed = self._sensed
+        inputs = self._inputs
+        ev = self._evidence
+        backlogged = sensed.backlogged
+        fb_fresh = not backlogged and self._feedback_fresh(k)
+        pose_fresh = ((not backlogged and self.est.pose_fresh(k)) if self._needs_pose
+                      else fb_fresh)
+        motors_enabled = self.motors.motors_enabled()
+        inputs.feedback_fresh = fb_fresh
+        inputs.pose_fresh = pose_fresh
+        inputs.motors_enabled = motors_enabled
+        motor = self.motor_mon.check(self.motors.speed_rad_s, fb_fresh)
+        state = self.sm.state
+        ev.stalled = sensed.gap_ticks > self.overrun_limit_ticks
+        ev.pose_fresh = pose_fresh and not sensed.pose_stale_before_sample
+        ev.pose_jumped = sensed.pose_jumped
+        ev.feedback_fresh = fb_fresh
+        ev.send_failing = self._send_fail_ticks >= self._send_error_ticks
+        ev.foreign_own_id = self._own_id_seen
+        self._own_id_seen = False
+        ev.motors_disabled_while_driving = not motors_enabled and state in _DRIVING_STATES
+        ev.motor_runaway = motor == MOTOR_RUNAWAY
+        ev.motor_stuck = motor == MOTOR_STUCK
+        ev.wheel_slip = self.slip_mon.tripped
+        ev.host_silent = bool(self._heartbeat_ticks) and state in MOTION_STATES and k - max(
+            self.host_rx.alive_tick, self._motion_since_tick) > self._heartbeat_ticks
+        return rank_faults(ev)
+
+    def _decide(self, k: int, fault: Fault) -> State:
+        """Decide: the host command (or the autostart) and the fault into the state machine."""
         sm = self.sm
+        est = self.est
+        inputs = self._inputs
+        needs_pose = self._needs_pose
         before = sm.state
         command = self._take_command(k)
         if command == _CMD_NONE and self._autostart and before == _IDLE \
-                and pose_fresh and fb_fresh:
+                and inputs.pose_fresh and inputs.feedback_fresh:
             command = self._autostart_command
             self._autostart = False
-        inputs = self._inputs
         inputs.command = command
         inputs.fault = fault
-        inputs.pose_fresh = pose_fresh
-        inputs.feedback_fresh = fb_fresh
         # Only a Start is judged by the distance to the path's start (the state machine reads
         # near_start nowhere else), so the distance is computed only then. Without an absolute
         # pose only the operator's assertion places the robot (states module docstring).
@@ -404,7 +484,6 @@ class Firmware:
         else:   # a pose sample, when one is fresh, must agree with the operator's word
             inputs.near_start = asserted and (not est.pose_fresh(k)
                                               or self._is_near_start(*est.last_sample))
-        inputs.motors_enabled = motors_enabled
         inputs.trajectory_done = before == _RUNNING and k - self._start_tick >= self.ctrl.n_rows
         inputs.stopped = self._stopped
         state = sm.step(inputs)
@@ -420,42 +499,7 @@ class Firmware:
             self.motor_mon.reset()
             self.slip_mon.reset()
             self.path_mon.reset()
-        self._compute_outputs(k, state)
-        self._publish(k)
-        self.motor_mon.advance(self.cmd_rad_s, enabled=bool(self._enabled_sent))
-        self._record_tick(k)
-        if sm.changed and sm.state in _LATCHED_STATES:
-            self.write_fault_dump()
-
-    def _judge(self, k: int, gap: int, fb_fresh: bool, pose_fresh: bool, *,
-               jumped: bool, motors_enabled: bool) -> Fault:
-        """The fault of tick ``k`` (module docstring order); every monitor runs every tick."""
-        motor = self.motor_mon.check(self.motors.speed_rad_s, fb_fresh)
-        own_id = self._own_id_seen
-        self._own_id_seen = False
-        fault = _NO_FAULT
-        if gap > self.overrun_limit_ticks:
-            fault = Fault.OVERRUN
-        elif self._needs_pose and not pose_fresh:
-            fault = Fault.POSE_JUMP if jumped else Fault.POSE_TIMEOUT
-        elif not fb_fresh:
-            fault = Fault.FEEDBACK_TIMEOUT
-        elif self._send_fail_ticks >= self._send_error_ticks:
-            fault = Fault.SEND_ERROR
-        elif own_id:
-            fault = Fault.BAD_FRAMES
-        elif not motors_enabled and self.sm.state in _DRIVING_STATES:
-            fault = Fault.MOTOR_FAULT
-        elif motor == MOTOR_RUNAWAY:
-            fault = Fault.MOTOR_RUNAWAY
-        elif motor == MOTOR_STUCK:
-            fault = Fault.MOTOR_FAULT
-        elif self.slip_mon.tripped:
-            fault = Fault.WHEEL_SLIP
-        elif self._heartbeat_ticks and self.sm.state in MOTION_STATES and k - max(
-                self.host_rx.alive_tick, self._motion_since_tick) > self._heartbeat_ticks:
-            fault = Fault.HOST_TIMEOUT
-        return fault
+        return state
 
     def _receive(self, k: int) -> bool:
         """Step 1 of the tick; False when it stopped at the bound with frames still queued."""
@@ -515,7 +559,8 @@ class Firmware:
         dphi = abs((phi0 - phi_rad + math.pi) % (2 * math.pi) - math.pi)
         return math.hypot(x_m - x0, y_m - y0) <= self._tol_m and dphi <= self._tol_rad
 
-    def _compute_outputs(self, k: int, state: State) -> None:
+    def _act(self, k: int, state: State) -> None:
+        """Act: the controller on row ``k`` − start while running, the ramp while stopping."""
         cmd = self.cmd_rad_s
         if state == _RUNNING:
             self.row = k - self._start_tick
@@ -552,6 +597,10 @@ class Firmware:
 
     # ------------------------------------------------------------------ output
     def _publish(self, k: int) -> None:
+        """Publish: setpoints every tick, enable/status/telemetry at their cycles and on change.
+
+        Last, the motor monitor learns what was sent: the next tick's feedback answers it.
+        """
         motors = self.motors
         ok = True
         for frame_id, data in motors.setpoint_frames(self.cmd_rad_s):
@@ -578,6 +627,7 @@ class Firmware:
                 math.hypot(ctrl.e_xr_m, ctrl.e_yr_m), math.degrees(ctrl.e_phi_rad), progress,
                 self.ticks_skipped))
         self._send_fail_ticks = 0 if ok else self._send_fail_ticks + 1
+        self.motor_mon.advance(self.cmd_rad_s, enabled=bool(self._enabled_sent))
 
     def _send(self, frame_id: int, data: bytearray) -> bool:
         msg = self._tx_msgs[frame_id]
@@ -594,9 +644,9 @@ class Firmware:
             self._log.sent(msg)
         return True
 
-    def _record_tick(self, k: int) -> None:
-        """One black-box row, each value into its field's named slot (blackbox.SLOT)."""
-        r = self._record
+    def _record(self, k: int) -> None:
+        """Record: one black-box row in its named slots; a fault's own dump when one latched."""
+        r = self._bb_row
         sp = self.motors.speed_rad_s
         c = self.cmd_rad_s
         ctrl = self.ctrl
@@ -625,6 +675,8 @@ class Firmware:
         r[bb.ENABLED] = 1.0 if self._enabled_sent else 0.0
         r[bb.RX_REJECTED] = self.inbox.rejected_total
         self.blackbox.record(r)
+        if sm.changed and sm.state in _LATCHED_STATES:
+            self.write_fault_dump()
 
     # ------------------------------------------------------------------ exit
     def shutdown(self) -> None:

@@ -132,6 +132,65 @@ class TickInputs:
     stopped: bool = False
 
 
+class FaultEvidence:
+    """What the judge stage found in one tick, in the terms :func:`rank_faults` ranks.
+
+    The loop shell keeps one instance and overwrites every field every tick (no allocation);
+    each field is a plain yes/no, so the ranking below is the whole policy.
+    """
+
+    __slots__ = ("feedback_fresh", "foreign_own_id", "host_silent", "motor_runaway",
+                 "motor_stuck", "motors_disabled_while_driving", "pose_fresh", "pose_jumped",
+                 "pose_needed", "send_failing", "stalled", "wheel_slip")
+
+    def __init__(self) -> None:
+        """All clear: no evidence of anything."""
+        self.stalled = False            # the tick index jumped past the overrun limit
+        self.pose_needed = False        # the pose source is not odometry
+        self.pose_fresh = True
+        self.pose_jumped = False        # samples arrived but were rejected as jumps
+        self.feedback_fresh = True
+        self.send_failing = False       # send errors on monitor.send_error_ticks ticks in a row
+        self.foreign_own_id = False     # an E2E-valid frame on our own ID from another node
+        self.motors_disabled_while_driving = False
+        self.motor_runaway = False
+        self.motor_stuck = False
+        self.wheel_slip = False
+        self.host_silent = False        # no host frame for the heartbeat timeout while moving
+
+
+def rank_faults(ev: FaultEvidence) -> Fault:
+    """The one fault arbiter: the first fault found, in this order, is the tick's fault.
+
+    A stall first (everything after it is judged on frames that waited), then the sources that
+    went silent (pose, feedback), the bus (sends failing, another node on our IDs), the motors
+    (not enabled while driving, runaway, stuck), slip, and last the host's heartbeat.
+    NonFinite and PathTolerance are judged on the controller's output, after the state machine
+    stepped, and latched by :meth:`StateMachine.latch_fault` in the same tick.
+    """
+    if ev.stalled:
+        return Fault.OVERRUN
+    if ev.pose_needed and not ev.pose_fresh:
+        return Fault.POSE_JUMP if ev.pose_jumped else Fault.POSE_TIMEOUT
+    if not ev.feedback_fresh:
+        return Fault.FEEDBACK_TIMEOUT
+    if ev.send_failing:
+        return Fault.SEND_ERROR
+    if ev.foreign_own_id:
+        return Fault.BAD_FRAMES
+    if ev.motors_disabled_while_driving:
+        return Fault.MOTOR_FAULT
+    if ev.motor_runaway:
+        return Fault.MOTOR_RUNAWAY
+    if ev.motor_stuck:
+        return Fault.MOTOR_FAULT
+    if ev.wheel_slip:
+        return Fault.WHEEL_SLIP
+    if ev.host_silent:
+        return Fault.HOST_TIMEOUT
+    return Fault.NONE
+
+
 class StateMachine:
     """Transitions of :class:`State` (see the module docstring); ``step`` once per tick."""
 

@@ -18,6 +18,7 @@ import pytest
 
 from omr_fw.config import Config, load_config, replace
 from omr_fw.protocol import motor_link
+from omr_fw.protocol.busload import PER_TICK_MESSAGES
 from omr_fw.protocol.dbc import load_dbc
 from omr_fw.protocol.motor_link import (
     MOTOR_PROTOCOLS,
@@ -124,3 +125,7 @@ def test_config_check_refuses_an_unknown_motor_protocol(tmp_path: Path) -> None:
     assert res.stderr.strip() == (f"error: must be one of omr, got 'odrive', {path}: "
                                   "motors.protocol")
     assert load_config(None, ["motors.protocol=omr"]).motors.protocol == "omr"
+
+
+def test_the_bus_load_counts_the_omr_backends_per_tick_frames() -> None:
+    assert OmrMotorLink.per_tick_messages == PER_TICK_MESSAGES

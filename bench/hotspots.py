@@ -128,8 +128,8 @@ def sectioned_tick(cap: Capture) -> dict[str, float]:
         fw.request_autostart()
         for obj, name in ((fw, "_receive"), (fw.est, "on_tick"), (fw.est, "on_pose_sample"),
                           (fw, "_feedback_fresh"), (fw, "_near_start"), (fw, "_take_command"),
-                          (fw.sm, "step"), (fw, "_compute_outputs"), (fw, "_publish"),
-                          (fw, "_record_tick")):
+                          (fw.sm, "step"), (fw, "_act"), (fw, "_publish"),
+                          (fw, "_record")):
             wrap(obj, name, name)
         rx_msgs = [messages_of(t.rx) for t in cap.ticks]
         total = 0
@@ -249,7 +249,7 @@ def sectioned_sil(rate_hz: float, plant_name: str = "default") -> dict[str, Any]
             state = fw.sm.state
             if state == State.RUNNING:
                 was_running = True
-                _measure(stats, None, fw, emu, cols)
+                _measure(stats, None, fw.status(), emu, cols, period_s=cfg.period_s)
             elif was_running:
                 tail_left -= 1
                 stats.measure_stop(emu)
@@ -368,9 +368,9 @@ def micro(cap: Capture) -> list[tuple[str, float]]:
                     and rx[2] >= 0 and k - rx[2] <= lim and rx[3] >= 0 and k - rx[3] <= lim)
 
         out.append(("  the bare comparisons, for scale", _ns(unrolled)))
-        out.append(("Firmware._motors_enabled (unrolled)",
-                    _ns(fw._motors_enabled)))
-        codec = fw.motors._fb_codecs[0]
+        out.append(("MotorLink.motors_enabled (omr backend, unrolled)",
+                    _ns(fw.motors.motors_enabled)))
+        codec = fw.motors._fb_codecs[0]  # type: ignore[attr-defined]  # the omr backend's
         vals = codec.new_values()
         data = cap.ticks[200].rx[0][1]
         out.append(("MessageCodec.unpack_into, WheelFb (3 signals)",
@@ -491,10 +491,10 @@ def main(argv: list[str] | None = None) -> int:
                        ("_near_start", "_near_start"),
                        ("_take_command", "_take_command"),
                        ("step", "state machine step"),
-                       ("_compute_outputs", "_compute_outputs (controller step)"),
+                       ("_act", "_act (controller step or ramp)"),
                        ("_publish", "_publish (pack + E2E + send)"),
                        ("bus_send", "  of which python-can send"),
-                       ("_record_tick", "_record_tick (black box)")):
+                       ("_record", "_record (black box)")):
         v = st.get(key, 0.0)
         if not key.startswith("bus_"):
             own -= v

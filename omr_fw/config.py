@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from omr_fw.errors import ConfigError
+from omr_fw.protocol.motor_link import MOTOR_PROTOCOLS
 from omr_fw.schema import (
     apply_overrides,
     build_section,
@@ -284,6 +285,15 @@ class BusConfig:
 
 
 @dataclass(frozen=True)
+class MotorsConfig:
+    """The motor controllers' protocol on the bus (a backend of ``omr_fw.protocol.motor_link``)."""
+
+    protocol: str = spec(MOTOR_PROTOCOLS[0], "", "how the firmware talks to the motor "
+                         "controllers: setpoint, enable and feedback frames",
+                         choices=MOTOR_PROTOCOLS)
+
+
+@dataclass(frozen=True)
 class MonitorConfig:
     """Fault monitors of the running firmware and the host link's protection.
 
@@ -396,6 +406,7 @@ class Config:
     timeouts: TimeoutsConfig = TimeoutsConfig()
     start: StartConfig = StartConfig()
     bus: BusConfig = BusConfig()
+    motors: MotorsConfig = MotorsConfig()
     monitor: MonitorConfig = MonitorConfig()
     runtime: RuntimeConfig = RuntimeConfig()
     unsafe: UnsafeConfig = UnsafeConfig()

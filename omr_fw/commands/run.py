@@ -280,24 +280,25 @@ def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:
             k = clock.wait_next()
             if end_tick is not None and k >= end_tick:
                 break
-            fw.overruns = clock.stats.overruns
             fw.tick(k)
+            state = fw.status().state
             if not started:
-                started = fw.sm.state == running
+                started = state == running
                 waits = fw.autostart_wait()
                 if waits != waiting:
                     waiting = waits
                     if waits:
                         print(f"autostart: waiting for {fw.describe_wait(waits)}",
                               file=sys.stderr)
-            if args.exit_on_finish and fw.sm.state == State.FINISHED:
+            if args.exit_on_finish and state == State.FINISHED:
                 break
     finally:
         stop.stopping = True        # first: from here on a signal cannot interrupt the stop
         fw.shutdown()
-        print(stop_line(fw, clock.stats.overruns), file=sys.stderr)
-        if fw.blackbox_error:
-            print(f"warning: the black box was not written ({fw.blackbox_error})",
+        st = fw.status()
+        print(stop_line(fw, st.overruns), file=sys.stderr)
+        if st.blackbox_error:
+            print(f"warning: the black box was not written ({st.blackbox_error})",
                   file=sys.stderr)
         if args.autostart and not started:
             print(f"autostart: never started: {_never_started(fw)}", file=sys.stderr)
@@ -342,7 +343,7 @@ def _never_started(fw: Any) -> str:
         bits = fw.autostart_wait()
         return (f"still waiting for {fw.describe_wait(bits)}" if bits
                 else "stopped before its first tick")
-    refusal = fw.sm.refusal
-    if refusal.name != "NONE":
-        return f"the Start was refused ({refusal.name})"
-    return f"the Start led to state {fw.sm.state.name} (fault {fw.sm.fault.name})"
+    st = fw.status()
+    if st.refusal.name != "NONE":
+        return f"the Start was refused ({st.refusal.name})"
+    return f"the Start led to state {st.state.name} (fault {st.fault.name})"

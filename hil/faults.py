@@ -255,6 +255,13 @@ def _expect_cmd_replay(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expe
     lag = int(p["lag"])
     outcome = replay_outcome(lag, ctx.motor_max_delta)
     if int(p["seen"]):
+        # Nothing is replayed before lag + 1 frames of an ID were heard while the fault is on
+        # (MotorCmdA/B: one a tick): a shorter fault replays nothing, so nothing happens.
+        heard = max(1.0, for_s / ctx.period_s)
+        if heard < lag:
+            return Expectation(fault=None, stop=False)
+        if heard < lag + 2:
+            return _unjudged()      # the fault's first and last tick decide
         # The firmware sees an E2E-valid frame on its own ID at once: BadFrames, zero, disable.
         # A replayed stream that took over still carries ``lag`` older sets before the zeros.
         extra = lag * ctx.period_s if outcome == "taken_over" else 0.0

@@ -33,6 +33,7 @@ the wire fails, and the failure names the rejections by reason and the overruns.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -60,13 +61,19 @@ _IN_VM = os.environ.get("OMR_VM") == "1"
 #: tripped and the firmware saw a motor fault). Watchdog timing is tested on the simulated
 #: clock; a stall longer than this still faults the run, and fails it.
 WATCHDOG_S = 5.0 if _IN_VM else 2.0
+#: The keys whose safety bound the VM's longer watchdogs lift (``[unsafe] allow``).
+_VM_LIFTED = ("timeouts.pose_timeout_s", "timeouts.feedback_timeout_s",
+              "timeouts.motor_cmd_timeout_s", "runtime.arming_timeout_s",
+              "monitor.runaway_time_s", "monitor.slip_time_s")
 #: The configuration of every real-bus run: 20 Hz, and watchdogs in seconds.
 OVERRIDES = (f"controller.rate_hz={RATE_HZ}", f"timeouts.pose_timeout_s={WATCHDOG_S:g}",
              f"timeouts.feedback_timeout_s={WATCHDOG_S:g}",
              f"timeouts.motor_cmd_timeout_s={WATCHDOG_S:g}",
              f"runtime.arming_timeout_s={5 * WATCHDOG_S:g}",
              f"monitor.runaway_time_s={WATCHDOG_S:g}", f"monitor.slip_time_s={WATCHDOG_S:g}",
-             "monitor.slip_tolerance_m_s=0.3")
+             "monitor.slip_tolerance_m_s=0.3",
+             # Beyond the safety bounds (2 s watchdogs, 10 s arming) in the VM only, by name.
+             *((f'unsafe.allow={json.dumps(list(_VM_LIFTED))}',) if _IN_VM else ()))
 #: The emulator's real-time step [s] in these runs: the firmware's period (see above).
 EMULATOR_STEP_S = 1.0 / RATE_HZ
 #: Upper bounds of the waits [s]: they end a hang, they are not performance requirements

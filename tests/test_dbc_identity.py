@@ -181,12 +181,16 @@ def test_the_bake_records_the_dbc_and_run_prints_it(shipped_tables: Path,
     assert dbc_line.endswith(f"tables baked against {SHIPPED_DBC_SHA256}")
 
 
-def test_run_refuses_tables_baked_against_another_dbc(shipped_tables: Path, tmp_path: Path,
-                                                      capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize("command", ["run", "sim"])
+def test_run_and_sim_refuse_tables_baked_against_another_dbc(
+        shipped_tables: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        command: str) -> None:
     dbc_path, digest = write_dbc(tmp_path, all_wheels_at_20_ms(SHIPPED_TEXT))
     capsys.readouterr()
-    code = main(["run", "--tables", str(shipped_tables), "-i", "virtual", "--duration", "0.05",
-                 "--blackbox", str(tmp_path / "bb.csv"), *dbc_flags(dbc_path, digest)])
+    extra = (["-i", "virtual", "--duration", "0.05", "--blackbox", str(tmp_path / "bb.csv")]
+             if command == "run" else [])
+    code = main([command, "--tables", str(shipped_tables), *extra,
+                 *dbc_flags(dbc_path, digest)])
     assert code == TablesError.exit_code
     err = capsys.readouterr().err
     assert f"tables baked against DBC sha256 {SHIPPED_DBC_SHA256}" in err

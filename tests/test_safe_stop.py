@@ -111,7 +111,7 @@ def test_a_broken_config_does_not_stop_the_stop(cli: Any, tmp_path: Path,
 def test_repeat_must_be_positive(cli: Any) -> None:
     res = cli("safe-stop", "-i", "virtual", "-c", "unused", "--repeat", "0")
     assert res.code == 2
-    assert "--repeat must be at least 1" in res.err
+    assert "--repeat must be 1..1000, got 0" in res.err
 
 
 def test_an_unknown_interface_is_a_bus_error(cli: Any) -> None:
@@ -184,3 +184,11 @@ def test_repeats_get_through_a_motors_counter_check(ref_db: Any, repeat: int,
     assert (not mc.enabled) is stopped
     if stopped:
         assert mc.setpoints_wheel_rad_s == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_a_repeat_no_burst_needs_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    """``--repeat 10**400`` would send for ever: a safe stop is a burst of at most 1000 rounds."""
+    from omr_fw.cli import main
+
+    assert main(["safe-stop", "-i", "virtual", "--repeat", str(10**400)]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1].startswith("error: --repeat must be")

@@ -35,6 +35,8 @@ from omr_fw.errors import BusError, ConfigError, OmrError, UsageError
 
 #: Rounds sent by default: 2 may be rejected by a motor's counter check, 3 more get through.
 DEFAULT_REPEAT = 5
+#: Most rounds one call sends (10 s of frames at 10 ms): a safe stop is a burst, not a stream.
+MAX_REPEAT = 1000
 #: Time between two rounds [s].
 INTERVAL_S = 0.010
 #: How long one send may wait for room in the transmit queue [s].
@@ -110,8 +112,8 @@ def _safe_stop(args: argparse.Namespace) -> int:
     from omr_fw.protocol.omr_motors import OmrMotorLink
     from omr_fw.runtime.signals import run_uninterrupted
 
-    if args.repeat < 1:
-        raise UsageError(f"--repeat must be at least 1, got {args.repeat}", "--repeat")
+    if not 1 <= args.repeat <= MAX_REPEAT:
+        raise UsageError(f"--repeat must be 1..{MAX_REPEAT}, got {args.repeat}", "--repeat")
     cfg_bus = _bus_config(args)
     try:
         db = load_dbc_for(cfg_bus)

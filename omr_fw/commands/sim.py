@@ -153,12 +153,14 @@ def _fail(reason: str, outcome: str) -> int:
 
 
 def _tables(args: argparse.Namespace, cfg: Config) -> Any:
+    from omr_fw.protocol.dbc import dbc_sha256_of, load_dbc_for
     from omr_fw.table_checks import check_tables_plausible
-    from omr_fw.tables import check_tables_match, read_tables
+    from omr_fw.tables import check_tables_dbc, check_tables_match, read_tables
 
     if args.tables:
         tables = read_tables(args.tables)
         check_tables_match(tables, cfg, args.tables)
+        check_tables_dbc(tables, dbc_sha256_of(load_dbc_for(cfg.bus)), args.tables)
         check_tables_plausible(tables, cfg, args.tables)
         return tables
     from omr_fw.bake import bake

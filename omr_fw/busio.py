@@ -302,3 +302,17 @@ def echoes_own_frames(bus: can.BusABC) -> bool:
     mark them ``is_rx = False``.
     """
     return type(bus).__module__.startswith("can.interfaces.udp_multicast")
+
+
+def marks_own_frames(bus: can.BusABC) -> bool:
+    """Whether ``is_rx = False`` on a received frame means this process sent it.
+
+    Only on a bus opened with ``receive_own_messages``. Elsewhere the flag means something
+    else: python-can's SocketCAN sets ``is_rx = False`` on every frame sent from this *host*
+    (the kernel's MSG_DONTROUTE), so on vcan0 the emulator's frames, from another process,
+    arrive so marked and must be taken as the other node's they are.
+    """
+    own = getattr(bus, "receive_own_messages", None)
+    if own is None:
+        own = getattr(bus, "_init_parameters", {}).get("receive_own_messages", False)
+    return bool(own)

@@ -40,3 +40,20 @@ def test_frames_python_can_marks_as_our_own_are_not_another_nodes() -> None:
         assert fw.inbox.rejected_total == 0
     finally:
         bus.shutdown()
+
+
+def test_is_rx_false_marks_own_frames_only_where_the_bus_returns_them() -> None:
+    """python-can's SocketCAN sets ``is_rx = False`` on every frame sent from this host, so on
+    vcan0 another process's frames arrive so marked: only a bus opened with
+    ``receive_own_messages`` makes the flag mean "ours"."""
+    from omr_fw.busio import marks_own_frames
+
+    class SocketcanLike:
+        def __init__(self, *, own: bool) -> None:
+            self._init_parameters = {"receive_own_messages": own}
+
+    assert not marks_own_frames(SocketcanLike(own=False))  # type: ignore[arg-type]
+    assert marks_own_frames(SocketcanLike(own=True))  # type: ignore[arg-type]
+    assert not marks_own_frames(can.Bus(interface="virtual", channel="own-marks"))
+    assert marks_own_frames(can.Bus(interface="virtual", channel="own-marks2",
+                                    receive_own_messages=True))

@@ -83,7 +83,7 @@ from typing import Any
 
 import can
 
-from omr_fw.busio import echoes_own_frames, rx_pending_probe
+from omr_fw.busio import echoes_own_frames, marks_own_frames, rx_pending_probe
 from omr_fw.config import Config, resolve_timeouts
 from omr_fw.config_check import check_bus_range
 from omr_fw.controller import LtvController
@@ -275,6 +275,8 @@ class Firmware:
         self._rx_pending = rx_pending_probe(bus)
         #: On a bus that hands our own frames back unmarked (udp_multicast): what we sent.
         self._echoes = OwnEchoes(self._own_codecs) if echoes_own_frames(bus) else None
+        #: Whether ``is_rx = False`` marks this process's own frames (busio.marks_own_frames).
+        self._own_marked = marks_own_frames(bus)
         self._pose_samples_seen = 0
         self._enabled_sent: bool | None = None
         self._start_tick = 0
@@ -509,6 +511,7 @@ class Firmware:
         own = self._own_codecs
         pending = self._rx_pending
         echoes = self._echoes
+        own_marked = self._own_marked
         for _ in range(self._max_frames_per_tick):
             try:
                 msg = bus.recv(0.0)
@@ -519,8 +522,8 @@ class Firmware:
                 if pending is None or not pending():
                     return True
                 continue    # a dropped frame or answer line, more behind it (busio)
-            if not msg.is_rx or (echoes is not None and echoes.take(msg.arbitration_id,
-                                                                    msg.data)):
+            if (own_marked and not msg.is_rx) or (
+                    echoes is not None and echoes.take(msg.arbitration_id, msg.data)):
                 counters = inbox.counters     # our own frame handed back (busio, own_echo)
                 counters["own_echo"] = counters.get("own_echo", 0) + 1
                 continue

@@ -1,0 +1,233 @@
+"""The fault catalogue: every named fault, what it models, where it acts, its parameters.
+
+:data:`REGISTRY` is what ``omr-fw sim --list-faults`` prints (:func:`describe_faults`) and what
+``docs/faults.md`` is generated from; each entry's expected reaction is computed in
+:mod:`hil.faults.expect`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from hil.faults.expect import (
+    Context,
+    Expectation,
+    ExpectFn,
+    expect_bus_silent,
+    expect_cmd_corrupt,
+    expect_cmd_delay,
+    expect_cmd_loss,
+    expect_cmd_reorder,
+    expect_cmd_replay,
+    expect_garbage,
+    expect_motor_runaway,
+    expect_motor_stuck,
+    expect_overrun,
+    expect_pose_jump,
+    expect_pose_stuck,
+    expect_send_error,
+    expect_wheel_slip,
+    freshness,
+)
+from omr_fw.errors import UsageError
+
+#: Flag the faults are given with (named in every error).
+FLAG = "--inject"
+#: Default start of a fault [s of simulated time from the start of the run].
+DEFAULT_AT_S = 10.0
+#: Default duration of a fault [s].
+DEFAULT_FOR_S = 1.0
+#: Largest ``at`` and ``for`` a fault is parsed with [s]; :func:`check_within` then bounds them
+#: by the mission.
+MAX_FAULT_TIME_S = 86400.0
+#: Largest pose-jump offset [m]: the pose frame's signals carry ±838.86 m.
+MAX_JUMP_M = 100.0
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter of a fault: name, default, unit, meaning and what values it takes."""
+
+    name: str
+    default: float | int | str
+    unit: str
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple[str, ...] = ()
+
+    def parse(self, text: str, where: str) -> float | int | str:
+        """The value of ``text``; UsageError naming ``where`` and the bad part otherwise."""
+        if self.choices:
+            if text not in self.choices:
+                raise UsageError(f"{self.name} must be one of {', '.join(self.choices)}, got "
+                                 f"{text!r}", where)
+            return text
+        try:
+            value: float | int = int(text) if isinstance(self.default, int) else float(text)
+        except ValueError:
+            kind = "an integer" if isinstance(self.default, int) else "a number"
+            raise UsageError(f"{self.name} must be {kind}, got {text!r}", where) from None
+        if not math.isfinite(value):
+            raise UsageError(f"{self.name} must be finite, got {text!r}", where)
+        if self.lo is not None and value < self.lo:
+            raise UsageError(f"{self.name} must be >= {self.lo:g}, got {text}", where)
+        if self.hi is not None and value > self.hi:
+            raise UsageError(f"{self.name} must be <= {self.hi:g}, got {text}", where)
+        return value
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """A named fault: what it models, where it acts, its parameters, its expected reaction."""
+
+    name: str
+    summary: str
+    reaction: str
+    where: str
+    params: tuple[Param, ...]
+    expect: ExpectFn
+    default_for_s: float = DEFAULT_FOR_S
+
+    def expectation(self, params: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
+        """The expected reaction of this fault with these parameters, for this long."""
+        return self.expect(params, for_s, ctx)
+
+
+_P = Param("p", 1.0, "", "probability that each frame is affected (< 1 = intermittent)",
+           lo=0.0, hi=1.0)
+_WHEEL = Param("wheel", 1, "", "wheel 1..4 (1 = rear-left, 2 = rear-right, 3 = front-right, "
+               "4 = front-left)", lo=1, hi=4)
+
+_SPECS: tuple[FaultSpec, ...] = (
+    FaultSpec("feedback-loss", "the four wheels' feedback frames are lost on the way to the "
+              "firmware", "FeedbackTimeout one tick after the feedback timeout: zero setpoints "
+              "and disable in that tick; the motors brake at their acceleration limit", "rx",
+              (_P,), freshness("feedback")),
+    FaultSpec("wheel-feedback-loss", "one wheel's feedback frames are lost", "as "
+              "feedback-loss: FeedbackTimeout one tick after the timeout, zero and disable",
+              "rx", (_WHEEL, _P), freshness("feedback")),
+    FaultSpec("pose-loss", "the pose frames (PoseA and PoseB) are lost", "PoseTimeout one tick "
+              "after the pose timeout: zero setpoints and disable in that tick", "rx", (_P,),
+              freshness("pose")),
+    FaultSpec("pose-stuck", "the pose source freezes: mode=values repeats the last sample in "
+              "frames that are otherwise valid (counter and CRC move on), mode=frame repeats "
+              "the same frame", "values: the wheels say the robot moves, the pose says it does "
+              "not: WheelSlip after the slip time (the monitor cannot tell which side is "
+              "wrong); shorter, the pose jumps when it thaws: PoseJump if the robot moved more "
+              "than the jump margin meanwhile; frame: every frame REPEATED, PoseTimeout after "
+              "the pose timeout", "rx",
+              (Param("mode", "values", "", "values or frame", choices=("values", "frame")),),
+              expect_pose_stuck),
+    FaultSpec("pose-jump", "the pose is offset by (dx, dy, dphi) in valid frames: a "
+              "localisation that snaps to the wrong place", "every sample further than the "
+              "robot can move is rejected and counted (pose_jumps); PoseJump once none has been "
+              "accepted for the pose timeout. A jump within the noise margin is taken", "rx",
+              (Param("dx", 0.5, "m", "offset in world x", lo=-MAX_JUMP_M, hi=MAX_JUMP_M),
+               Param("dy", 0.0, "m", "offset in world y", lo=-MAX_JUMP_M, hi=MAX_JUMP_M),
+               Param("dphi", 0.0, "deg", "heading offset", lo=-360.0, hi=360.0)),
+              expect_pose_jump),
+    FaultSpec("cmd-loss", "the firmware's command frames (setpoints and enable) are lost",
+              "the motor controllers stop by themselves after their command timeout (ramp to "
+              "zero, disable, latch CmdTimeout); the firmware sees CmdTimeout in the next "
+              "feedback: MotorFault", "tx", (_P,), expect_cmd_loss),
+    FaultSpec("cmd-delay", "the firmware's command frames arrive late (a congested gateway); "
+              "what is queued when the fault ends arrives at once", "a delay shorter than the "
+              "motors' command timeout: sets applied late, no fault; longer: the motors time "
+              "out and stop, MotorFault", "tx",
+              (Param("delay", 0.05, "s", "how late every frame arrives", lo=0.0, hi=10.0),),
+              expect_cmd_delay),
+    FaultSpec("cmd-replay", "each command frame is sent again lag frames of its ID later: "
+              "seen=1 by another node (the firmware sees its own IDs), seen=0 by the channel (a "
+              "gateway or driver re-sending; the firmware cannot see it)", "seen=1: BadFrames "
+              "at the first replayed frame, zero and disable. At the motors (seen=0): lag 0 "
+              "(duplicates) up to max_delta-1 rejected, never applied; lag 16-max_delta..15 is "
+              "aligned with the 16-value counter and takes over (E2E cannot detect it); in "
+              "between nothing passes and the motors time out", "tx/node",
+              (Param("lag", 1, "frames", "how many frames of the same ID later", lo=0, hi=15),
+               Param("seen", 1, "", "1 = replayed by another node, 0 = by the channel", lo=0,
+                     hi=1)),
+              expect_cmd_replay),
+    FaultSpec("cmd-corrupt", "bits of the firmware's command frames flip after the CRC was "
+              "computed (a faulty controller or gateway)", "every corrupted frame rejected by "
+              "the motors' CRC check (CRC-8 0x2F finds every 1- to 3-bit error here), never "
+              "applied; with every frame corrupted the motors time out: MotorFault", "tx",
+              (_P, Param("bits", 1, "bits", "bits flipped per frame", lo=1, hi=64)),
+              expect_cmd_corrupt),
+    FaultSpec("cmd-reorder", "a tick's command frames arrive after the next tick's", "the "
+              "older set is out of sequence, rejected and never applied; the motors follow "
+              "the newer one, no fault", "tx",
+              (Param("p", 1.0, "", "probability that a tick's frames are held back (1 = every "
+                     "other tick)", lo=0.0, hi=1.0),),
+              expect_cmd_reorder),
+    FaultSpec("garbage", "a node sends random IDs (standard and extended, remote and error "
+              "frames) and random payloads at a bus load", "every frame counted and ignored by "
+              "the firmware and the motors; no fault. A random frame that happens to be E2E-"
+              "valid on one of the firmware's own IDs (1 in 256 of those) is BadFrames", "node",
+              (Param("load", 0.2, "", "fraction of the bitrate", lo=0.0, hi=1.0),),
+              expect_garbage),
+    FaultSpec("send-error", "send() raises as python-can does on ENOBUFS or bus-off",
+              "SendError after monitor.send_error_ticks failing ticks; the disable cannot get "
+              "out, so the motors stop by their own command timeout (or by the disable once "
+              "the bus is back)", "tx", (_P,), expect_send_error),
+    FaultSpec("bus-silent", "the firmware's link is dead both ways (a cut cable, a controller "
+              "that is bus-off): sends succeed and go nowhere, nothing arrives", "the shorter "
+              "freshness timeout trips (FeedbackTimeout at the defaults); the motors stop by "
+              "their own command timeout", "rx/tx", (), expect_bus_silent),
+    FaultSpec("motor-stuck", "a wheel jams: it stands still at once whatever it is told",
+              "MotorFault once the measured speed has stayed below the commanded one by more "
+              "than monitor.runaway_tolerance_rad_s for monitor.runaway_time_s (only while it "
+              "is commanded faster than the tolerance): zero and disable", "plant", (_WHEEL,),
+              expect_motor_stuck),
+    FaultSpec("motor-runaway", "a wheel's speed loop runs away toward speed, whatever it is "
+              "told; obey_disable=0: its enable input is broken too", "MotorRunaway from the "
+              "feedback once it is faster than commanded by the tolerance for the runaway "
+              "time: zero and disable; the drive brakes. A drive that ignores disable keeps "
+              "turning: only a hardware safe-torque-off stops it", "plant",
+              (_WHEEL, Param("speed", 30.0, "rad/s", "target of the runaway, at the wheel "
+                             "(clamped to the plant's speed limit)", lo=-100.0, hi=100.0),
+               Param("obey_disable", 1, "", "1 = disable still brakes it, 0 = it does not",
+                     lo=0, hi=1)),
+              expect_motor_runaway),
+    FaultSpec("wheel-slip", "a wheel loses part of its grip (a wet patch)", "pose and wheel "
+              "odometry disagree by more than monitor.slip_tolerance_m_s for "
+              "monitor.slip_time_s: WheelSlip, zero and disable", "plant",
+              (_WHEEL, Param("slip", 0.8, "", "fraction of the wheel's surface speed lost "
+                             "(the disagreement is about half the surface speed lost: it must "
+                             "exceed the tolerance)", lo=0.0, hi=0.95)),
+              expect_wheel_slip, default_for_s=2.0),
+    FaultSpec("overrun", "a tick takes longer than its period: the loop skips the ticks it "
+              "missed and runs the row for now", "a jump up to the shorter freshness timeout "
+              "is counted (Fw_Overruns) and tolerated; a longer one is Overrun: zero and "
+              "disable (frames that waited during the stall would look fresh)", "loop",
+              (Param("late", 0.06, "s", "how late each affected tick ends", lo=0.0, hi=10.0),),
+              expect_overrun, default_for_s=0.0),
+)
+
+#: Every fault by name, in the order ``--list-faults`` prints them.
+REGISTRY: dict[str, FaultSpec] = {s.name: s for s in _SPECS}
+
+
+def format_value(v: Any) -> str:
+    """A parameter value as ``--list-faults`` and :meth:`Injection.canonical` print it."""
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def describe_faults() -> str:
+    """The ``--list-faults`` text: every fault, its parameters and what should happen."""
+    lines = [(f"faults for {FLAG} NAME[:at=S,for=S,KEY=VALUE,...] (repeatable; times in "
+              f"simulated seconds from the start of the run; for=0 is one tick):"), ""]
+    for spec in _SPECS:
+        params = [f"at={DEFAULT_AT_S:g} s", f"for={spec.default_for_s:g} s"]
+        for p in spec.params:
+            unit = f" {p.unit}" if p.unit else ""
+            params.append(f"{p.name}={format_value(p.default)}{unit}")
+        lines.append(f"{spec.name}  [{spec.where}]  {'  '.join(params)}")
+        lines.append(f"    what:     {spec.summary}")
+        lines.extend(f"    {p.name + ':':<9} {p.doc}" for p in spec.params)
+        lines.append(f"    expected: {spec.reaction}")
+        lines.append("")
+    return "\n".join(lines)

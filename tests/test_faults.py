@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import uuid
 from dataclasses import dataclass, field
 from functools import cache
 from typing import Any
@@ -17,7 +18,13 @@ import can
 import pytest
 
 from hil.codec import FrameCodec
-from hil.faults import REGISTRY, describe_faults, parse_injection, replay_outcome
+from hil.faults import (
+    REGISTRY,
+    FaultBus,
+    describe_faults,
+    parse_injection,
+    replay_outcome,
+)
 from hil.plant_config import load_plant
 from hil.sil import run_sil
 from omr_fw.bake import bake
@@ -357,6 +364,27 @@ def test_two_faults_in_one_run_each_get_an_entry() -> None:
     assert [f["name"] for f in r["faults"]] == ["garbage", "pose-loss"]
     assert r["faults"][0]["fault"] is None
     assert r["faults"][1]["fault"] == "pose_timeout"
+
+
+def test_the_fault_bus_receives_through_python_cans_hook() -> None:
+    """FaultBus implements ``_recv_internal``: ``BusABC.recv`` applies the bus's filters."""
+    channel = f"fault-bus-{uuid.uuid4().hex}"
+    fw_side = can.Bus(interface="virtual", channel=channel)
+    other = can.Bus(interface="virtual", channel=channel)
+    fb = FaultBus(fw_side)
+    try:
+        fb.set_filters([{"can_id": 0x181, "can_mask": 0x7FF, "extended": False}])
+        for fid in (0x010, 0x181):
+            other.send(can.Message(arbitration_id=fid, is_extended_id=False, data=b"\x01"))
+        # Both frames wait already: the timeout only lets recv go past the filtered one.
+        msg = fb.recv(timeout=5.0)
+        assert msg is not None
+        assert msg.arbitration_id == 0x181
+        assert fb.recv(timeout=0.0) is None
+        assert fb.rx_dropped == 0
+    finally:
+        fb.shutdown()
+        other.shutdown()
 
 
 # --------------------------------------------------------------------------- the flag

@@ -81,24 +81,28 @@ class FaultBus(can.BusABC):
         self._forward(msg)
 
     # -- can.BusABC
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        """The next frame that survives the rx effects; None when the bus is empty."""
-        del timeout
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        """The next frame that survives the rx effects, for ``can.BusABC.recv`` to filter.
+
+        python-can's hook direction: ``BusABC.recv`` owns the timeout loop and the
+        ``can_filters`` of this bus; this only asks the inner bus. A frame an effect drops is
+        counted (``rx_dropped``) and the next one read at once, so that ``recv(0)`` drains past
+        dropped frames and returns None only when the inner bus is empty.
+        """
         inner = self._inner
         if not self.rx_effects:         # no fault active: nothing to drop (every tick, hot)
-            return inner.recv(0.0)
-        while True:
-            msg = inner.recv(0.0)
-            if msg is None:
-                return None
+            return inner.recv(timeout), False
+        msg = inner.recv(timeout)
+        while msg is not None:
             for effect in self.rx_effects:
                 msg = effect.on_rx(msg)
                 if msg is None:
                     break
-            if msg is None:
-                self.rx_dropped += 1
-                continue
-            return msg
+            else:
+                return msg, False
+            self.rx_dropped += 1
+            msg = inner.recv(0.0)
+        return None, False
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Pass ``msg`` through the tx effects (raise, drop, hold, change) to the bus."""
@@ -127,9 +131,6 @@ class FaultBus(can.BusABC):
     def _forward(self, msg: can.Message) -> None:
         self.forwarded += 1
         self._inner.send(msg)
-
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        return self.recv(timeout), False
 
     def shutdown(self) -> None:
         """Shut the inner bus down."""

@@ -119,7 +119,9 @@ def test_run_without_socketcan_suggests_what_works(cli: Any, tables_path: Path,
 def test_omr_hil_without_socketcan_suggests_what_works(
         monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     import hil.cli
+    import hil.commands.emulate
 
-    monkeypatch.setattr(hil.cli, "_has_socketcan", lambda: False)
+    monkeypatch.setattr(hil.commands.emulate, "probe_can_socket",
+                        lambda _channel: OSError(errno.EAFNOSUPPORT, "no AF_CAN"))
     assert hil.cli.main(["emulate", "-i", "socketcan", "-c", "can0", "--duration", "0.1"]) == 5
     assert_suggests_what_works(capsys.readouterr().err)

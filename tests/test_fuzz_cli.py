@@ -51,6 +51,8 @@ class Accepted(Exception):  # noqa: N818 (a signal, not an error)
 @pytest.fixture
 def accept_at_work(monkeypatch: pytest.MonkeyPatch) -> None:
     """Replace the long work of every command by raising :class:`Accepted`."""
+    import hil.commands._realtime
+    import hil.commands.slcan
     import hil.compare
     import hil.sil
     import omr_fw.bake
@@ -66,7 +68,8 @@ def accept_at_work(monkeypatch: pytest.MonkeyPatch) -> None:
                          (omr_fw.runtime.firmware, "Firmware"),
                          (omr_fw.commands.run, "_loop"),
                          (omr_fw.commands.host, "open_settings"),
-                         (hil_cli, "_serve"), (hil_cli, "SlcanPtyBus")):
+                         (hil.commands._realtime, "serve"),
+                         (hil.commands.slcan, "SlcanPtyBus")):
         monkeypatch.setattr(module, name, accepted)
 
 

@@ -12,7 +12,8 @@ import can
 import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc
 
-from hil.cli import main, nominal_start_pose
+from hil.cli import main
+from hil.commands._realtime import nominal_start_pose
 from hil.e2e import data_ids
 from omr_fw.config import Config
 from omr_fw.protocol.dbc import load_dbc

@@ -1,0 +1,180 @@
+"""Running the emulator in real time on a bus: the options, the start pose, the loop, the report.
+
+Shared by ``omr-hil emulate`` (any python-can bus) and ``omr-hil slcan`` (behind the emulated
+serial adapter). SIGINT and SIGTERM end the run; so does ``--duration``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, TextIO, TypeVar
+
+import can
+
+from hil.commands._common import add_plant_args
+from hil.emulator import Emulator, snapshot
+from hil.plant_config import PlantConfig
+from hil.realtime import STEP_S, run_realtime
+from hil.truth_log import TruthLog
+from omr_fw.commands._common import check_seed
+from omr_fw.config import Config
+from omr_fw.errors import UsageError
+from omr_fw.protocol.dbc import load_dbc_for
+
+#: The bus a sub-command opens (a python-can bus, or the emulated adapter with its counters).
+B = TypeVar("B", bound=can.BusABC)
+#: Largest |x| or |y| of ``--initial-pose`` [m]: within the pose frame's ±838.86 m.
+MAX_START_OFFSET_M = 800.0
+
+
+def nominal_start_pose(cfg: Config) -> tuple[float, float, float]:
+    """Start of the configured Bézier path, the default nominal start pose.
+
+    Its first control point, heading along the first distinct control point after it (the
+    curve's tangent at u = 0).
+    """
+    points = cfg.trajectory.control_points_m
+    x0, y0 = points[0]
+    for x1, y1 in points[1:]:
+        if (x1, y1) != (x0, y0):
+            return (x0, y0, math.atan2(y1 - y0, x1 - x0))
+    return (x0, y0, 0.0)
+
+
+def add_realtime_args(parser: argparse.ArgumentParser) -> None:
+    """Options of every sub-command that runs the emulator in real time."""
+    add_plant_args(parser)
+    parser.add_argument("--seed", type=int, default=0, metavar="N",
+                        help="noise seed (same seed, same frames; default 0)")
+    parser.add_argument("--truth-log", metavar="FILE.csv",
+                        help="write the ground truth every 10 ms of simulated time (one line "
+                             "at a time, so it can be followed while running)")
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="stop after this many seconds (default: until SIGINT/SIGTERM)")
+    parser.add_argument("--initial-pose", type=float, nargs=3, metavar=("X_M", "Y_M", "PHI_DEG"),
+                        help="nominal start pose; default: the start of the configured path")
+    parser.add_argument("--step", type=float, default=STEP_S, metavar="S",
+                        help=f"real-time step (default {STEP_S:g} s)")
+
+
+def check_realtime_args(args: argparse.Namespace) -> None:
+    """``--duration``, ``--step``, ``--seed`` and ``--initial-pose`` in range, else UsageError."""
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"must be a positive number of seconds, got {args.duration}",
+                         "--duration")
+    if not (math.isfinite(args.step) and 0 < args.step <= 0.1):
+        raise UsageError(f"must be in (0, 0.1] s, got {args.step}", "--step")
+    check_seed(args.seed)
+    if args.initial_pose is not None:
+        for name, value, high in zip(("X_M", "Y_M", "PHI_DEG"), args.initial_pose,
+                                     (MAX_START_OFFSET_M, MAX_START_OFFSET_M, 360.0),
+                                     strict=True):
+            if not (math.isfinite(value) and abs(value) <= high):
+                raise UsageError(f"{name} must be a finite number from {-high:g} to {high:g}, "
+                                 f"got {value}", "--initial-pose")
+
+
+def open_truth_log(path: str | None) -> TextIO | None:
+    """The ``--truth-log`` file, line-buffered; a UsageError naming it when it cannot be made."""
+    if path is None:
+        return None
+    try:
+        # Line-buffered: a test or a plot can follow the run while it goes on.
+        return Path(path).open("w", encoding="utf-8", newline="", buffering=1)
+    except OSError as exc:
+        raise UsageError(f"cannot write the truth log ({exc.strerror})", path) from None
+
+
+def run_until_stopped(args: argparse.Namespace, loaded: tuple[Config, PlantConfig, float],
+                      open_bus: Callable[[], B], announce: Callable[[B], None] | None = None
+                      ) -> B:
+    """Open the truth log, then the bus; :func:`serve` on it; print the final state.
+
+    The truth log first: a log that cannot be written is refused before a bus (or an adapter's
+    terminal) exists. ``announce(bus)`` runs once the bus is open, before the emulator starts.
+    Whatever ends the run, the bus is shut down and the log closed. Returns the bus, for
+    counters of its own.
+    """
+    log_file = open_truth_log(args.truth_log)
+    try:
+        bus = open_bus()
+        try:
+            if announce is not None:
+                announce(bus)
+            emulator = serve(args, loaded, bus, log_file)
+        finally:
+            bus.shutdown()
+    finally:
+        if log_file is not None:
+            log_file.close()
+    print_final(emulator)
+    return bus
+
+
+def serve(args: argparse.Namespace, loaded: tuple[Config, PlantConfig, float], bus: Any,
+          log_file: TextIO | None) -> Emulator:
+    """Run the emulator on ``bus`` in real time until a signal or ``--duration``.
+
+    After the last step the commands that arrived meanwhile are applied, so that the final
+    state printed (enabled or not, setpoints in force) includes a disable sent just before
+    the stop.
+    """
+    cfg, plant, rate = loaded
+    emulator = Emulator(cfg, plant, bus, rate_hz=rate, initial_pose=_start_pose(args, cfg),
+                        seed=args.seed, db=load_dbc_for(cfg.bus))
+    print(f"omr-hil: emulating on {bus.channel_info} (plant {args.plant}, seed "
+          f"{args.seed}, motor timeout {emulator.motor_timeout_s:g} s); "
+          f"{'Ctrl-C' if args.duration is None else f'{args.duration:g} s'} to stop",
+          file=sys.stderr)
+    stop = threading.Event()
+    log = TruthLog(log_file) if log_file is not None else None
+    with _stop_on_signals(stop):
+        result = run_realtime(emulator, duration_s=args.duration, stop=stop,
+                              step_s=args.step, truth_log=log)
+        with contextlib.suppress(can.CanError, OSError):   # a dead bus: report what we have
+            emulator.receive()
+    print(f"simulated {result.simulated_s:.3f} s in {result.wall_s:.3f} s "
+          f"({result.late_steps} late steps)")
+    return emulator
+
+
+def print_final(emulator: Emulator) -> None:
+    """The emulator's counters, then whether the motors are enabled and the setpoints."""
+    for key, value in snapshot(emulator.stats).items():
+        print(f"{key}: {value}")
+    sp = " ".join(f"{w:g}" for w in emulator.setpoints_rad_s)
+    print(f"final: motors {'enabled' if emulator.enabled else 'disabled'}, setpoints in force "
+          f"[rad/s]: {sp}")
+
+
+def _start_pose(args: argparse.Namespace, cfg: Config) -> tuple[float, float, float]:
+    if args.initial_pose is not None:
+        x, y, deg = args.initial_pose
+        return (x, y, math.radians(deg))
+    return nominal_start_pose(cfg)
+
+
+@contextmanager
+def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
+    """SIGINT and SIGTERM set ``stop`` (only the main thread may install handlers)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(_signum: int, _frame: Any) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)

@@ -157,7 +157,8 @@ class SlcanPtyBus(can.BusABC):
     ``bus_bitrate`` is the bitrate of the emulated CAN bus [bit/s]; the host must open the
     channel at it to exchange frames. ``link`` makes a symlink to the pty (a stable name such
     as ``/tmp/ttyOMR0`` instead of ``/dev/pts/N``). ``listener`` (e.g. a ``can.Logger``) gets
-    every frame through the adapter with a wall-clock timestamp; ``is_rx`` is from the host's
+    every frame through the adapter with a wall-clock timestamp and the channel the host opens
+    (the link, else the pty), as the host's own log names it; ``is_rx`` is from the host's
     point of view (False for what the host transmitted). ``dialect`` is one of
     :data:`DIALECTS`.
     """
@@ -183,6 +184,8 @@ class SlcanPtyBus(can.BusABC):
             os.close(self._master)
             os.close(self._slave)
             raise
+        #: The channel of the frame log's entries: what ``omr-fw run -i slcan -c`` is given.
+        self.host_channel = str(self.link) if self.link is not None else self.tty_path
         self.bus_bitrate = bus_bitrate
         self.bitrate: float = float(bus_bitrate)  # what the host set last (S/s)
         self.is_open = False
@@ -380,7 +383,7 @@ class SlcanPtyBus(can.BusABC):
         self._listener.on_message_received(can.Message(
             timestamp=time.time(), arbitration_id=msg.arbitration_id,
             is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-            dlc=msg.dlc, data=msg.data, is_rx=is_rx, channel="slcan0"))
+            dlc=msg.dlc, data=msg.data, is_rx=is_rx, channel=self.host_channel))
 
 
 def _make_link(link: Path, target: str) -> None:

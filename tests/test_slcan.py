@@ -359,6 +359,26 @@ def test_a_frame_log_that_cannot_be_written_is_a_usage_error(
     assert err.startswith("error: cannot log frames to this file")
 
 
+@pytest.mark.parametrize("with_link", [False, True])
+def test_the_frame_log_names_the_channel_the_host_opens(tmp_path: Path,
+                                                        with_link: bool) -> None:
+    link = tmp_path / "ttyOMR0" if with_link else None
+    log = can.BufferedReader()
+    adapter = SlcanPtyBus(bus_bitrate=BITRATE, link=link, listener=log, dialect="lawicel")
+    host = Host(adapter)
+    try:
+        assert host.ask("O") == b"\r"
+        adapter.send(frame(0x181, b"\x11"))          # towards the host
+        host.ask("t1010")                            # from the host
+        logged = [log.get_message(0.0) for _ in range(2)]
+    finally:
+        host.close()
+        adapter.shutdown()
+    channel = str(link) if link is not None else adapter.tty_path
+    assert [(m.arbitration_id, m.is_rx, m.channel) for m in logged if m is not None] == [
+        (0x181, True, channel), (0x101, False, channel)]
+
+
 def test_slcan_command_prints_the_terminal_first_and_the_adapter_counters_last(
         capsys: pytest.CaptureFixture[str]) -> None:
     code = hil_main(["slcan", "--duration", "0.2", "--plant", "ideal"])

@@ -43,7 +43,7 @@ from hil.codec import FrameCodec, choice_value
 from hil.faults import REGISTRY, Injection
 from hil.plant_config import load_plant
 from hil.sil import STOP_SPEED_M_S, FaultTracker, Rig
-from omr_fw.commands._common import check_seed
+from omr_fw.commands._common import check_seed, flag_number
 from omr_fw.config import Config, load_config, replace
 from omr_fw.errors import UsageError
 from omr_fw.runtime.states import State
@@ -68,6 +68,10 @@ MISSION_LEFT_S = 3.0
 KEEP_VIOLATIONS = 20
 #: The operator waits this long between its actions [s] (longer than the host rate limit).
 OPERATOR_PAUSE_S = 0.5
+#: Longest soak [simulated hours]: a week, far beyond any soak worth its wall time (the
+#: simulation runs at a few times real time), so that a slip such as ``--hours 1e9`` is refused
+#: instead of running for ever.
+MAX_SOAK_HOURS = 168.0
 
 
 def rss_mb() -> float:
@@ -397,12 +401,16 @@ def run_from_args(args: argparse.Namespace) -> int:
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise UsageError(f"must be a positive duration, got {duration_s:g} s",
                          "--hours/--minutes")
-    if not (math.isfinite(args.rate) and args.rate > 0):
-        raise UsageError(f"must be a positive number of Hz, got {args.rate}", "--rate")
+    if duration_s > 3600.0 * MAX_SOAK_HOURS:
+        raise UsageError(f"must be at most {MAX_SOAK_HOURS:g} h of simulated time, got "
+                         f"{duration_s / 3600.0:g} h", "--hours/--minutes")
+    base = load_config()
+    # --rate stands for controller.rate_hz: the key's bounds (1 Hz to 10 kHz) are the flag's.
+    rate_hz = flag_number(str(args.rate), "--rate", base, "controller", "rate_hz")
     check_seed(args.seed)
     from omr_fw.bake import bake  # noqa: PLC0415 (offline maths: only when soaking)
 
-    cfg = replace(load_config(), "controller", rate_hz=float(args.rate))
+    cfg = replace(base, "controller", rate_hz=rate_hz)
     tables = bake(cfg)
     result = run_soak(cfg, tables, duration_s=duration_s, seed=args.seed,
                       plant_name=str(args.plant))

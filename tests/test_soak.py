@@ -74,3 +74,24 @@ def test_the_command_prints_figures_and_one_json_line(capsys: pytest.CaptureFixt
     assert main(["--minutes", "-1"]) == 2
     assert "error: must be a positive duration, got -60 s, --hours/--minutes" in \
         capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--hours", "1e9"], "error: must be at most 168 h of simulated time, got 1e+09 h"),
+    (["--minutes", "10081"], "error: must be at most 168 h of simulated time"),
+    (["--rate", "1e9"], "at most 10000 (controller.rate_hz), got '1000000000.0', --rate"),
+    (["--rate", "0.5"], "at least 1 and at most 10000 (controller.rate_hz), got '0.5', --rate"),
+])
+def test_soak_length_and_rate_are_bounded(argv: list[str], message: str,
+                                          monkeypatch: pytest.MonkeyPatch,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    import hil.soak
+    import omr_fw.bake
+
+    def started(*_args: Any, **_kwargs: Any) -> Any:
+        raise AssertionError(f"{argv} was accepted")
+
+    monkeypatch.setattr(omr_fw.bake, "bake", started)
+    monkeypatch.setattr(hil.soak, "run_soak", started)
+    assert main(["--minutes", "1", *argv] if argv[0] == "--rate" else argv) == 2
+    assert message in capsys.readouterr().err

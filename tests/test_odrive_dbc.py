@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import random
 import struct
+from pathlib import Path
 
 import cantools
 import pytest
@@ -27,7 +28,7 @@ CMDS = {"Heartbeat": 0x01, "Estop": 0x02, "Set_Axis_State": 0x07,
 def test_the_shipped_files_are_the_generator_output(fw: str) -> None:
     assert dbc_path(fw).read_text(encoding="utf-8") == dbc_text(fw), (
         "regenerate: python -m omr_fw.protocol.odrive.dbc_source")
-    assert open(odrive_dbc_file(fw), encoding="utf-8").read() == dbc_text(fw)
+    assert Path(odrive_dbc_file(fw)).read_text(encoding="utf-8") == dbc_text(fw)
 
 
 @pytest.mark.parametrize("fw", FIRMWARES)
@@ -122,5 +123,5 @@ def test_a_layout_struct_cannot_express_is_refused() -> None:
 
 
 def test_an_unknown_firmware_line_is_a_named_error() -> None:
-    with pytest.raises(ProtocolError, match="no CAN Simple DBC for ODrive firmware '0.4'"):
+    with pytest.raises(ProtocolError, match=r"no CAN Simple DBC for ODrive firmware '0\.4'"):
         load_odrive_dbc("0.4")

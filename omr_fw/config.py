@@ -24,6 +24,7 @@ from typing import Any, TypeVar
 
 from omr_fw.errors import ConfigError
 from omr_fw.protocol.motor_link import MOTOR_PROTOCOLS
+from omr_fw.protocol.odrive.dbc_source import FIRMWARES as ODRIVE_FIRMWARES
 from omr_fw.schema import (
     apply_overrides,
     build_section,
@@ -291,6 +292,20 @@ class MotorsConfig:
     protocol: str = spec(MOTOR_PROTOCOLS[0], "", "how the firmware talks to the motor "
                          "controllers: setpoint, enable and feedback frames",
                          choices=MOTOR_PROTOCOLS)
+    node_ids: tuple[int, int, int, int] = spec(
+        (1, 2, 3, 4), "", "odrive: CAN Simple node ID of wheel 1..4's axis (0..63); node 0 "
+        "would share IDs with HostCommand, so the default numbers the wheels", ge=0, le=63)
+    odrive_firmware: str = spec(ODRIVE_FIRMWARES[0], "", "odrive: the drives' firmware line "
+                                "(0.6: ODrive Pro, S1, Micro; 0.5: ODrive v3.x), which selects "
+                                "the CAN Simple DBC", choices=ODRIVE_FIRMWARES)
+    odrive_input_mode: str = spec("passthrough", "", "odrive: input mode set when arming "
+                                  "(vel_ramp ramps at the drive's vel_ramp_rate)",
+                                  choices=("passthrough", "vel_ramp"))
+
+    def __post_init__(self) -> None:
+        if len(set(self.node_ids)) != len(self.node_ids):
+            raise ConfigError(f"each wheel needs its own node ID, got {list(self.node_ids)}",
+                              "motors.node_ids")
 
 
 @dataclass(frozen=True)

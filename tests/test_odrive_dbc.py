@@ -11,6 +11,7 @@ from __future__ import annotations
 import random
 import struct
 from pathlib import Path
+from typing import Any
 
 import cantools
 import pytest
@@ -33,7 +34,7 @@ def test_the_shipped_files_are_the_generator_output(fw: str) -> None:
 
 @pytest.mark.parametrize("fw", FIRMWARES)
 def test_every_node_has_the_commands_at_node_id_shifted_by_five(fw: str) -> None:
-    db = cantools.database.load_file(str(dbc_path(fw)), strict=True)
+    db: Any = cantools.database.load_file(str(dbc_path(fw)), strict=True)
     assert db.dbc.attributes["CanSimpleFirmware"].value == fw
     assert len(db.messages) == 64 * len(CMDS)
     for node in range(64):
@@ -108,7 +109,7 @@ def test_the_derived_packers_equal_cantools(fw: str) -> None:
 
 
 def test_a_layout_struct_cannot_express_is_refused() -> None:
-    db = cantools.database.load_string(
+    db: Any = cantools.database.load_string(
         'VERSION ""\nNS_ :\nBS_:\nBU_: A\n'
         'BO_ 1 Flags: 8 A\n SG_ Bit : 3|1@1+ (1,0) [0|1] "" A\n'
         'BO_ 2 Scaled: 8 A\n SG_ S : 0|16@1+ (0.5,0) [0|100] "" A\n'

@@ -55,12 +55,21 @@ class Inbox:
     """
 
     def __init__(self, db: Any, *receivers: Receiver) -> None:
-        """Map every receiver's IDs; ProtocolError if an ID is not in ``db`` or taken twice."""
+        """Map every receiver's IDs; ProtocolError if an ID is not in ``db`` or taken twice.
+
+        A receiver of another protocol's frames (a motor backend with its own DBC) names that
+        database as its ``dbc`` attribute: its IDs are checked against it instead.
+        """
         known = {int(m.frame_id) for m in db.messages if not m.is_extended_frame}
         by_id: dict[int, Receiver] = {}
         for rx in receivers:
+            rx_db = getattr(rx, "dbc", None)
+            rx_known = known
+            if rx_db is not None:
+                rx_known = {int(m.frame_id) for m in rx_db.messages if not m.is_extended_frame}
+                known |= rx_known
             for fid in rx.frame_ids:
-                if fid not in known:
+                if fid not in rx_known:
                     raise ProtocolError(f"receiver {type(rx).__name__} consumes ID 0x{fid:03X}, "
                                         f"which the DBC does not define", "DBC")
                 if fid in by_id:

@@ -33,6 +33,7 @@ Bytes = bytes | bytearray | memoryview
 #: Motor protocols by name: (module, class). The first is the default.
 BACKENDS: dict[str, tuple[str, str]] = {
     "omr": ("omr_fw.protocol.omr_motors", "OmrMotorLink"),
+    "odrive": ("omr_fw.protocol.odrive.motors", "OdriveMotorLink"),
 }
 #: The names :data:`BACKENDS` knows, in order (the configuration's choices).
 MOTOR_PROTOCOLS: tuple[str, ...] = tuple(BACKENDS)
@@ -57,6 +58,8 @@ class MotorLink(Protocol):
     frame_ids: tuple[int, ...]
     #: Arbitration IDs this link sends (the loop watches them for another node's frames).
     tx_frame_ids: tuple[int, ...]
+    #: Data length of each ID in :attr:`tx_frame_ids` (the loop builds one message per ID).
+    tx_lengths: dict[int, int]
     #: DBC names of the frames sent every tick, whatever their cycle time (bus load).
     per_tick_messages: tuple[str, ...]
     #: Cycle [s] at which the loop repeats the last arm or disarm frames (None: every tick).
@@ -119,7 +122,20 @@ def motor_link_class(name: str) -> type[Any]:
     return cls
 
 
-def open_motor_link(name: str, db: Any, codecs: Any = None) -> MotorLink:
-    """The motor link of protocol ``name`` on the frames of ``db`` (codecs shared when given)."""
-    link: MotorLink = motor_link_class(name)(db, codecs)
+def open_motor_link(name: str, db: Any, codecs: Any = None, cfg: Any = None) -> MotorLink:
+    """The motor link of protocol ``name`` on the frames of ``db`` (codecs shared when given).
+
+    A backend whose frames are not in ``db`` (another protocol's DBC) is built from the
+    configuration ``cfg`` by its ``from_config(cfg, db)``; ``db`` then names the firmware's own
+    frames it shares the bus with.
+    """
+    cls = motor_link_class(name)
+    link: MotorLink
+    if hasattr(cls, "from_config"):
+        if cfg is None:
+            raise MotorProtocolError(f"motor protocol {name!r} is built from the "
+                                     "configuration, and none was given", PROTOCOL_KEY)
+        link = cls.from_config(cfg, db)
+    else:
+        link = cls(db, codecs)
     return link

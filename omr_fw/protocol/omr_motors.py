@@ -119,6 +119,8 @@ class OmrMotorLink:
         self.frame_ids: tuple[int, ...] = tuple(c.frame_id for c in fb)
         #: Setpoint/enable IDs this link sends.
         self.tx_frame_ids: tuple[int, ...] = (*(c.frame_id for c in cmd), ec.frame_id)
+        #: Data length of each transmitted ID.
+        self.tx_lengths: dict[int, int] = {c.frame_id: c.length for c in (*cmd, ec)}
         #: W<n>_Status value table by name, from the DBC (``status_codes["Enabled"]``).
         self.status_codes: dict[str, int] = {
             label: code for code, label in (fb[0].choices[self._fb_slots[0][2]] or {}).items()}

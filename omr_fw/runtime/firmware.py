@@ -188,7 +188,7 @@ class Firmware:
             period_s=self.period_s, feedforward=cfg.controller.feedforward)
         self.timeouts = resolve_timeouts(cfg, source_cycles(self.db))
         codecs = build_codecs(self.db)
-        self.motors: MotorLink = open_motor_link(cfg.motors.protocol, self.db, codecs)
+        self.motors: MotorLink = open_motor_link(cfg.motors.protocol, self.db, codecs, cfg)
         beyond = check_bus_range(cfg, self.db)
         if beyond:
             raise ConfigError(beyond[0].reason, beyond[0].key)
@@ -250,11 +250,12 @@ class Firmware:
         self._status_every = self._ticks_of("FwStatus")
         self._telemetry_every = self._ticks_of("FwTelemetry")
         # One reusable can.Message per transmitted ID (python-can copies or serialises at send).
+        tx_lengths = {c.frame_id: c.length for c in codecs.values()
+                      if c.frame_id in self.status_tx.tx_frame_ids}
+        tx_lengths.update(self.motors.tx_lengths)
         self._tx_msgs: dict[int, can.Message] = {
-            c.frame_id: TxMessage(arbitration_id=c.frame_id, is_extended_id=False,
-                                  data=FrameBuffer(c.length))
-            for c in codecs.values()
-            if c.frame_id in (*self.motors.tx_frame_ids, *self.status_tx.tx_frame_ids)}
+            fid: TxMessage(arbitration_id=fid, is_extended_id=False, data=FrameBuffer(length))
+            for fid, length in sorted(tx_lengths.items())}
         self.cmd_rad_s = [0.0, 0.0, 0.0, 0.0]
         self._zero = [0.0, 0.0, 0.0, 0.0]
         self._bb_row = self.blackbox.new_row()

@@ -1,0 +1,181 @@
+"""The ODrive plant on the other side of the bus: four CAN Simple axes, the body, the pose source.
+
+The lockstep contract is :mod:`hil.emulator`'s (simulated integer nanoseconds;
+:meth:`OdriveEmulator.run_until` integrates and publishes every periodic frame due at or before
+``t_ns``, each at its due time; :meth:`OdriveEmulator.receive` drains the bus and acts on every
+frame now), so the SIL runs either emulator the same way. The robot body and the pose source are
+the shared plant (:class:`hil.plant.Plant`, :class:`hil.pose_source.PoseSource`, the plant knobs
+for lag, speed and acceleration limits); the motor side is :class:`hil.odrive.axes.OdriveAxes`.
+
+Events at one instant: watchdog expiries, pose samples, then frames (heartbeats, encoder
+estimates, pose, each group in frame-ID order). Encoder estimates are the plant's exact speed
+and angle: the omr encoder model (quantisation, speed noise) is the own protocol's feedback and
+does not apply to an ODrive's float estimates. An RTR request is answered at once.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import can
+
+from hil.noise import streams
+from hil.odrive import frames as f
+from hil.odrive.axes import NS_PER_S, OdriveAxes, OdriveSettings
+from hil.plant import Plant, Truth
+from hil.plant_config import PlantConfig
+from hil.pose_source import PoseSource
+from hil.robot import offset_pose
+from omr_fw.config import Config
+from omr_fw.protocol.dbc import load_dbc
+
+
+@dataclass(eq=False)
+class _Cyclic:
+    """Frames sent together every ``period_ns``: a fill before sending, then the messages."""
+
+    due_ns: int
+    period_ns: int
+    fill: Callable[[], None]
+    messages: tuple[can.Message, ...]
+    sent: int = 0
+
+
+class OdriveEmulator:
+    """Four ODrive axes and the robot in simulated time; ``settings`` are the drives' own."""
+
+    def __init__(self, cfg: Config, plant: PlantConfig, bus: can.BusABC, *,
+                 initial_pose: tuple[float, float, float], seed: int = 0,
+                 settings: OdriveSettings | None = None, db: Any = None) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.settings = settings if settings is not None else OdriveSettings()
+        self.db = db if db is not None else load_dbc()
+        start = offset_pose(initial_pose, plant.start_offset_x_m, plant.start_offset_y_m,
+                            math.radians(plant.start_offset_deg))
+        self._plant = Plant(cfg, plant, start)
+        wheels = cfg.wheels.as_tuple()
+        self.axes = OdriveAxes(self.settings, self._plant.drives,
+                               [w.gear_ratio for w in wheels], [w.direction for w in wheels])
+        self.axes.arm_watchdogs(0)
+        (pose_noise,) = streams(seed, 1)
+        self._pose = PoseSource(self.db, plant, pose_noise)
+        self._cyclic: list[_Cyclic] = []
+        s = self.settings
+        if s.heartbeat_ms:
+            self._cyclic.append(self._publisher(f.CMD_HEARTBEAT, s.heartbeat_ms, "heartbeat"))
+        if s.encoder_ms:
+            self._cyclic.append(self._publisher(f.CMD_ENCODER_ESTIMATES, s.encoder_ms,
+                                                "encoder_estimates"))
+        pose = self._pose
+        self._cyclic.append(_Cyclic(0, pose.cycle_ns, pose.update, (
+            can.Message(arbitration_id=pose.codec_a.frame_id, is_extended_id=False,
+                        data=pose.data_a),
+            can.Message(arbitration_id=pose.codec_b.frame_id, is_extended_id=False,
+                        data=pose.data_b))))
+        self.send_errors = 0
+        self.frames_received = 0
+        self.rtr_answered = 0
+
+    def _publisher(self, cmd: int, period_ms: int, payload: str) -> _Cyclic:
+        axes = self.axes.axes
+        msgs = tuple(can.Message(arbitration_id=f.frame_id(a.node_id, cmd), is_extended_id=False,
+                                 data=bytearray(8)) for a in axes)
+        pairs = tuple((getattr(a, payload), m) for a, m in zip(axes, msgs, strict=True))
+
+        def fill() -> None:
+            for build, msg in pairs:
+                msg.data[:] = build()
+        return _Cyclic(0, period_ms * 1_000_000, fill, msgs)
+
+    # -- lockstep API ---------------------------------------------------------------------
+
+    @property
+    def t_ns(self) -> int:
+        """Simulated time [ns]."""
+        return self._plant.t_ns
+
+    def run_until(self, t_ns: int) -> None:
+        """Integrate to ``t_ns``, handling every event due at or before it at its own time."""
+        plant = self._plant
+        if t_ns < plant.t_ns:
+            raise ValueError(f"time runs forward: {t_ns} ns is before {plant.t_ns} ns")
+        while True:
+            t_event = self._next_event_ns()
+            if t_event > t_ns:
+                break
+            plant.advance_to(t_event)
+            self._handle_events(t_event)
+        plant.advance_to(t_ns)
+
+    def receive(self) -> None:
+        """Drain the bus without blocking and act on every frame now (answering RTRs)."""
+        now_ns = self._plant.t_ns
+        axes = self.axes
+        while (msg := self.bus.recv(timeout=0)) is not None:
+            self.frames_received += 1
+            fid = msg.arbitration_id
+            if msg.is_extended_id or msg.is_error_frame or msg.is_fd or not axes.handles(fid):
+                axes.other_frames += 1
+                continue
+            answer = axes.on_frame(now_ns, fid, msg.data, remote=msg.is_remote_frame)
+            if answer is not None:
+                self.rtr_answered += 1
+                self._send(can.Message(arbitration_id=answer[0], is_extended_id=False,
+                                       data=answer[1], timestamp=now_ns / NS_PER_S))
+
+    # -- plant views ----------------------------------------------------------------------
+
+    @property
+    def truth(self) -> Truth:
+        """Ground truth now: pose, body velocity, wheel speeds at the wheel."""
+        return self._plant.truth()
+
+    def pose_and_velocity(self) -> tuple[float, float, float, float, float, float]:
+        """Ground truth now as (x [m], y [m], φ [rad], vx [m/s], vy [m/s], Ω [rad/s])."""
+        p = self._plant
+        vx, vy, om = p.body_velocity()
+        return p.x_m, p.y_m, p.phi_rad, vx, vy, om
+
+    @property
+    def watchdog_trips(self) -> int:
+        """Watchdog expiries of all axes so far."""
+        return sum(a.stats.watchdog_trips for a in self.axes.axes)
+
+    @property
+    def frames_sent(self) -> int:
+        """Periodic and answer frames sent so far."""
+        return sum(c.sent for c in self._cyclic) + self.rtr_answered - self.send_errors
+
+    # -- internals ------------------------------------------------------------------------
+
+    def _next_event_ns(self) -> int:
+        t = min(self._pose.next_sample_ns, *(c.due_ns for c in self._cyclic))
+        deadline = self.axes.deadline_ns
+        return deadline if deadline is not None and deadline < t else t
+
+    def _handle_events(self, t_ns: int) -> None:
+        deadline = self.axes.deadline_ns
+        if deadline is not None and deadline <= t_ns:
+            self.axes.on_watchdog(t_ns)
+        pose = self._pose
+        while pose.next_sample_ns <= t_ns:
+            p = self._plant
+            pose.take_sample(p.x_m, p.y_m, p.phi_rad)
+        for c in self._cyclic:
+            if c.due_ns == t_ns:
+                c.fill()
+                for msg in c.messages:
+                    msg.timestamp = t_ns / NS_PER_S
+                    self._send(msg)
+                c.sent += len(c.messages)
+                c.due_ns += c.period_ns
+
+    def _send(self, msg: can.Message) -> None:
+        try:
+            self.bus.send(msg)
+        except can.CanError:
+            self.send_errors += 1

@@ -37,7 +37,8 @@ import can
 import numpy as np
 
 from hil.codec import FrameCodec
-from hil.emulator import NS_PER_S, Emulator
+from hil.emulator import NS_PER_S
+from hil.odrive.emulator import AnyEmulator
 from omr_fw.errors import UsageError
 from omr_fw.protocol.busload import frame_bits_worst_case
 from omr_fw.runtime.monitors import SLIP_WINDOW_S
@@ -745,7 +746,7 @@ class InjectorNode:
 class Env:
     """What effects act on: the emulator, the DBC, the frame IDs by role, the timing."""
 
-    emulator: Emulator
+    emulator: AnyEmulator
     db: Any
     period_ns: int
     bitrate: int

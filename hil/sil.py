@@ -44,9 +44,11 @@ import numpy as np
 
 from hil.emulator import Emulator
 from hil.faults import Context, Env, Expectation, FaultBus, FaultRunner, Injection, InjectorNode
+from hil.odrive.emulator import AnyEmulator, OdriveEmulator, odrive_settings
 from hil.outcome import judge
 from hil.plant_config import PlantConfig, resolve_motor_timeout_s, validate_plant
 from omr_fw.config import Config
+from omr_fw.errors import ConfigError
 from omr_fw.protocol.dbc import dbc_sha256_of, load_dbc_for, source_cycles
 from omr_fw.runtime.firmware import Firmware
 from omr_fw.runtime.states import State
@@ -158,6 +160,9 @@ class Rig:
         0 at tick 0), on the virtual :attr:`channel`; ``blackbox_path``: the firmware's black
         box (its exit dump; fault dumps beside it).
         """
+        if cfg.motors.protocol == "odrive" and inject:
+            raise ConfigError("fault injection runs on the omr motor protocol only",
+                              "motors.protocol")
         self.cfg = cfg
         self.plant = plant
         self.db = db = load_dbc_for(cfg.bus)
@@ -182,8 +187,14 @@ class Rig:
             self.fw = Firmware(cfg, tables, self.fault_bus, db=db, logger=logger,
                                blackbox_path=blackbox_path, log_time=self._log_time,
                                log_channel=channel)
-            self.emu = Emulator(cfg, plant, self.bus_emu, rate_hz=rate_hz,
-                                initial_pose=self.start_pose, seed=seed, db=db)
+            self.emu: AnyEmulator
+            if cfg.motors.protocol == "odrive":
+                self.emu = OdriveEmulator(cfg, plant, self.bus_emu, initial_pose=self.start_pose,
+                                          seed=seed, db=db, settings=odrive_settings(
+                                              cfg, resolve_motor_timeout_s(plant, rate_hz, cfg)))
+            else:
+                self.emu = Emulator(cfg, plant, self.bus_emu, rate_hz=rate_hz,
+                                    initial_pose=self.start_pose, seed=seed, db=db)
             if with_node or any(_by_node(i) for i in inject):
                 self.bus_node = _HashingBus(can.Bus(interface="virtual", channel=channel),
                                             self.digest)
@@ -467,7 +478,7 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             plant_name: str = "custom", logger: Any = None, record_series: bool = False,
             progress: Callable[[float], None] | None = None,
             inject: Sequence[Injection] = (),
-            observer: Callable[[int, Firmware, Emulator], None] | None = None,
+            observer: Callable[[int, Firmware, Any], None] | None = None,
             stop_after_s: float | None = None,
             blackbox_path: str | Path | None = None) -> SilResult:
     """Run the whole mission through firmware and emulator; returns the report.
@@ -606,12 +617,12 @@ class _Stats:
     first_s: float | None = None
     final_speed_m_s: float = 0.0
 
-    def measure_stop(self, emu: Emulator) -> None:
+    def measure_stop(self, emu: AnyEmulator) -> None:
         """After the mission: how fast the robot still moves."""
         self.final_speed_m_s = _stop_speed(emu)
 
 
-def _measure(st: _Stats, series: Series | None, fw: FirmwareStatus, emu: Emulator,
+def _measure(st: _Stats, series: Series | None, fw: FirmwareStatus, emu: AnyEmulator,
              cols: dict[str, list[float]], *, period_s: float) -> None:
     """Add the errors of one running tick against table row ``fw.row`` (its status).
 
@@ -658,12 +669,13 @@ def _measure(st: _Stats, series: Series | None, fw: FirmwareStatus, emu: Emulato
         series.k_1_s.append((cols["k1_1_s"][row], cols["k2_1_s"][row], cols["k3_1_s"][row]))
 
 
-def _stop_speed(emu: Emulator) -> float:
+def _stop_speed(emu: AnyEmulator) -> float:
     tr = emu.truth
     return math.hypot(tr.vx_m_s, tr.vy_m_s)
 
 
-def _report(cfg: Config, fw: FirmwareStatus, emu: Emulator, st: _Stats, *, plant_name: str,
+def _report(cfg: Config, fw: FirmwareStatus, emu: AnyEmulator, st: _Stats, *,
+            plant_name: str,
             seed: int, ticks: int, wall_s: float, buses: tuple[_HashingBus, _HashingBus],
             frames_sha256: str, dbc_sha256: str | None) -> dict[str, Any]:
     bus_fw, bus_emu = buses

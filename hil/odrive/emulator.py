@@ -22,9 +22,12 @@ from typing import Any
 
 import can
 
+from hil.controllers import MotorStatus
+from hil.emulator import Emulator, EmulatorStats
+from hil.motors import WheelDrive
 from hil.noise import streams
 from hil.odrive import frames as f
-from hil.odrive.axes import NS_PER_S, OdriveAxes, OdriveSettings
+from hil.odrive.axes import NS_PER_S, OdriveAxes, OdriveAxis, OdriveSettings
 from hil.plant import Plant, Truth
 from hil.plant_config import PlantConfig
 from hil.pose_source import PoseSource
@@ -150,6 +153,93 @@ class OdriveEmulator:
         """Periodic and answer frames sent so far."""
         return sum(c.sent for c in self._cyclic) + self.rtr_answered - self.send_errors
 
+    @property
+    def rejected_total(self) -> int:
+        """Frames to the nodes ignored for their length so far."""
+        return sum(a.stats.bad_length for a in self.axes.axes)
+
+    #: CAN Simple has no two-frame sets: nothing is ever dropped as half of one.
+    halves_dropped = 0
+
+    @property
+    def stats(self) -> EmulatorStats:
+        """The counters in the own emulator's shape (the SIL report reads either)."""
+        axes = [a.stats for a in self.axes.axes]
+        by_name: dict[str, int] = {}
+        for c in self._cyclic:
+            for msg in c.messages:
+                fid = msg.arbitration_id
+                name = f"Node{fid >> 5}_{fid & 31:#04x}"
+                by_name[name] = by_name.get(name, 0) + c.sent // len(c.messages)
+        received = sum(a.frames for a in axes)
+        bad = sum(a.bad_length for a in axes)
+        return EmulatorStats(
+            frames_sent=self.frames_sent, frames_sent_by_message=by_name,
+            send_errors=self.send_errors, cmd_frames_received=received,
+            cmd_frames_accepted=received - bad, rejected={"length": bad},
+            sets_applied=sum(a.setpoints for a in axes), sets_ignored_disabled=0,
+            halves_dropped=0, timeouts=self.watchdog_trips,
+            enables=sum(a.state_requests - a.refused for a in axes), disables=0,
+            faults_cleared=sum(a.clears for a in axes), other_frames=self.axes.other_frames,
+            fd_frames=0)
+
+    @property
+    def enabled(self) -> bool:
+        """Whether every axis is in closed loop (driving its wheel)."""
+        return all(a.state == f.STATE_CLOSED_LOOP for a in self.axes.axes)
+
+    @property
+    def setpoints_rad_s(self) -> tuple[float, float, float, float]:
+        """The wheel speed targets in force [rad/s at the wheel] (after the speed limit)."""
+        d = self._plant.drives
+        return (d[0].target_rad_s, d[1].target_rad_s, d[2].target_rad_s, d[3].target_rad_s)
+
+    @property
+    def motor_status(self) -> tuple[MotorStatus, MotorStatus, MotorStatus, MotorStatus]:
+        """Each axis in the own protocol's words (for checks written against those).
+
+        Closed loop is Enabled, a watchdog error CmdTimeout, another error Fault, else Disabled.
+        """
+        wd = f.WATCHDOG_EXPIRED[self.settings.firmware]
+
+        def status(a: OdriveAxis) -> MotorStatus:
+            if a.error:
+                return MotorStatus.CMD_TIMEOUT if a.error & wd else MotorStatus.FAULT
+            return MotorStatus.ENABLED if a.state == f.STATE_CLOSED_LOOP else \
+                MotorStatus.DISABLED
+        a = self.axes.axes
+        return (status(a[0]), status(a[1]), status(a[2]), status(a[3]))
+
+    def jam_wheel(self, wheel: int, jammed: bool) -> None:
+        """Wheel ``wheel`` (1..4) stands still at once whatever it is told (a jam), or is free."""
+        drive = self._drive(wheel)
+        if jammed:
+            drive.force(0.0, ignore_brake=True, instant=True)
+        else:
+            drive.release()
+
+    def run_away(self, wheel: int, speed_rad_s: float | None, *, obey_disable: bool) -> None:
+        """Wheel ``wheel``'s speed loop runs away toward ``speed_rad_s`` (None ends it)."""
+        drive = self._drive(wheel)
+        if speed_rad_s is None:
+            drive.release()
+        else:
+            drive.force(speed_rad_s, ignore_brake=not obey_disable)
+
+    def set_slip(self, wheel: int, slip: float) -> None:
+        """Extra slip of wheel ``wheel`` (0..1, fraction of its surface speed lost); 0 ends it."""
+        self._drive(wheel)
+        self._plant.set_extra_slip(wheel - 1, slip)
+
+    def _drive(self, wheel: int) -> WheelDrive:
+        if wheel not in (1, 2, 3, 4):
+            raise ValueError(f"wheels are 1..4, got {wheel}")
+        return self._plant.drives[wheel - 1]
+
+    def place(self, pose: tuple[float, float, float]) -> None:
+        """Put the robot at ``pose`` (x [m], y [m], φ [rad]), as an operator would carry it."""
+        self._plant.place(pose)
+
     # -- internals ------------------------------------------------------------------------
 
     def _next_event_ns(self) -> int:
@@ -179,3 +269,17 @@ class OdriveEmulator:
             self.bus.send(msg)
         except can.CanError:
             self.send_errors += 1
+
+
+def odrive_settings(cfg: Config, watchdog_timeout_s: float) -> OdriveSettings:
+    """The drives set up as the firmware's configuration expects them (node IDs, firmware).
+
+    ``watchdog_timeout_s``: the drives' ``watchdog_timeout``, the plant's motor command timeout.
+    """
+    m = cfg.motors
+    return OdriveSettings(firmware=m.odrive_firmware, node_ids=m.node_ids,
+                          watchdog_timeout_s=watchdog_timeout_s)
+
+
+#: Either plant side of the SIL: the own protocol's emulator or the ODrive one.
+AnyEmulator = Emulator | OdriveEmulator

@@ -34,7 +34,7 @@ class TickWatch:
     examples: list[str] = field(default_factory=list)
     faulted: bool = False
 
-    def __call__(self, k: int, fw: Firmware, _emu: Emulator) -> None:
+    def __call__(self, k: int, fw: Firmware, _emu: object) -> None:
         """Look at tick ``k`` after it ran."""
         state = fw.sm.state
         if state in (State.FAULT, State.EMERGENCY_STOP):

@@ -1,0 +1,42 @@
+"""The SIL through the ODrive backend and the ODrive emulator tracks as the own protocol does."""
+
+from __future__ import annotations
+
+import pytest
+
+from bench.common import paper
+from hil.odrive.emulator import OdriveEmulator
+from hil.plant_config import load_plant
+from hil.sil import Rig, run_sil
+from omr_fw.bake import bake
+from omr_fw.config import load_config, replace
+from omr_fw.errors import ConfigError
+
+
+@pytest.mark.parametrize("design", ["paper", "improved"])
+def test_tracking_through_odrive_is_within_ten_percent_of_the_own_protocol(design: str) -> None:
+    cfg, tables = paper(100.0)
+    if design == "improved":
+        cfg = load_config(None, ["controller.rate_hz=100", "controller.design=improved"])
+        tables = bake(cfg)
+    plant = load_plant("default")
+    own = run_sil(cfg, plant, tables, stop_after_s=40.0).report
+    odrive_cfg = replace(cfg, "motors", protocol="odrive")
+    seen: list[object] = []
+    rep = run_sil(odrive_cfg, plant, tables, stop_after_s=40.0,
+                  observer=lambda _k, _fw, emu: seen.append(emu) if not seen else None).report
+    assert isinstance(seen[0], OdriveEmulator)
+    assert rep["final_state"] == own["final_state"] == "running"
+    for key in ("rms_pos_err_m", "max_pos_err_m", "rms_heading_err_deg"):
+        assert rep[key] == pytest.approx(own[key], rel=0.10), key
+    assert rep["frames"]["balanced"]
+    assert rep["frames_sha256"] != own["frames_sha256"]
+
+
+def test_fault_injection_is_refused_on_odrive() -> None:
+    from hil.faults import parse_injection
+
+    cfg, tables = paper(100.0)
+    with pytest.raises(ConfigError, match="fault injection runs on the omr motor protocol only"):
+        Rig(replace(cfg, "motors", protocol="odrive"), load_plant("default"), tables,
+            inject=[parse_injection("feedback-loss")])

@@ -53,9 +53,9 @@ class SpyLink(OmrMotorLink):
         self._count("arm_frames")
         return super().arm_frames(clear_fault=clear_fault)
 
-    def disarm_frames(self, *, clear_fault: bool = False) -> Any:
+    def disarm_frames(self, *, clear_fault: bool = False, estop: bool = False) -> Any:
         self._count("disarm_frames")
-        return super().disarm_frames(clear_fault=clear_fault)
+        return super().disarm_frames(clear_fault=clear_fault, estop=estop)
 
     def accept(self, frame_id: int, data: Any, tick: int) -> int:
         self._count("accept")

@@ -95,6 +95,10 @@ def test_arm_disarm_and_clear_at_byte_level(fw: str, clear_payload: bytes) -> No
     assert frames(link.disarm_frames()) == zero + idle
     assert frames(link.disarm_frames(clear_fault=True)) == clears + zero + idle
     assert frames(link.arm_frames(clear_fault=True)) == clears + modes + closed
+    estops = [(fid(n, ESTOP), b"") for n in nodes]
+    assert frames(link.disarm_frames(estop=True)) == estops + zero + idle
+    assert frames(link.disarm_frames(clear_fault=True, estop=True)) == estops + zero + idle
+    assert link.tx_lengths[fid(5, ESTOP)] == 0
     assert link.tx_lengths[fid(5, CLEAR)] == len(clear_payload)
 
 
@@ -197,6 +201,9 @@ class ScriptedDrives:
                 want = struct.unpack_from("<I", msg.data)[0]
                 if want == 1 or (not self.refuse and not self.error[node]):
                     self.state[node] = want
+            if node in self.state and cmd == ESTOP:
+                self.error[node] |= 0x02000000
+                self.state[node] = 1
             if node in self.state and cmd == SET_VEL:   # a perfect velocity loop, when closed
                 self.vel[node] = struct.unpack_from("<f", msg.data)[0]
         for n in NODES:
@@ -211,7 +218,17 @@ class ScriptedDrives:
 _channels = itertools.count()
 
 
-def run_loop(drives_kw: dict[str, Any], ticks: int, fault_at: int = -1) -> tuple[Any, Any]:
+def host_command(code: int, counter: int) -> can.Message:
+    """A HostCommand frame as the host sends it (cantools and its E2E CRC, as tests/fake_nodes)."""
+    from tests.fake_nodes import encode
+
+    msg = load_dbc().get_message_by_name("HostCommand")
+    return can.Message(arbitration_id=msg.frame_id, is_extended_id=False,
+                       data=encode(msg, {"Host_Command": code}, counter))
+
+
+def run_loop(drives_kw: dict[str, Any], ticks: int, fault_at: int = -1,
+             estop_at: int = -1) -> tuple[Any, Any]:
     from bench.common import paper
     from omr_fw.runtime.firmware import Firmware
 
@@ -227,6 +244,8 @@ def run_loop(drives_kw: dict[str, Any], ticks: int, fault_at: int = -1) -> tuple
         if k == fault_at:
             drives.error[3] = 0x01000000
             drives.state[3] = 1
+        if k == estop_at:
+            drives.bus.send(host_command(3, 0))            # EmergencyStop
         drives.answer(k)
         fw.tick(k)
     return fw, drives
@@ -258,3 +277,14 @@ def test_a_drive_error_while_running_is_a_motor_fault() -> None:
     assert fw.sm.fault.name == "MOTOR_FAULT"
     assert fw.motors.motors_faulted()
     assert "wheel 3 (node 3): axis error 0x01000000" in fw.motors.describe_fault()
+
+
+def test_an_emergency_stop_sends_estop_then_velocity_zero_and_idle() -> None:
+    fw, drives = run_loop({}, 120, estop_at=100)
+    assert fw.sm.state.name == "EMERGENCY_STOP"
+    after = [f for f in drives.seen if f[0] & 31 in (ESTOP, SET_STATE)]
+    first_estop = next(i for i, f in enumerate(after) if f[0] & 31 == ESTOP)
+    assert after[first_estop:first_estop + 8] == (
+        [(fid(n, ESTOP), b"") for n in NODES]
+        + [(fid(n, SET_STATE), struct.pack("<I4x", 1)) for n in NODES])
+    assert set(drives.error.values()) == {0x02000000}

@@ -82,8 +82,13 @@ class MotorLink(Protocol):
         """The frames that enable the motors; ``clear_fault`` also clears their latched faults."""
         ...
 
-    def disarm_frames(self, *, clear_fault: bool = False) -> tuple[Frame, ...]:
-        """The frames that disable the motors (the safe state: no torque); ``clear_fault`` too."""
+    def disarm_frames(self, *, clear_fault: bool = False,
+                      estop: bool = False) -> tuple[Frame, ...]:
+        """The frames that disable the motors (the safe state: no torque); ``clear_fault`` too.
+
+        ``estop``: the disable of an emergency stop; a protocol with an E-stop command of its
+        own sends it as well.
+        """
         ...
 
     def accept(self, frame_id: int, data: Bytes, tick: int) -> int:

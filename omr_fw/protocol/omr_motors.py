@@ -182,8 +182,13 @@ class OmrMotorLink:
         self.enable_frame(enabled=True, clear_fault=clear_fault)
         return self._enable_frames
 
-    def disarm_frames(self, *, clear_fault: bool = False) -> tuple[Frame]:
-        """:meth:`enable_frame` asking for disabled motors, as the one frame of a tuple."""
+    def disarm_frames(self, *, clear_fault: bool = False, estop: bool = False) -> tuple[Frame]:
+        """:meth:`enable_frame` asking for disabled motors, as the one frame of a tuple.
+
+        This protocol has no E-stop command: the disable is its E-stop (``estop`` changes
+        nothing).
+        """
+        del estop
         self.enable_frame(enabled=False, clear_fault=clear_fault)
         return self._enable_frames
 

@@ -126,6 +126,7 @@ from omr_fw.tables import Tables
 # Enum members the tick compares against, as module globals (a class-attribute read of an enum
 # member costs ~70 ns in CPython 3.11; the tick does dozens).
 _IDLE, _ARMED, _RUNNING, _STOPPING = State.IDLE, State.ARMED, State.RUNNING, State.STOPPING
+_ESTOP = State.EMERGENCY_STOP
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
 _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
 _DRIVING_STATES = (State.RUNNING, State.STOPPING)
@@ -612,8 +613,9 @@ class Firmware:
         want = self.sm.motors_should_be_enabled
         clear = self._clear_motor_fault
         if want != self._enabled_sent or k % self._enable_every == 0 or clear:
-            for frame_id, data in (motors.arm_frames(clear_fault=clear) if want
-                                   else motors.disarm_frames(clear_fault=clear)):
+            for frame_id, data in (motors.arm_frames(clear_fault=clear) if want else
+                                   motors.disarm_frames(clear_fault=clear,
+                                                        estop=self.sm.state == _ESTOP)):
                 ok &= self._send(frame_id, data)
             self._enabled_sent = want
             self._clear_motor_fault = False

@@ -17,10 +17,10 @@ Arming is ``Set_Controller_Mode`` (velocity control, the configured input mode) 
 and a repeat asks for closed loop only on the nodes whose heartbeat shows neither closed loop
 nor an error (on firmware 0.5 a state request leaves the state the axis is in, so asking an axis
 in closed loop again would drop it out for a moment). Disarming is ``Set_Input_Vel`` 0, then
-``Set_Axis_State`` idle; ``clear_fault`` puts ``Clear_Errors`` first. The motors are enabled
-when every heartbeat shows closed loop without an axis error and none is older than
-:data:`HEARTBEAT_TIMEOUT_CYCLES` heartbeat cycles behind the newest frame this link accepted
-(when every frame stops, the loop's feedback timeout judges, by :attr:`rx_tick`).
+``Set_Axis_State`` idle; ``clear_fault`` puts ``Clear_Errors`` first, an E-stop ``Estop``.
+The motors are enabled when every heartbeat shows closed loop without an axis error and none
+is older than :data:`HEARTBEAT_TIMEOUT_CYCLES` heartbeat cycles behind the newest frame this
+link accepted (when every frame stops, the loop's feedback timeout judges, by :attr:`rx_tick`).
 
 There is no CRC or counter on this protocol: a frame is checked for its length and for finite
 values only. The loop's own monitors (feedback freshness, runaway, stuck wheel, slip) and the
@@ -102,6 +102,7 @@ class OdriveMotorLink:
         state = [node_layout(db, n, "Set_Axis_State", pack=True) for n in node_ids]
         mode = [node_layout(db, n, "Set_Controller_Mode", pack=True) for n in node_ids]
         clear = [node_layout(db, n, "Clear_Errors", pack=True) for n in node_ids]
+        stop = [node_layout(db, n, "Estop", pack=True) for n in node_ids]
         beat = [node_layout(db, n, "Heartbeat") for n in node_ids]
         enc = [node_layout(db, n, "Get_Encoder_Estimates") for n in node_ids]
         _expect(vel[0], ("Input_Vel", "Input_Torque_FF"))
@@ -129,7 +130,9 @@ class OdriveMotorLink:
         closed = tuple(_packed(s, AXIS_STATE_CLOSED_LOOP) for s in state)
         modes = tuple(_packed(m, CONTROL_MODE_VELOCITY, INPUT_MODES[input_mode]) for m in mode)
         clears = tuple(_packed(c, *([0] * len(c.fields))) for c in clear)
+        estops = tuple(_packed(e) for e in stop)
         self._disarm = (*zero_vel, *idle)
+        self._disarm_estop = (*estops, *zero_vel, *idle)
         self._disarm_clear = (*clears, *zero_vel, *idle)
         self._arm = (*modes, *closed)
         self._arm_clear = (*clears, *modes, *closed)
@@ -140,10 +143,10 @@ class OdriveMotorLink:
 
         self.per_tick_messages: tuple[str, ...] = tuple(v.name for v in vel)
         self.tx_frame_ids: tuple[int, ...] = tuple(dict.fromkeys(
-            lay.frame_id for lay in (*vel, *state, *mode, *clear)))
+            lay.frame_id for lay in (*vel, *state, *mode, *clear, *stop)))
         #: Data length of every transmitted ID (the loop's reusable messages).
         self.tx_lengths: dict[int, int] = {lay.frame_id: lay.length
-                                           for lay in (*vel, *state, *mode, *clear)}
+                                           for lay in (*vel, *state, *mode, *clear, *stop)}
         self.frame_ids: tuple[int, ...] = (*(b.frame_id for b in beat),
                                            *(e.frame_id for e in enc))
         self._route: dict[int, tuple[int, int, Any, int]] = {}
@@ -220,9 +223,16 @@ class OdriveMotorLink:
                 mask |= 1 << i
         return self._rearm[mask]
 
-    def disarm_frames(self, *, clear_fault: bool = False) -> tuple[Frame, ...]:
-        """Velocity 0, then idle, for every node (Clear_Errors first with ``clear_fault``)."""
+    def disarm_frames(self, *, clear_fault: bool = False,
+                      estop: bool = False) -> tuple[Frame, ...]:
+        """Velocity 0, then idle, for every node (Clear_Errors first with ``clear_fault``).
+
+        ``estop`` puts an Estop frame to every node first instead: each latches
+        ESTOP_REQUESTED and disarms at once, until Reset clears it.
+        """
         self._armed_sent = False
+        if estop:
+            return self._disarm_estop
         return self._disarm_clear if clear_fault else self._disarm
 
     # -- rx -------------------------------------------------------------------------------

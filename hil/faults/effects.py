@@ -11,9 +11,10 @@ import can
 import numpy as np
 
 from hil.codec import FrameCodec
-from hil.emulator import NS_PER_S, Emulator
+from hil.emulator import NS_PER_S
 from hil.faults.bus import FaultBus, InjectorNode
 from hil.faults.parse import Injection
+from hil.odrive.emulator import AnyEmulator
 from omr_fw.protocol.busload import frame_bits_worst_case
 
 POSE_MESSAGES = ("PoseA", "PoseB")
@@ -25,7 +26,7 @@ COMMAND_MESSAGES = ("MotorCmdA", "MotorCmdB", "MotorEnable")
 class Env:
     """What effects act on: the emulator, the DBC, the frame IDs by role, the timing."""
 
-    emulator: Emulator
+    emulator: AnyEmulator
     db: Any
     period_ns: int
     bitrate: int

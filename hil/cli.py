@@ -50,7 +50,7 @@ from hil.soak import run_from_args as run_soak_from_args
 from hil.truth_log import TruthLog
 from omr_fw import __version__
 from omr_fw.cli import ArgumentParser, run_parser
-from omr_fw.commands._common import check_seed, flag_number
+from omr_fw.cli_options import check_seed, flag_number
 from omr_fw.config import Config, load_config
 from omr_fw.errors import BusError, ConfigError, UsageError
 from omr_fw.protocol.dbc import load_dbc_for

@@ -40,7 +40,7 @@ from hil.codec import FrameCodec
 from hil.emulator import NS_PER_S, Emulator
 from omr_fw.errors import UsageError
 from omr_fw.protocol.busload import frame_bits_worst_case
-from omr_fw.runtime.monitors import SLIP_WINDOW_S
+from omr_fw.reaction_times import SLIP_WINDOW_S
 
 #: Flag the faults are given with (named in every error).
 FLAG = "--inject"

@@ -43,7 +43,7 @@ from hil.codec import FrameCodec, choice_value
 from hil.faults import REGISTRY, Injection
 from hil.plant_config import load_plant
 from hil.sil import STOP_SPEED_M_S, FaultTracker, Rig
-from omr_fw.commands._common import check_seed
+from omr_fw.cli_options import check_seed
 from omr_fw.config import Config, load_config, replace
 from omr_fw.errors import UsageError
 from omr_fw.runtime.states import State

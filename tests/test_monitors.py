@@ -26,11 +26,11 @@ from omr_fw.protocol.codec import build_codecs
 from omr_fw.protocol.dbc import load_dbc, source_cycles
 from omr_fw.protocol.e2e import RxStatus
 from omr_fw.protocol.host_link import HostCommandReceiver, HostCommandTransmitter
+from omr_fw.reaction_times import SLIP_WINDOW_S
 from omr_fw.runtime.monitors import (
     MOTOR_OK,
     MOTOR_RUNAWAY,
     MOTOR_STUCK,
-    SLIP_WINDOW_S,
     MotorMonitor,
     PathToleranceMonitor,
     SlipMonitor,

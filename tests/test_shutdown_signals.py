@@ -204,7 +204,7 @@ def test_a_signal_aborts_a_stuck_tick_and_the_stop_still_completes(
     import threading
     import time
 
-    from omr_fw.commands.run import STUCK_S
+    from omr_fw.reaction_times import STUCK_S
 
     real_tick = Firmware.tick
     stuck = threading.Event()

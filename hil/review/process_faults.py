@@ -1,7 +1,7 @@
 """Process faults: signals and exceptions in the loop and the stop; a killed or frozen process.
 
 In process (the SIL's :class:`~hil.sil.Rig`, the loop of ``omr-fw run`` with its own signal
-handler, :class:`omr_fw.commands.run._StopRequest`): a first SIGINT/SIGTERM mid-mission, then a
+handler, :class:`omr_fw.runtime.signals.StopRequest`): a first SIGINT/SIGTERM mid-mission, then a
 second one at every point of :meth:`Firmware.shutdown` (its entry, before each send, after the
 last, while the black box is written), a signal after the loop has been stuck, and exceptions in
 a tick or in the stop's sends. Judged on the emulator's side: the last setpoints are zero, the
@@ -38,8 +38,9 @@ from hil.review.frame_attacks import sil_setup
 from hil.review.safety import TickWatch
 from hil.sil import STOP_SPEED_M_S, Rig, honest_at_start
 from omr_fw.bake import bake
-from omr_fw.commands.run import STUCK_S, _StopRequest
 from omr_fw.config import load_config
+from omr_fw.reaction_times import STUCK_S
+from omr_fw.runtime.signals import StopRequest
 from omr_fw.runtime.states import State
 from omr_fw.tables import write_tables
 
@@ -137,18 +138,18 @@ def _placement(rig: Rig, p: Placement, tmp: Path) -> Verdict:
 
     fw.blackbox.dump = dump  # type: ignore[method-assign]
     if p.where == "tick-exception":
-        real_take = fw._take_command
+        real_take = fw.host_rx.take     # called by every tick's decide stage
 
-        def take(k: int) -> Any:
-            if k == FIRST_AT:
+        def take(tick: int) -> int:
+            if tick == FIRST_AT:
                 raise _InjectedError("an exception in the tick")
-            return real_take(k)
+            return real_take(tick)
 
-        fw._take_command = take  # type: ignore[method-assign]
+        fw.host_rx.take = take  # type: ignore[method-assign]
     fw.request_autostart(at_start=honest_at_start(rig.cfg, rig.plant))
     watch = TickWatch(rig.cfg.period_s)
     clock = [0.0]
-    stop = _StopRequest(clock=lambda: clock[0])
+    stop = StopRequest(clock=lambda: clock[0])
     old_int = signal.signal(signal.SIGINT, stop)
     old_term = signal.signal(signal.SIGTERM, stop)
     escaped: BaseException | None = None

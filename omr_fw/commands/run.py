@@ -7,8 +7,9 @@ exception end in :meth:`Firmware.shutdown`: zero setpoints and disable are sent,
 and the black box are closed, then it exits.
 
 The first SIGINT/SIGTERM ends the loop at the next tick. A further one aborts the tick only when
-the loop has not come round to its stop check for :data:`STUCK_S` (a tick stuck in Python code),
-which still ends in the shutdown, exit 130; two quick Ctrl-C presses just stop (exit 0). Once
+the loop has not come round to its stop check for :data:`~omr_fw.reaction_times.STUCK_S` (a
+tick stuck in Python code; :class:`~omr_fw.runtime.signals.StopRequest`), which still ends in
+the shutdown, exit 130; two quick Ctrl-C presses just stop (exit 0). Once
 the shutdown has begun, no signal can cut it short: :meth:`Firmware.shutdown` defers them until
 zero setpoints, disable and the black box are out (:mod:`omr_fw.runtime.signals`), and this
 command's handler then only records them.
@@ -20,9 +21,7 @@ import argparse
 import signal
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 from omr_fw.commands._common import (
@@ -43,9 +42,8 @@ from omr_fw.protocol.dbc import (
     load_dbc_for,
     source_cycles,
 )
+from omr_fw.runtime.signals import StopRequest
 
-#: A stop request older than this, the loop not out yet: a further signal aborts the tick [s].
-STUCK_S = 1.0
 #: Longest ``--duration`` [s] (a year); without the flag the firmware runs until a signal.
 MAX_DURATION_S = 365 * 86400.0
 #: Load above which a real bus gets a warning at start-up.
@@ -235,36 +233,11 @@ def _close_bus(bus: Any) -> None:
         print(f"warning: closing the bus failed ({exc})", file=sys.stderr)
 
 
-class _StopRequest:
-    """The signal handler of the loop: the first signal asks to stop (see the module docstring).
-
-    A further signal raises ``KeyboardInterrupt`` (aborting the tick) only when the request is
-    older than :data:`STUCK_S` and the shutdown has not begun: a loop that does not come round
-    to its stop check. Once :attr:`stopping` is set every signal is only counted.
-    """
-
-    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
-        self.requested = False
-        self.stopping = False
-        self.signals = 0
-        self._clock = clock
-        self._requested_at = 0.0
-
-    def __call__(self, _signum: int, _frame: FrameType | None) -> None:
-        self.signals += 1
-        now = self._clock()
-        if not self.requested:
-            self.requested = True
-            self._requested_at = now
-        elif not self.stopping and now - self._requested_at > STUCK_S:
-            raise KeyboardInterrupt
-
-
 def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:
     from omr_fw.runtime.clock import RealTimeClock
     from omr_fw.runtime.states import State
 
-    stop = _StopRequest()
+    stop = StopRequest()
     old_int = signal.signal(signal.SIGINT, stop)
     old_term = signal.signal(signal.SIGTERM, stop)
     clock = RealTimeClock(cfg.period_s)

@@ -44,6 +44,7 @@ from __future__ import annotations
 import math
 
 from omr_fw.kinematics import MecanumKinematics
+from omr_fw.reaction_times import SLIP_WINDOW_S
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -52,10 +53,6 @@ _TWO_PI = 2.0 * math.pi
 MOTOR_OK = 0
 MOTOR_RUNAWAY = 1
 MOTOR_STUCK = 2
-
-#: Length of the slip monitor's comparison window [s]: long enough that a millimetre of pose
-#: noise differentiates to a few mm/s (σ·√2 / window), short against the trip time.
-SLIP_WINDOW_S = 0.25
 
 
 class MotorMonitor:

@@ -16,14 +16,20 @@ would leave wheels commanded and the motors enabled. :func:`run_uninterrupted` t
 
 Signals are handled in the main thread only; from another thread the sequence simply runs
 (the main thread's handlers cannot interrupt it there).
+
+:class:`StopRequest` is the loop's own handler (``omr-fw run``): the first signal asks the loop
+to stop, a further one aborts only a tick stuck for :data:`~omr_fw.reaction_times.STUCK_S`.
 """
 
 from __future__ import annotations
 
 import signal
 import threading
+import time
 from collections.abc import Callable
 from types import FrameType
+
+from omr_fw.reaction_times import STUCK_S
 
 #: The signals that stop the firmware (``omr-fw run``, systemd's stop).
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -65,3 +71,28 @@ def run_uninterrupted(sequence: Callable[[], None], *,
         for pending in caught:
             signal.raise_signal(pending)
     return tuple(caught)
+
+
+class StopRequest:
+    """The signal handler of ``omr-fw run``'s loop: the first signal asks to stop.
+
+    A further signal raises ``KeyboardInterrupt`` (aborting the tick) only when the request is
+    older than :data:`STUCK_S` and the shutdown has not begun: a loop that does not come round
+    to its stop check. Once :attr:`stopping` is set every signal is only counted.
+    """
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
+        self.requested = False
+        self.stopping = False
+        self.signals = 0
+        self._clock = clock
+        self._requested_at = 0.0
+
+    def __call__(self, _signum: int, _frame: FrameType | None) -> None:
+        self.signals += 1
+        now = self._clock()
+        if not self.requested:
+            self.requested = True
+            self._requested_at = now
+        elif not self.stopping and now - self._requested_at > STUCK_S:
+            raise KeyboardInterrupt

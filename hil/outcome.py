@@ -4,7 +4,7 @@ A run succeeds when the mission finished (the firmware reached FINISHED and no f
 after), or, with injected faults, when every judged injection got its expected reaction
 (:class:`hil.faults.Expectation`: the firmware's fault and the stop within its bound) and no
 fault came that none of them caused. Every other end is a failure with its own exit code
-(:mod:`omr_fw.sim_outcomes`), apart from the codes of errors in the input (:mod:`omr_fw.errors`:
+(:data:`EXIT_CODES`), apart from the codes of errors in the input (:mod:`omr_fw.errors`:
 1-5) and of an interrupt (130):
 
 ===  =====================  ==============================================================
@@ -22,7 +22,24 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from omr_fw.sim_outcomes import EXIT_CODES
+#: Exit code of each outcome (the module docstring says what each means).
+EXIT_CODES = {"finished": 0, "faults_as_expected": 0, "faulted": 6, "not_started": 7,
+              "unexpected_reaction": 8, "incomplete": 9}
+
+#: The whole exit-code table, for the commands' help epilog.
+EXIT_CODE_HELP = """\
+exit codes:
+  0    the mission finished, or every judged injected fault got its expected reaction
+  1    an error (the message says which)
+  2    bad flags or configuration
+  3    bad tables, or no controller design for this trajectory
+  4    the DBC lacks what the firmware needs
+  5    the CAN bus cannot be opened or used
+  6    the firmware faulted and no injected fault explains it
+  7    the mission never started (Start refused, or pose/feedback never fresh)
+  8    an injected fault did not get its expected reaction
+  9    the run ended before the mission finished
+  130  interrupted (Ctrl-C)"""
 
 
 @dataclass(frozen=True)

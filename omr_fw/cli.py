@@ -1,19 +1,27 @@
-"""The ``omr-fw`` command line: one module per sub-command in :mod:`omr_fw.commands`.
+"""The ``omr-fw`` command line: one module per sub-command.
 
-Like cantools' CLI, each sub-command module exposes ``add_subparser(subparsers)`` and is found by
-listing the package, so adding a command means adding a module. Errors the user can cause
-(:class:`~omr_fw.errors.OmrError`) print ``error: <what>, <where>`` and exit non-zero; ``--debug``
-shows the traceback instead.
+Like cantools' CLI, each sub-command module exposes ``add_subparser(subparsers)``. The firmware's
+own commands are found by listing :mod:`omr_fw.commands`, so adding one means adding a module.
+Commands that live in another package (``sim`` and ``tune``, beside the emulator in
+:mod:`hil.fw_commands`) are named in the :data:`COMMAND_GROUP` entry-point group of that
+package's metadata (pyproject.toml) and imported the way python-can imports an interface: by
+name, only when asked for, with a named error when it cannot be loaded. So the firmware package
+never imports the emulator: ``omr-fw run`` loads no module of it, ``omr-fw sim`` loads only
+``sim``'s, and ``omr-fw --help`` loads the small command modules to list them.
+
+Errors the user can cause (:class:`~omr_fw.errors.OmrError`) print ``error: <what>, <where>``
+and exit non-zero; ``--debug`` shows the traceback instead.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import pkgutil
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from omr_fw import __version__, commands
 from omr_fw.errors import OmrError
@@ -28,8 +36,53 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"error: {message}, {self.prog}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The top-level parser with every sub-command found in :mod:`omr_fw.commands`."""
+#: Entry-point group of the sub-commands other packages add: name = command, value = the module
+#: that exposes ``add_subparser`` (``sim = "hil.fw_commands.sim"``).
+COMMAND_GROUP = "omr_fw.commands"
+
+
+class CommandUnavailableError(OmrError):
+    """A sub-command declared in :data:`COMMAND_GROUP` whose module cannot be imported."""
+
+
+def plugin_commands() -> dict[str, importlib.metadata.EntryPoint]:
+    """The sub-commands declared in :data:`COMMAND_GROUP` by the installed distributions.
+
+    By name; where two distributions declare one name, the first found.
+    """
+    found: dict[str, importlib.metadata.EntryPoint] = {}
+    for ep in importlib.metadata.entry_points(group=COMMAND_GROUP):
+        found.setdefault(ep.name, ep)
+    return found
+
+
+def load_command(ep: importlib.metadata.EntryPoint) -> Any:
+    """The module of one declared sub-command; :class:`CommandUnavailableError` if it is missing."""
+    try:
+        return ep.load()
+    except ImportError as exc:
+        how = "reinstall the package that declares it"
+        if ep.dist is not None:
+            dist = ep.dist.name
+            how = f"it comes with {dist}: reinstall {dist} (pip install . in a checkout of it)"
+        raise CommandUnavailableError(f"cannot load {ep.value} ({exc}); {how}",
+                                      f"omr-fw {ep.name}") from exc
+
+
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The sub-command ``argv`` names: its first word that is not an option (none take values)."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The top-level parser: the firmware's own sub-commands, then the declared ones.
+
+    With ``argv`` naming a sub-command, only that one of the declared ones is imported; the
+    others are listed by name (so a misspelt name still gets the full list of choices). With
+    ``argv`` None or naming none (``omr-fw --help``), every declared one is imported to be
+    listed with its help; one that cannot be is listed as unavailable.
+    Raises :class:`CommandUnavailableError` when ``argv`` names a declared one that cannot load.
+    """
     parser = ArgumentParser(
         prog="omr-fw",
         description="Firmware for a four-wheel mecanum robot tracking a Bézier trajectory with "
@@ -39,10 +92,22 @@ def build_parser() -> argparse.ArgumentParser:
                         help="show the traceback of an error instead of a one-line message")
     subparsers = parser.add_subparsers(title="commands", dest="command", metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"{commands.__name__}.{info.name}")
-        module.add_subparser(subparsers)
+        if not info.name.startswith("_"):
+            importlib.import_module(f"{commands.__name__}.{info.name}").add_subparser(subparsers)
+    own = set(subparsers.choices)
+    wanted = None if argv is None else _command_in(argv)
+    for name, ep in sorted(plugin_commands().items()):
+        if name in own:
+            continue            # no package can put another `run` in the firmware's place
+        if name == wanted:
+            load_command(ep).add_subparser(subparsers)
+        elif wanted is not None:
+            subparsers.add_parser(name, help=f"(from {ep.value})")
+        else:
+            try:
+                load_command(ep).add_subparser(subparsers)
+            except CommandUnavailableError as exc:
+                subparsers.add_parser(name, help=f"unavailable: {exc.what}")
     return parser
 
 
@@ -76,7 +141,15 @@ def run_parser(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> i
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``omr-fw``; returns the process exit code."""
-    return run_parser(build_parser(), argv)
+    args = list(sys.argv[1:] if argv is None else argv)
+    try:
+        parser = build_parser(args)
+    except CommandUnavailableError as exc:
+        if "--debug" in args:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    return run_parser(parser, args)
 
 
 if __name__ == "__main__":

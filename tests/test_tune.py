@@ -13,8 +13,8 @@ from typing import Any
 
 import pytest
 
+from hil import tuning
 from hil.plant_config import IDEAL
-from omr_fw import tuning
 from omr_fw.config import load_config
 
 COARSE = ("tune", "--plant", "ideal", "--rate", "10", "--zetas", "0.01,0.19,0.99",

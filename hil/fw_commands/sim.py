@@ -1,7 +1,8 @@
 """``omr-fw sim``: the whole mission through firmware and emulator, in lockstep, with a report.
 
-The one sub-command that loads the SIL harness (``hil``), lazily, as cantools loads its optional
-sub-commands: the firmware core never imports it. It bakes the tables in memory from the
+It lives beside the SIL harness it runs and reaches ``omr-fw`` through the ``omr_fw.commands``
+entry points (:mod:`omr_fw.cli`), so the firmware package never imports the emulator; the
+harness itself loads only when the command runs. It bakes the tables in memory from the
 effective configuration (or loads ``--tables``, refusing ones baked for another rate or config),
 runs the trajectory on a named or custom plant and prints the paper's figures beside this run's.
 Faults are injected by name (``--inject``, ``--list-faults``: :mod:`hil.faults`); the report's
@@ -20,10 +21,10 @@ import json
 import sys
 from typing import Any
 
-from omr_fw.commands._common import add_config_args, check_seed, config_with_design_and_rate
+from hil.outcome import EXIT_CODE_HELP, EXIT_CODES
+from omr_fw.cli_options import add_config_args, check_seed, config_with_design_and_rate
 from omr_fw.config import DESIGNS, Config
 from omr_fw.errors import UsageError
-from omr_fw.sim_outcomes import EXIT_CODE_HELP, EXIT_CODES
 
 
 def add_subparser(subparsers: Any) -> None:

@@ -4,7 +4,8 @@ By default (paper design) it sweeps ζ over [0.01, 0.99] with g at the eq. 20 bo
 smallest ζ, and g over [1e-5, 3e-5] at ζ = 0.19, as the paper does; the improved design sweeps
 its floor on ωn instead. Any plant (``--plant``, ``--set plant.KEY=VALUE``) and any criterion.
 Points run on two worker processes by default (both cores of a Raspberry Pi-class machine).
-The SIL harness and matplotlib load only when the command runs (:mod:`omr_fw.tuning`).
+Like ``sim`` it reaches ``omr-fw`` through the ``omr_fw.commands`` entry points; the SIL
+harness and matplotlib load only when the command runs (:mod:`hil.tuning`).
 """
 
 from __future__ import annotations
@@ -15,10 +16,10 @@ import math
 import sys
 from typing import Any
 
-from omr_fw.commands._common import add_config_args, check_seed, config_with_design_and_rate
+from hil.outcome import EXIT_CODES
+from omr_fw.cli_options import add_config_args, check_seed, config_with_design_and_rate
 from omr_fw.config import DESIGNS
 from omr_fw.errors import UsageError
-from omr_fw.sim_outcomes import EXIT_CODES
 
 #: Exit code when a sweep has no point whose mission finished (as omr-fw sim's "faulted").
 NO_FINISHED_POINT = EXIT_CODES["faulted"]
@@ -99,8 +100,8 @@ def _one(text: str | None, flag: str) -> float | None:
 
 
 def _tune(args: argparse.Namespace) -> int:
+    from hil import tuning
     from hil.plant_config import load_plant, validate_plant
-    from omr_fw import tuning
 
     if args.workers < 1:
         raise UsageError(f"must be at least 1, got {args.workers}", "--workers")

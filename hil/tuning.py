@@ -13,9 +13,8 @@ Sweeps (each point is one bake and one whole mission on the plant):
 * ``g``: g over a list at ζ = 0.19 (the paper's);
 * ``floor``: the improved design's floor on ωn over a list, at the configured ζ and g.
 
-Points run in worker processes (the SIL is pure Python: one core each). The SIL harness is
-imported inside the worker, as ``omr-fw sim`` imports it: the firmware itself never loads
-``hil``.
+Points run in worker processes (the SIL is pure Python: one core each); ``omr-fw tune``
+(:mod:`hil.fw_commands.tune`) is the command line.
 """
 
 from __future__ import annotations
@@ -124,7 +123,7 @@ def config_for(cfg: Config, point: Point) -> Config:
 def evaluate(cfg: Config, plant: Any, point: Point, seed: int = 0,
              plant_name: str = "custom") -> dict[str, Any]:
     """Bake and run one point; a refused design is a result (``error``), not an exception."""
-    from hil.sil import run_sil  # noqa: PLC0415 (the harness, lazily: as omr-fw sim)
+    from hil.sil import run_sil  # noqa: PLC0415 (the harness, in the worker only)
     from omr_fw.bake import bake  # noqa: PLC0415
 
     start = time.perf_counter()

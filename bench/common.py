@@ -160,10 +160,12 @@ def firmware_tx_ids(db: Any) -> frozenset[int]:
     return frozenset(int(m.frame_id) for m in db.messages if "Firmware" in m.senders)
 
 
-def capture_sil(rate_hz: float, plant_name: str = "default", seed: int = 0) -> Capture:
+def capture_sil(rate_hz: float, plant_name: str = "default", seed: int = 0, *,
+                stop_after_s: float | None = None) -> Capture:
     """One SIL run of the paper at ``rate_hz`` with every frame recorded (not a timed run).
 
     Asserts the capture is the SIL's traffic: same frame count and same SHA-256.
+    ``stop_after_s``: end the run at that simulated time (``run_sil``'s), for a short look.
     """
     from hil.plant_config import load_plant  # noqa: PLC0415
     from hil.sil import run_sil  # noqa: PLC0415
@@ -172,7 +174,7 @@ def capture_sil(rate_hz: float, plant_name: str = "default", seed: int = 0) -> C
     db = load_dbc()
     rec = _Recorder(int(db.get_message_by_name(TICK_MARKER).frame_id), firmware_tx_ids(db))
     report = run_sil(cfg, load_plant(plant_name), tables, seed=seed, plant_name=plant_name,
-                     logger=rec).report
+                     logger=rec, stop_after_s=stop_after_s).report
     cap = Capture(rate_hz, rec.ticks, report)
     assert len(cap.ticks) == report["ticks"], (len(cap.ticks), report["ticks"])
     if "frames_tx" in report:

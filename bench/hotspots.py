@@ -1,23 +1,31 @@
 """Where the time of the firmware tick and of the lockstep SIL goes: measured shares.
 
-``python bench/hotspots.py [--rate HZ] [--top N]`` prints:
+``python bench/hotspots.py [--rate HZ] [--top N] [--runs N]`` prints:
 
 1. **cProfile** of the firmware tick (the replay of :mod:`bench.tick`) and of one SIL run, top
    functions by own time. cProfile inflates small Python calls several times, so its shares
    point at hot spots but do not add up to the real wall time; the next two parts do.
-2. **Sectioned timing** of a replica of ``hil.sil.run_sil``'s loop (same objects, same order;
-   its frame hash is checked equal to ``run_sil``'s): ``emu.run_until`` / ``fw.tick`` /
-   ``emu.receive`` / the SIL's measurement, each timed per tick, and the python-can floor of
-   the same frames split by direction (emulator send, firmware recv, firmware send, emulator
-   recv), so each side's own work = its phase − its part of the floor.
+2. **Sectioned timing.** The tick, by stage: the firmware's parts each stage calls (the
+   receivers, estimator, monitors, state machine, controller, packers, black box, python-can's
+   recv and send) timed through wrappers on their classes, the rest being the stages' own code.
+   The SIL, by phase: the real ``hil.sil.run_sil`` with its ``instrument`` hook timing
+   ``emu.run_until`` / ``fw.tick`` / ``emu.receive`` and the plant's integration each tick, the
+   rest of the loop being the SIL's own bookkeeping (status, fault trackers, error
+   measurement); beside it the python-can floor of the same frames split by direction
+   (emulator send, firmware recv, firmware send, emulator recv), so each side's own work = its
+   phase − its part of the floor.
 3. **What-if runs** of the real ``run_sil``, each changing one thing *in this process only*
-   (monkeypatching, no file is edited): python-can's per-receiver ``deepcopy`` replaced by a
-   plain ``can.Message`` copy; the SIL's hashing wrapper without its digest; the plant's
+   (monkeypatching public names of python-can or a plant setting, no file is edited):
+   python-can's per-receiver ``deepcopy`` replaced by a plain ``can.Message`` copy; the plant's
    integration sub-step at 1 and 10 ms instead of the default 5 ms (its accuracy:
-   ``bench/plant_step.py``); a deque-backed lockstep bus instead
-   of python-can's virtual bus. Each gives the wall time it would save, measured.
+   ``bench/plant_step.py``); a deque-backed lockstep bus instead of python-can's virtual bus.
+   Each gives the wall time it would save, measured. The SIL's frame hash is costed from its
+   per-frame price (part 2's micro figures) times the frames.
 
-Why a separate script: a profiler run is not a benchmark (run.py's numbers are unprofiled).
+Only public names of the firmware and the emulator are used (``tests/test_layering.py``), so a
+refactor that keeps their surface keeps this script running (``tests/test_bench_hotspots.py``
+runs it briefly). Why a separate script: a profiler run is not a benchmark (run.py's numbers are
+unprofiled).
 """
 
 from __future__ import annotations
@@ -75,32 +83,112 @@ def profile_text(fn: Any, top: int) -> tuple[str, float]:
 
 
 # ----------------------------------------------------------------------------- sectioned
-class _TimedBus:
-    """A proxy of the firmware's bus that adds up the time spent inside python-can."""
+class TimedBus(can.BusABC):
+    """A pass-through bus that adds up the time spent inside python-can's recv and send."""
 
     def __init__(self, inner: can.BusABC) -> None:
+        """Wrap ``inner``; the firmware sees a bus without filters, as ``inner`` is here."""
+        super().__init__(channel=inner.channel_info)
         self.inner = inner
+        self.channel_info = inner.channel_info
         self.recv_ns = 0
         self.send_ns = 0
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The inner bus's next frame, timed."""
         t0 = time.perf_counter_ns()
         msg = self.inner.recv(timeout)
         self.recv_ns += time.perf_counter_ns() - t0
         return msg
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send on the inner bus, timed."""
         t0 = time.perf_counter_ns()
         self.inner.send(msg, timeout)
         self.send_ns += time.perf_counter_ns() - t0
 
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return self.inner.recv(timeout), False
+
+    def shutdown(self) -> None:
+        """Close the inner bus too."""
+        self.inner.shutdown()
+        super().shutdown()
+
+
+Part = tuple[str, str, type, str]
+
+
+def tick_parts() -> list[Part]:
+    """(stage, label, class, method) of every firmware part the sectioned tick times.
+
+    The parts each stage of ``Firmware.tick`` calls (docs/architecture.md, "One tick"); none
+    calls another of the list, so their times add up. What a stage does besides (freshness,
+    the fault arbiter, the ramp, the tick's bookkeeping) is the stage's own code: the rest.
+    """
+    from omr_fw.controller import LtvController  # noqa: PLC0415
+    from omr_fw.protocol.host_link import StatusTransmitter  # noqa: PLC0415
+    from omr_fw.protocol.inbox import Inbox  # noqa: PLC0415
+    from omr_fw.protocol.omr_motors import OmrMotorLink  # noqa: PLC0415
+    from omr_fw.runtime.blackbox import BlackBox  # noqa: PLC0415
+    from omr_fw.runtime.estimator import PoseEstimator  # noqa: PLC0415
+    from omr_fw.runtime.monitors import MotorMonitor, SlipMonitor  # noqa: PLC0415
+    from omr_fw.runtime.states import StateMachine  # noqa: PLC0415
+
+    return [
+        ("sense", "Inbox.feed (route, check, decode)", Inbox, "feed"),
+        ("sense", "PoseEstimator.on_tick (odometry)", PoseEstimator, "on_tick"),
+        ("sense", "SlipMonitor.on_tick_body", SlipMonitor, "on_tick_body"),
+        ("sense", "PoseEstimator.on_pose_sample", PoseEstimator, "on_pose_sample"),
+        ("judge", "MotorMonitor.check", MotorMonitor, "check"),
+        ("decide", "StateMachine.step", StateMachine, "step"),
+        ("act", "LtvController.step", LtvController, "step"),
+        ("publish", "OmrMotorLink.setpoint_frames (pack + E2E)", OmrMotorLink,
+         "setpoint_frames"),
+        ("publish", "StatusTransmitter.status_frame", StatusTransmitter, "status_frame"),
+        ("publish", "StatusTransmitter.telemetry_frame", StatusTransmitter, "telemetry_frame"),
+        ("record", "BlackBox.record", BlackBox, "record"),
+    ]
+
+
+def _timer(real: Any, key: str, acc: dict[str, int]) -> Any:
+    pc = time.perf_counter_ns
+
+    def timed(*a: Any, **kw: Any) -> Any:
+        t0 = pc()
+        out = real(*a, **kw)
+        acc[key] += pc() - t0
+        return out
+
+    return timed
+
+
+@contextlib.contextmanager
+def timed_methods(parts: list[Part], acc: dict[str, int]) -> Iterator[None]:
+    """Each part's method wrapped on its class to add its time to ``acc[label]``, then restored.
+
+    On the class, not the instance: some parts have ``__slots__``, and a part that caches a
+    bound method at construction gets the wrapper when built inside this block.
+    """
+    saved: list[tuple[type, str, Any]] = []
+    try:
+        for _stage, label, cls, name in parts:
+            real = vars(cls)[name]
+            saved.append((cls, name, real))
+            setattr(cls, name, _timer(real, label, acc))
+        yield
+    finally:
+        for cls, name, real in reversed(saved):
+            setattr(cls, name, real)
+
 
 def sectioned_tick(cap: Capture) -> dict[str, float]:
-    """The running ticks of the replay split into the firmware's parts [µs per tick].
+    """The running ticks of the replay split by the firmware's parts [µs per tick].
 
-    Each part is wrapped on the instance (this process only); python-can's share is timed by a
-    bus proxy, so ``_receive`` and ``_publish`` are reported with and without it.
+    ``Firmware.tick(k)`` runs on a :class:`TimedBus` over the virtual bus, each part of
+    :func:`tick_parts` timed (this process only, wrappers included in the figures).
     """
+    from omr_fw.protocol.omr_motors import OmrMotorLink  # noqa: PLC0415
     from omr_fw.runtime.firmware import Firmware  # noqa: PLC0415
     from omr_fw.runtime.states import State  # noqa: PLC0415
 
@@ -108,56 +196,41 @@ def sectioned_tick(cap: Capture) -> dict[str, float]:
     channel = fresh_channel("hot-tick")
     inner = can.Bus(interface="virtual", channel=channel)
     feeder = can.Bus(interface="virtual", channel=channel)
-    bus = _TimedBus(inner)
+    bus = TimedBus(inner)
     acc: dict[str, int] = collections.defaultdict(int)
     pc = time.perf_counter_ns
-
-    def wrap(obj: Any, name: str, key: str) -> None:
-        fn = getattr(obj, name)
-
-        def timed(*a: Any, **kw: Any) -> Any:
-            t0 = pc()
-            out = fn(*a, **kw)
-            acc[key] += pc() - t0
-            return out
-
-        setattr(obj, name, timed)
-
+    total = 0
+    n = 0
     try:
-        fw = Firmware(cfg, tables, bus)  # type: ignore[arg-type]
-        fw.request_autostart()
-        for obj, name in ((fw, "_receive"), (fw.est, "on_tick"), (fw.est, "on_pose_sample"),
-                          (fw, "_feedback_fresh"), (fw, "_near_start"), (fw, "_take_command"),
-                          (fw.sm, "step"), (fw, "_act"), (fw, "_publish"),
-                          (fw, "_record")):
-            wrap(obj, name, name)
-        rx_msgs = [messages_of(t.rx) for t in cap.ticks]
-        total = 0
-        n = 0
-        for k in range(len(cap.ticks)):
-            for msg in rx_msgs[k]:
-                feeder.send(msg)
-            running = fw.sm.state == State.RUNNING
-            snap = dict(acc)
-            r0, s0 = bus.recv_ns, bus.send_ns
-            t0 = pc()
-            fw.tick(k)
-            dt = pc() - t0
-            while feeder.recv(0.0) is not None:
-                pass
-            if not running:   # keep the running ticks only
-                for key in list(acc):
-                    acc[key] = snap.get(key, 0)
-                bus.recv_ns, bus.send_ns = r0, s0
-                continue
-            total += dt
-            n += 1
+        with timed_methods(tick_parts(), acc):
+            fw = Firmware(cfg, tables, bus)
+            assert isinstance(fw.motors, OmrMotorLink), "tick_parts names the omr backend"
+            fw.request_autostart()
+            rx_msgs = [messages_of(t.rx) for t in cap.ticks]
+            for k in range(len(cap.ticks)):
+                for msg in rx_msgs[k]:
+                    feeder.send(msg)
+                running = fw.status().state == State.RUNNING
+                snap = dict(acc)
+                r0, s0 = bus.recv_ns, bus.send_ns
+                t0 = pc()
+                fw.tick(k)
+                dt = pc() - t0
+                while feeder.recv(0.0) is not None:
+                    pass
+                if not running:   # keep the running ticks only
+                    for key in list(acc):
+                        acc[key] = snap.get(key, 0)
+                    bus.recv_ns, bus.send_ns = r0, s0
+                    continue
+                total += dt
+                n += 1
     finally:
-        inner.shutdown()
+        bus.shutdown()
         feeder.shutdown()
     out = {key: v / n / 1000.0 for key, v in acc.items()}
-    out["bus_recv"] = bus.recv_ns / n / 1000.0
-    out["bus_send"] = bus.send_ns / n / 1000.0
+    out["python-can recv"] = bus.recv_ns / n / 1000.0
+    out["python-can send"] = bus.send_ns / n / 1000.0
     out["tick_total"] = total / n / 1000.0
     out["ticks"] = n
     return out
@@ -197,82 +270,41 @@ def floor_parts(cap: Capture) -> dict[str, float]:
                     (a / 1e9 for a in acc), strict=True))
 
 
-def sectioned_sil(rate_hz: float, plant_name: str = "default") -> dict[str, Any]:
-    """A replica of ``run_sil``'s loop with each phase timed per tick [s totals]."""
-    from hil.emulator import Emulator  # noqa: PLC0415
+def sectioned_sil(rate_hz: float, plant_name: str = "default", *,
+                  stop_after_s: float | None = None) -> dict[str, Any]:
+    """One ``run_sil`` with each phase of its loop timed per tick [s totals].
+
+    Through ``run_sil``'s ``instrument`` hook: the rig's ``step``, ``emu.run_until``,
+    ``fw.tick`` and ``emu.receive`` wrapped on the instances, and the plant's ``advance_to``
+    on its class (this process only). ``bookkeeping``: the loop's time outside ``rig.step``.
+    """
+    from hil.plant import Plant  # noqa: PLC0415
     from hil.plant_config import load_plant  # noqa: PLC0415
-    from hil.sil import TAIL_S, _HashingBus, _measure, _Stats, reference_columns  # noqa: PLC0415
-    from omr_fw.protocol.dbc import load_dbc  # noqa: PLC0415
-    from omr_fw.runtime.firmware import Firmware  # noqa: PLC0415
-    from omr_fw.runtime.states import State  # noqa: PLC0415
+    from hil.sil import Rig, run_sil  # noqa: PLC0415
 
     cfg, tables = paper(rate_hz)
-    plant = load_plant(plant_name)
-    db = load_dbc()
-    period_ns = round(1e9 / rate_hz)
-    channel = fresh_channel("hot-sil")
-    digest = hashlib.sha256()
-    bus_fw = _HashingBus(can.Bus(interface="virtual", channel=channel), digest)
-    bus_emu = _HashingBus(can.Bus(interface="virtual", channel=channel), digest)
-    cols = reference_columns(tables)
-    start_pose = (cols["x_m"][0], cols["y_m"][0], cols["phi_rad"][0])
-    acc = {"emu_run_until": 0, "fw_tick": 0, "emu_receive": 0, "measure": 0, "plant": 0}
+    acc: dict[str, int] = collections.defaultdict(int)
+
+    def instrument(rig: Rig) -> None:
+        for obj, name, key in ((rig, "step", "step"), (rig.emu, "run_until", "emu_run_until"),
+                               (rig.fw, "tick", "fw_tick"), (rig.emu, "receive", "emu_receive")):
+            setattr(obj, name, _timer(getattr(obj, name), key, acc))
+
+    real_advance = vars(Plant)["advance_to"]
+    Plant.advance_to = _timer(real_advance, "plant", acc)  # type: ignore[method-assign]
     try:
-        fw = Firmware(cfg, tables, bus_fw, db=db)
-        fw.request_autostart()
-        emu = Emulator(cfg, plant, bus_emu, rate_hz=rate_hz, initial_pose=start_pose, db=db)
-        body = emu._plant
-        real_advance = body.advance_to
-
-        def advance_to(t_ns: int) -> None:
-            t0 = time.perf_counter_ns()
-            real_advance(t_ns)
-            acc["plant"] += time.perf_counter_ns() - t0
-
-        body.advance_to = advance_to  # type: ignore[method-assign]
-        stats = _Stats()
-        arming_ticks = round((cfg.runtime.arming_timeout_s + 1.0) / cfg.period_s)
-        max_ticks = arming_ticks + tables.n_rows + round(TAIL_S / cfg.period_s)
-        tail_left = round(TAIL_S / cfg.period_s)
-        was_running = False
-        pc = time.perf_counter_ns
-        k = 0
-        wall0 = time.perf_counter()
-        for k in range(max_ticks):
-            t0 = pc()
-            emu.run_until(k * period_ns)
-            t1 = pc()
-            fw.tick(k)
-            t2 = pc()
-            emu.receive()
-            t3 = pc()
-            state = fw.sm.state
-            if state == State.RUNNING:
-                was_running = True
-                _measure(stats, None, fw.status(), emu, cols, period_s=cfg.period_s)
-            elif was_running:
-                tail_left -= 1
-                stats.measure_stop(emu)
-                if tail_left <= 0:
-                    break
-            elif k > arming_ticks:
-                break
-            t4 = pc()
-            acc["emu_run_until"] += t1 - t0
-            acc["fw_tick"] += t2 - t1
-            acc["emu_receive"] += t3 - t2
-            acc["measure"] += t4 - t3
-        wall = time.perf_counter() - wall0
-        ticks = k + 1
+        rep = run_sil(cfg, load_plant(plant_name), tables, plant_name=plant_name,
+                      instrument=instrument, stop_after_s=stop_after_s).report
     finally:
-        bus_fw.shutdown()
-        bus_emu.shutdown()
-    return {"wall_s": wall, "ticks": ticks, "frames_sha256": digest.hexdigest(),
-            "frames": bus_fw.sent + bus_emu.sent,
-            **{key: v / 1e9 for key, v in acc.items()}}
+        Plant.advance_to = real_advance  # type: ignore[method-assign]
+    wall = rep["wall_s"]
+    phases = {key: v / 1e9 for key, v in acc.items()}
+    return {"wall_s": wall, "ticks": rep["ticks"], "frames_sha256": rep["frames_sha256"],
+            "frames": rep["frames_tx"], "bookkeeping": wall - phases["step"], **phases}
 
 
-def count_substeps(rate_hz: float, plant_name: str = "default") -> dict[str, float]:
+def count_substeps(rate_hz: float, plant_name: str = "default", *,
+                   stop_after_s: float | None = None) -> dict[str, float]:
     """Plant integration sub-steps per lockstep tick, counted on an untimed SIL run."""
     from hil import motors  # noqa: PLC0415
     from hil.plant_config import load_plant  # noqa: PLC0415
@@ -290,7 +322,7 @@ def count_substeps(rate_hz: float, plant_name: str = "default") -> dict[str, flo
 
     motors.WheelDrive.advance_steps = counted  # type: ignore[method-assign]
     try:
-        rep = run_sil(cfg, load_plant(plant_name), tables).report
+        rep = run_sil(cfg, load_plant(plant_name), tables, stop_after_s=stop_after_s).report
     finally:
         motors.WheelDrive.advance_steps = real  # type: ignore[method-assign]
     return {"substeps_per_tick": calls[0] / 4 / rep["ticks"], "ticks": rep["ticks"]}
@@ -308,27 +340,40 @@ def _ns(fn: Any, n: int = 20_000, repeat: int = 5) -> float:
     return best
 
 
-def micro(cap: Capture) -> list[tuple[str, float]]:
+#: Label of the SIL's per-frame hash cost in :func:`micro` (the what-if part costs the hash by it).
+HASH_UPDATE = "SIL frame hash: one update of cached id bytes + data"
+
+
+def micro(cap: Capture, calls: int = 20_000) -> list[tuple[str, float]]:
     """Per-call costs behind the hot spots, and the replacement each proposal would use [ns]."""
     import copy  # noqa: PLC0415
     from array import array  # noqa: PLC0415
 
+    from omr_fw.protocol.codec import build_codecs  # noqa: PLC0415
+    from omr_fw.protocol.dbc import load_dbc  # noqa: PLC0415
+    from omr_fw.protocol.e2e import crc8_profile2  # noqa: PLC0415
     from omr_fw.runtime.blackbox import FIELDS, BlackBox  # noqa: PLC0415
     from omr_fw.runtime.firmware import Firmware  # noqa: PLC0415
     from omr_fw.runtime.states import TickInputs  # noqa: PLC0415
 
+    def ns(fn: Any) -> float:
+        return _ns(fn, calls)
+
     cfg, tables = paper(cap.rate_hz)
-    msg = messages_of(cap.ticks[200].rx)[0]
+    mid = cap.ticks[len(cap.ticks) // 2:]       # a running tick, whatever the run's length
+    msg = messages_of(next(t.rx for t in mid if t.rx))[0]
+    codec = build_codecs(load_dbc())["WheelFb1"]
+    data = next(d for t in mid for fid, d in t.rx if fid == codec.frame_id)
     channel = fresh_channel("hot-micro")
     a = can.Bus(interface="virtual", channel=channel)
     b = can.Bus(interface="virtual", channel=channel)
     out: list[tuple[str, float]] = []
     try:
-        out.append(("python-can: virtual send, one receiver", _ns(lambda: a.send(msg))))
-        out.append(("python-can: virtual recv of a queued frame", _ns(lambda: b.recv(0.0))))
-        out.append(("python-can: virtual recv, queue empty", _ns(lambda: b.recv(0.0))))
-        out.append(("  of which copy.deepcopy(can.Message)", _ns(lambda: copy.deepcopy(msg))))
-        out.append(("  a direct can.Message copy instead", _ns(lambda: can.Message(
+        out.append(("python-can: virtual send, one receiver", ns(lambda: a.send(msg))))
+        out.append(("python-can: virtual recv of a queued frame", ns(lambda: b.recv(0.0))))
+        out.append(("python-can: virtual recv, queue empty", ns(lambda: b.recv(0.0))))
+        out.append(("  of which copy.deepcopy(can.Message)", ns(lambda: copy.deepcopy(msg))))
+        out.append(("  a direct can.Message copy instead", ns(lambda: can.Message(
             arbitration_id=msg.arbitration_id, is_extended_id=False, data=bytes(msg.data),
             check=False))))
         digest = hashlib.sha256()
@@ -341,9 +386,8 @@ def micro(cap: Capture) -> list[tuple[str, float]]:
         def one_update() -> None:
             digest.update(ids[msg.arbitration_id] + msg.data)
 
-        out.append(("hil.sil _HashingBus: one update of cached id bytes + data",
-                    _ns(one_update)))
-        out.append(("  two updates + bytes() per frame instead", _ns(two_updates)))
+        out.append((HASH_UPDATE, ns(one_update)))
+        out.append(("  two updates + bytes() per frame instead", ns(two_updates)))
         fw = Firmware(cfg, tables, a)
         row = [float(i) for i in range(len(FIELDS))]
         bb = BlackBox(1000)
@@ -351,32 +395,18 @@ def micro(cap: Capture) -> list[tuple[str, float]]:
         row_arr = array("d", row)
         width = len(FIELDS)
         out.append(("BlackBox.record of an array row (one ring)",
-                    _ns(lambda: bb.record(row_arr))))
+                    ns(lambda: bb.record(row_arr))))
         out.append(("  of which the slice assignment itself",
-                    _ns(lambda: flat.__setitem__(slice(7 * width, 8 * width), row_arr))))
-        out.append(("TickInputs(...) construction (the tick reuses one)", _ns(lambda: TickInputs(
+                    ns(lambda: flat.__setitem__(slice(7 * width, 8 * width), row_arr))))
+        out.append(("TickInputs(...) construction (the tick reuses one)", ns(lambda: TickInputs(
             command=0, fault=0, pose_fresh=True, feedback_fresh=True,  # type: ignore[arg-type]
             near_start=True, motors_enabled=True, trajectory_done=False, stopped=False))))
-        out.append(("Firmware._feedback_fresh (unrolled)",
-                    _ns(lambda: fw._feedback_fresh(10))))
-        rx = fw.motors.rx_tick
-
-        def unrolled() -> bool:
-            lim = 5
-            k = 10
-            return (rx[0] >= 0 and k - rx[0] <= lim and rx[1] >= 0 and k - rx[1] <= lim
-                    and rx[2] >= 0 and k - rx[2] <= lim and rx[3] >= 0 and k - rx[3] <= lim)
-
-        out.append(("  the bare comparisons, for scale", _ns(unrolled)))
         out.append(("MotorLink.motors_enabled (omr backend, unrolled)",
-                    _ns(fw.motors.motors_enabled)))
-        codec = fw.motors._fb_codecs[0]  # type: ignore[attr-defined]  # the omr backend's
+                    ns(fw.motors.motors_enabled)))
         vals = codec.new_values()
-        data = cap.ticks[200].rx[0][1]
         out.append(("MessageCodec.unpack_into, WheelFb (3 signals)",
-                    _ns(lambda: codec.unpack_into(data, vals))))
-        from omr_fw.protocol.e2e import crc8_profile2  # noqa: PLC0415
-        out.append(("crc8_profile2 over 7 bytes", _ns(lambda: crc8_profile2(data, 64))))
+                    ns(lambda: codec.unpack_into(data, vals))))
+        out.append(("crc8_profile2 over 7 bytes", ns(lambda: crc8_profile2(data, 64))))
     finally:
         a.shutdown()
         b.shutdown()
@@ -407,24 +437,6 @@ def no_deepcopy() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def no_hash() -> Iterator[None]:
-    """The SIL's hashing wrapper, passing frames through without the SHA-256 update."""
-    from hil import sil  # noqa: PLC0415
-
-    real = sil._HashingBus.send
-
-    def send(self: Any, msg: can.Message, timeout: float | None = None) -> None:
-        self.sent += 1
-        self._inner.send(msg, timeout)
-
-    sil._HashingBus.send = send  # type: ignore[method-assign]
-    try:
-        yield
-    finally:
-        sil._HashingBus.send = real  # type: ignore[method-assign]
-
-
-@contextlib.contextmanager
 def lockstep_bus() -> Iterator[None]:
     """``run_sil``'s ``can.Bus(interface="virtual", ...)`` gives a :class:`LockstepBus`."""
     sil: Any = importlib.import_module("hil.sil")
@@ -440,8 +452,8 @@ def lockstep_bus() -> Iterator[None]:
         sil.can.Bus = real
 
 
-def sil_wall(rate_hz: float, runs: int, *, step_s: float | None = None,
-             ctx: Any = None) -> tuple[float, dict[str, Any]]:
+def sil_wall(rate_hz: float, runs: int, *, step_s: float | None = None, ctx: Any = None,
+             stop_after_s: float | None = None) -> tuple[float, dict[str, Any]]:
     """Best-of-``runs`` wall time [s] of ``run_sil`` and its report, under ``ctx``."""
     from hil.plant_config import load_plant  # noqa: PLC0415
     from hil.sil import run_sil  # noqa: PLC0415
@@ -454,7 +466,7 @@ def sil_wall(rate_hz: float, runs: int, *, step_s: float | None = None,
     rep: dict[str, Any] = {}
     for _ in range(runs):
         with ctx() if ctx is not None else contextlib.nullcontext():
-            rep = run_sil(cfg, plant, tables).report
+            rep = run_sil(cfg, plant, tables, stop_after_s=stop_after_s).report
         best = min(best, rep["wall_s"])
     return best, rep
 
@@ -465,11 +477,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rate", type=float, default=100.0, help="loop rate [Hz] (default 100)")
     p.add_argument("--top", type=int, default=25, help="profile lines (default 25)")
     p.add_argument("--runs", type=int, default=2, help="what-if runs each, best taken")
+    p.add_argument("--calls", type=int, default=20_000,
+                   help="calls per micro timing, best of 5 (default 20000)")
+    p.add_argument("--sim-s", type=float, metavar="S",
+                   help="end every SIL run at S simulated seconds (default: the whole mission)")
     args = p.parse_args(argv)
     rate = args.rate
 
     progress("capture")
-    cap = capture_sil(rate)
+    sim_s = args.sim_s
+    cap = capture_sil(rate, stop_after_s=sim_s)
     print(f"# Hot spots at {rate:g} Hz on the default plant")
 
     progress("cProfile: firmware tick replay")
@@ -483,46 +500,41 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n## Sectioned firmware tick (mean over {st['ticks']:.0f} running ticks, "
           f"{tot:.1f} µs, wrappers included)")
     own = tot
-    for key, label in (("_receive", "_receive (drain + inbox.feed)"),
-                       ("bus_recv", "  of which python-can recv"),
-                       ("on_tick", "estimator.on_tick (odometry)"),
-                       ("on_pose_sample", "estimator.on_pose_sample"),
-                       ("_feedback_fresh", "_feedback_fresh"),
-                       ("_near_start", "_near_start"),
-                       ("_take_command", "_take_command"),
-                       ("step", "state machine step"),
-                       ("_act", "_act (controller step or ramp)"),
-                       ("_publish", "_publish (pack + E2E + send)"),
-                       ("bus_send", "  of which python-can send"),
-                       ("_record", "_record (black box)")):
-        v = st.get(key, 0.0)
-        if not key.startswith("bus_"):
-            own -= v
-        print(f"  {label:<40} {v:6.1f} µs  {100 * v / tot:5.1f} %")
-    print(f"  {'rest of tick (TickInputs, checks, glue)':<40} {own:6.1f} µs  "
-          f"{100 * own / tot:5.1f} %")
+    rows: list[tuple[str, str]] = [("sense", "python-can recv")]
+    rows += [(stage, label) for stage, label, _cls, _name in tick_parts()]
+    rows.insert(next(i for i, (stage, _) in enumerate(rows) if stage == "record"),
+                ("publish", "python-can send"))
+    for stage, label in rows:
+        v = st.get(label, 0.0)
+        own -= v
+        print(f"  {stage:<8} {label:<44} {v:6.1f} µs  {100 * v / tot:5.1f} %")
+    rest = "stages' own code (freshness, arbiter, glue)"
+    print(f"  {'':<8} {rest:<44} {own:6.1f} µs  {100 * own / tot:5.1f} %")
 
     progress("micro")
-    print("\n## Per-call costs behind the hot spots (best of 5 x 20k calls)")
-    for name, v in micro(cap):
+    print(f"\n## Per-call costs behind the hot spots (best of 5 x {args.calls} calls)")
+    costs = micro(cap, args.calls)
+    for name, v in costs:
         print(f"  {name:<52} {v:7.0f} ns")
 
     progress("cProfile: SIL")
-    text, wall = profile_text(lambda: sil_wall(rate, 1), args.top)
+    text, wall = profile_text(lambda: sil_wall(rate, 1, stop_after_s=sim_s), args.top)
     print(f"\n## cProfile of run_sil ({wall:.2f} s profiled)\n{text}")
 
     progress("sectioned SIL")
-    sec = min((sectioned_sil(rate) for _ in range(args.runs)), key=lambda s: s["wall_s"])
-    assert sec["frames_sha256"] == cap.report["frames_sha256"], "replica differs from run_sil"
+    sec = min((sectioned_sil(rate, stop_after_s=sim_s) for _ in range(args.runs)),
+              key=lambda s: s["wall_s"])
+    assert sec["frames_sha256"] == cap.report["frames_sha256"], "timed run_sil differs"
     fl = min((floor_parts(cap) for _ in range(args.runs)), key=lambda f: sum(f.values()))
-    sub = count_substeps(rate)
+    sub = count_substeps(rate, stop_after_s=sim_s)
     w = sec["wall_s"]
     n = sec["ticks"]
 
     def line(name: str, s: float) -> str:
         return f"  {name:<44} {s:7.3f} s  {100 * s / w:5.1f} %  {1e6 * s / n:7.1f} µs/tick"
 
-    print(f"\n## Sectioned lockstep loop ({n} ticks, {sec['frames']} frames, {w:.3f} s)")
+    print(f"\n## Sectioned lockstep loop ({n} ticks, {sec['frames']} frames, {w:.3f} s, "
+          "wrappers included)")
     print(line("emu.run_until (plant, publish)", sec["emu_run_until"]))
     print(line("  of which python-can: emulator sends", fl["emu_send"]))
     print(line("  of which plant integration (advance_to)", sec["plant"]))
@@ -535,7 +547,9 @@ def main(argv: list[str] | None = None) -> int:
     print(line("emu.receive", sec["emu_receive"]))
     print(line("  of which python-can: emulator recv", fl["emu_recv"]))
     print(line("  emulator's own work (+ wrapper)", sec["emu_receive"] - fl["emu_recv"]))
-    print(line("SIL error measurement (_measure)", sec["measure"]))
+    print(line("fault runner (begin and end of each tick)",
+               sec["step"] - sec["emu_run_until"] - sec["fw_tick"] - sec["emu_receive"]))
+    print(line("SIL bookkeeping (status, faults, errors)", sec["bookkeeping"]))
     print(line("python-can floor, all four parts", sum(fl.values())))
     print(f"  plant integration sub-steps (4 wheel advances + 1 arc each): "
           f"{sub['substeps_per_tick']:.2f} per tick")
@@ -546,7 +560,6 @@ def main(argv: list[str] | None = None) -> int:
     cases: list[tuple[str, dict[str, Any]]] = [
         ("baseline (as committed)", {}),
         ("python-can deepcopy -> direct can.Message copy", {"ctx": no_deepcopy}),
-        ("no SHA-256 in the SIL's hashing wrapper", {"ctx": no_hash}),
         ("deque lockstep bus instead of python-can virtual", {"ctx": lockstep_bus}),
         ("plant integration_step_s = 1 ms (the previous default)", {"step_s": 0.001}),
         ("plant integration_step_s = 10 ms", {"step_s": 0.010}),
@@ -555,16 +568,18 @@ def main(argv: list[str] | None = None) -> int:
     reps: list[dict[str, Any]] = [{} for _ in cases]
     for _ in range(args.runs):
         for i, (_name, kw) in enumerate(cases):
-            t, reps[i] = sil_wall(rate, 1, **kw)
+            t, reps[i] = sil_wall(rate, 1, stop_after_s=sim_s, **kw)
             best[i] = min(best[i], t)
     base, base_rep = best[0], reps[0]
-    for i, (name, kw) in enumerate(cases):
+    for i, (name, _kw) in enumerate(cases):
         rep = reps[i]
-        same = ("not hashed" if kw.get("ctx") is no_hash else
-                "identical" if rep["frames_sha256"] == base_rep["frames_sha256"] else "differ")
+        same = "identical" if rep["frames_sha256"] == base_rep["frames_sha256"] else "differ"
         print(f"  {name:<50} {best[i]:6.3f} s  saves {base - best[i]:6.3f} s "
               f"({100 * (base - best[i]) / base:5.1f} %)  frames {same}, max_pos_err "
               f"{rep['max_pos_err_m']:.9f} m")
+    hash_s = dict(costs)[HASH_UPDATE] * 1e-9 * base_rep["frames_tx"]
+    print(f"  {'the SIL frame hash, costed: frames x one update':<50} {hash_s:6.3f} s  "
+          f"({100 * hash_s / base:5.1f} % of the baseline)")
     return 0
 
 

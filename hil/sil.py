@@ -469,7 +469,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             inject: Sequence[Injection] = (),
             observer: Callable[[int, Firmware, Emulator], None] | None = None,
             stop_after_s: float | None = None,
-            blackbox_path: str | Path | None = None) -> SilResult:
+            blackbox_path: str | Path | None = None,
+            instrument: Callable[[Rig], None] | None = None) -> SilResult:
     """Run the whole mission through firmware and emulator; returns the report.
 
     The firmware starts itself (``--autostart``, with the start-pose assertion an honest
@@ -480,7 +481,10 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
     every tick (tests watch the firmware tick by tick with it); ``stop_after_s`` ends the run
     at that simulated time at the latest (a fault test need not fly the whole mission).
     ``blackbox_path``: the firmware's black box (fault dumps; the exit dump is the caller's
-    ``Firmware.shutdown``).
+    ``Firmware.shutdown``). ``instrument(rig)`` is called once, when the rig is built and
+    before the first tick: a benchmark wraps the parts it times on those instances
+    (``rig.step``, ``rig.emu.run_until``, ``rig.fw.tick``, ``rig.emu.receive``), which the loop
+    looks up every tick; None, the default, adds nothing to the loop.
     """
     rig = Rig(cfg, plant, tables, seed=seed, logger=logger, inject=inject,
               blackbox_path=blackbox_path)
@@ -491,6 +495,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
         injections = rig.runner.injections
         trackers: list[FaultTracker | None] = [None] * len(injections)
         series = Series() if record_series else None
+        if instrument is not None:
+            instrument(rig)
         wall0 = time.perf_counter()
         stats = _Stats()
         period_s = cfg.period_s

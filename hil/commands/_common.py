@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 
 from hil.plant_config import NAMED_PLANTS, PlantConfig, load_plant, validate_plant
-from omr_fw.commands._common import flag_number
+from omr_fw.cli_options import flag_number
 from omr_fw.config import Config, load_config
 from omr_fw.errors import ConfigError
 

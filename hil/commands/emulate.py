@@ -16,7 +16,7 @@ import can
 from hil.commands import _realtime
 from hil.commands._common import load
 from omr_fw.busio import NO_SOCKETCAN_HINT, BusSettings, open_settings, resolve_bus
-from omr_fw.commands._common import add_bus_args
+from omr_fw.cli_options import add_bus_args
 from omr_fw.doctor import probe_can_socket
 from omr_fw.errors import BusError
 

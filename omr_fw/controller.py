@@ -43,11 +43,9 @@ from typing import Any, cast
 
 import numpy as np
 
+from omr_fw.angles import wrap_angle_rad
 from omr_fw.errors import TablesError
 from omr_fw.kinematics import MecanumKinematics
-
-_PI = math.pi
-_TWO_PI = 2.0 * math.pi
 
 #: Table columns the control law reads, in the order it unpacks them.
 REQUIRED_COLUMNS = ("x_m", "y_m", "phi_rad", "vx_m_s", "vy_m_s", "omega_rad_s",
@@ -60,11 +58,6 @@ COMPENSATION_COLUMNS: dict[str, tuple[tuple[str, str], ...]] = {
     "feedforward": (("vx_m_s", "vx_ff_m_s"), ("vy_m_s", "vy_ff_m_s"),
                     ("omega_rad_s", "omega_ff_rad_s")),
 }
-
-
-def wrap_angle_rad(angle_rad: float) -> float:
-    """Wrap an angle to [−π, π)."""
-    return (angle_rad + _PI) % _TWO_PI - _PI
 
 
 class LtvController:
@@ -147,7 +140,7 @@ class LtvController:
         s = math.sin(phi_rad)
         exr = c * ex + s * ey
         eyr = c * ey - s * ex
-        eph = (cphi[k] - phi_rad + _PI) % _TWO_PI - _PI
+        eph = wrap_angle_rad(cphi[k] - phi_rad)
         vxd = cvx[k]
         vyd = cvy[k]
         if self._rotated:

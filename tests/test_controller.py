@@ -10,8 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from omr_fw.angles import wrap_angle_rad
 from omr_fw.config import Config
-from omr_fw.controller import REQUIRED_COLUMNS, LtvController, wrap_angle_rad
+from omr_fw.controller import REQUIRED_COLUMNS, LtvController
 from omr_fw.errors import TablesError
 from omr_fw.kinematics import MecanumKinematics
 from omr_fw.tables import DELAYED_POSE_COLUMNS, FEEDFORWARD_COLUMNS

@@ -24,10 +24,8 @@ from __future__ import annotations
 
 import math
 
+from omr_fw.angles import wrap_angle_rad
 from omr_fw.kinematics import MecanumKinematics
-
-_PI = math.pi
-_TWO_PI = 2.0 * math.pi
 
 #: Ticks of odometry history kept for delay compensation (longer ages are clamped to it).
 HISTORY_TICKS = 256
@@ -96,7 +94,7 @@ class PoseEstimator:
         """Set the estimate (odometry mode at the start of a run)."""
         self.x_m = x_m
         self.y_m = y_m
-        self.phi_rad = (phi_rad + _PI) % _TWO_PI - _PI
+        self.phi_rad = wrap_angle_rad(phi_rad)
         self.valid = True
 
     def on_pose_sample(self, x_m: float, y_m: float, phi_rad: float, age_s: float,
@@ -112,7 +110,7 @@ class PoseEstimator:
         if self.pose_fresh(tick):
             dt = (tick - self.last_sample_tick) * self._ts
             dist = math.hypot(x_m - self._sx, y_m - self._sy)
-            dphi = abs((phi_rad - self._sphi + _PI) % _TWO_PI - _PI)
+            dphi = abs(wrap_angle_rad(phi_rad - self._sphi))
             if (dist > self._vmax * dt + self._margin_m
                     or dphi > self._wmax * dt + self._margin_rad):
                 self.jumps_rejected += 1
@@ -204,7 +202,7 @@ class PoseEstimator:
         s = math.sin(self.phi_rad)
         self.x_m += c * fwd - s * lat
         self.y_m += s * fwd + c * lat
-        self.phi_rad = (self.phi_rad + dth + _PI) % _TWO_PI - _PI
+        self.phi_rad = wrap_angle_rad(self.phi_rad + dth)
 
     def _fuse(self) -> None:
         """Estimate = sample ⊕ (odometry now ⊖ odometry at the sample's time)."""
@@ -217,5 +215,5 @@ class PoseEstimator:
         s = math.sin(rot)
         self.x_m = self._sx + c * dx - s * dy
         self.y_m = self._sy + s * dx + c * dy
-        self.phi_rad = (self._sphi + dphi + _PI) % _TWO_PI - _PI
+        self.phi_rad = wrap_angle_rad(self._sphi + dphi)
         self.valid = True

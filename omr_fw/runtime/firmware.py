@@ -83,6 +83,7 @@ from typing import Any
 
 import can
 
+from omr_fw.angles import wrap_angle_rad
 from omr_fw.busio import echoes_own_frames, marks_own_frames, rx_pending_probe
 from omr_fw.config import Config, resolve_timeouts
 from omr_fw.config_check import check_bus_range
@@ -559,7 +560,7 @@ class Firmware:
 
     def _is_near_start(self, x_m: float, y_m: float, phi_rad: float) -> bool:
         x0, y0, phi0 = self._start_pose
-        dphi = abs((phi0 - phi_rad + math.pi) % (2 * math.pi) - math.pi)
+        dphi = abs(wrap_angle_rad(phi0 - phi_rad))
         return math.hypot(x_m - x0, y_m - y0) <= self._tol_m and dphi <= self._tol_rad
 
     def _act(self, k: int, state: State) -> None:

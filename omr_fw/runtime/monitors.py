@@ -43,10 +43,8 @@ from __future__ import annotations
 
 import math
 
+from omr_fw.angles import wrap_angle_rad
 from omr_fw.kinematics import MecanumKinematics
-
-_PI = math.pi
-_TWO_PI = 2.0 * math.pi
 
 #: What :meth:`MotorMonitor.check` reports (no allocation: plain ints).
 MOTOR_OK = 0
@@ -324,7 +322,7 @@ class SlipMonitor:
         cum_phi = self._cum_phi
         ex = (x_m - self._s_x[ref]) - (cum_x[b] - cum_x[a])
         ey = (y_m - self._s_y[ref]) - (cum_y[b] - cum_y[a])
-        dphi = (phi_rad - self._s_phi[ref] + _PI) % _TWO_PI - _PI
+        dphi = wrap_angle_rad(phi_rad - self._s_phi[ref])
         ephi = dphi - (cum_phi[b] - cum_phi[a])
         d = (math.hypot(ex, ey) + abs(ephi) * self._lever_m) / (dt_ticks * self._ts)
         self.disagreement_m_s = d

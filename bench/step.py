@@ -14,7 +14,6 @@ the snapshot ignored), repeated here so the bench does not import the test suite
 from __future__ import annotations
 
 import gc
-import math
 import time
 import tracemalloc
 from typing import Any
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from bench.common import paper, us_stats
+from omr_fw.angles import wrap_angle_rad
 from omr_fw.controller import LtvController
 from omr_fw.kinematics import MecanumKinematics
 
@@ -45,8 +45,7 @@ def step_inputs(n: int, rate_hz: float = 100.0, seed: int = 1) -> list[tuple[int
     x = tables.column("x_m")[rows].astype(np.float64) + rng.uniform(-0.03, 0.03, n)
     y = tables.column("y_m")[rows].astype(np.float64) + rng.uniform(-0.03, 0.03, n)
     phi = tables.column("phi_rad")[rows].astype(np.float64) + np.radians(rng.uniform(-3, 3, n))
-    phi = (phi + math.pi) % (2 * math.pi) - math.pi
-    return [(int(k), float(a), float(b), float(c))
+    return [(int(k), float(a), float(b), wrap_angle_rad(float(c)))
             for k, a, b, c in zip(rows, x, y, phi, strict=True)]
 
 

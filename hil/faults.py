@@ -36,6 +36,7 @@ from typing import Any
 import can
 import numpy as np
 
+from hil.angles import wrap_angle_rad
 from hil.codec import FrameCodec
 from hil.emulator import NS_PER_S, Emulator
 from omr_fw.errors import UsageError
@@ -878,7 +879,7 @@ class _PoseJump(Effect):
                 if codec is self.a:
                     values: tuple[float, ...] = (v[0], v[1] + self.dx, v[2] + self.dy)
                 else:
-                    phi = (v[0] + self.dphi + math.pi) % (2.0 * math.pi) - math.pi
+                    phi = wrap_angle_rad(v[0] + self.dphi)
                     values = (phi, v[1])
                 data = codec.encode(codec.counter_of(msg.data), values)
                 return can.Message(arbitration_id=fid, is_extended_id=False, data=data,

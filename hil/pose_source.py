@@ -22,6 +22,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
+from hil.angles import wrap_angle_rad
 from hil.codec import FrameCodec, choice_value, crc8_frame8
 from hil.noise import NormalStream
 from hil.plant_config import PlantConfig
@@ -105,7 +106,6 @@ class PoseSource:
         samples = self._samples
         noise = self.noise
         sigma_m, sigma_rad = self.sigma_m, self.sigma_rad
-        pi, two_pi = math.pi, 2.0 * math.pi
         counter = 0
 
         def update() -> None:
@@ -130,11 +130,7 @@ class PoseSource:
             elif ry > y_hi:
                 ry = y_hi
             ry &= y_mask
-            # wrap_pi(phi) written out (the same operations): one call fewer per frame pair
-            phi = (phi + pi) % two_pi - pi
-            if phi >= pi:
-                phi = -pi
-            rp = round((phi - p_off) / p_scale)
+            rp = round((wrap_angle_rad(phi) - p_off) / p_scale)
             if rp < p_lo:
                 rp = p_lo
             elif rp > p_hi:

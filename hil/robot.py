@@ -54,9 +54,3 @@ def offset_pose(nominal: tuple[float, float, float], forward_m: float, left_m: f
     cos_p, sin_p = math.cos(phi), math.sin(phi)
     return (x + cos_p * forward_m - sin_p * left_m, y + sin_p * forward_m + cos_p * left_m,
             phi + dphi_rad)
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """``angle_rad`` wrapped to [−π, π)."""
-    wrapped = (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
-    return -math.pi if wrapped >= math.pi else wrapped

@@ -42,6 +42,7 @@ from typing import Any
 import can
 import numpy as np
 
+from hil.angles import wrap_angle_rad
 from hil.emulator import Emulator
 from hil.faults import Context, Env, Expectation, FaultBus, FaultRunner, Injection, InjectorNode
 from hil.outcome import judge
@@ -135,10 +136,6 @@ class SilResult:
 
     report: dict[str, Any]
     series: Series | None = None
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class Rig:
@@ -622,7 +619,7 @@ def _measure(st: _Stats, series: Series | None, fw: FirmwareStatus, emu: Emulato
     x, y, phi, vx, vy, omega = emu.pose_and_velocity()
     xd, yd, phid = cols["x_m"][row], cols["y_m"][row], cols["phi_rad"][row]
     pos = math.hypot(x - xd, y - yd)
-    head = abs(_wrap(phid - phi))
+    head = abs(wrap_angle_rad(phid - phi))
     speed = math.hypot(vx, vy)
     e_speed = abs(speed - cols["speed_m_s"][row])
     e_yaw = abs(omega - cols["omega_rad_s"][row])
@@ -651,7 +648,7 @@ def _measure(st: _Stats, series: Series | None, fw: FirmwareStatus, emu: Emulato
         series.omega_rad_s.append(omega)
         series.omega_d_rad_s.append(cols["omega_rad_s"][row])
         series.pos_err_m.append(pos)
-        series.heading_err_deg.append(math.degrees(_wrap(phid - phi)))
+        series.heading_err_deg.append(math.degrees(wrap_angle_rad(phid - phi)))
         c = fw.cmd_rad_s
         series.wheel_cmd_rad_s.append((c[0], c[1], c[2], c[3]))
         series.wheel_rad_s.append(emu.truth.wheel_rad_s)

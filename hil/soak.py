@@ -39,6 +39,7 @@ from typing import Any
 import can
 import numpy as np
 
+from hil.angles import wrap_angle_rad
 from hil.codec import FrameCodec, choice_value
 from hil.faults import REGISTRY, Injection
 from hil.plant_config import load_plant
@@ -237,7 +238,7 @@ def _soak(rig: Rig, duration_s: float, rng: np.random.Generator, *, seed: int,
                 and rig.robot_speed_m_s() < STOP_SPEED_M_S:
             tr = emu.truth
             far = (math.hypot(tr.x_m - x0, tr.y_m - y0) > 0.05
-                   or abs((tr.phi_rad - phi0 + math.pi) % (2 * math.pi) - math.pi) > 0.05)
+                   or abs(wrap_angle_rad(tr.phi_rad - phi0)) > 0.05)
             if far:
                 emu.place(rig.start_pose)
                 placements += 1

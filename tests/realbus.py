@@ -51,6 +51,8 @@ import cantools
 import numpy as np
 from cantools.autosar.end_to_end import compute_profile2_crc
 
+from hil.angles import wrap_angle_rad
+
 ROOT = Path(__file__).resolve().parents[1]
 DBC = ROOT / "dbc" / "omr.dbc"
 RATE_HZ = 20
@@ -348,7 +350,7 @@ def tracking(follower: TruthFollower, tables_path: Path) -> Tracking:
         j = int(np.argmin(d))
         dists[i] = d[j]
         along[i] = s_cum[j] + u[j] * math.sqrt(seg_len2[j])
-        herr[i] = abs((phi[i] - ref_phi[j] + math.pi) % (2 * math.pi) - math.pi)
+        herr[i] = abs(wrap_angle_rad(phi[i] - ref_phi[j]))
     moved = float(np.hypot(*(xy[-1] - xy[0])))
     return Tracking(rows=len(xy), moved_m=moved, progress_m=float(along[-1] - along[0]),
                     max_path_dist_m=float(dists.max()),

@@ -19,6 +19,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from hil.angles import wrap_angle_rad
 from hil.codec import crc8_frame8
 from hil.controllers import REJECT_REASONS, MotorControllers, MotorStatus
 from hil.e2e import AliveCounterCheck, CounterVerdict, crc8_profile2
@@ -27,7 +28,6 @@ from hil.motors import WheelDrive
 from hil.noise import NormalStream
 from hil.plant_config import IDEAL, PlantConfig
 from hil.pose_source import PoseSource
-from hil.robot import wrap_pi
 from hil.wheel_feedback import WheelFeedback
 from omr_fw.config import load_config
 from omr_fw.errors import ProtocolError
@@ -88,7 +88,7 @@ def test_pose_source_equals_encode(samples: list[tuple[float, float, float]],
         pose.take_sample(x, y, phi)
         pose.update()
         assert pose.data_a == pose.codec_a.encode(counter % 16, (pose.valid_value, x, y))
-        assert pose.data_b == pose.codec_b.encode(counter % 16, (wrap_pi(phi), pose.age_s))
+        assert pose.data_b == pose.codec_b.encode(counter % 16, (wrap_angle_rad(phi), pose.age_s))
 
 
 def _db_with(old: str, new: str) -> Any:

@@ -11,9 +11,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from hil.angles import wrap_angle_rad
 from hil.plant import Plant
 from hil.plant_config import IDEAL, PlantConfig
-from hil.robot import arc_factors, arc_step, offset_pose, wrap_pi
+from hil.robot import arc_factors, arc_step, offset_pose
 from omr_fw.config import Config
 
 
@@ -92,13 +93,13 @@ def test_arcs_compose(vx: float, vy: float, om: float, t: float, split: float) -
     assert one == pytest.approx(two, abs=1e-12)
 
 
-def test_wrap_pi_is_half_open() -> None:
-    assert wrap_pi(math.pi) == -math.pi
-    assert wrap_pi(-math.pi) == -math.pi
-    assert wrap_pi(3 * math.pi) == -math.pi
-    assert wrap_pi(0.5) == pytest.approx(0.5)
-    assert wrap_pi(2 * math.pi + 0.5) == pytest.approx(0.5)
-    assert wrap_pi(-0.5 - 4 * math.pi) == pytest.approx(-0.5)
+def test_wrap_angle_rad_is_half_open() -> None:
+    assert wrap_angle_rad(math.pi) == -math.pi
+    assert wrap_angle_rad(-math.pi) == -math.pi
+    assert wrap_angle_rad(3 * math.pi) == -math.pi
+    assert wrap_angle_rad(0.5) == pytest.approx(0.5)
+    assert wrap_angle_rad(2 * math.pi + 0.5) == pytest.approx(0.5)
+    assert wrap_angle_rad(-0.5 - 4 * math.pi) == pytest.approx(-0.5)
 
 
 def test_offset_pose_is_in_the_robot_frame() -> None:

@@ -14,5 +14,10 @@ _TWO_PI = 2.0 * math.pi
 
 
 def wrap_angle_rad(angle_rad: float) -> float:
-    """``angle_rad`` wrapped to [−π, π)."""
-    return (angle_rad + _PI) % _TWO_PI - _PI
+    """``angle_rad`` wrapped to [−π, π).
+
+    The float remainder of an angle a rounding below an odd multiple of π is 2π, which would
+    give +π; it is folded onto −π so that a heading error of half a turn has one sign.
+    """
+    wrapped = (angle_rad + _PI) % _TWO_PI - _PI
+    return -_PI if wrapped >= _PI else wrapped

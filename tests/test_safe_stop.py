@@ -18,8 +18,9 @@ import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc
 
 from omr_fw.commands.safe_stop import DEFAULT_REPEAT, INTERVAL_S, send_safe_stop
+from omr_fw.protocol import motor_link
 from omr_fw.protocol.dbc import load_dbc
-from omr_fw.protocol.omr_motors import OmrMotorLink
+from omr_fw.protocol.omr_motors import Frame, OmrMotorLink
 
 DBC_PATH = Path(__file__).resolve().parents[1] / "dbc" / "omr.dbc"
 _channels = itertools.count()
@@ -78,6 +79,28 @@ def test_cli_sends_zero_setpoints_and_disable_on_a_virtual_bus(cli: Any, ref_db:
     starts = [msgs[3 * k].timestamp for k in range(4)]
     gaps = [b - a for a, b in itertools.pairwise(starts)]
     assert all(g >= 0.8 * INTERVAL_S for g in gaps), gaps
+
+
+class ClearingLink(OmrMotorLink):
+    """A backend told apart on the bus: its disarm frame also asks to clear the faults."""
+
+    def disarm_frames(self, *, clear_fault: bool = False) -> tuple[Frame]:
+        return super().disarm_frames(clear_fault=True)
+
+
+def test_the_configured_motor_protocol_builds_the_frames(cli: Any, ref_db: Any, channel: str,
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(motor_link.BACKENDS, "omr", (__name__, ClearingLink.__name__))
+    rx = can.Bus(interface="virtual", channel=channel)
+    try:
+        res = cli("safe-stop", "-i", "virtual", "-c", channel, "--repeat", "1")
+        msgs = drain(rx)
+    finally:
+        rx.shutdown()
+    assert res.code == 0, res.err
+    (_, _, _), (_, _, _), (name, _, e) = [check_frame(ref_db, m) for m in msgs]
+    assert name == "MotorEnable"
+    assert (e["Motor_Enable"], e["Motor_ClearFault"]) == (0, 1)
 
 
 def test_cli_default_repeat(cli: Any, ref_db: Any, channel: str) -> None:

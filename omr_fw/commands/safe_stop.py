@@ -7,7 +7,8 @@ timeout; this makes the stop immediate and explicit.
 
 Each round sends both halves of a zero setpoint set (``MotorCmdA`` and ``MotorCmdB``, one
 counter) and a ``MotorEnable`` frame with ``Motor_Enable = 0``, E2E-protected as the firmware's
-frames are (the same :class:`~omr_fw.protocol.omr_motors.OmrMotorLink` builds them). It repeats
+frames are (the configured motor protocol's link builds them:
+:func:`~omr_fw.protocol.motor_link.open_motor_link`, ``[motors] protocol``). It repeats
 the round ``--repeat`` times, 10 ms apart: this sender's counters start at 0, wherever the dead
 firmware's had got to, so a motor's counter check rejects the first frame of each message as a
 wrong sequence (and, with AUTOSAR's resync, the next as syncing) and accepts the rest.
@@ -15,8 +16,9 @@ wrong sequence (and, with AUTOSAR's resync, the next as syncing) and accepts the
 SIGINT/SIGTERM while the rounds go out do not cut them short: they are deferred until the last
 round is sent (:func:`omr_fw.runtime.signals.run_uninterrupted`) and then only reported.
 
-The configuration is read only for the ``[bus]`` section; a configuration that does not load
-does not stop the stop: the flags and defaults open the bus instead.
+The configuration is read only for the ``[bus]`` and ``[motors]`` sections; a configuration that
+does not load does not stop the stop: the flags and defaults open the bus, and the shipped
+protocol's frames go out.
 """
 
 from __future__ import annotations
@@ -30,8 +32,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from omr_fw.commands._common import add_bus_args, add_config_args, config_from_args
-from omr_fw.config import BusConfig
+from omr_fw.config import BusConfig, MotorsConfig
 from omr_fw.errors import BusError, ConfigError, OmrError, UsageError
+from omr_fw.protocol.motor_link import MotorLink
 
 #: Rounds sent by default: 2 may be rejected by a motor's counter check, 3 more get through.
 DEFAULT_REPEAT = 5
@@ -69,9 +72,9 @@ class StopReport:
     last_error: str = ""
 
 
-def send_safe_stop(bus: Any, link: Any, repeat: int, interval_s: float = INTERVAL_S,
+def send_safe_stop(bus: Any, link: MotorLink, repeat: int, interval_s: float = INTERVAL_S,
                    sleep: Callable[[float], None] = time.sleep) -> StopReport:
-    """Send ``repeat`` rounds of zero setpoints and disable through ``link`` (an OmrMotorLink).
+    """Send ``repeat`` rounds of zero setpoints and disarm frames through ``link``.
 
     A failed send (a full queue, bus-off) is counted and the rounds go on: a later frame may
     still get through, and each round is complete in itself.
@@ -83,7 +86,7 @@ def send_safe_stop(bus: Any, link: Any, repeat: int, interval_s: float = INTERVA
     for i in range(repeat):
         if i:
             sleep(interval_s)
-        frames = (*link.setpoint_frames(ZERO_RAD_S), link.enable_frame(enabled=False))
+        frames = (*link.setpoint_frames(ZERO_RAD_S), *link.disarm_frames())
         for frame_id, data in frames:
             msg = can.Message(arbitration_id=frame_id, data=bytes(data), is_extended_id=False)
             try:
@@ -96,32 +99,33 @@ def send_safe_stop(bus: Any, link: Any, repeat: int, interval_s: float = INTERVA
     return StopReport(sent=sent, failed=failed, last_error=last_error)
 
 
-def _bus_config(args: argparse.Namespace) -> BusConfig:
+def _configured(args: argparse.Namespace) -> tuple[BusConfig, MotorsConfig]:
     try:
-        return config_from_args(args).bus
+        cfg = config_from_args(args)
     except ConfigError as exc:
         print(f"warning: the configuration does not load ({exc}); the bus is opened from the "
               "flags and defaults", file=sys.stderr)
-        return BusConfig()
+        return BusConfig(), MotorsConfig()
+    return cfg.bus, cfg.motors
 
 
 def _safe_stop(args: argparse.Namespace) -> int:
     # Lazily: every command module is imported to build the parser; cantools is slow to load.
     from omr_fw.busio import open_bus
     from omr_fw.protocol.dbc import load_dbc, load_dbc_for
-    from omr_fw.protocol.omr_motors import OmrMotorLink
+    from omr_fw.protocol.motor_link import open_motor_link
     from omr_fw.runtime.signals import run_uninterrupted
 
     if not 1 <= args.repeat <= MAX_REPEAT:
         raise UsageError(f"--repeat must be 1..{MAX_REPEAT}, got {args.repeat}", "--repeat")
-    cfg_bus = _bus_config(args)
+    cfg_bus, cfg_motors = _configured(args)
     try:
         db = load_dbc_for(cfg_bus)
     except OmrError as exc:  # the backstop still stops the motors of the shipped protocol
         print(f"warning: the configured DBC does not load ({exc}); sending the shipped "
               "protocol's frames", file=sys.stderr)
         db = load_dbc()
-    link = OmrMotorLink(db)
+    link = open_motor_link(cfg_motors.protocol, db)
     bus = open_bus(args.interface, args.channel, args.bitrate, cfg_bus)
     channel = f"bus {bus.channel_info}"
     reports: list[StopReport] = []

@@ -244,7 +244,10 @@ def test_host_hold_command_ends_on_sigint_with_stop(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("flag", [["--interval", "0"], ["--interval", "inf"],
-                                  ["--duration", "-1"], ["--counter", "16"],
+                                  ["--duration", "-1"], ["--duration", "1e300"],
+                                  ["--interval", "1e300", "--set",
+                                   "monitor.host_heartbeat_timeout_s=0"],
+                                  ["--counter", "16"],
                                   ["--interval", "0.5", "--set",
                                    "monitor.host_heartbeat_timeout_s=0.5"]])
 def test_host_hold_refuses_bad_flags(flag: list[str], capsys: pytest.CaptureFixture[str],

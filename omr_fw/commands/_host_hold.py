@@ -42,6 +42,8 @@ DEFAULT_INTERVAL_S = 0.1
 STOP_REPEAT = 2
 #: Status periods after Start by which the firmware must have left Idle.
 START_GRACE_PERIODS = 3.0
+#: Longest ``--duration`` [s] (a day); without the flag the hold lasts until Ctrl-C.
+MAX_DURATION_S = 86400.0
 SEND_TIMEOUT_S = 1.0
 
 Frame = tuple[int, bytearray]
@@ -201,15 +203,11 @@ def add_hold_parser(actions: Any, add_common: Callable[[argparse.ArgumentParser]
 
 def _hold(args: argparse.Namespace) -> int:
     from omr_fw.busio import open_settings
-    from omr_fw.commands._common import config_from_args, describe_config
-    from omr_fw.commands.host import bus_and_dbc_of
+    from omr_fw.commands._common import check_seconds, config_from_args, describe_config
+    from omr_fw.commands.host import MAX_INTERVAL_S, bus_and_dbc_of
 
-    if not (math.isfinite(args.interval) and args.interval > 0.0):
-        raise UsageError(f"interval must be a positive number of seconds, got {args.interval}",
-                         "flag --interval")
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise UsageError(f"duration must be a positive number of seconds, got {args.duration}",
-                         "flag --duration")
+    check_seconds(args.interval, "flag --interval", high_s=MAX_INTERVAL_S)
+    check_seconds(args.duration, "flag --duration", high_s=MAX_DURATION_S)
     if not 0 <= args.counter < 16:
         raise UsageError(f"counter must be 0..15, got {args.counter}", "flag --counter")
     timeout_s = config_from_args(args).monitor.host_heartbeat_timeout_s

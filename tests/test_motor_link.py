@@ -18,7 +18,7 @@ import pytest
 
 from omr_fw.config import Config, load_config, replace
 from omr_fw.protocol import motor_link
-from omr_fw.protocol.busload import PER_TICK_MESSAGES
+from omr_fw.protocol.busload import bus_load, max_rate_hz
 from omr_fw.protocol.dbc import load_dbc
 from omr_fw.protocol.motor_link import (
     MOTOR_PROTOCOLS,
@@ -127,5 +127,18 @@ def test_config_check_refuses_an_unknown_motor_protocol(tmp_path: Path) -> None:
     assert load_config(None, ["motors.protocol=omr"]).motors.protocol == "omr"
 
 
-def test_the_bus_load_counts_the_omr_backends_per_tick_frames() -> None:
-    assert OmrMotorLink.per_tick_messages == PER_TICK_MESSAGES
+class HalfLink(OmrMotorLink):
+    """A backend that sends only MotorCmdA every tick (MotorCmdB at its DBC cycle)."""
+
+    per_tick_messages = ("MotorCmdA",)
+
+
+def test_the_bus_load_counts_the_backends_per_tick_frames(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    rate_hz, bitrate = 250.0, 500_000
+    omr = bus_load(DB, rate_hz, bitrate, "omr")
+    monkeypatch.setitem(motor_link.BACKENDS, "half", (__name__, HalfLink.__name__))
+    half = bus_load(DB, rate_hz, bitrate, "half")
+    cmd_b = DB.get_message_by_name("MotorCmdB")
+    assert omr.frames_per_s - half.frames_per_s == rate_hz - 1000.0 / cmd_b.cycle_time
+    assert max_rate_hz(DB, bitrate, protocol="half") > max_rate_hz(DB, bitrate, protocol="omr")

@@ -444,9 +444,8 @@ def check_safe_stop_on_the_wire(cap: Capture) -> None:
 
 
 _STOPPED = re.compile(r"stopped at tick (?P<tick>-?\d+): state (?P<state>\w+), fault "
-                      r"(?P<fault>\w+), overruns (?P<overruns>\d+), ticks skipped "
-                      r"(?P<skipped>\d+), frames sent (?P<sent>\d+), received frames rejected "
-                      r"(?P<rejected>\d+)"
+                      r"(?P<fault>\w+), overruns (?P<overruns>\d+), frames sent (?P<sent>\d+), "
+                      r"received frames rejected (?P<rejected>\d+)"
                       r"(?: \((?P<reasons>[\w ,]+)\))?(?:, extra counts \((?P<extra>[\w ,]+)\))?")
 
 

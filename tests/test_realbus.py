@@ -22,8 +22,8 @@ from tests.realbus import (
 
 def stop(reasons: str, overruns: int, tick: int = 199) -> dict[str, str]:
     rejected = sum(int(r.rpartition(" ")[2]) for r in reasons.split(", ") if r)
-    line = (f"stopped at tick {tick}: state RUNNING, fault NONE, overruns {overruns}, ticks "
-            f"skipped {overruns}, frames sent 900, received frames rejected {rejected}"
+    line = (f"stopped at tick {tick}: state RUNNING, fault NONE, overruns {overruns}, frames "
+            f"sent 900, received frames rejected {rejected}"
             + (f" ({reasons})" if reasons else ""))
     fields = parse_stop_line(line)
     assert fields is not None, line

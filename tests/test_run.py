@@ -141,7 +141,7 @@ def test_a_bus_that_fails_to_close_is_reported_not_raised(
 def test_the_stop_line_names_rejections_by_reason_and_the_overruns() -> None:
     """A counter jump (one wrong_sequence, then one syncing frame) and a corrupt frame (bad_crc)
     fed to a real firmware's inbox, and receive errors of the bus: the stop line lists each
-    reason with its count, the other counts, the overruns and skipped ticks, and
+    reason with its count, the other counts, the overruns once, and
     tests/realbus.py reads every field back."""
     import uuid
 
@@ -169,10 +169,10 @@ def test_the_stop_line_names_rejections_by_reason_and_the_overruns() -> None:
     finally:
         bus.shutdown()
     assert "received frames rejected 3 (bad_crc 1, wrong_sequence 1, syncing 1)" in line, line
-    assert "overruns 4, ticks skipped 4" in line, line
+    assert ", overruns 4, frames sent " in line, line
+    assert "skipped" not in line, line
     stop = parse_stop_line(line)
     assert stop is not None, line
-    assert (stop["tick"], stop["overruns"], stop["skipped"], stop["rejected"]) == \
-        ("-1", "4", "4", "3")
+    assert (stop["tick"], stop["overruns"], stop["rejected"]) == ("-1", "4", "3")
     assert counts_of(stop["reasons"]) == {"bad_crc": 1, "wrong_sequence": 1, "syncing": 1}
     assert counts_of(stop["extra"]) == {"recv_error": 2}

@@ -314,9 +314,9 @@ def stop_line(fw: Any, overruns: int) -> str:
     Rejected frames are given by reason (the inbox's counters), because the reason is the
     diagnosis: a loop that stalled loses frames in the receive queue, which shows as
     ``wrong_sequence`` and ``syncing``, whereas ``bad_crc`` or ``repeated`` point at a sender.
-    Overruns (deadlines missed by a whole period) and the ticks the firmware saw skipped are
-    given together, so that a rejection can be set against the stalls that explain it. The
-    other nonzero counters (halves without a partner, receive errors, own echoes) follow as
+    The overruns (ticks the loop skipped because it was a whole period late) are given beside
+    them, so that a rejection can be set against the stalls that explain it. The other nonzero
+    counters (halves without a partner, receive errors, own echoes) follow as
     extra counts.
     """
     from omr_fw.protocol.e2e import RxStatus
@@ -326,8 +326,8 @@ def stop_line(fw: Any, overruns: int) -> str:
     by_reason = [f"{k} {v}" for k, v in counters.items() if k in reasons and v]
     extra = [f"{k} {v}" for k, v in counters.items() if k not in reasons and v]
     line = (f"stopped at tick {fw.tick_index}: state {fw.sm.state.name}, fault "
-            f"{fw.sm.fault.name}, overruns {overruns}, ticks skipped {fw.ticks_skipped}, "
-            f"frames sent {fw.frames_tx}, received frames rejected {fw.inbox.rejected_total}")
+            f"{fw.sm.fault.name}, overruns {overruns}, frames sent {fw.frames_tx}, received "
+            f"frames rejected {fw.inbox.rejected_total}")
     if by_reason:
         line += f" ({', '.join(by_reason)})"
     if extra:

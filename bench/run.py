@@ -15,6 +15,11 @@ with and without the deployment options (:mod:`bench.realtime`).
 
 ``--quick`` runs every measurement, shorter (about a minute); the full run takes a few minutes
 (see the README). ``python bench/hotspots.py`` profiles the tick and the SIL.
+
+``--tick-against REV`` (repeatable) measures only the firmware tick, of commit REV beside the
+working tree's, interleaved in one run (:mod:`bench.tick_against`): the JSON line then holds
+``tick_ratio_vs_<REV>`` (working tree / REV, median over the rounds) and, with valgrind,
+``tick_ir_ratio_vs_<REV>`` (callgrind instructions per tick).
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ if sys.path and Path(sys.path[0]).resolve() == _HERE:
 elif str(_HERE.parent) not in sys.path:
     sys.path.insert(0, str(_HERE.parent))
 
-from bench import codec, naive, offline, realtime, sil, step, tick  # noqa: E402
+from bench import codec, naive, offline, realtime, sil, step, tick, tick_against  # noqa: E402
 from bench.common import (  # noqa: E402
     REPO_ROOT,
     Row,
@@ -53,6 +58,11 @@ GOAL_SIL_S = 3.0
 GOAL_FLOOR = 3.0
 GOAL_BAKE_S = 0.5
 GOAL_NAIVE_X = 2.0
+#: The issue's bound on a slower tick: the working tree / the commit compared with.
+GOAL_TICK_RATIO = 1.05
+TICK_ROUNDS = 7
+TICK_ROUNDS_QUICK = 3
+MAX_TICK_ROUNDS = 100
 
 
 def _commit() -> dict[str, Any]:
@@ -72,6 +82,49 @@ def _f(v: float, fmt: str = ".1f") -> str:
     return format(v, fmt)
 
 
+def _tick_against(revs: list[str], rounds: int, max_ticks: int | None,
+                  callgrind: bool) -> int:
+    """``--tick-against``: each REV's tick beside the working tree's; tables, then the JSON line."""
+    wall0 = time.perf_counter()
+    load_start = os.getloadavg()
+    mach = machine()
+    summary: dict[str, Any] = {}
+    details: dict[str, Any] = {}
+    for rev in revs:
+        r = tick_against.compare(rev, rounds, max_ticks=max_ticks, callgrind=callgrind,
+                                 progress=progress)
+        details[rev] = r
+        summary[f"tick_ratio_vs_{rev}"] = r["ratio_median"]
+        rows = [Row(f"round {i + 1}: {rev} / working tree p50 [µs], ratio",
+                    f"{a:.1f} / {b:.1f}, {b / a:.3f}")
+                for i, (a, b) in enumerate(zip(r["p50_us_rev"], r["p50_us_work"], strict=True))]
+        rows.append(Row(f"tick_ratio_vs_{rev} (median of {rounds})", f"{r['ratio_median']:.3f}",
+                        f"<= {GOAL_TICK_RATIO:g}", verdict(r["ratio_median"] <= GOAL_TICK_RATIO)))
+        cg = r["callgrind"]
+        if isinstance(cg, dict):
+            summary[f"tick_ir_ratio_vs_{rev}"] = cg["ratio"]
+            rows.append(Row(f"callgrind instructions per tick ({cg['window'][0]}.."
+                            f"{cg['window'][1] - 1}): {rev} / working tree",
+                            f"{cg['ir_per_tick_rev']:.0f} / {cg['ir_per_tick_work']:.0f}"))
+            rows.append(Row(f"tick_ir_ratio_vs_{rev}", f"{cg['ratio']:.4f}",
+                            f"<= {GOAL_TICK_RATIO:g}", verdict(cg["ratio"] <= GOAL_TICK_RATIO)))
+        elif cg is not None:
+            rows.append(Row("callgrind instructions per tick", f"not measured ({cg})"))
+        rows.append(Row("the two SIL captures hold the same frames",
+                        "yes" if r["same_frames"] else "no (the behaviour differs)"))
+        print_table(f"Firmware tick of {rev} ({r['commit'][:12]}) beside the working tree, "
+                    f"running ticks{'' if max_ticks is None else f' of the first {max_ticks}'}",
+                    rows)
+    wall = time.perf_counter() - wall0
+    print(f"\nbench wall time {wall:.0f} s; load average {load_start[0]:.2f} at start, "
+          f"{os.getloadavg()[0]:.2f} at end")
+    summary.update({"rounds": rounds, "bench_wall_s": wall, "loadavg_start": load_start,
+                    "loadavg_end": os.getloadavg(), "machine": mach, **_commit(),
+                    "details": {"tick_against": details}})
+    print(json.dumps(summary, separators=(",", ":"), default=float))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run every measurement, print the tables, then the JSON line."""
     p = argparse.ArgumentParser(
@@ -80,10 +133,32 @@ def main(argv: list[str] | None = None) -> int:
                     "last line of stdout). Progress goes to stderr.")
     p.add_argument("--quick", action="store_true",
                    help="every measurement, shorter (about a minute)")
+    p.add_argument("--tick-against", action="append", metavar="REV", default=[],
+                   help="measure only the tick: commit REV's beside the working tree's, "
+                        "interleaved in one run (repeatable)")
+    p.add_argument("--tick-rounds", type=int, metavar="N",
+                   help=f"rounds of --tick-against (default {TICK_ROUNDS}, "
+                        f"{TICK_ROUNDS_QUICK} with --quick)")
+    p.add_argument("--tick-max-ticks", type=int, metavar="N",
+                   help="--tick-against times only the first N ticks of each replay")
+    p.add_argument("--no-callgrind", action="store_true",
+                   help="--tick-against without callgrind's instruction counts")
     args = p.parse_args(argv)
     if not __debug__:
         p.error("run without -O: the bit-exactness and same-result checks are asserts")
     q = args.quick
+    if args.tick_against:
+        rounds = args.tick_rounds or (TICK_ROUNDS_QUICK if q else TICK_ROUNDS)
+        if not 1 <= rounds <= MAX_TICK_ROUNDS:
+            p.error(f"--tick-rounds must be 1..{MAX_TICK_ROUNDS}, got {rounds}")
+        if args.tick_max_ticks is not None and args.tick_max_ticks < 1:
+            p.error(f"--tick-max-ticks must be at least 1, got {args.tick_max_ticks}")
+        try:
+            return _tick_against(args.tick_against, rounds, args.tick_max_ticks,
+                                 not args.no_callgrind)
+        except tick_against.TickAgainstError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     wall0 = time.perf_counter()
     load_start = os.getloadavg()
     cpu_start = cpu_snapshot()

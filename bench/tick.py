@@ -14,19 +14,37 @@ controller); all ticks are reported too. Two more figures separate the firmware 
 the cost of the firmware side's bus calls alone on the same frames (no work done), and the same
 replay on :class:`~bench.common.LockstepBus`, a deque bus without python-can's per-frame
 ``deepcopy`` and locked queues.
+
+Run as a script (``python -P bench/tick.py --capture FILE ...``, with ``PYTHONPATH`` naming a
+tree) this module is the worker of :mod:`bench.tick_against`: this replay, on the firmware, SIL
+and capture of whichever tree ``PYTHONPATH`` names, so that two commits are measured by the same
+benchmark code.
 """
 
 from __future__ import annotations
 
+import argparse
 import gc
+import json
+import pickle
+import sys
 import time
 import tracemalloc
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import can
 
-from bench.common import Capture, LockstepBus, fresh_channel, messages_of, paper, us_stats
+from bench.common import (
+    Capture,
+    LockstepBus,
+    capture_sil,
+    fresh_channel,
+    messages_of,
+    paper,
+    us_stats,
+)
 from omr_fw.runtime.firmware import Firmware
 from omr_fw.runtime.states import State
 
@@ -50,14 +68,35 @@ def _buses(kind: str, channel: str) -> tuple[can.BusABC, can.BusABC]:
             can.Bus(interface="virtual", channel=channel))
 
 
+def _observe(fw: Any) -> tuple[bool, int, tuple[float, float, float, float],
+                              tuple[float, float, float]]:
+    """Running or not, row, setpoints and estimated pose after a tick.
+
+    Read through ``Firmware.status()``; a commit measured side by side may predate that read
+    port, and is read through the parts it exposed instead.
+    """
+    if hasattr(fw, "status"):
+        st = fw.status()
+        return (st.state == State.RUNNING, st.row, st.cmd_rad_s, (st.x_m, st.y_m, st.phi_rad))
+    c, est = fw.cmd_rad_s, fw.est
+    return (fw.sm.state == State.RUNNING, fw.row, (c[0], c[1], c[2], c[3]),
+            (est.x_m, est.y_m, est.phi_rad))
+
+
 def replay(cap: Capture, *, check: bool = True, trace_alloc: bool = False,
-           max_ticks: int | None = None, bus: str = "virtual") -> Replay:
+           max_ticks: int | None = None, bus: str = "virtual",
+           count_window: tuple[int, int] | None = None) -> Replay:
     """Feed the captured rx frames to a fresh Firmware tick by tick, timing each tick.
 
     With ``trace_alloc`` the ticks run under tracemalloc and ``tick_ns`` holds each tick's
     transient allocation peak in bytes instead of its time. ``max_ticks`` stops early.
     ``bus="lockstep"`` runs on :class:`~bench.common.LockstepBus` instead of python-can's
     virtual bus (same frames, checked bit-exact the same way).
+
+    ``count_window=(first, end)``: the ticks ``first <= k < end`` are called through
+    ``breakpoint()`` with ``sys.breakpointhook`` set to the tick, untimed. ``breakpoint`` is a
+    builtin nothing else calls, so callgrind with ``--toggle-collect=builtin_breakpoint``
+    counts exactly those ticks' instructions (and the hook's call), none of the feeding.
     """
     cfg, tables = paper(cap.rate_hz)
     bus_fw, feeder = _buses(bus, fresh_channel("bench-tick"))
@@ -66,6 +105,8 @@ def replay(cap: Capture, *, check: bool = True, trace_alloc: bool = False,
     try:
         fw = Firmware(cfg, tables, bus_fw)
         fw.request_autostart()
+        if count_window is not None:
+            sys.breakpointhook = fw.tick
         rx_msgs = [messages_of(t.rx) for t in ticks]
         pc = time.perf_counter_ns
         gc.collect()
@@ -74,7 +115,10 @@ def replay(cap: Capture, *, check: bool = True, trace_alloc: bool = False,
         for k, frames in enumerate(ticks):
             for msg in rx_msgs[k]:
                 feeder.send(msg)
-            if trace_alloc:
+            if count_window is not None and count_window[0] <= k < count_window[1]:
+                breakpoint(k)
+                dt = 0
+            elif trace_alloc:
                 base = tracemalloc.get_traced_memory()[0]
                 tracemalloc.reset_peak()
                 fw.tick(k)
@@ -90,14 +134,15 @@ def replay(cap: Capture, *, check: bool = True, trace_alloc: bool = False,
                 assert sent == frames.tx, (f"tick {k}: the firmware sent other frames than "
                                            f"in the SIL ({sent} vs {frames.tx})")
             out.tick_ns.append(dt)
-            st = fw.status()
-            out.running.append(st.state == State.RUNNING)
-            out.row.append(st.row)
-            out.cmd_rad_s.append(st.cmd_rad_s)
-            out.pose.append((st.x_m, st.y_m, st.phi_rad))
+            running, row, cmd, pose = _observe(fw)
+            out.running.append(running)
+            out.row.append(row)
+            out.cmd_rad_s.append(cmd)
+            out.pose.append(pose)
     finally:
         if trace_alloc:
             tracemalloc.stop()
+        sys.breakpointhook = sys.__breakpointhook__
         bus_fw.shutdown()
         feeder.shutdown()
     return out
@@ -169,3 +214,51 @@ def bench_tick(cap: Capture, passes: int) -> tuple[dict[str, Any], Replay]:
         "tick_alloc_peak_bytes": max(alloc_peaks[10:]) if len(alloc_peaks) > 10 else None,
         "bit_exact": True,
     }, first
+
+
+def _load_capture(path: Path) -> Capture:
+    """The 100 Hz SIL capture of this tree: read from ``path``, made (and saved) the first time."""
+    if path.exists():
+        with path.open("rb") as f:
+            cap: Capture = pickle.load(f)  # noqa: S301  (the worker's own file)
+        return cap
+    cap = capture_sil(100.0)
+    with path.open("wb") as f:
+        pickle.dump(cap, f)
+    return cap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The worker: one timed or counted replay of this tree's capture; one JSON line out."""
+    import omr_fw  # noqa: PLC0415
+
+    p = argparse.ArgumentParser(prog="python -P bench/tick.py",
+                                description="One tick replay of the tree PYTHONPATH names "
+                                            "(the worker of bench/run.py --tick-against).")
+    p.add_argument("--capture", type=Path, required=True,
+                   help="the tree's capture (pickle): read, or made and written if absent")
+    p.add_argument("--passes", type=int, default=1, help="timed replays (default 1)")
+    p.add_argument("--max-ticks", type=int, default=None, help="replay only the first N ticks")
+    p.add_argument("--count", type=int, nargs=2, metavar=("FIRST", "END"),
+                   help="no timing: ticks FIRST..END-1 through breakpoint() for callgrind")
+    args = p.parse_args(argv)
+    cap = _load_capture(args.capture)
+    out: dict[str, Any] = {"omr_fw": str(Path(omr_fw.__file__).resolve().parent),
+                           "frames_sha256": cap.sha256()}
+    if args.count is not None:
+        first, end = args.count
+        r = replay(cap, max_ticks=end, count_window=(first, end))
+        out["counted_ticks"] = end - first
+        out["counted_running"] = sum(r.running[first:end])
+    else:
+        ns: list[int] = []
+        for _ in range(args.passes):
+            r = replay(cap, max_ticks=args.max_ticks)
+            ns += [t for t, on in zip(r.tick_ns, r.running, strict=True) if on]
+        out["running"] = us_stats(ns)
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

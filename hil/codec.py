@@ -61,8 +61,8 @@ class SignalField:
                    raw_max=hi)
 
 
-# Eight positional integers on purpose: the callers hold the bytes as integers, and passing
-# them as a tuple made an encoder's frame about 12 % dearer (callgrind; eight SIL calls a tick).
+# Eight positional integers on purpose: the callers hold the bytes as integers, and no tuple is
+# built per frame.
 def crc8_frame8(b1: int, b2: int, b3: int, b4: int, b5: int, b6: int, b7: int,  # noqa: PLR0917
                 data_id: int) -> int:
     """Profile 2 CRC (byte 0) of an 8-byte frame whose bytes 1..7 are ``b1`` .. ``b7``.
@@ -70,9 +70,9 @@ def crc8_frame8(b1: int, b2: int, b3: int, b4: int, b5: int, b6: int, b7: int,  
     For the emulator's straight-line encoders and decoders, which hold a frame's bytes as
     integers anyway: eight lookups in the 256-entry :data:`~hil.e2e.CRC8_TABLE`, written out,
     with no bytes read back from a buffer. Every index and value is a small integer below 256,
-    which CPython never allocates; a two-byte table (``(crc ^ a) << 8 | b``, 64 KiB) halves the
-    lookups but builds a new integer for each index and costs about twice the instructions
-    (valgrind callgrind: 3.6 k against 1.9 k per CRC), besides its cache footprint.
+    which CPython never allocates; a two-byte table (``(crc ^ a) << 8 | b``, 64 KiB) would halve
+    the lookups but build a new integer for each index (those above 256 are not cached), besides
+    its cache footprint.
     """
     t = CRC8_TABLE
     crc = t[CRC8_INIT ^ b1]

@@ -3,7 +3,7 @@
 Why a schema: a plant file is a test fixture other people write by hand, so every key is checked
 once, at load, with the file and the key in the message (unknown keys, wrong types, non-finite
 numbers, out-of-range values), and the same metadata prints the documented knob list
-(:func:`describe_knobs`, for ``omr-hil plant --list`` and the future ``omr-fw sim --list-plant``).
+(:func:`describe_knobs`, for ``omr-hil plant --list`` and ``omr-fw sim --list-plant``).
 
 The two named plants are defined here in code, not in files, so they ship with the package without
 package data: ``default`` is the dataclass defaults (pinned, so results stay comparable), ``ideal``

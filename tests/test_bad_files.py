@@ -213,9 +213,9 @@ def test_a_config_or_plant_file_with_nan_is_refused(cli, tmp_path: Path) -> None
     assert "plant.wheel_slip" in error_line(res.err)
 
 
-# --------------------------------------------------------------------------- issue 17, finding 8
-# Each of these gave a traceback, a MemoryError or a hang: now one `error:` line naming the
-# file or flag and what is wrong, and a non-zero exit.
+# ------------------------------------------------------------------------ files and flags refused
+# Each of these is one `error:` line naming the file or flag and what is wrong, and a non-zero
+# exit: never a traceback, a MemoryError or a hang.
 
 #: Generous end of a hang: the refusals below take well under a second. Not a speed
 #: requirement: a case that hangs (a FIFO opened for reading, a bake of 2000 control points, a

@@ -166,7 +166,7 @@ def test_version_and_help(cli) -> None:
     assert "config" in res.out
 
 
-# --------------------------------------------------------------------------- issue 17, finding 5
+# ---------------------------------------------------------------------------- safety bounds
 # Monitors that a typo could switch off: every timeout, count and tolerance has a safe upper
 # bound; beyond it a value is refused unless [unsafe] allow names its key.
 

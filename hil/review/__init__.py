@@ -1,6 +1,6 @@
 """The adversarial review as a harness anyone can run: ``python -m hil.review [--quick]``.
 
-Five classes of cases, the same classes of input as the review that found issue 17's findings:
+Five classes of cases, each a class of input that can break a firmware from outside:
 
 * ``bad-inputs`` (:mod:`hil.review.bad_inputs`): flags and files, each run in a bounded child;
 * ``frame-attacks`` (:mod:`hil.review.frame_attacks`): crafted frames into the firmware in the

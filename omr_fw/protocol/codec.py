@@ -50,8 +50,8 @@ __all__ = ["MessageCodec", "RxStatus", "build_codecs", "message_layout"]
 CRC_LAYOUT = (0, 8)
 COUNTER_LAYOUT = (8, 4)
 
-# Members the per-frame methods return, as module globals (a class-attribute read of an enum
-# member costs ~70 ns in CPython 3.11).
+# Members the per-frame methods return, as module globals (one global lookup instead of an
+# attribute lookup on the enum class; each alias is the member itself).
 _RX_BAD_LENGTH = RxStatus.BAD_LENGTH
 _RX_BAD_CRC = RxStatus.BAD_CRC
 

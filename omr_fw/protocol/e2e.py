@@ -76,8 +76,8 @@ def _crc8_table(poly: int) -> bytes:
 
 _TABLE = _crc8_table(CRC8_AUTOSAR_POLY)
 
-# RxStatus members the per-frame code returns, as module globals (an enum member read as a
-# class attribute costs ~70 ns in CPython 3.11; every frame of the tick pays several).
+# RxStatus members the per-frame code returns, as module globals (one global lookup instead of
+# an attribute lookup on the enum class; each alias is the member itself).
 _RX_OK = RxStatus.OK
 _RX_REPEATED = RxStatus.REPEATED
 _RX_WRONG_SEQUENCE = RxStatus.WRONG_SEQUENCE

@@ -124,8 +124,8 @@ from omr_fw.runtime.status import FirmwareStatus
 from omr_fw.runtime.traffic_log import TrafficLog
 from omr_fw.tables import Tables
 
-# Enum members the tick compares against, as module globals (a class-attribute read of an enum
-# member costs ~70 ns in CPython 3.11; the tick does dozens).
+# Enum members the tick compares against, as module globals (one global lookup instead of an
+# attribute lookup on the enum class; each alias is the member itself).
 _IDLE, _ARMED, _RUNNING, _STOPPING = State.IDLE, State.ARMED, State.RUNNING, State.STOPPING
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
 _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)

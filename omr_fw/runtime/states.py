@@ -97,9 +97,9 @@ class Command(IntEnum):
 
 MOTION_STATES = frozenset({State.ARMED, State.RUNNING, State.STOPPING})
 
-# Module-level aliases of the members the per-tick code compares against: reading an enum
-# member as a class attribute costs ~70 ns in CPython 3.11, a module global ~15 ns, and the
-# state machine runs every tick.
+# Module-level aliases of the members the per-tick code compares against: one global lookup
+# each instead of an attribute lookup on the enum class. Each alias is the member itself, so
+# every comparison gives what it gives with the member.
 _IDLE, _ARMED, _RUNNING, _FINISHED, _STOPPING, _FAULT, _ESTOP = (
     State.IDLE, State.ARMED, State.RUNNING, State.FINISHED, State.STOPPING, State.FAULT,
     State.EMERGENCY_STOP)

@@ -57,14 +57,20 @@ def check_frame(db: Any, msg: Any) -> tuple[str, int, dict[str, float]]:
     return m.name, counter, values
 
 
-def test_cli_sends_zero_setpoints_and_disable_on_a_virtual_bus(cli: Any, ref_db: Any,
-                                                               channel: str) -> None:
+def safe_stop_on(cli: Any, channel: str, *flags: str) -> tuple[Any, list[Any]]:
+    """``omr-fw safe-stop -i virtual -c channel *flags``: its result and the frames it sent."""
     rx = can.Bus(interface="virtual", channel=channel)
     try:
-        res = cli("safe-stop", "-i", "virtual", "-c", channel, "--repeat", "4")
+        res = cli("safe-stop", "-i", "virtual", "-c", channel, *flags)
         msgs = drain(rx)
     finally:
         rx.shutdown()
+    return res, msgs
+
+
+def test_cli_sends_zero_setpoints_and_disable_on_a_virtual_bus(cli: Any, ref_db: Any,
+                                                               channel: str) -> None:
+    res, msgs = safe_stop_on(cli, channel, "--repeat", "4")
     assert res.code == 0, res.err
     assert "sent 4 times (12 frames)" in res.err
     frames = [check_frame(ref_db, m) for m in msgs]
@@ -91,12 +97,7 @@ class ClearingLink(OmrMotorLink):
 def test_the_configured_motor_protocol_builds_the_frames(cli: Any, ref_db: Any, channel: str,
                                                          monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(motor_link.BACKENDS, "omr", (__name__, ClearingLink.__name__))
-    rx = can.Bus(interface="virtual", channel=channel)
-    try:
-        res = cli("safe-stop", "-i", "virtual", "-c", channel, "--repeat", "1")
-        msgs = drain(rx)
-    finally:
-        rx.shutdown()
+    res, msgs = safe_stop_on(cli, channel, "--repeat", "1")
     assert res.code == 0, res.err
     (_, _, _), (_, _, _), (name, _, e) = [check_frame(ref_db, m) for m in msgs]
     assert name == "MotorEnable"
@@ -119,13 +120,7 @@ def test_a_broken_config_does_not_stop_the_stop(cli: Any, tmp_path: Path,
                                                 channel: str) -> None:
     bad = tmp_path / "robot.toml"
     bad.write_text("[bus\n")
-    rx = can.Bus(interface="virtual", channel=channel)
-    try:
-        res = cli("safe-stop", "-i", "virtual", "-c", channel, "--config", str(bad),
-                  "--repeat", "1")
-        msgs = drain(rx)
-    finally:
-        rx.shutdown()
+    res, msgs = safe_stop_on(cli, channel, "--config", str(bad), "--repeat", "1")
     assert res.code == 0
     assert "warning: the configuration does not load" in res.err
     assert len(msgs) == 3

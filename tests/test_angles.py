@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 
@@ -34,3 +36,16 @@ def test_wrap_is_the_same_angle(wrap: Callable[[float], float]) -> None:
     for a in (0.5, 7.0, -7.0, 3 * math.pi / 2, 1e6):
         w = wrap(a)
         assert math.remainder(a - w, 2.0 * math.pi) == pytest.approx(0.0, abs=1e-9)
+
+
+_IMPORTS_FW_ANGLES = re.compile(
+    r"^\s*(from omr_fw\.angles import|import omr_fw\.angles|from omr_fw import .*\bangles\b)",
+    re.MULTILINE)
+
+
+def test_the_emulator_wraps_angles_without_the_firmware() -> None:
+    """hil's wrap stays its own: no emulator module takes the firmware's."""
+    hil = Path(__file__).resolve().parents[1] / "hil"
+    users = [str(p.relative_to(hil)) for p in sorted(hil.rglob("*.py"))
+             if _IMPORTS_FW_ANGLES.search(p.read_text())]
+    assert users == []

@@ -23,9 +23,6 @@ import numpy as np
 
 from omr_fw.trajectory.bezier import BezierCurve, FloatArray
 
-#: The modes :func:`omr_fw.trajectory.reference.reference` implements.
-HEADING_MODES = ("tangent", "constant", "scheduled")
-
 
 @dataclass(frozen=True)
 class Heading:

@@ -21,11 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from omr_fw.config import HEADING_MODES
 from omr_fw.errors import DesignError
 from omr_fw.trajectory.arclength import ArcLength
 from omr_fw.trajectory.bezier import BezierCurve, FloatArray, refine_extremum
 from omr_fw.trajectory.heading import (
-    HEADING_MODES,
     Heading,
     scheduled_heading,
     start_tangent_rad,

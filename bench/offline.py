@@ -17,12 +17,12 @@ import time
 from typing import Any
 
 from omr_fw.config import load_config
+from omr_fw.config_check import BUS_LOAD_WARN_FRACTION
 from omr_fw.protocol.busload import bus_load, frame_bits_worst_case, max_rate_hz
 from omr_fw.protocol.dbc import load_dbc
 
 RATES_HZ = (100.0, 1000.0)
 BITRATES = (500_000, 1_000_000)
-WARN_FRACTION = 0.70
 
 
 def bench_bake(repeat: int) -> dict[str, Any]:
@@ -55,5 +55,6 @@ def bench_busload() -> dict[str, Any]:
                 "rate_hz": rate, "bitrate": bitrate, "fraction": load.fraction,
                 "frames_per_s": load.frames_per_s, "bits_per_s": load.bits_per_s})
         out[f"max_rate_hz_{bitrate // 1000}k"] = max_rate_hz(db, bitrate)
-        out[f"max_rate_hz_{bitrate // 1000}k_70pct"] = max_rate_hz(db, bitrate, WARN_FRACTION)
+        out[f"max_rate_hz_{bitrate // 1000}k_70pct"] = max_rate_hz(db, bitrate,
+                                                                   BUS_LOAD_WARN_FRACTION)
     return out

@@ -52,7 +52,7 @@ from omr_fw import __version__
 from omr_fw.cli import ArgumentParser, run_parser
 from omr_fw.commands._common import check_seed, flag_number
 from omr_fw.config import Config, load_config
-from omr_fw.errors import BusError, ConfigError, UsageError
+from omr_fw.errors import BusError, UsageError
 from omr_fw.protocol.dbc import load_dbc_for
 
 
@@ -205,10 +205,7 @@ def _load(args: argparse.Namespace) -> tuple[Config, PlantConfig, float]:
     rate = cfg.controller.rate_hz
     if args.rate is not None:
         rate = flag_number(str(args.rate), "--rate", cfg, "controller", "rate_hz")
-    try:
-        validate_plant(plant, rate, cfg=cfg)
-    except ConfigError as exc:
-        raise ConfigError(exc.what, f"{_source(args)}: {exc.where}") from None
+    validate_plant(plant, rate, cfg=cfg, source=_source(args))
     return cfg, plant, rate
 
 

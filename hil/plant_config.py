@@ -20,12 +20,12 @@ robot the config describes.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from omr_fw.config import MOTOR_CMD_TIMEOUT_FLOOR_S, MOTOR_CMD_TIMEOUT_PERIODS, Config
+from omr_fw.config import Config, motor_cmd_timeout_s
+from omr_fw.config_check import Problem, refuse
 from omr_fw.errors import ConfigError
 from omr_fw.protocol.dbc import load_dbc, message
 from omr_fw.schema import build_section, load_toml, parse_override, spec, to_toml
@@ -110,6 +110,10 @@ class PlantConfig:
             if len(value) not in (1, 4):
                 raise ConfigError(f"expected one value or four (wheels 1..4), got {len(value)}",
                                   f"{SECTION}.{key}")
+
+    def problems(self, cfg: Config, db: Any) -> list[Problem]:
+        """:func:`plant_problems` at the config's loop rate (the firmware's ``PlantChecks``)."""
+        return plant_problems(self, cfg.controller.rate_hz, cfg=cfg, db=db)
 
     def per_wheel(self, key: str) -> tuple[float, float, float, float]:
         """A one-or-four knob as four values, wheels 1..4."""
@@ -247,45 +251,58 @@ def resolve_motor_timeout_s(plant: PlantConfig, rate_hz: float, cfg: Config | No
                             ) -> float:
     """The motor command timeout in force [s].
 
-    Set explicitly, it is the plant's; automatic, it is the config's
-    ``timeouts.motor_cmd_timeout_s`` when that is set (the config says what the real motor
-    controllers are configured with), else the larger of 10 loop periods and 100 ms.
+    Set explicitly, it is the plant's; automatic, it is what the firmware assumes of the real
+    motor controllers (:func:`~omr_fw.config.motor_cmd_timeout_s` of the config's
+    ``timeouts.motor_cmd_timeout_s``).
     """
     if plant.motor_timeout_s is not None:
         return plant.motor_timeout_s
-    if cfg is not None and cfg.timeouts.motor_cmd_timeout_s is not None:
-        return cfg.timeouts.motor_cmd_timeout_s
-    return max(MOTOR_CMD_TIMEOUT_PERIODS / rate_hz, MOTOR_CMD_TIMEOUT_FLOOR_S)
+    return motor_cmd_timeout_s(cfg.timeouts.motor_cmd_timeout_s if cfg is not None else None,
+                               rate_hz)
 
 
-def validate_plant(plant: PlantConfig, rate_hz: float, *, cfg: Config | None = None,
-                   db: Any = None) -> None:
-    """Contradictions between the plant, the loop rate, the DBC's cycles and the config.
+def plant_problems(plant: PlantConfig, rate_hz: float, *, cfg: Config | None = None,
+                   db: Any = None) -> list[Problem]:
+    """Every contradiction between the plant, the loop rate, the DBC's cycles and the config.
 
-    Raises :class:`ConfigError` naming the key: the motor timeout must cover two loop periods
-    and two command cycles (one late or lost set must not trip it), and the encoder must count
-    what the firmware thinks it counts.
+    The motor timeout must cover two loop periods and two command cycles (one late or lost set
+    must not trip it), and the encoder must count what the firmware thinks it counts.
     """
-    if not (math.isfinite(rate_hz) and rate_hz > 0):
-        raise ConfigError(f"loop rate must be a positive number, got {rate_hz}", "rate_hz")
+    found: list[Problem] = []
     timeout_s = resolve_motor_timeout_s(plant, rate_hz, cfg)
     key = f"{SECTION}.motor_timeout_s"
     if timeout_s < 2.0 / rate_hz - 1e-12:
-        raise ConfigError(f"{timeout_s:g} s is shorter than two loop periods ({2 / rate_hz:g} s "
-                          f"at {rate_hz:g} Hz): one late setpoint set would trip it", key)
+        found.append(Problem(key, f"{timeout_s:g} s is shorter than two loop periods "
+                                  f"({2 / rate_hz:g} s at {rate_hz:g} Hz): one late setpoint "
+                                  f"set would trip it"))
     if db is None:
         db = load_dbc()
-    for name in COMMAND_MESSAGES:
-        cycle_ms = message(db, name).cycle_time
-        if cycle_ms and timeout_s < 2 * cycle_ms / 1000.0 - 1e-12:
-            raise ConfigError(f"{timeout_s:g} s is shorter than two {name} cycles "
-                              f"({2 * cycle_ms / 1000.0:g} s): one late frame would trip it", key)
+    cycles_ms = [(message(db, name).cycle_time or 0, name) for name in COMMAND_MESSAGES]
+    cycle_ms, name = max(cycles_ms, key=lambda c: c[0])
+    if cycle_ms and timeout_s < 2 * cycle_ms / 1000.0 - 1e-12:
+        found.append(Problem(key, f"{timeout_s:g} s is shorter than two {name} cycles "
+                                  f"({2 * cycle_ms / 1000.0:g} s): one late frame would trip "
+                                  f"it"))
     if cfg is not None and plant.encoder_counts_per_rev not in (
             None, 0, cfg.robot.encoder_counts_per_rev):
-        raise ConfigError(f"{plant.encoder_counts_per_rev} counts/rev differs from the config's "
-                          f"robot.encoder_counts_per_rev = {cfg.robot.encoder_counts_per_rev}: "
-                          f"the firmware's odometry would be mis-scaled (leave it auto)",
-                          f"{SECTION}.encoder_counts_per_rev")
+        found.append(Problem(f"{SECTION}.encoder_counts_per_rev",
+                             f"{plant.encoder_counts_per_rev} counts/rev differs from the "
+                             f"config's robot.encoder_counts_per_rev = "
+                             f"{cfg.robot.encoder_counts_per_rev}: the firmware's odometry "
+                             f"would be mis-scaled (leave it auto)"))
+    return found
+
+
+def validate_plant(plant: PlantConfig, rate_hz: float, *, cfg: Config | None = None,
+                   db: Any = None, source: str | None = None) -> None:
+    """Refuse a plant with any of :func:`plant_problems`, the first raised, all of them named.
+
+    The :class:`ConfigError` names ``source: plant.KEY`` (``plant.KEY`` without a source); the
+    other problems are its notes, which the CLI prints before it
+    (:func:`~omr_fw.config_check.refuse`).
+    """
+    refuse(plant_problems(plant, rate_hz, cfg=cfg, db=db),
+           lambda key: f"{source}: {key}" if source else key)
 
 
 def resolve_encoder(plant: PlantConfig, cfg: Config) -> tuple[int, bool]:

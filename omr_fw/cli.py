@@ -49,8 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
 def run_parser(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     """Parse ``argv`` and run the chosen sub-command with the project's error handling.
 
-    Shared by ``omr-fw`` and ``omr-hil``: an :class:`OmrError` prints ``error: <what>, <where>``
-    and returns its exit code (``--debug`` re-raises it), Ctrl-C returns 130, a closed stdout
+    Shared by ``omr-fw`` and ``omr-hil``: an :class:`OmrError` prints its notes (the other
+    problems of a refused configuration), then ``error: <what>, <where>``, and returns its exit
+    code (``--debug`` re-raises it), Ctrl-C returns 130, a closed stdout
     is not an error.
     """
     args = parser.parse_args(argv)
@@ -63,6 +64,8 @@ def run_parser(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> i
     except OmrError as exc:
         if args.debug:
             raise
+        for note in getattr(exc, "__notes__", ()):
+            print(note, file=sys.stderr)
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:

@@ -1,8 +1,8 @@
 """The robot-and-mission configuration: one TOML file, defaults = the paper at a 100 Hz loop.
 
 One source of truth for geometry, wheel mounting, limits, trajectory, controller and bus settings.
-Every key is typed and bounded (:mod:`omr_fw.schema`); cross-field contradictions are checked by
-:func:`cross_check` once the frame cycle times are known (they live in the DBC, not here).
+Every key is typed and bounded (:mod:`omr_fw.schema`); contradictions between keys, and with the
+DBC, the tables and the plant, are found by :func:`omr_fw.config_check.problems`.
 
 Wheel numbering is the paper's (eq. 1): 1 = rear-left, 2 = rear-right, 3 = front-right,
 4 = front-left for rollers in the X arrangement. A motor mounted mirrored is fixed with
@@ -262,6 +262,20 @@ MOTOR_CMD_TIMEOUT_FLOOR_S = 0.1
 MOTOR_CMD_TIMEOUT_PERIODS = 10
 
 
+
+
+def motor_cmd_timeout_s(set_s: float | None, rate_hz: float) -> float:
+    """The motors' command timeout [s]: ``set_s`` when set, else automatic.
+
+    Automatic is the larger of :data:`MOTOR_CMD_TIMEOUT_PERIODS` loop periods and
+    :data:`MOTOR_CMD_TIMEOUT_FLOOR_S`: one late setpoint set must not stop the motors at a fast
+    loop, and at a slow one the motors must still stop within a few periods.
+    """
+    if set_s is not None:
+        return set_s
+    return max(MOTOR_CMD_TIMEOUT_PERIODS / rate_hz, MOTOR_CMD_TIMEOUT_FLOOR_S)
+
+
 @dataclass(frozen=True)
 class StartConfig:
     """How close to the trajectory's start pose the robot must be for Start to be accepted."""
@@ -442,7 +456,7 @@ def resolve_timeouts(cfg: Config, cycles: SourceCycles) -> Timeouts:
     A freshness timeout defaults to the larger of ``loop_periods`` loop periods and three cycles
     of its source plus the source's age allowance: pose and feedback arrive on their own cycle,
     not the loop's, so at 1 kHz five loop periods would be shorter than one feedback cycle.
-    The motors' command timeout defaults to the larger of 10 loop periods and 100 ms.
+    The motors' command timeout is :func:`motor_cmd_timeout_s`.
     """
     ts = cfg.period_s
     t = cfg.timeouts
@@ -450,101 +464,10 @@ def resolve_timeouts(cfg: Config, cycles: SourceCycles) -> Timeouts:
         t.loop_periods * ts, 3 * cycles.pose_s + cfg.pose.max_age_s)
     fb_s = t.feedback_timeout_s if t.feedback_timeout_s is not None else max(
         t.loop_periods * ts, 3 * cycles.feedback_s)
-    motor_s = t.motor_cmd_timeout_s if t.motor_cmd_timeout_s is not None else max(
-        MOTOR_CMD_TIMEOUT_PERIODS * ts, MOTOR_CMD_TIMEOUT_FLOOR_S)
+    motor_s = motor_cmd_timeout_s(t.motor_cmd_timeout_s, cfg.controller.rate_hz)
     return Timeouts(pose_s=pose_s, feedback_s=fb_s, motor_cmd_s=motor_s,
                     pose_ticks=max(1, math.ceil(pose_s / ts - 1e-9)),
                     feedback_ticks=max(1, math.ceil(fb_s / ts - 1e-9)))
-
-
-@dataclass(frozen=True)
-class Problem:
-    """One cross-field contradiction: the dotted key it is about and why."""
-
-    key: str
-    reason: str
-
-
-def cross_check(cfg: Config, cycles: SourceCycles) -> list[Problem]:
-    """Contradictions between keys that each look fine alone.
-
-    Checks that need other pieces (the bus load of the DBC's frame set, the trajectory's
-    wheel-speed demand) are in :mod:`omr_fw.config_check`, which owns those imports.
-    """
-    problems = safety_problems(cfg, cycles)
-    ts = cfg.period_s
-    t = cfg.timeouts
-    if t.pose_timeout_s is not None and t.pose_timeout_s < 2 * cycles.pose_s:
-        problems.append(Problem("timeouts.pose_timeout_s",
-                                f"{t.pose_timeout_s} s is shorter than two pose cycles "
-                                f"({2 * cycles.pose_s:g} s): one late frame would trip it"))
-    if t.feedback_timeout_s is not None and t.feedback_timeout_s < 2 * cycles.feedback_s:
-        problems.append(Problem("timeouts.feedback_timeout_s",
-                                f"{t.feedback_timeout_s} s is shorter than two feedback cycles "
-                                f"({2 * cycles.feedback_s:g} s): one late frame would trip it"))
-    mon = cfg.monitor
-    if mon.path_tolerance_m <= cfg.start.position_tolerance_m:
-        problems.append(Problem("monitor.path_tolerance_m",
-                                f"{mon.path_tolerance_m:g} m is not above "
-                                f"start.position_tolerance_m ({cfg.start.position_tolerance_m:g}"
-                                f" m): a robot started within the start tolerance would fault"))
-    if mon.path_tolerance_deg <= cfg.start.heading_tolerance_deg:
-        problems.append(Problem("monitor.path_tolerance_deg",
-                                f"{mon.path_tolerance_deg:g}° is not above "
-                                f"start.heading_tolerance_deg ({cfg.start.heading_tolerance_deg:g}"
-                                f"°): a robot started within the start tolerance would fault"))
-    if t.motor_cmd_timeout_s is not None and t.motor_cmd_timeout_s < 2 * ts:
-        problems.append(Problem("timeouts.motor_cmd_timeout_s",
-                                f"{t.motor_cmd_timeout_s} s is shorter than two loop periods "
-                                f"({2 * ts:g} s at {cfg.controller.rate_hz:g} Hz)"))
-    return problems
-
-
-def safety_problems(cfg: Config, cycles: SourceCycles) -> list[Problem]:
-    """The safety and resource bounds of values no single key holds.
-
-    Timeouts left automatic are resolved from the loop rate and the DBC's cycle times (a DBC
-    with ``GenMsgCycleTime`` 65535 gives a 196 s feedback timeout), so the resolved ones are
-    checked against :data:`MAX_WATCHDOG_S`, as are the ticks of ``monitor.send_error_ticks``;
-    the key's entry in ``[unsafe] allow`` lifts its bound. The black box's preallocated ticks
-    are bounded by :data:`BLACKBOX_MAX_ROWS`, without exception.
-    """
-    problems: list[Problem] = []
-    allowed = set(cfg.unsafe.allow)
-    tmo = resolve_timeouts(cfg, cycles)
-    ts = cfg.period_s
-    for key, value_s, origin in (
-            ("timeouts.pose_timeout_s", tmo.pose_s, cfg.timeouts.pose_timeout_s),
-            ("timeouts.feedback_timeout_s", tmo.feedback_s, cfg.timeouts.feedback_timeout_s),
-            ("timeouts.motor_cmd_timeout_s", tmo.motor_cmd_s, cfg.timeouts.motor_cmd_timeout_s)):
-        if key not in allowed and value_s > MAX_WATCHDOG_S:
-            how = ("" if origin is not None else
-                   " (automatic: from the loop rate, the DBC's cycle times and pose.max_age_s)")
-            problems.append(Problem(key, f"{value_s:g} s{how} is beyond the "
-                                         f"{MAX_WATCHDOG_S:g} s safety bound{_LIFT.format(key)}"))
-    send_s = cfg.monitor.send_error_ticks * ts
-    key = "monitor.send_error_ticks"
-    if key not in allowed and send_s > MAX_WATCHDOG_S * (1 + 1e-9):
-        problems.append(Problem(key, f"{cfg.monitor.send_error_ticks} ticks are {send_s:g} s at "
-                                     f"{cfg.controller.rate_hz:g} Hz, beyond the "
-                                     f"{MAX_WATCHDOG_S:g} s safety bound{_LIFT.format(key)}"))
-    rows = cfg.runtime.blackbox_s * cfg.controller.rate_hz
-    if rows > BLACKBOX_MAX_ROWS:
-        problems.append(Problem("runtime.blackbox_s",
-                                f"{cfg.runtime.blackbox_s:g} s are {rows:.0f} ticks at "
-                                f"{cfg.controller.rate_hz:g} Hz, more than the black box's "
-                                f"{BLACKBOX_MAX_ROWS} (it is preallocated)"))
-    return problems
-
-
-_LIFT = " (to go beyond it, name the key in the configuration's [unsafe] allow = [\"{}\"])"
-
-
-def check_safety(cfg: Config, cycles: SourceCycles, source: str) -> None:
-    """Raise the first of :func:`safety_problems` as a :class:`ConfigError` at ``source``."""
-    problems = safety_problems(cfg, cycles)
-    if problems:
-        raise ConfigError(problems[0].reason, f"{source}: {problems[0].key}")
 
 
 #: Keys whose value, when the file and the overrides leave them out, is the design's. They

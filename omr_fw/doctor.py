@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from omr_fw.config import BusConfig, Config, load_config
+from omr_fw.config import BusConfig, Config, load_config, replace
 from omr_fw.errors import ConfigError, OmrError, TablesError
 
 OK, WARN, FAIL, SKIP = "ok", "warn", "fail", "skip"
@@ -45,8 +45,6 @@ WANT_TXQUEUELEN = 1000
 WANT_RESTART_MS = 100
 #: restart-ms above this recovers too slowly for a 100 Hz loop to notice only a hiccup [ms].
 MAX_RESTART_MS = 1000
-#: Bus load above which a warning is given (the rest is margin for retransmissions).
-BUS_LOAD_WARN = 0.70
 #: SCHED_FIFO priority of the kernel's threaded interrupt handlers (the MCP2515's among them).
 IRQ_THREAD_PRIORITY = 50
 #: Priority the deployment recommends: below the IRQ threads, above everything else.
@@ -405,19 +403,22 @@ def _parse_cpu_list(text: str) -> set[int]:
 
 def check_config_file(_system: System, target: Target) -> Result:
     """The configuration loads and has no cross-field contradiction (DBC cycle times, bus load)."""
-    from omr_fw.config_check import check_config  # noqa: PLC0415 (pulls in the DBC)
+    from omr_fw.config_check import ERROR, problems  # noqa: PLC0415 (pulls in the DBC)
 
     where = target.config_path or "defaults"
     fix = f"omr-fw config check {target.config_name}"
     if target.cfg is None:
         return Result(FAIL, f"the configuration does not load: {target.config_error}", fix)
     try:
-        problems = check_config(target.cfg, target_dbc(target), with_trajectory=False)
+        found = problems(target.cfg, target_dbc(target))
     except OmrError:
         return Result(WARN, f"{where}: loads, but cross-checks need the DBC (see dbc)")
-    if problems:
-        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        return Result(FAIL, f"{problems[0].reason}, {where}: {problems[0].key}{more}", fix)
+    if found:
+        errors = [p for p in found if p.severity == ERROR]
+        first = (errors or found)[0]
+        more = f" (and {len(found) - 1} more)" if len(found) > 1 else ""
+        return Result(FAIL if errors else WARN, f"{first.reason}, {where}: {first.key}{more}",
+                      fix)
     if target.config_path is None:
         return Result(OK, "no --config: the paper's defaults (give the robot's file with "
                           "--config)")
@@ -790,6 +791,7 @@ def check_dbc(_system: System, target: Target) -> Result:
 
 def check_tables(_system: System, target: Target) -> Result:
     """The baked tables read, verify, match the configuration and fit the wheel-speed limit."""
+    from omr_fw.config_check import tables_problems  # noqa: PLC0415 (pulls in the DBC)
     from omr_fw.table_checks import check_tables_plausible  # noqa: PLC0415 (lazily)
     from omr_fw.tables import (  # noqa: PLC0415 (lazily)
         check_tables_dbc,
@@ -812,17 +814,27 @@ def check_tables(_system: System, target: Target) -> Result:
         check_tables_dbc(tables, _dbc_sha256(target), str(path))
     except TablesError as exc:
         return Result(FAIL, f"{exc.what} ({exc.where})", bake)
+    found = tables_problems(target.cfg, tables)
+    if found:
+        return Result(FAIL, f"{found[0].reason}, {target.config_path or 'defaults'}: "
+                            f"{found[0].key}", bake)
     need = float(tables.header.get("max_wheel_speed_rad_s", 0.0))
     limit = target.cfg.limits.wheel_speed_limit_rad_s
-    if need > limit:
-        return Result(FAIL, f"the tables need {need:.2f} rad/s, above "
-                            f"limits.wheel_speed_limit_rad_s = {limit:g}", bake)
     return Result(OK, f"{path}: {tables.n_rows} rows at {tables.rate_hz:g} Hz, max wheel speed "
                       f"{need:.2f} rad/s (limit {limit:g}), matches the configuration")
 
 
 def check_bus_load(system: System, target: Target) -> Result:
-    """The loop rate's frames fit the interface's real bitrate (warn > 70 %, fail > 100 %)."""
+    """The loop rate's frames fit the interface's real bitrate (the limits of ``config check``).
+
+    :func:`~omr_fw.config_check.bus_load_problems` judges it, at the link's bitrate when the
+    interface reports one.
+    """
+    from omr_fw.config_check import (  # noqa: PLC0415 (pulls in the DBC)
+        BUS_LOAD_WARN_FRACTION,
+        ERROR,
+        bus_load_problems,
+    )
     from omr_fw.protocol.busload import bus_load, max_rate_hz  # noqa: PLC0415
 
     if target.cfg is None:
@@ -842,18 +854,14 @@ def check_bus_load(system: System, target: Target) -> Result:
             f"{load.frames_per_s:.0f} frames/s with worst-case bit stuffing")
     if target.interface == "virtual" or (link is not None and link.kind == "vcan"):
         return Result(OK, f"{text} (virtual bus: no physical limit)")
-    fits = math.floor(max_rate_hz(db, bitrate))
-    margin = math.floor(max_rate_hz(db, bitrate, BUS_LOAD_WARN))
+    found = bus_load_problems(replace(target.cfg, "bus", bitrate=bitrate), db)
+    if not found:
+        return Result(OK, text)
+    margin = math.floor(max_rate_hz(db, bitrate, BUS_LOAD_WARN_FRACTION))
     fix = (f"set controller.rate_hz = {margin} in {target.config_name} and bake the tables "
            "again (or raise the bitrate of every node)")
-    if load.fraction > 1.0:
-        return Result(FAIL, f"{text}: the bus cannot carry it; the highest rate that fits is "
-                            f"{fits} Hz", fix)
-    if load.fraction > BUS_LOAD_WARN:
-        return Result(WARN, f"{text}: above {BUS_LOAD_WARN:.0%}, little room for "
-                            f"retransmissions; {margin} Hz stays below it (at most {fits} Hz "
-                            "fits)", fix)
-    return Result(OK, text)
+    return Result(FAIL if found[0].severity == ERROR else WARN, f"{text}: {found[0].reason}",
+                  fix)
 
 
 #: Every check, in report order.

@@ -125,9 +125,14 @@ def _check_bounds(value: Any, meta: Mapping[str, Any], where: str, *,
         safe = meta.get("safe_le")
         if safe is not None and not unsafe_ok and not value <= safe:
             key = where.rpartition(": ")[2].split("[")[0]
-            raise ConfigError(f"must be at most {safe:g}, its safety bound, got {_show(value)} "
-                              f"(to go beyond it, name the key in the configuration's "
-                              f"[{UNSAFE_SECTION}] allow = [\"{key}\"])", where)
+            raise ConfigError(f"must be at most {safe:g}, its safety bound, got {_show(value)}"
+                              f"{lift_hint(key)}", where)
+
+
+def lift_hint(key: str) -> str:
+    """How a message says to lift ``key``'s safety bound (the one way: ``[unsafe] allow``)."""
+    return (f" (to go beyond it, name the key in the configuration's [{UNSAFE_SECTION}] "
+            f"allow = [\"{key}\"])")
 
 
 def _show(value: float) -> str:

@@ -12,9 +12,9 @@ import math
 import numpy as np
 import pytest
 
+from omr_fw import config_check
 from omr_fw.bake import bake, wheel_speed_demand_rad_s
 from omr_fw.config import Config, load_config, replace
-from omr_fw.config_check import check_config, check_trajectory
 from omr_fw.errors import DesignError
 from omr_fw.kinematics import MecanumKinematics
 from omr_fw.protocol.dbc import load_dbc
@@ -158,19 +158,20 @@ def test_wheel_speed_limit_is_checked() -> None:
 def test_config_check_reports_the_trajectory_wheel_speed() -> None:
     assert round(wheel_speed_demand_rad_s(Config()), 2) == 20.64
     cfg = load_config(None, ["limits.wheel_speed_limit_rad_s=15"])
-    problems = check_trajectory(cfg)
+    problems = config_check.check_trajectory(cfg)
     assert [p.key for p in problems] == ["limits.wheel_speed_limit_rad_s"]
     assert "15 rad/s" in problems[0].reason
     assert "20.64 rad/s" in problems[0].reason
     db = load_dbc()
-    assert [p.key for p in check_config(cfg, db)] == ["limits.wheel_speed_limit_rad_s"]
-    assert check_config(cfg, db, with_trajectory=False) == []
-    assert check_config(Config(), db) == []
+    assert [p.key for p in config_check.problems(cfg, db, trajectory=True)] == [
+        "limits.wheel_speed_limit_rad_s"]
+    assert config_check.problems(cfg, db) == []
+    assert config_check.problems(Config(), db, trajectory=True) == []
 
 
 def test_config_check_reports_a_path_that_does_not_move() -> None:
     cfg = load_config(None, ["trajectory.control_points_m=[[1, 1], [1, 1]]"])
-    problems = check_trajectory(cfg)
+    problems = config_check.check_trajectory(cfg)
     assert [p.key for p in problems] == ["trajectory.control_points_m"]
     assert "zero length" in problems[0].reason
 
@@ -188,7 +189,7 @@ def test_geared_and_mirrored_motors() -> None:
     w3_peak = float(np.max(np.abs(plain.column("w3_ff_rad_s"))))
     assert geared.header["max_motor_speed_rad_s"] == pytest.approx(
         max(12.5 * w3_peak, plain.header["max_motor_speed_rad_s"]), rel=1e-6)
-    assert check_trajectory(cfg) == []
+    assert config_check.check_trajectory(cfg) == []
 
 
 def test_a_bake_too_large_is_refused_before_allocating() -> None:

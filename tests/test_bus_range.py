@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from omr_fw.config import load_config
-from omr_fw.config_check import MAX_WHEEL_QUANTUM_RAD_S, check_bus_range, check_config
+from omr_fw.config_check import MAX_WHEEL_QUANTUM_RAD_S, check_bus_range, problems
 from omr_fw.protocol.dbc import default_dbc_path, load_dbc
 
 DB = load_dbc()
@@ -60,9 +60,9 @@ def test_an_encoder_count_that_wraps_within_a_feedback_cycle_is_refused() -> Non
     assert "8388608 that W3_Position (24 bits, wrapping)" in problems[0].reason
 
 
-def test_check_config_includes_the_bus_range() -> None:
-    problems = check_config(load_config(None, [TOO_FAST]), DB, with_trajectory=False)
-    assert "W1_SpeedCmd" in problems[0].reason
+def test_problems_include_the_bus_range() -> None:
+    found = problems(load_config(None, [TOO_FAST]), DB)
+    assert "W1_SpeedCmd" in found[0].reason
 
 
 @pytest.fixture

@@ -19,8 +19,8 @@ from omr_fw.config import (
     load_config,
     render,
     resolve_timeouts,
-    safety_problems,
 )
+from omr_fw.config_check import safety_problems
 from omr_fw.errors import ConfigError
 from omr_fw.protocol.dbc import default_dbc_path
 

@@ -33,7 +33,8 @@ from hil import cli as hil_cli
 from hil.plant_config import PlantConfig, validate_plant
 from omr_fw import cli as fw_cli
 from omr_fw.bake import bake
-from omr_fw.config import Config, load_config, safety_problems
+from omr_fw.config import Config, load_config
+from omr_fw.config_check import safety_problems
 from omr_fw.errors import ConfigError
 from omr_fw.protocol.dbc import default_dbc_path, load_dbc, source_cycles
 from omr_fw.tables import _CRC, _PREAMBLE, FORMAT_VERSION, MAGIC, tables_to_bytes

@@ -20,7 +20,8 @@ from hil.faults import parse_injection
 from hil.plant_config import load_plant
 from hil.sil import Rig, run_sil
 from omr_fw.bake import bake
-from omr_fw.config import Config, cross_check, load_config
+from omr_fw.config import Config, load_config
+from omr_fw.config_check import cross_check
 from omr_fw.kinematics import MecanumKinematics
 from omr_fw.protocol.codec import build_codecs
 from omr_fw.protocol.dbc import load_dbc, source_cycles

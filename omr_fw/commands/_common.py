@@ -6,10 +6,16 @@ import argparse
 import dataclasses
 import math
 import os
+import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from omr_fw.config import Config, load_config, replace
 from omr_fw.errors import UsageError
+
+if TYPE_CHECKING:
+    from omr_fw.config_check import Problem
 
 #: Environment variable naming the configuration file when ``--config`` is not given.
 CONFIG_ENV = "OMR_FW_CONFIG"
@@ -139,3 +145,19 @@ def check_seconds(value: float | None, flag: str, *, low_s: float = 0.0, high_s:
         raise UsageError(f"must be a number of seconds, {low} and at most {high_s:g}, got "
                          f"{value}", flag)
     return value
+
+
+def check_problems(found: Sequence[Problem], where: Callable[[str], str]) -> None:
+    """Refuse on the first error of ``found``, the others as its notes; print the warnings.
+
+    The one format of every command's problems (:func:`omr_fw.config_check.refuse`).
+    """
+    from omr_fw.config_check import refuse  # the DBC's checks: not for `omr-fw --help`
+
+    for line in refuse(found, where):
+        print(line, file=sys.stderr)
+
+
+def at_source(source: str) -> Callable[[str], str]:
+    """The place of a config key in messages: ``SOURCE: key``."""
+    return lambda key: f"{source}: {key}"

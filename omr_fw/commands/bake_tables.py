@@ -13,10 +13,14 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from omr_fw.commands._common import add_config_args, flag_number, resolve_config_arg
+from omr_fw.commands._common import (
+    add_config_args,
+    check_problems,
+    flag_number,
+    resolve_config_arg,
+)
 from omr_fw.config import DESIGNS, load_config, replace
-from omr_fw.config_check import check_config
-from omr_fw.errors import ConfigError
+from omr_fw.config_check import problems
 from omr_fw.protocol.dbc import load_dbc_for
 from omr_fw.tables import TABLES_ENV, default_tables_path, write_tables
 
@@ -69,9 +73,7 @@ def _run(args: argparse.Namespace) -> int:
     def key_where(key: str) -> str:
         return flagged.get(key) or f"{source}: {key}"
 
-    problems = check_config(cfg, load_dbc_for(cfg.bus), with_trajectory=False)
-    if problems:
-        raise ConfigError(problems[0].reason, key_where(problems[0].key))
+    check_problems(problems(cfg, load_dbc_for(cfg.bus)), key_where)
     out = Path(args.output) if args.output else default_tables_path()
     report = bake_report(cfg, key_where)
     write_tables(out, report.tables)

@@ -6,10 +6,9 @@ import argparse
 import sys
 from typing import Any
 
-from omr_fw.commands._common import add_config_args, config_from_args
+from omr_fw.commands._common import add_config_args, at_source, check_problems, config_from_args
 from omr_fw.config import load_config, render
-from omr_fw.config_check import check_config
-from omr_fw.errors import ConfigError
+from omr_fw.config_check import problems
 from omr_fw.protocol.dbc import load_dbc_for, source_cycles
 
 
@@ -44,8 +43,4 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _raise_problems(cfg: Any, db: Any, source: str) -> None:
-    problems = check_config(cfg, db)
-    for extra in problems[1:]:
-        print(f"error: {extra.reason}, {source}: {extra.key}", file=sys.stderr)
-    if problems:
-        raise ConfigError(problems[0].reason, f"{source}: {problems[0].key}")
+    check_problems(problems(cfg, db, trajectory=True), at_source(source))

@@ -28,14 +28,16 @@ from typing import Any
 from omr_fw.commands._common import (
     add_bus_args,
     add_config_args,
+    at_source,
+    check_problems,
     check_seconds,
     config_from_args,
     describe_config,
 )
-from omr_fw.config import Config, resolve_timeouts
-from omr_fw.config_check import check_config
-from omr_fw.errors import ConfigError, TablesError, UsageError
-from omr_fw.protocol.busload import bus_load, max_rate_hz
+from omr_fw.config import Config, replace, resolve_timeouts
+from omr_fw.config_check import problems, tables_problems
+from omr_fw.errors import TablesError, UsageError
+from omr_fw.protocol.busload import bus_load
 from omr_fw.protocol.dbc import (
     dbc_identity_of,
     dbc_sha256_of,
@@ -48,8 +50,6 @@ from omr_fw.protocol.dbc import (
 STUCK_S = 1.0
 #: Longest ``--duration`` [s] (a year); without the flag the firmware runs until a signal.
 MAX_DURATION_S = 365 * 86400.0
-#: Load above which a real bus gets a warning at start-up.
-BUS_LOAD_WARN = 0.70
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -131,21 +131,12 @@ def _startup_report(cfg: Config, tables: Any, path: Path, db: Any, *, interface:
     load = bus_load(db, c.rate_hz, bitrate)
     print(f"  bus: {interface} {channel} at {bitrate} bit/s, load {load.fraction:.1%} "
           f"({load.frames_per_s:.0f} frames/s, worst-case stuffing)", file=sys.stderr)
-    if interface != "virtual":
-        if load.fraction > 1.0:
-            raise ConfigError(
-                f"{c.rate_hz:g} Hz needs {load.fraction:.0%} of the bus; the highest rate "
-                f"that fits is {max_rate_hz(db, bitrate):.0f} Hz", "controller.rate_hz")
-        if load.fraction > BUS_LOAD_WARN:
-            print(f"warning: bus load {load.fraction:.0%} is above {BUS_LOAD_WARN:.0%}; "
-                  f"{max_rate_hz(db, bitrate, BUS_LOAD_WARN):.0f} Hz would stay below it",
-                  file=sys.stderr)
 
 
 def _run(args: argparse.Namespace) -> int:
     import can
 
-    from omr_fw.busio import describe_filters, firmware_rx_filters, open_bus
+    from omr_fw.busio import describe_filters, firmware_rx_filters, open_bus, resolve_bus
     from omr_fw.runtime.blackbox import check_writable
     from omr_fw.runtime.deploy_opts import apply_deploy_options
     from omr_fw.runtime.firmware import Firmware
@@ -161,16 +152,13 @@ def _run(args: argparse.Namespace) -> int:
                          "against: add --assume-at-start to state that the robot stands at "
                          "the trajectory's start", "--autostart")
     db = load_dbc_for(cfg.bus)
-    problems = check_config(cfg, db, with_trajectory=False)
-    if problems:
-        raise ConfigError(problems[0].reason, f"{args.config or 'defaults'}: {problems[0].key}")
+    settings = resolve_bus(args.interface, args.channel, args.bitrate, cfg.bus)
+    on_bus = replace(cfg, "bus", interface=settings.interface, bitrate=settings.bitrate)
+    where = at_source(args.config or "defaults")
+    check_problems(problems(on_bus, db), where)
     tables, path = _load_tables(args, cfg)
     check_tables_dbc(tables, dbc_sha256_of(db), str(path))
-    limit = cfg.limits.wheel_speed_limit_rad_s
-    need = float(tables.header.get("max_wheel_speed_rad_s", 0.0))
-    if need > limit:
-        raise ConfigError(f"the tables need {need:.2f} rad/s but the wheel-speed limit is "
-                          f"{limit:g} rad/s", "limits.wheel_speed_limit_rad_s")
+    check_problems(tables_problems(cfg, tables), where)
     filters = firmware_rx_filters(db) if args.kernel_filter else None
     bus = open_bus(args.interface, args.channel, args.bitrate, cfg.bus, filters)
     interface = str(getattr(bus, "_omr_interface", args.interface or cfg.bus.interface or "?"))

@@ -83,8 +83,8 @@ def _sim(args: argparse.Namespace) -> int:
     check_seed(args.seed)
     inject = [parse_injection(text) for text in args.inject]
     cfg = config_with_design_and_rate(args)
-    _check_safety(cfg, args.config or "defaults")
     plant = load_plant(args.plant, list(args.overrides))
+    _check_problems(cfg, plant, args)
     if args.compare:
         if args.tables or args.plot or args.log or inject:
             raise UsageError("bakes and runs both designs itself: no --tables, --plot, --log "
@@ -168,15 +168,23 @@ def _tables(args: argparse.Namespace, cfg: Config) -> Any:
     return bake(cfg)
 
 
-def _check_safety(cfg: Config, source: str) -> None:
-    """The safety bounds of the resolved timeouts and the black box's size, as ``run`` has.
+def _check_problems(cfg: Config, plant: Any, args: argparse.Namespace) -> None:
+    """:func:`~omr_fw.config_check.problems` of the config and the plant, as ``run`` has.
 
-    Not all of ``run``'s checks: the bus load of the real bus is only reported here.
+    On python-can's virtual bus, where the simulation runs: the load of the real bus is only
+    reported (:func:`_print_bus_load`). A plant key is named by ``plant NAME`` or ``plant FILE``.
     """
-    from omr_fw.config import check_safety
-    from omr_fw.protocol.dbc import load_dbc, source_cycles
+    from omr_fw.commands._common import check_problems
+    from omr_fw.config import replace
+    from omr_fw.config_check import VIRTUAL_INTERFACE, problems
+    from omr_fw.protocol.dbc import load_dbc_for
 
-    check_safety(cfg, source_cycles(load_dbc()), source)
+    config_source = args.config or "defaults"
+    virtual = replace(cfg, "bus", interface=VIRTUAL_INTERFACE)
+    plant_source = f"plant {args.plant}"
+    check_problems(problems(virtual, load_dbc_for(cfg.bus), plant=plant),
+                   lambda key: f"{plant_source if key.startswith('plant.') else config_source}: "
+                               f"{key}")
 
 
 def _check_injections(inject: list[Any], cfg: Config, tables: Any) -> None:

@@ -119,6 +119,8 @@ class OmrMotorLink:
         self.frame_ids: tuple[int, ...] = tuple(c.frame_id for c in fb)
         #: Setpoint/enable IDs this link sends.
         self.tx_frame_ids: tuple[int, ...] = (*(c.frame_id for c in cmd), ec.frame_id)
+        #: Data length of each transmitted ID.
+        self.tx_lengths: dict[int, int] = {c.frame_id: c.length for c in (*cmd, ec)}
         #: W<n>_Status value table by name, from the DBC (``status_codes["Enabled"]``).
         self.status_codes: dict[str, int] = {
             label: code for code, label in (fb[0].choices[self._fb_slots[0][2]] or {}).items()}
@@ -180,8 +182,13 @@ class OmrMotorLink:
         self.enable_frame(enabled=True, clear_fault=clear_fault)
         return self._enable_frames
 
-    def disarm_frames(self, *, clear_fault: bool = False) -> tuple[Frame]:
-        """:meth:`enable_frame` asking for disabled motors, as the one frame of a tuple."""
+    def disarm_frames(self, *, clear_fault: bool = False, estop: bool = False) -> tuple[Frame]:
+        """:meth:`enable_frame` asking for disabled motors, as the one frame of a tuple.
+
+        This protocol has no E-stop command: the disable is its E-stop (``estop`` changes
+        nothing).
+        """
+        del estop
         self.enable_frame(enabled=False, clear_fault=clear_fault)
         return self._enable_frames
 

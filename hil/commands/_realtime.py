@@ -24,7 +24,7 @@ from hil.emulator import Emulator, snapshot
 from hil.plant_config import PlantConfig
 from hil.realtime import STEP_S, run_realtime
 from hil.truth_log import TruthLog
-from omr_fw.commands._common import check_seed
+from omr_fw.cli_options import check_seed
 from omr_fw.config import Config
 from omr_fw.errors import UsageError
 from omr_fw.protocol.dbc import load_dbc_for

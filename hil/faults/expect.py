@@ -12,7 +12,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from omr_fw.runtime.monitors import SLIP_WINDOW_S
+from omr_fw.reaction_times import SLIP_WINDOW_S
 
 #: Margin on every expected stop latency, for the tick quantisation of detection and stop [s].
 STOP_MARGIN_S = 0.05

@@ -12,7 +12,6 @@ import argparse
 from hil.plant_config import NAMED_PLANTS, PlantConfig, load_plant, validate_plant
 from omr_fw.cli_options import flag_number
 from omr_fw.config import Config, load_config
-from omr_fw.errors import ConfigError
 
 
 def add_plant_args(parser: argparse.ArgumentParser) -> None:
@@ -33,7 +32,7 @@ def load(args: argparse.Namespace) -> tuple[Config, PlantConfig, float]:
     """The configuration, the plant and the firmware's loop rate [Hz] the options give.
 
     A plant that does not fit the rate is a :class:`ConfigError` naming the plant (file or
-    name, and whether ``--set`` changed it) and the knob.
+    name, and whether ``--set`` changed it) and the knob, its other problems as notes.
     """
     overrides = list(args.overrides)
     cfg = load_config(args.config, overrides)
@@ -41,10 +40,7 @@ def load(args: argparse.Namespace) -> tuple[Config, PlantConfig, float]:
     rate = cfg.controller.rate_hz
     if args.rate is not None:
         rate = flag_number(str(args.rate), "--rate", cfg, "controller", "rate_hz")
-    try:
-        validate_plant(plant, rate, cfg=cfg)
-    except ConfigError as exc:
-        raise ConfigError(exc.what, f"{_source(args)}: {exc.where}") from None
+    validate_plant(plant, rate, cfg=cfg, source=_source(args))
     return cfg, plant, rate
 
 

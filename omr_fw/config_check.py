@@ -27,7 +27,7 @@ from omr_fw.config import (
     resolve_timeouts,
 )
 from omr_fw.errors import ConfigError, DesignError, ProtocolError
-from omr_fw.protocol.busload import bus_load, max_rate_hz
+from omr_fw.protocol.busload import bus_load, max_rate_hz, motor_traffic
 from omr_fw.protocol.dbc import message, source_cycles
 from omr_fw.schema import lift_hint
 
@@ -89,6 +89,7 @@ def problems(cfg: Config, db: Any, plant: PlantChecks | None = None, *,
     """
     found = cross_check(cfg, source_cycles(db))
     found += check_bus_range(cfg, db)
+    found += motor_link_problems(cfg, db)
     if cfg.bus.interface != VIRTUAL_INTERFACE:
         found += bus_load_problems(cfg, db)
     if trajectory:
@@ -186,6 +187,19 @@ def safety_problems(cfg: Config, cycles: SourceCycles) -> list[Problem]:
     return found
 
 
+def motor_link_problems(cfg: Config, db: Any) -> list[Problem]:
+    """Why the configured motor link cannot be built, if it cannot.
+
+    An unknown or unavailable protocol; node IDs whose frames are the firmware's own (an ODrive
+    acts on every ID of its node).
+    """
+    try:
+        motor_traffic(cfg, db)
+    except ConfigError as exc:
+        return [Problem(exc.where or "motors.protocol", exc.what)]
+    return []
+
+
 def bus_load_problems(cfg: Config, db: Any) -> list[Problem]:
     """The loop rate's frames against ``cfg.bus.bitrate``: an error or a warning, or nothing.
 
@@ -193,14 +207,18 @@ def bus_load_problems(cfg: Config, db: Any) -> list[Problem]:
     The rates named are whole hertz rounded down, so the one said to fit does.
     """
     rate, bitrate = cfg.controller.rate_hz, cfg.bus.bitrate
-    load = bus_load(db, rate, bitrate)
-    fits = math.floor(max_rate_hz(db, bitrate, BUS_LOAD_MAX_FRACTION))
+    try:
+        traffic = motor_traffic(cfg, db)
+    except ConfigError:
+        return []               # the motor link's own problem: :func:`motor_link_problems`
+    load = bus_load(db, rate, bitrate, traffic)
+    fits = math.floor(max_rate_hz(db, bitrate, BUS_LOAD_MAX_FRACTION, traffic))
     if load.fraction > BUS_LOAD_MAX_FRACTION:
         return [Problem("controller.rate_hz",
                         f"{rate:g} Hz needs {load.fraction:.0%} of a {bitrate} bit/s bus; the "
                         f"highest rate that fits is {fits} Hz")]
     if load.fraction > BUS_LOAD_WARN_FRACTION:
-        margin = math.floor(max_rate_hz(db, bitrate, BUS_LOAD_WARN_FRACTION))
+        margin = math.floor(max_rate_hz(db, bitrate, BUS_LOAD_WARN_FRACTION, traffic))
         return [Problem("controller.rate_hz",
                         f"{rate:g} Hz puts {load.fraction:.0%} on a {bitrate} bit/s bus, above "
                         f"{BUS_LOAD_WARN_FRACTION:.0%}: little room for retransmissions; "

@@ -835,7 +835,7 @@ def check_bus_load(system: System, target: Target) -> Result:
         ERROR,
         bus_load_problems,
     )
-    from omr_fw.protocol.busload import bus_load, max_rate_hz  # noqa: PLC0415
+    from omr_fw.protocol.busload import bus_load, max_rate_hz, motor_traffic  # noqa: PLC0415
 
     if target.cfg is None:
         return Result(SKIP, "not checked: the configuration did not load (see config)")
@@ -849,7 +849,11 @@ def check_bus_load(system: System, target: Target) -> Result:
     else:
         bitrate, source = target.cfg.bus.bitrate, "[bus] bitrate"
     rate = target.cfg.controller.rate_hz
-    load = bus_load(db, rate, bitrate)
+    try:
+        traffic = motor_traffic(target.cfg, db)
+    except OmrError:
+        return Result(SKIP, "not checked: the motor link cannot be built (see config)")
+    load = bus_load(db, rate, bitrate, traffic)
     text = (f"{load.fraction:.0%} of {bitrate} bit/s ({source}) at {rate:g} Hz, "
             f"{load.frames_per_s:.0f} frames/s with worst-case bit stuffing")
     if target.interface == "virtual" or (link is not None and link.kind == "vcan"):
@@ -857,7 +861,7 @@ def check_bus_load(system: System, target: Target) -> Result:
     found = bus_load_problems(replace(target.cfg, "bus", bitrate=bitrate), db)
     if not found:
         return Result(OK, text)
-    margin = math.floor(max_rate_hz(db, bitrate, BUS_LOAD_WARN_FRACTION))
+    margin = math.floor(max_rate_hz(db, bitrate, BUS_LOAD_WARN_FRACTION, traffic))
     fix = (f"set controller.rate_hz = {margin} in {target.config_name} and bake the tables "
            "again (or raise the bitrate of every node)")
     return Result(FAIL if found[0].severity == ERROR else WARN, f"{text}: {found[0].reason}",

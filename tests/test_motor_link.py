@@ -18,7 +18,7 @@ import pytest
 
 from omr_fw.config import Config, load_config, replace
 from omr_fw.protocol import motor_link
-from omr_fw.protocol.busload import bus_load, max_rate_hz
+from omr_fw.protocol.busload import bus_load, frame_bits_worst_case, max_rate_hz, motor_traffic
 from omr_fw.protocol.dbc import load_dbc
 from omr_fw.protocol.motor_link import (
     MOTOR_PROTOCOLS,
@@ -128,18 +128,21 @@ def test_config_check_refuses_an_unknown_motor_protocol(tmp_path: Path) -> None:
     assert load_config(None, ["motors.protocol=omr"]).motors.protocol == "omr"
 
 
-class HalfLink(OmrMotorLink):
-    """A backend that sends only MotorCmdA every tick (MotorCmdB at its DBC cycle)."""
-
-    per_tick_messages = ("MotorCmdA",)
-
-
-def test_the_bus_load_counts_the_backends_per_tick_frames(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    rate_hz, bitrate = 250.0, 500_000
-    omr = bus_load(DB, rate_hz, bitrate, "omr")
-    monkeypatch.setitem(motor_link.BACKENDS, "half", (__name__, HalfLink.__name__))
-    half = bus_load(DB, rate_hz, bitrate, "half")
-    cmd_b = DB.get_message_by_name("MotorCmdB")
-    assert omr.frames_per_s - half.frames_per_s == rate_hz - 1000.0 / cmd_b.cycle_time
-    assert max_rate_hz(DB, bitrate, protocol="half") > max_rate_hz(DB, bitrate, protocol="omr")
+def test_the_bus_load_counts_the_configured_backends_frames() -> None:
+    """The own frames (pose 2 x 100/s, FwStatus and FwTelemetry 10/s each) plus the motor side:
+    the own protocol's two setpoints per tick, MotorEnable 10/s and four WheelFb 100/s each; an
+    ODrive's four Set_Input_Vel per tick, four encoder estimates 100/s and four heartbeats 10/s,
+    and none of the own motor frames."""
+    rate_hz, bitrate = 100.0, 250_000
+    own = 2 * 100 + 10 + 10
+    omr = bus_load(DB, rate_hz, bitrate, motor_traffic(load_config(None, []), DB))
+    assert omr.frames_per_s == own + 2 * rate_hz + 10 + 4 * 100
+    assert omr == bus_load(DB, rate_hz, bitrate)            # None: the own protocol's frames
+    odrive_cfg = load_config(None, ["motors.protocol=odrive"])
+    odrive = bus_load(DB, rate_hz, bitrate, motor_traffic(odrive_cfg, DB))
+    assert odrive.frames_per_s == own + 4 * rate_hz + 4 * 100 + 4 * 10
+    assert odrive.bits_per_s == odrive.frames_per_s * frame_bits_worst_case(8)
+    per_tick_bits = 4 * frame_bits_worst_case(8)
+    fits = max_rate_hz(DB, bitrate, traffic=motor_traffic(odrive_cfg, DB))
+    assert fits == pytest.approx((bitrate - (own + 440) * frame_bits_worst_case(8))
+                                 / per_tick_bits)

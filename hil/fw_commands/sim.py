@@ -204,10 +204,11 @@ def _print_bus_load(cfg: Config) -> None:
 
     Reported, not enforced: the simulation itself runs on python-can's virtual bus.
     """
-    from omr_fw.protocol.busload import bus_load
+    from omr_fw.protocol.busload import bus_load, motor_traffic
     from omr_fw.protocol.dbc import load_dbc_for
 
-    load = bus_load(load_dbc_for(cfg.bus), cfg.controller.rate_hz, cfg.bus.bitrate)
+    db = load_dbc_for(cfg.bus)
+    load = bus_load(db, cfg.controller.rate_hz, cfg.bus.bitrate, motor_traffic(cfg, db))
     print(f"bus load at {cfg.controller.rate_hz:g} Hz on {cfg.bus.bitrate} bit/s: "
           f"{load.fraction:.1%} ({load.frames_per_s:.0f} frames/s, worst-case stuffing; "
           "virtual bus here, reported only)", file=sys.stderr)

@@ -36,7 +36,7 @@ from omr_fw.commands._common import (
 from omr_fw.config import Config, replace, resolve_timeouts
 from omr_fw.config_check import problems, tables_problems
 from omr_fw.errors import TablesError, UsageError
-from omr_fw.protocol.busload import bus_load
+from omr_fw.protocol.busload import bus_load, motor_traffic
 from omr_fw.protocol.dbc import (
     dbc_identity_of,
     dbc_sha256_of,
@@ -126,7 +126,7 @@ def _startup_report(cfg: Config, tables: Any, path: Path, db: Any, *, interface:
     if cfg.unsafe.allow:
         print(f"warning: safety bounds lifted by [unsafe] allow: {', '.join(cfg.unsafe.allow)}",
               file=sys.stderr)
-    load = bus_load(db, c.rate_hz, bitrate)
+    load = bus_load(db, c.rate_hz, bitrate, motor_traffic(cfg, db))
     print(f"  bus: {interface} {channel} at {bitrate} bit/s, load {load.fraction:.1%} "
           f"({load.frames_per_s:.0f} frames/s, worst-case stuffing)", file=sys.stderr)
 

@@ -1,23 +1,25 @@
-"""CAN bus load of the firmware's frame set, from the DBC's cycle times.
+"""CAN bus load of the firmware's frame set: its own DBC's frames and the motor link's.
 
-The bus is the physical limit of the loop rate: the motor link's setpoint frames go every tick
-(its backend's ``per_tick_messages``, :mod:`omr_fw.protocol.motor_link`), everything else at its
-DBC cycle time. Worst-case bit stuffing of a classic frame with an 11-bit ID is
+The bus is the physical limit of the loop rate. The firmware's own frames (host, pose, status,
+telemetry) go at their DBC cycle times; the motor side is whatever the configured backend puts
+on the bus in both directions (:class:`Traffic`, from its ``bus_traffic()``): the own
+protocol's setpoints every tick and feedback at its cycle, an ODrive's Set_Input_Vel every tick
+and its heartbeats and encoder estimates at theirs. The own protocol's motor frames in the DBC
+(:data:`~omr_fw.protocol.omr_motors.MOTOR_MESSAGES`) count only through its backend.
+
+Worst-case bit stuffing of a classic frame with an 11-bit ID is
 ``(34 + 8·n) + 10 + floor((34 + 8·n − 1) / 4)`` bits plus 3 bits of interframe space: 135 bits for
 8 data bytes.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from omr_fw.protocol.motor_link import MOTOR_PROTOCOLS, motor_link_class
-
-
-def per_tick_messages(protocol: str) -> tuple[str, ...]:
-    """DBC names of the frames motor protocol ``protocol`` sends every tick (its backend's)."""
-    return tuple(motor_link_class(protocol).per_tick_messages)
+from omr_fw.protocol.motor_link import Traffic
+from omr_fw.protocol.omr_motors import MOTOR_MESSAGES, omr_bus_traffic
 
 
 def frame_bits_worst_case(data_bytes: int) -> int:
@@ -43,28 +45,48 @@ class BusLoad:
         return self.bits_per_s / self.bitrate
 
 
+def _per_s(t: Traffic, rate_hz: float) -> float:
+    return t.count * (rate_hz if t.cycle_s is None else 1.0 / t.cycle_s)
+
+
+def _frame_set(db: Any, traffic: Sequence[Traffic] | None) -> tuple[Traffic, ...]:
+    """The firmware's own cyclic frames of ``db`` and the motor side (default: the own one's)."""
+    own = tuple(Traffic(m.name, m.length, 1, m.cycle_time / 1000.0) for m in db.messages
+                if m.name not in MOTOR_MESSAGES and m.cycle_time)
+    return own + tuple(omr_bus_traffic(db) if traffic is None else traffic)
+
+
 def bus_load(db: Any, rate_hz: float, bitrate: int,
-             protocol: str = MOTOR_PROTOCOLS[0]) -> BusLoad:
-    """Load of every cyclic DBC message plus motor protocol ``protocol``'s per-tick frames."""
-    per_tick = per_tick_messages(protocol)
+             traffic: Sequence[Traffic] | None = None) -> BusLoad:
+    """Load of the firmware's cyclic frames in ``db`` plus the motor link's ``traffic``.
+
+    ``traffic`` is the configured backend's ``bus_traffic()`` (:func:`motor_traffic`); None
+    stands for the own motor protocol's frames in ``db``.
+    """
     bits = 0.0
     frames = 0.0
-    for msg in db.messages:
-        if msg.name in per_tick:
-            per_s = rate_hz
-        elif msg.cycle_time:
-            per_s = 1000.0 / msg.cycle_time
-        else:
-            continue
+    for t in _frame_set(db, traffic):
+        per_s = _per_s(t, rate_hz)
         frames += per_s
-        bits += per_s * frame_bits_worst_case(msg.length)
+        bits += per_s * frame_bits_worst_case(t.data_bytes)
     return BusLoad(rate_hz=rate_hz, bitrate=bitrate, bits_per_s=bits, frames_per_s=frames)
 
 
 def max_rate_hz(db: Any, bitrate: int, fraction: float = 1.0,
-                protocol: str = MOTOR_PROTOCOLS[0]) -> float:
+                traffic: Sequence[Traffic] | None = None) -> float:
     """Highest loop rate whose load stays at or below ``fraction`` of the bitrate."""
-    base = bus_load(db, 0.0, bitrate, protocol).bits_per_s
-    names = per_tick_messages(protocol)
-    per_tick = sum(frame_bits_worst_case(m.length) for m in db.messages if m.name in names)
+    frame_set = _frame_set(db, traffic)
+    base = bus_load(db, 0.0, bitrate, traffic).bits_per_s
+    per_tick = sum(t.count * frame_bits_worst_case(t.data_bytes) for t in frame_set
+                   if t.cycle_s is None)
     return max(0.0, (fraction * bitrate - base) / per_tick)
+
+
+def motor_traffic(cfg: Any, db: Any) -> tuple[Traffic, ...]:
+    """What the motor link ``cfg`` configures puts on the bus (its backend built once).
+
+    Raises the backend's ConfigError (an unknown protocol, a node ID on the firmware's frames).
+    """
+    from omr_fw.protocol.motor_link import open_motor_link  # noqa: PLC0415 (import cycle)
+
+    return tuple(open_motor_link(cfg.motors.protocol, db, cfg=cfg).bus_traffic())

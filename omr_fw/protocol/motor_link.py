@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 from omr_fw.errors import ConfigError
@@ -39,6 +40,18 @@ BACKENDS: dict[str, tuple[str, str]] = {
 MOTOR_PROTOCOLS: tuple[str, ...] = tuple(BACKENDS)
 #: The configuration key that selects the backend.
 PROTOCOL_KEY = "motors.protocol"
+
+
+@dataclass(frozen=True)
+class Traffic:
+    """One kind of frame a motor link puts on the bus, in either direction (for the bus load)."""
+
+    name: str
+    data_bytes: int
+    #: Frames of this kind per tick (``cycle_s`` None) or per cycle.
+    count: int
+    #: Their cycle [s]; None: every tick.
+    cycle_s: float | None
 
 
 class MotorProtocolError(ConfigError):
@@ -101,6 +114,10 @@ class MotorLink(Protocol):
 
     def motors_faulted(self) -> bool:
         """Some motor's last accepted status reports a fault of its own (diagnostics)."""
+        ...
+
+    def bus_traffic(self) -> tuple[Traffic, ...]:
+        """Every frame of this protocol on the bus, both directions, with its rate (bus load)."""
         ...
 
 

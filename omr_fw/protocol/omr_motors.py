@@ -32,6 +32,7 @@ from omr_fw.protocol.e2e import (
     RxStatus,
 )
 from omr_fw.protocol.frame_buffer import FrameBuffer
+from omr_fw.protocol.motor_link import Traffic
 
 WHEELS = (1, 2, 3, 4)
 _RX_OK = RxStatus.OK                # module globals: cheaper than enum class attributes
@@ -40,8 +41,22 @@ _RX_UNKNOWN_ID = RxStatus.UNKNOWN_ID
 SETPOINT_MESSAGES = ("MotorCmdA", "MotorCmdB")
 ENABLE_MESSAGE = "MotorEnable"
 FEEDBACK_MESSAGES = tuple(f"WheelFb{n}" for n in WHEELS)
+#: Every frame of this protocol in the DBC: counted on the bus only when it is the backend.
+MOTOR_MESSAGES = (ENABLE_MESSAGE, *SETPOINT_MESSAGES, *FEEDBACK_MESSAGES)
 
 Frame = tuple[int, bytearray]
+
+
+def omr_bus_traffic(db: Any) -> tuple[Traffic, ...]:
+    """The protocol's frames in ``db``: the setpoint set every tick, the rest at their cycles."""
+    out = []
+    for name in MOTOR_MESSAGES:
+        msg = db.get_message_by_name(name)
+        per_tick = name in SETPOINT_MESSAGES
+        if per_tick or msg.cycle_time:
+            out.append(Traffic(name, msg.length, 1,
+                               None if per_tick else msg.cycle_time / 1000.0))
+    return tuple(out)
 
 
 class OmrMotorLink:
@@ -73,6 +88,7 @@ class OmrMotorLink:
             fb = [codecs[name] for name in FEEDBACK_MESSAGES]
         except KeyError as exc:
             raise ProtocolError(f"DBC has no message {exc.args[0]!r}", "DBC") from None
+        self._traffic = omr_bus_traffic(db)
         self._pack_a, self._pack_b = cmd[0].pack, cmd[1].pack
         # Wheel i -> (frame of the set, index of its signal in that frame).
         slots: list[tuple[int, int]] = []
@@ -227,3 +243,7 @@ class OmrMotorLink:
         faults = self._fault_codes
         s = self.status
         return s[0] in faults or s[1] in faults or s[2] in faults or s[3] in faults
+
+    def bus_traffic(self) -> tuple[Traffic, ...]:
+        """Setpoints every tick, MotorEnable and the four WheelFb at their DBC cycles."""
+        return self._traffic

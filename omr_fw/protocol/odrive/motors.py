@@ -37,6 +37,7 @@ from typing import Any
 from omr_fw.errors import ConfigError, ProtocolError
 from omr_fw.protocol.e2e import RxStatus
 from omr_fw.protocol.frame_buffer import FrameBuffer
+from omr_fw.protocol.motor_link import Traffic
 from omr_fw.protocol.odrive.dbc_source import CMD_BITS
 from omr_fw.protocol.odrive.layout import Layout, load_odrive_dbc, node_layout
 
@@ -154,6 +155,11 @@ class OdriveMotorLink:
             self._route[b.frame_id] = (i, _HEARTBEAT, b.fmt.unpack_from, b.length)
             self._route[e.frame_id] = (i, _ENCODER, e.fmt.unpack_from, e.length)
         beat_cycle_s = (beat[0].cycle_ms or 100) / 1000.0
+        n = len(node_ids)
+        self._traffic = (Traffic(vel[0].name, vel[0].length, n, None),
+                         Traffic(beat[0].name, beat[0].length, n, beat_cycle_s),
+                         Traffic(enc[0].name, enc[0].length, n,
+                                 (enc[0].cycle_ms or 10) / 1000.0))
         #: Ticks a heartbeat may lag the newest accepted frame before it counts as stale.
         self.heartbeat_limit_ticks = max(1, math.ceil(
             HEARTBEAT_TIMEOUT_CYCLES * beat_cycle_s / period_s - 1e-9))
@@ -284,6 +290,13 @@ class OdriveMotorLink:
         """Some node's last heartbeat reports an axis error (latched until Clear_Errors)."""
         e = self.axis_error
         return bool(e[0] or e[1] or e[2] or e[3])
+
+    def bus_traffic(self) -> tuple[Traffic, ...]:
+        """Set_Input_Vel to every node each tick, heartbeats and encoder estimates at their cycles.
+
+        The cycles are the drive settings the DBC documents; arm frames go only on change.
+        """
+        return self._traffic
 
     def describe_fault(self) -> str:
         """Which drives report an axis error, by wheel and node, with the error bits (hex)."""

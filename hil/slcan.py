@@ -89,6 +89,15 @@ _ACKS = frozenset({OK, ERROR, b"z" + OK, b"Z" + OK})
 _HEX = frozenset("0123456789abcdefABCDEF")
 
 
+def log_channel(device: str) -> str:
+    """``device`` as a candump log's channel: its letters and digits (``/dev/pts/3`` → ``devpts3``).
+
+    cantools and can-utils read the channel of a log line as an interface name; a path's
+    slashes would make every line unreadable to them.
+    """
+    return "".join(ch for ch in device if ch.isascii() and ch.isalnum()) or "slcan"
+
+
 @dataclass
 class SlcanStats:
     """What went through the adapter (counters since it was created)."""
@@ -184,8 +193,10 @@ class SlcanPtyBus(can.BusABC):
             os.close(self._master)
             os.close(self._slave)
             raise
-        #: The channel of the frame log's entries: what ``omr-fw run -i slcan -c`` is given.
-        self.host_channel = str(self.link) if self.link is not None else self.tty_path
+        #: The channel of the frame log's entries: the device the host opens (``omr-fw run -i
+        #: slcan -c``), spelt as a candump log needs an interface name: letters and digits only.
+        self.host_channel = log_channel(str(self.link) if self.link is not None
+                                        else self.tty_path)
         self.bus_bitrate = bus_bitrate
         self.bitrate: float = float(bus_bitrate)  # what the host set last (S/s)
         self.is_open = False

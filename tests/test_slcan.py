@@ -374,7 +374,9 @@ def test_the_frame_log_names_the_channel_the_host_opens(tmp_path: Path,
     finally:
         host.close()
         adapter.shutdown()
-    channel = str(link) if link is not None else adapter.tty_path
+    device = str(link) if link is not None else adapter.tty_path
+    channel = "".join(c for c in device if c.isalnum())
+    assert channel.endswith("ttyOMR0" if with_link else device.rsplit("/", 1)[-1])
     assert [(m.arbitration_id, m.is_rx, m.channel) for m in logged if m is not None] == [
         (0x181, True, channel), (0x101, False, channel)]
 

@@ -54,7 +54,7 @@ from omr_fw.tables import (
     summarize,
 )
 from omr_fw.trajectory.arclength import ArcLength
-from omr_fw.trajectory.bezier import BezierCurve, FloatArray
+from omr_fw.trajectory.bezier import BezierCurve, Curve, FloatArray
 from omr_fw.trajectory.heading import Heading
 from omr_fw.trajectory.profile import ProfileLimits, ProfileTiming, speed_profile
 from omr_fw.trajectory.reference import Reference, curvature_summary, reference
@@ -71,7 +71,7 @@ def _default_where(key: str) -> str:
     return key
 
 
-def curve_of(cfg: Config) -> BezierCurve:
+def curve_of(cfg: Config) -> Curve:
     """The configured Bézier curve (eq. 10)."""
     return BezierCurve(cfg.trajectory.control_points_m)
 
@@ -97,7 +97,7 @@ def wheel_rows(cfg: Config) -> FloatArray:
 Timing = UniformTiming | ProfileTiming
 
 
-def time_scaling(cfg: Config, curve: BezierCurve, key_where: KeyWhere = _default_where,
+def time_scaling(cfg: Config, curve: Curve, key_where: KeyWhere = _default_where,
                  arc: ArcLength | None = None) -> Timing:
     """The design's time scaling at its limits (continuous: not rounded to periods)."""
     mode = effective(cfg).time_scaling
@@ -156,7 +156,7 @@ def wheel_speed_demand_rad_s(cfg: Config) -> float:
     return max_wheel_speed_rad_s(wheel_speeds_rad_s(cfg, ref))
 
 
-def _zero_curvature_text(curve: BezierCurve, ref: Reference, u0: float) -> str:
+def _zero_curvature_text(curve: Curve, ref: Reference, u0: float) -> str:
     if not np.any(ref.curvature_1_m[ref.speed_m_s > 0.0]):
         return "the whole path is a straight line"
     t0 = float(np.interp(u0, ref.u, ref.t_s))
@@ -298,7 +298,7 @@ def _is_wheel_column(name: str) -> bool:
         name.endswith("_ff_rad_s")
 
 
-def _speed_range(curve: BezierCurve, t_min: Timing, timing: Timing, ref: Reference
+def _speed_range(curve: Curve, t_min: Timing, timing: Timing, ref: Reference
                  ) -> dict[str, float]:
     """The speed range of the header: refined on the curve (uniform) or of the rows (profile).
 

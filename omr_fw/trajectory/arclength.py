@@ -1,4 +1,4 @@
-"""Arc length along a Bézier curve, both ways: s(u) and its inverse u(s).
+"""Arc length along a path (one Bézier curve or several), both ways: s(u) and u(s).
 
 Why: a speed profile is a function of the distance travelled, not of the curve parameter, and a
 heading schedule is given as a fraction of the path's length. The Bézier parameter is far from
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from omr_fw.trajectory.bezier import BezierCurve, FloatArray
+from omr_fw.trajectory.bezier import Curve, FloatArray
 
 #: Grid intervals of the cumulative table (the curve's dense grid).
 INTERVALS = 8192
@@ -31,11 +31,15 @@ class ArcLength:
 
     __slots__ = ("_d1", "_s", "_u", "_w", "_x", "length_m")
 
-    def __init__(self, curve: BezierCurve, intervals: int = INTERVALS) -> None:
+    def __init__(self, curve: Curve, intervals: int = INTERVALS) -> None:
         """Tabulate the arc length at ``intervals + 1`` evenly spaced parameter values."""
         self._d1 = curve.derivative()
         self._x, self._w = np.polynomial.legendre.leggauss(NODES)
-        self._u = np.linspace(0.0, 1.0, intervals + 1)
+        grid = np.linspace(0.0, 1.0, intervals + 1)
+        if curve.breaks.size > 2:
+            # No quadrature interval straddles a join, where |B'| has a kink or a step.
+            grid = np.union1d(grid, curve.breaks)
+        self._u = grid
         seg = self._partial(self._u[:-1], self._u[1:])
         self._s = np.concatenate(([0.0], np.cumsum(seg)))
         #: Length of the whole curve [m].

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -24,6 +25,41 @@ _GOLDEN_TOL_U = 1e-10
 _CANDIDATES = 4
 #: Parameter values evaluated together by :meth:`BezierCurve.evaluate`.
 _CHUNK = 2048
+
+
+class Curve(Protocol):
+    """What the trajectory maths needs of a path: one Bézier curve or a composite of several.
+
+    ``control_points_m`` bound the curve (every point lies in their convex hull, piece by piece);
+    ``breaks`` are the parameter values where pieces join (0 and 1 included), where the curve's
+    derivatives may jump and a quadrature must not straddle.
+    """
+
+    @property
+    def control_points_m(self) -> FloatArray:
+        """Control points (m, 2) [m] whose norms bound the curve."""
+        ...
+
+    @property
+    def breaks(self) -> FloatArray:
+        """Parameter values of the joins, 0 and 1 included."""
+        ...
+
+    def derivative(self, order: int = 1) -> Curve:
+        """The ``order``-th derivative with respect to the parameter."""
+        ...
+
+    def evaluate(self, u: npt.ArrayLike) -> FloatArray:
+        """Points at ``u``, shape ``u.shape + (2,)``."""
+        ...
+
+    def speed(self, u: npt.ArrayLike) -> FloatArray:
+        """|dB/du| at ``u``."""
+        ...
+
+    def length_m(self, intervals: int = 256, nodes: int = 16) -> float:
+        """Arc length [m]."""
+        ...
 
 
 class BezierCurve:
@@ -44,6 +80,11 @@ class BezierCurve:
             raise ValueError("control points must be finite")
         pts.setflags(write=False)
         self.control_points_m = pts
+
+    @property
+    def breaks(self) -> FloatArray:
+        """One piece: [0, 1]."""
+        return np.array([0.0, 1.0])
 
     @property
     def degree(self) -> int:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from omr_fw.trajectory.bezier import BezierCurve, FloatArray
+from omr_fw.trajectory.bezier import Curve, FloatArray
 
 #: The modes :func:`omr_fw.trajectory.reference.reference` implements.
 HEADING_MODES = ("tangent", "constant", "scheduled")
@@ -45,7 +45,7 @@ class Heading:
         return self.mode == "scheduled"
 
 
-def start_tangent_rad(curve: BezierCurve) -> float:
+def start_tangent_rad(curve: Curve) -> float:
     """Direction of the path where it starts moving [rad] (the first defined tangent)."""
     d1 = curve.derivative()
     pts = d1.control_points_m

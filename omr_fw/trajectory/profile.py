@@ -41,7 +41,7 @@ import numpy.typing as npt
 
 from omr_fw.errors import DesignError
 from omr_fw.trajectory.arclength import ArcLength
-from omr_fw.trajectory.bezier import BezierCurve, FloatArray
+from omr_fw.trajectory.bezier import Curve, FloatArray
 from omr_fw.trajectory.heading import Heading, scheduled_heading, start_tangent_rad
 from omr_fw.trajectory.reference import geometry
 
@@ -78,7 +78,7 @@ class ProfileTiming:
 
     __slots__ = ("_a", "_arc", "_d1", "_s", "_t", "_v", "duration_s", "stretch")
 
-    def __init__(self, arc: ArcLength, curve: BezierCurve, *, s_m: FloatArray,
+    def __init__(self, arc: ArcLength, curve: Curve, *, s_m: FloatArray,
                  v_m_s: FloatArray, t_s: FloatArray, stretch: float = 1.0) -> None:
         """``s_m``, ``v_m_s``, ``t_s``: the grid of the unstretched profile."""
         self._arc = arc
@@ -136,7 +136,7 @@ class ProfileTiming:
         return out.reshape(np.shape(t_s))
 
 
-def speed_profile(curve: BezierCurve, arc: ArcLength, heading: Heading, *,
+def speed_profile(curve: Curve, arc: ArcLength, heading: Heading, *,
                   wheel_rows: npt.ArrayLike, limits: ProfileLimits,
                   where: str = "trajectory.time_scaling") -> ProfileTiming:
     """The profile of ``curve`` for ``heading`` within ``limits``.

@@ -23,7 +23,7 @@ import numpy.typing as npt
 
 from omr_fw.errors import DesignError
 from omr_fw.trajectory.arclength import ArcLength
-from omr_fw.trajectory.bezier import BezierCurve, FloatArray, refine_extremum
+from omr_fw.trajectory.bezier import Curve, FloatArray, refine_extremum
 from omr_fw.trajectory.heading import (
     HEADING_MODES,
     Heading,
@@ -53,19 +53,19 @@ class Geometry:
     moving: npt.NDArray[np.bool_]
 
 
-def geometry(curve: BezierCurve, u: npt.ArrayLike) -> Geometry:
+def geometry(curve: Curve, u: npt.ArrayLike) -> Geometry:
     """Points, tangents and signed curvature ``κ = (B' × B'') / |B'|³`` at ``u``."""
     uu = np.asarray(u, dtype=np.float64).reshape(-1)
     d1, speed, kappa, moving = _differential(curve, uu)
     return Geometry(uu, curve.evaluate(uu), d1, speed, kappa, moving)
 
 
-def curvature_1_m(curve: BezierCurve, u: npt.ArrayLike) -> FloatArray:
+def curvature_1_m(curve: Curve, u: npt.ArrayLike) -> FloatArray:
     """Signed curvature [1/m] at ``u``: 0 on a straight line and where the curve stops."""
     return _differential(curve, np.asarray(u, dtype=np.float64).reshape(-1))[2]
 
 
-def _differential(curve: BezierCurve, u: FloatArray) -> tuple[
+def _differential(curve: Curve, u: FloatArray) -> tuple[
         FloatArray, FloatArray, FloatArray, npt.NDArray[np.bool_]]:
     d1c = curve.derivative()
     d2c = d1c.derivative()
@@ -81,7 +81,7 @@ def _differential(curve: BezierCurve, u: FloatArray) -> tuple[
     return d1, speed, kappa, moving
 
 
-def _largest(c: BezierCurve) -> float:
+def _largest(c: Curve) -> float:
     """The largest control point's norm: a bound on |c(u)| over [0, 1] (convex hull)."""
     return float(np.max(np.hypot(c.control_points_m[:, 0], c.control_points_m[:, 1])))
 
@@ -117,7 +117,7 @@ class CurvatureSummary:
         return 1.0 / self.kappa_abs_min_1_m
 
 
-def curvature_summary(curve: BezierCurve, rows: Reference | None = None) -> CurvatureSummary:
+def curvature_summary(curve: Curve, rows: Reference | None = None) -> CurvatureSummary:
     """Curvature extremes over a dense parameter grid and the table ``rows``, refined.
 
     Zero curvature is detected from signs (an exact zero or a sign change between consecutive
@@ -183,7 +183,7 @@ def _held_heading(tangent: FloatArray, moving: npt.NDArray[np.bool_]) -> FloatAr
     return np.unwrap(phi[idx])
 
 
-def reference(curve: BezierCurve, timing: Timing, t_s: npt.ArrayLike,
+def reference(curve: Curve, timing: Timing, t_s: npt.ArrayLike,
               heading_mode: str = "tangent",
               where: str = "trajectory.control_points_m", *, heading: Heading | None = None,
               arc: ArcLength | None = None) -> Reference:

@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from omr_fw.errors import DesignError
-from omr_fw.trajectory.bezier import BezierCurve, FloatArray, refine_extremum
+from omr_fw.trajectory.bezier import Curve, FloatArray, refine_extremum
 
 #: Parameter samples used to bracket speed extrema before refinement.
 DENSE_SAMPLES = 8193
@@ -76,7 +76,7 @@ class SpeedExtremes:
     max_m: float
 
 
-def speed_extremes(curve: BezierCurve, samples: int = DENSE_SAMPLES) -> SpeedExtremes:
+def speed_extremes(curve: Curve, samples: int = DENSE_SAMPLES) -> SpeedExtremes:
     """Smallest and largest |B'(u)| over [0, 1]: dense samples, then golden-section refinement."""
     u = np.linspace(0.0, 1.0, samples)
     s = curve.speed(u)
@@ -85,7 +85,7 @@ def speed_extremes(curve: BezierCurve, samples: int = DENSE_SAMPLES) -> SpeedExt
     return SpeedExtremes(u_lo, s_lo, u_hi, s_hi)
 
 
-def uniform_timing(curve: BezierCurve, speed_limit_m_s: float,
+def uniform_timing(curve: Curve, speed_limit_m_s: float,
                    where: str = "trajectory.control_points_m") -> UniformTiming:
     """The smallest T for which ``u = t / T`` never exceeds ``speed_limit_m_s``.
 

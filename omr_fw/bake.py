@@ -2,7 +2,9 @@
 
 Steps (all vectorised over the rows, float64 until the final cast to float32):
 
-1. the Bézier curve of ``trajectory.control_points_m`` (eq. 10);
+1. the path (eq. 10): the Bézier curve of ``trajectory.control_points_m``, the segments of
+   ``trajectory.segments_m`` (:mod:`omr_fw.trajectory.path`), its joins checked for
+   continuity;
 2. the time scaling (``uniform``: the smallest T keeping the speed at or below
    ``trajectory.speed_limit_m_s``; ``profile``: from rest to rest within the speed,
    acceleration and wheel limits, :mod:`omr_fw.trajectory.profile`), rounded up to a whole
@@ -54,8 +56,10 @@ from omr_fw.tables import (
     summarize,
 )
 from omr_fw.trajectory.arclength import ArcLength
-from omr_fw.trajectory.bezier import BezierCurve, Curve, FloatArray
+from omr_fw.trajectory.bezier import Curve, FloatArray
+from omr_fw.trajectory.continuity import check_joins
 from omr_fw.trajectory.heading import Heading
+from omr_fw.trajectory.path import Path, path_of
 from omr_fw.trajectory.profile import ProfileLimits, ProfileTiming, speed_profile
 from omr_fw.trajectory.reference import Reference, curvature_summary, reference
 from omr_fw.trajectory.timing import DENSE_SAMPLES, UniformTiming, speed_extremes, uniform_timing
@@ -71,9 +75,25 @@ def _default_where(key: str) -> str:
     return key
 
 
+def configured_path(cfg: Config) -> Path:
+    """The configured path with its joins and stops."""
+    tr = cfg.trajectory
+    return path_of(tr.control_points_m, tr.segments_m)
+
+
 def curve_of(cfg: Config) -> Curve:
-    """The configured Bézier curve (eq. 10)."""
-    return BezierCurve(cfg.trajectory.control_points_m)
+    """The configured path's curve (eq. 10, or several Bézier segments if so given)."""
+    return configured_path(cfg).curve
+
+
+def check_path(cfg: Config, path: Path, key_where: KeyWhere = _default_where) -> None:
+    """Refuse what the design cannot drive: broken joins, and curvature jumps at speed.
+
+    The uniform time scaling never slows down, so it cannot slow through a curvature jump; the
+    speed profile does.
+    """
+    uniform = effective(cfg).time_scaling == "uniform"
+    check_joins(list(path.joins), key_where(path.key), uniform_timing=uniform)
 
 
 #: Half-width of the central difference that gives q̈_d for the lag compensation [s]: far
@@ -98,12 +118,16 @@ Timing = UniformTiming | ProfileTiming
 
 
 def time_scaling(cfg: Config, curve: Curve, key_where: KeyWhere = _default_where,
-                 arc: ArcLength | None = None) -> Timing:
-    """The design's time scaling at its limits (continuous: not rounded to periods)."""
+                 arc: ArcLength | None = None, path: Path | None = None) -> Timing:
+    """The design's time scaling at its limits (continuous: not rounded to periods).
+
+    ``path`` (default: the configured one) gives the profile its curvature jumps.
+    """
     mode = effective(cfg).time_scaling
+    where_path = configured_path(cfg) if path is None else path
     if mode == "uniform":
         return uniform_timing(curve, cfg.trajectory.speed_limit_m_s,
-                              key_where("trajectory.control_points_m"))
+                              key_where(where_path.key))
     if mode != "profile":
         raise DesignError(f"time scaling {mode!r} is not implemented",
                           key_where("trajectory.time_scaling"))
@@ -113,10 +137,11 @@ def time_scaling(cfg: Config, curve: Curve, key_where: KeyWhere = _default_where
         decel_m_s2=tr.decel_limit_m_s2, lateral_accel_m_s2=tr.lateral_accel_limit_m_s2,
         wheel_speed_rad_s=cfg.limits.wheel_speed_limit_rad_s,
         wheel_accel_rad_s2=cfg.limits.wheel_accel_limit_rad_s2,
-        lag_s=effective(cfg).lag_compensation_s)
+        lag_s=effective(cfg).lag_compensation_s, period_s=1.0 / cfg.controller.rate_hz)
     return speed_profile(curve, arc if arc is not None else ArcLength(curve), heading_of(cfg),
                          wheel_rows=wheel_rows(cfg), limits=limits,
-                         where=key_where("trajectory.time_scaling"))
+                         where=key_where("trajectory.time_scaling"),
+                         curvature_steps=where_path.curvature_steps)
 
 
 def wheel_speeds_rad_s(cfg: Config, ref: Reference) -> FloatArray:
@@ -146,11 +171,13 @@ def wheel_speed_demand_rad_s(cfg: Config) -> float:
     Evaluated on a dense parameter grid at the continuous T (the tables' T is at most one
     period longer, so their demand is at most this). Used by ``config check``.
     """
-    curve = curve_of(cfg)
+    path = configured_path(cfg)
+    curve = path.curve
     heading = heading_of(cfg)
     arc = ArcLength(curve) if effective(cfg).time_scaling == "profile" or \
         heading.needs_arc_length else None
-    timing = time_scaling(cfg, curve, arc=arc)
+    check_path(cfg, path)
+    timing = time_scaling(cfg, curve, arc=arc, path=path)
     t = np.linspace(0.0, timing.duration_s, DENSE_SAMPLES)
     ref = reference(curve, timing, t, heading=heading, arc=arc)
     return max_wheel_speed_rad_s(wheel_speeds_rad_s(cfg, ref))
@@ -176,11 +203,13 @@ def bake(cfg: Config, key_where: KeyWhere = _default_where) -> Tables:
     rate = cfg.controller.rate_hz
     ctl = cfg.controller
     eff = effective(cfg)
-    curve = curve_of(cfg)
+    path = configured_path(cfg)
+    curve = path.curve
+    check_path(cfg, path, key_where)
     heading = heading_of(cfg)
     arc = ArcLength(curve) if eff.time_scaling == "profile" or heading.needs_arc_length \
         else None
-    t_min = time_scaling(cfg, curve, key_where, arc)
+    t_min = time_scaling(cfg, curve, key_where, arc, path)
     timing = t_min.on_grid(rate)
     n_rows = round(timing.duration_s * rate) + 1
     if n_rows > MAX_ROWS:
@@ -188,7 +217,7 @@ def bake(cfg: Config, key_where: KeyWhere = _default_where) -> Tables:
                           f"the {MAX_ROWS} a bake allows; lower the rate or raise the speed "
                           f"limit", key_where("controller.rate_hz"))
     t = np.arange(n_rows) / rate
-    where_path = key_where("trajectory.control_points_m")
+    where_path = key_where(path.key)
 
     def ref_at(times: FloatArray) -> Reference:
         return reference(curve, timing, times, where=where_path, heading=heading, arc=arc)
@@ -264,6 +293,7 @@ def bake(cfg: Config, key_where: KeyWhere = _default_where) -> Tables:
         "max_wheel_speed_rad_s": w_max,
         "max_motor_speed_rad_s": max_motor_speed_rad_s(cfg, ff_wheels),
         "wheel_speed_limit_rad_s": limit,
+        **({"joins": [j.as_json() for j in path.joins]} if path.joins else {}),
         "design": bake_params(cfg),
         "config_hash": bake_hash(cfg),
         # The DBC the configuration was checked against; run refuses tables of another one.

@@ -115,6 +115,9 @@ TIME_SCALINGS = ("uniform", "profile")
 MAX_CONTROL_POINTS = 64
 #: Most knots of ``trajectory.heading_schedule``.
 MAX_HEADING_KNOTS = 1000
+#: Most segments of ``trajectory.segments_m`` (each up to MAX_CONTROL_POINTS points); the bake
+#: evaluates the segments one after another, so its time grows with their number.
+MAX_SEGMENTS = 500
 
 
 @dataclass(frozen=True)
@@ -123,6 +126,10 @@ class TrajectoryConfig:
 
     control_points_m: tuple[tuple[float, float], ...] = spec(
         PAPER_CONTROL_POINTS_M, "m", "Bézier control points [[x, y], ...] (Table 1)")
+    segments_m: tuple[tuple[tuple[float, float], ...], ...] = spec(
+        (), "m", "a composite path instead of control_points_m: Bézier segments [[[x, y], ...], "
+        "...] of any degree, each starting where the previous one ends (C0) in the direction "
+        "it ends (G1); a curvature jump at a join needs the speed profile (docs/paths.md)")
     speed_limit_m_s: float = spec(0.6, "m/s", "Vdmax: largest path speed", gt=0.0)
     heading_mode: str = spec("tangent", "", "tangent: face along the path (the paper's eq. 15); "
                              "constant: keep trajectory.heading_deg while driving the path "
@@ -155,6 +162,7 @@ class TrajectoryConfig:
             raise ConfigError(
                 f"at most {MAX_CONTROL_POINTS} control points (a Bézier curve of degree "
                 f"{MAX_CONTROL_POINTS - 1}), got {len(self.control_points_m)}")
+        self._check_path_source()
         if len(self.heading_schedule) > MAX_HEADING_KNOTS:
             raise ConfigError(f"heading_schedule: at most {MAX_HEADING_KNOTS} knots, got "
                               f"{len(self.heading_schedule)}")
@@ -170,6 +178,21 @@ class TrajectoryConfig:
         if self.heading_mode == "scheduled" and not self.heading_schedule:
             raise ConfigError("heading_mode = \"scheduled\" needs at least one [fraction, "
                               "deg] knot in heading_schedule")
+
+    def _check_path_source(self) -> None:
+        """One way of giving the path, and its sizes (the geometry is checked by the bake)."""
+        given = [name for name, on in (
+            ("control_points_m", self.control_points_m != PAPER_CONTROL_POINTS_M),
+            ("segments_m", bool(self.segments_m))) if on]
+        if len(given) > 1:
+            raise ConfigError(f"give the path one way, got {' and '.join(given)}")
+        if len(self.segments_m) > MAX_SEGMENTS:
+            raise ConfigError(f"segments_m: at most {MAX_SEGMENTS} segments, got "
+                              f"{len(self.segments_m)}")
+        for i, seg in enumerate(self.segments_m):
+            if not 2 <= len(seg) <= MAX_CONTROL_POINTS:
+                raise ConfigError(f"segments_m segment {i + 1}: 2 to {MAX_CONTROL_POINTS} "
+                                  f"control points, got {len(seg)}")
 
 
 #: Slowest loop rate [Hz]: below it a tick is longer than the safety bound of every watchdog.

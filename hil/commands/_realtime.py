@@ -36,11 +36,19 @@ MAX_START_OFFSET_M = 800.0
 
 
 def nominal_start_pose(cfg: Config) -> tuple[float, float, float]:
-    """Start of the configured Bézier path, the default nominal start pose.
+    """Start of the configured path, the default nominal start pose.
 
     Its first control point, heading along the first distinct control point after it (the
-    curve's tangent at u = 0).
+    curve's tangent at u = 0). Bézier segments: the start of their path, heading along its
+    first defined tangent.
     """
+    if cfg.trajectory.segments_m:
+        from omr_fw.bake import configured_path  # noqa: PLC0415 (offline maths, lazily)
+        from omr_fw.trajectory.heading import start_tangent_rad  # noqa: PLC0415
+
+        curve = configured_path(cfg).curve
+        x, y = (float(v) for v in curve.evaluate([0.0])[0])
+        return (x, y, start_tangent_rad(curve))
     points = cfg.trajectory.control_points_m
     x0, y0 = points[0]
     for x1, y1 in points[1:]:

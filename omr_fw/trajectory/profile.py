@@ -67,6 +67,10 @@ class ProfileLimits:
     wheel_speed_rad_s: float
     wheel_accel_rad_s2: float
     lag_s: float = 0.0
+    #: The control period [s]: a step in the wheel speeds (a curvature jump at a join) is held
+    #: to what the wheel acceleration limit delivers in one period, the size of the steps the
+    #: zero-order hold makes anyway.
+    period_s: float = 0.0
 
 
 class ProfileTiming:
@@ -138,11 +142,15 @@ class ProfileTiming:
 
 def speed_profile(curve: Curve, arc: ArcLength, heading: Heading, *,
                   wheel_rows: npt.ArrayLike, limits: ProfileLimits,
-                  where: str = "trajectory.time_scaling") -> ProfileTiming:
+                  where: str = "trajectory.time_scaling",
+                  curvature_steps: tuple[tuple[float, float], ...] = ()) -> ProfileTiming:
     """The profile of ``curve`` for ``heading`` within ``limits``.
 
     ``wheel_rows`` (4 × 3) maps a body velocity (vx [m/s], vy [m/s], Ω [rad/s]) to the four
-    wheel speeds [rad/s at the wheel] (eq. 1).
+    wheel speeds [rad/s at the wheel] (eq. 1). ``curvature_steps`` are (u, Δκ [1/m]) of the
+    joins where the curvature jumps: with a tangent heading the wheels' speed per unit path
+    speed steps by ``wheel_rows[:, 2] Δκ`` there, so the speed at the join is capped to make
+    that step at most ``wheel_accel_rad_s2 · period_s``.
     """
     length = arc.length_m
     if not length > 0.0:
@@ -187,6 +195,11 @@ def speed_profile(curve: Curve, arc: ArcLength, heading: Heading, *,
         top = np.max(dcw, axis=0)
         cap2 = np.minimum(cap2, np.where(top > 0.0, CURVATURE_SHARE * limits.wheel_accel_rad_s2
                                          / top, np.inf))
+    rows = np.asarray(wheel_rows, dtype=np.float64)
+    for u_join, jump in curvature_steps if heading.mode == "tangent" else ():
+        step = float(np.max(np.abs(rows[:, 2]))) * abs(jump)   # rad/s per m/s
+        v_join = limits.wheel_accel_rad_s2 * limits.period_s / step
+        _cap_at(cap2, float(arc.s_of_u(u_join)[0]), ds, v_join * v_join)
     v2 = _passes(cap2, cw, dcw, ds=ds, limits=limits, w_max=w_max)
     v = np.sqrt(v2)
     dt = np.divide(2.0 * ds, v[:-1] + v[1:], out=np.full(n, np.inf), where=(v[:-1] + v[1:]) > 0)
@@ -196,6 +209,16 @@ def speed_profile(curve: Curve, arc: ArcLength, heading: Heading, *,
                           f"{length:.3f} m; the limits allow no motion there", where)
     t = np.concatenate(([0.0], np.cumsum(dt)))
     return ProfileTiming(arc, curve, s_m=s, v_m_s=v, t_s=t)
+
+
+def _cap_at(cap2: FloatArray, s_m: float, ds: float, value: float) -> None:
+    """Cap V² at the grid points on either side of ``s_m``: V² is linear between them."""
+    lo = min(math.floor(s_m / ds), cap2.size - 1)
+    hi = min(lo + 1, cap2.size - 1)
+    if s_m == lo * ds:
+        hi = lo
+    cap2[lo] = min(cap2[lo], value)
+    cap2[hi] = min(cap2[hi], value)
 
 
 def _passes(cap2: FloatArray, cw: FloatArray, dcw: FloatArray, *, ds: float,

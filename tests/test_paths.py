@@ -1,0 +1,125 @@
+"""Composite paths and their joins' continuity (offline maths).
+
+The tracking runs of the example paths are in tests/test_paths_sil.py.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from omr_fw.bake import bake, configured_path, time_scaling
+from omr_fw.config import PAPER_CONTROL_POINTS_M, Config, load_config, replace
+from omr_fw.errors import ConfigError, DesignError
+from omr_fw.trajectory.arclength import ArcLength
+from omr_fw.trajectory.bezier import BezierCurve
+from omr_fw.trajectory.composite import CompositeCurve
+from omr_fw.trajectory.continuity import joins
+
+#: A straight line, a quarter circle drawn at another parametric speed, a quintic: C0 and G1.
+LINE = ((0.0, 0.0), (2.0, 0.0))
+ARC = ((2.0, 0.0), (2.5523, 0.0), (3.0, 0.4477), (3.0, 1.0))
+QUINTIC = ((3.0, 1.0), (3.0, 1.2), (3.0, 1.6), (2.6, 2.0), (2.0, 2.2), (1.5, 2.2))
+
+
+def _column(tables: object, name: str) -> np.ndarray:
+    data = np.asarray(tables.data)  # type: ignore[attr-defined]
+    names = [c["name"] for c in tables.header["columns"]]  # type: ignore[attr-defined]
+    return data[:, names.index(name)].astype(np.float64)
+
+
+def _improved(**trajectory: object) -> Config:
+    cfg = load_config(None, ["controller.design=improved"])
+    return replace(cfg, "trajectory", **trajectory)
+
+
+def test_one_segment_bakes_the_rows_of_control_points() -> None:
+    one = replace(Config(), "trajectory", segments_m=(PAPER_CONTROL_POINTS_M,))
+    a, b = bake(Config()), bake(one)
+    assert np.asarray(a.data).tobytes() == np.asarray(b.data).tobytes()
+
+
+def test_composite_parameter_keeps_the_speed_continuous_at_g1_joins() -> None:
+    comp = CompositeCurve([BezierCurve(LINE), BezierCurve(ARC), BezierCurve(QUINTIC)])
+    for u in comp.breaks[1:-1]:
+        eps = 1e-9
+        before, after = comp.speed(np.array([u - eps, u + eps]))
+        assert after == pytest.approx(before, rel=1e-6)
+        np.testing.assert_allclose(comp.evaluate(np.array([u - eps])),
+                                   comp.evaluate(np.array([u + eps])), atol=1e-7)
+    assert comp.breaks[0] == 0.0
+    assert comp.breaks[-1] == 1.0
+
+
+def test_composite_arc_length_is_the_sum_of_the_segments() -> None:
+    segs = [BezierCurve(LINE), BezierCurve(ARC), BezierCurve(QUINTIC)]
+    comp = CompositeCurve(segs)
+    total = sum(s.length_m(2048, 16) for s in segs)
+    arc = ArcLength(comp)
+    assert arc.length_m == pytest.approx(total, rel=1e-12)
+    assert comp.length_m() == pytest.approx(total, rel=1e-12)
+    # u(s) at the first join is the break, to rounding.
+    assert float(arc.u_of_s(2.0)[0]) == pytest.approx(comp.breaks[1], abs=1e-12)
+
+
+def test_joins_report_gap_angle_and_curvature_jump() -> None:
+    found = joins(CompositeCurve([BezierCurve(LINE), BezierCurve(ARC)]))
+    (j,) = found
+    assert (j.gap_m, j.angle_rad, j.kappa_before_1_m) == (0.0, 0.0, 0.0)
+    assert j.kappa_after_1_m == pytest.approx(0.97847, abs=1e-5)   # (2/3)|ΔP0 × ΔP1| / |ΔP0|³
+    assert not j.is_g2
+
+
+def test_a_gap_is_refused_with_the_join_and_the_gap() -> None:
+    cfg = _improved(segments_m=(LINE, ((2.0, 0.003), (3.0, 0.0))))
+    with pytest.raises(DesignError) as exc:
+        bake(cfg)
+    assert "segments 1 and 2 at x = 2.0000 m, y = 0.0000 m" in exc.value.what
+    assert "0.003 m away" in exc.value.what
+    assert "C0" in exc.value.what
+    assert exc.value.where == "trajectory.segments_m"
+
+
+def test_a_tangent_break_is_refused_with_the_position_and_angle() -> None:
+    cfg = _improved(segments_m=(LINE, ((2.0, 0.0), (3.0, 1.0))))
+    with pytest.raises(DesignError) as exc:
+        bake(cfg)
+    assert "x = 2.0000 m, y = 0.0000 m" in exc.value.what
+    assert "turns 45°" in exc.value.what
+    assert "not G1" in exc.value.what
+
+
+def test_the_paper_design_refuses_a_curvature_jump_saying_so() -> None:
+    cfg = replace(Config(), "trajectory", segments_m=(LINE, ARC))
+    with pytest.raises(DesignError) as exc:
+        bake(cfg)
+    assert "curvature jumps from 0 to 0.9785 1/m" in exc.value.what
+    assert "paper design" in exc.value.what
+    assert "improved" in exc.value.what
+
+
+def test_the_profile_slows_through_a_curvature_jump_within_the_wheel_limit() -> None:
+    cfg = _improved(segments_m=(LINE, ARC, QUINTIC))
+    tables = bake(cfg)
+    step_rad_s = cfg.limits.wheel_accel_limit_rad_s2 / cfg.controller.rate_hz
+    for w in range(1, 5):
+        # The command steps by at most two periods of acceleration between rows: one for the
+        # profile's own acceleration, one for the curvature step at the join.
+        wheel = _column(tables, f"w{w}_ff_rad_s")
+        assert float(np.max(np.abs(np.diff(wheel)))) <= 2.0 * step_rad_s * 1.01
+    # At the join the wheel-speed step Δκ V (L + d) / 2r is one period's acceleration.
+    path = configured_path(cfg)
+    join = path.joins[0]
+    limit = step_rad_s / (0.293 / 0.030 * abs(join.curvature_jump_1_m))
+    timing = time_scaling(cfg, path.curve, path=path)
+    s_m, v_m_s = timing.distance_m(np.linspace(0.0, timing.duration_s, 400_001))
+    s_join = float(ArcLength(path.curve).s_of_u(join.u)[0])
+    at_join = float(v_m_s[int(np.argmin(np.abs(s_m - s_join)))])
+    assert 0.9 * limit <= at_join <= limit * (1.0 + 1e-4)
+    assert float(np.max(_column(tables, "speed_m_s"))) > 3 * limit   # it slows at the join only
+
+
+def test_only_one_way_of_giving_the_path() -> None:
+    with pytest.raises(ConfigError, match="control_points_m and segments_m"):
+        load_config(None, ["trajectory.control_points_m=[[0, 0], [1, 0]]",
+                           "trajectory.segments_m=[[[0, 0], [1, 0]]]"])

@@ -3,8 +3,8 @@
 Steps (all vectorised over the rows, float64 until the final cast to float32):
 
 1. the path (eq. 10): the Bézier curve of ``trajectory.control_points_m``, the segments of
-   ``trajectory.segments_m`` (:mod:`omr_fw.trajectory.path`), its joins checked for
-   continuity;
+   ``trajectory.segments_m`` or the spline through ``trajectory.waypoints``
+   (:mod:`omr_fw.trajectory.path`), its joins checked for continuity;
 2. the time scaling (``uniform``: the smallest T keeping the speed at or below
    ``trajectory.speed_limit_m_s``; ``profile``: from rest to rest within the speed,
    acceleration and wheel limits, :mod:`omr_fw.trajectory.profile`), rounded up to a whole
@@ -31,6 +31,7 @@ Every refusal is a :class:`~omr_fw.errors.DesignError` naming the configuration 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -78,22 +79,30 @@ def _default_where(key: str) -> str:
 def configured_path(cfg: Config) -> Path:
     """The configured path with its joins and stops."""
     tr = cfg.trajectory
-    return path_of(tr.control_points_m, tr.segments_m)
+    path = path_of(tr.control_points_m, tr.segments_m, tr.waypoints)
+    if tr.waypoints_file:
+        return dataclasses.replace(path, key="trajectory.waypoints_file")
+    return path
 
 
 def curve_of(cfg: Config) -> Curve:
-    """The configured path's curve (eq. 10, or several Bézier segments if so given)."""
+    """The configured path's curve (eq. 10; several Bézier segments or a spline if so given)."""
     return configured_path(cfg).curve
 
 
 def check_path(cfg: Config, path: Path, key_where: KeyWhere = _default_where) -> None:
-    """Refuse what the design cannot drive: broken joins, and curvature jumps at speed.
+    """Refuse what the design cannot drive: broken joins, and stops or curvature jumps at speed.
 
-    The uniform time scaling never slows down, so it cannot slow through a curvature jump; the
-    speed profile does.
+    The uniform time scaling never slows down, so it can neither stop at a waypoint nor slow
+    through a curvature jump; the speed profile does both.
     """
     uniform = effective(cfg).time_scaling == "uniform"
     check_joins(list(path.joins), key_where(path.key), uniform_timing=uniform)
+    if uniform and path.stops:
+        raise DesignError(f"{len(path.stops)} waypoint(s) are stops, which the paper design's "
+                          f"uniform time scaling cannot come to rest at; use controller.design "
+                          f"= \"improved\" (or trajectory.time_scaling = \"profile\")",
+                          key_where(path.key))
 
 
 #: Half-width of the central difference that gives q̈_d for the lag compensation [s]: far
@@ -121,7 +130,7 @@ def time_scaling(cfg: Config, curve: Curve, key_where: KeyWhere = _default_where
                  arc: ArcLength | None = None, path: Path | None = None) -> Timing:
     """The design's time scaling at its limits (continuous: not rounded to periods).
 
-    ``path`` (default: the configured one) gives the profile its curvature jumps.
+    ``path`` (default: the configured one) gives the profile its curvature jumps and stops.
     """
     mode = effective(cfg).time_scaling
     where_path = configured_path(cfg) if path is None else path
@@ -141,7 +150,7 @@ def time_scaling(cfg: Config, curve: Curve, key_where: KeyWhere = _default_where
     return speed_profile(curve, arc if arc is not None else ArcLength(curve), heading_of(cfg),
                          wheel_rows=wheel_rows(cfg), limits=limits,
                          where=key_where("trajectory.time_scaling"),
-                         curvature_steps=where_path.curvature_steps)
+                         curvature_steps=where_path.curvature_steps, stops=where_path.stops)
 
 
 def wheel_speeds_rad_s(cfg: Config, ref: Reference) -> FloatArray:
@@ -294,6 +303,7 @@ def bake(cfg: Config, key_where: KeyWhere = _default_where) -> Tables:
         "max_motor_speed_rad_s": max_motor_speed_rad_s(cfg, ff_wheels),
         "wheel_speed_limit_rad_s": limit,
         **({"joins": [j.as_json() for j in path.joins]} if path.joins else {}),
+        **({"stops": [{"u": u, "wait_s": w} for u, w in path.stops]} if path.stops else {}),
         "design": bake_params(cfg),
         "config_hash": bake_hash(cfg),
         # The DBC the configuration was checked against; run refuses tables of another one.

@@ -118,6 +118,8 @@ MAX_HEADING_KNOTS = 1000
 #: Most segments of ``trajectory.segments_m`` (each up to MAX_CONTROL_POINTS points); the bake
 #: evaluates the segments one after another, so its time grows with their number.
 MAX_SEGMENTS = 500
+#: Most ``trajectory.waypoints`` (a spline of one cubic segment per pair of neighbours).
+MAX_WAYPOINTS = 500
 
 
 @dataclass(frozen=True)
@@ -130,6 +132,13 @@ class TrajectoryConfig:
         (), "m", "a composite path instead of control_points_m: Bézier segments [[[x, y], ...], "
         "...] of any degree, each starting where the previous one ends (C0) in the direction "
         "it ends (G1); a curvature jump at a join needs the speed profile (docs/paths.md)")
+    waypoints: tuple[tuple[float, ...], ...] = spec(
+        (), "m", "a path through points instead of control_points_m: [[x, y], ...] fitted by a "
+        "C2 cubic spline; a row [x, y, wait_s] is a stop: the robot comes to rest there and "
+        "waits wait_s (0 = none); first = last point closes the loop (docs/paths.md)")
+    waypoints_file: str = spec("", "", "a CSV file of waypoints (columns x_m, y_m and "
+                               "optionally stop, wait_s), relative to the configuration file; "
+                               "read when the configuration loads")
     speed_limit_m_s: float = spec(0.6, "m/s", "Vdmax: largest path speed", gt=0.0)
     heading_mode: str = spec("tangent", "", "tangent: face along the path (the paper's eq. 15); "
                              "constant: keep trajectory.heading_deg while driving the path "
@@ -183,7 +192,9 @@ class TrajectoryConfig:
         """One way of giving the path, and its sizes (the geometry is checked by the bake)."""
         given = [name for name, on in (
             ("control_points_m", self.control_points_m != PAPER_CONTROL_POINTS_M),
-            ("segments_m", bool(self.segments_m))) if on]
+            ("segments_m", bool(self.segments_m)),
+            ("waypoints", bool(self.waypoints) and not self.waypoints_file),
+            ("waypoints_file", bool(self.waypoints_file))) if on]
         if len(given) > 1:
             raise ConfigError(f"give the path one way, got {' and '.join(given)}")
         if len(self.segments_m) > MAX_SEGMENTS:
@@ -193,6 +204,17 @@ class TrajectoryConfig:
             if not 2 <= len(seg) <= MAX_CONTROL_POINTS:
                 raise ConfigError(f"segments_m segment {i + 1}: 2 to {MAX_CONTROL_POINTS} "
                                   f"control points, got {len(seg)}")
+        if self.waypoints and len(self.waypoints) < 2:
+            raise ConfigError(f"waypoints: need at least two, got {len(self.waypoints)}")
+        if len(self.waypoints) > MAX_WAYPOINTS:
+            raise ConfigError(f"waypoints: at most {MAX_WAYPOINTS}, got {len(self.waypoints)}")
+        for i, row in enumerate(self.waypoints):
+            if len(row) not in (2, 3):
+                raise ConfigError(f"waypoint {i + 1}: expected [x, y] or [x, y, wait_s], got "
+                                  f"{len(row)} numbers")
+            if len(row) == 3 and not row[2] >= 0.0:
+                raise ConfigError(f"waypoint {i + 1}: the wait must be at least 0 s, got "
+                                  f"{row[2]:g}")
 
 
 #: Slowest loop rate [Hz]: below it a tick is longer than the safety bound of every watchdog.
@@ -715,7 +737,13 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     if overrides:
         raw = apply_overrides(raw, overrides, skip_first="plant")
         where = f"{where} with --set"
-    return config_from_dict(raw, where)
+    cfg = config_from_dict(raw, where)
+    if cfg.trajectory.waypoints_file:
+        from omr_fw.waypoints_csv import read_waypoints  # noqa: PLC0415 (rarely needed)
+        base = Path(path).parent if path is not None else Path.cwd()
+        rows = read_waypoints(base / cfg.trajectory.waypoints_file)
+        cfg = replace(cfg, "trajectory", waypoints=rows)
+    return cfg
 
 
 def render(cfg: Config, cycles: SourceCycles | None = None) -> str:

@@ -1,9 +1,11 @@
-"""Composite paths and their joins' continuity (offline maths).
+"""Composite paths, their joins' continuity, waypoint splines and their stops (offline maths).
 
 The tracking runs of the example paths are in tests/test_paths_sil.py.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +17,11 @@ from omr_fw.trajectory.arclength import ArcLength
 from omr_fw.trajectory.bezier import BezierCurve
 from omr_fw.trajectory.composite import CompositeCurve
 from omr_fw.trajectory.continuity import joins
+from omr_fw.trajectory.reference import curvature_1_m
+from omr_fw.trajectory.waypoints import spline_path
+from omr_fw.waypoints_csv import parse_waypoints
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 #: A straight line, a quarter circle drawn at another parametric speed, a quintic: C0 and G1.
 LINE = ((0.0, 0.0), (2.0, 0.0))
@@ -123,3 +130,102 @@ def test_only_one_way_of_giving_the_path() -> None:
     with pytest.raises(ConfigError, match="control_points_m and segments_m"):
         load_config(None, ["trajectory.control_points_m=[[0, 0], [1, 0]]",
                            "trajectory.segments_m=[[[0, 0], [1, 0]]]"])
+    with pytest.raises(ConfigError, match="waypoint 2: expected"):
+        load_config(None, ["trajectory.waypoints=[[0, 0], [1, 0, 2, 3]]"])
+
+
+def test_spline_passes_through_the_waypoints_and_is_c2() -> None:
+    pts = [(0.0, 0.0), (2.0, 0.5), (4.0, 0.0), (6.0, 1.5), (4.0, 3.0)]
+    comp = spline_path(pts)
+    np.testing.assert_allclose(comp.evaluate(comp.breaks), pts, atol=1e-12)
+    for j in joins(comp):
+        assert j.gap_m == 0.0
+        assert j.angle_rad < 1e-9
+        assert j.is_g2
+    # Natural ends: no curvature where the robot starts and stops.
+    assert curvature_1_m(comp, np.array([0.0, 1.0])) == pytest.approx([0.0, 0.0], abs=1e-12)
+
+
+def test_a_closed_spline_is_periodic() -> None:
+    pts = [(0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (0.0, 2.0), (0.0, 0.0)]
+    comp = spline_path(pts)
+    d1 = comp.derivative().evaluate(np.array([0.0, 1.0]))
+    np.testing.assert_allclose(d1[0], d1[1], atol=1e-12)
+    k0, k1 = curvature_1_m(comp, np.array([0.0, 1.0]))
+    assert k0 == pytest.approx(k1, rel=1e-9)
+    assert k0 > 0.1
+
+
+def test_repeated_waypoints_are_refused() -> None:
+    cfg = _improved(waypoints=((0.0, 0.0), (1.0, 0.0), (1.0, 0.0), (2.0, 1.0)))
+    with pytest.raises(DesignError, match="waypoints 2 and 3 are the same point"):
+        bake(cfg)
+
+
+def test_csv_waypoints_load_relative_to_the_config(tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)       # not the config's directory
+    cfg = load_config(EXAMPLES / "waypoints.toml")
+    assert cfg.trajectory.waypoints[3] == (6.0, 1.5, 2.0)
+    assert cfg.trajectory.waypoints[0] == (0.0, 0.0)
+    assert configured_path(cfg).key == "trajectory.waypoints_file"
+
+
+def test_a_bad_csv_row_is_named_by_its_line(tmp_path: Path) -> None:
+    (tmp_path / "w.csv").write_text("x_m,y_m,stop\n0,0,\n# a comment\n1,zero,\n2,1,\n")
+    (tmp_path / "c.toml").write_text('[trajectory]\nwaypoints_file = "w.csv"\n')
+    with pytest.raises(ConfigError) as exc:
+        load_config(tmp_path / "c.toml")
+    assert exc.value.where == f"{tmp_path / 'w.csv'}:4"
+    assert "y_m: expected a number, got 'zero'" in exc.value.what
+
+
+@pytest.mark.parametrize(("text", "line", "what"), [
+    ("x_m,y_m\n0,0\n1\n", 3, "expected 2 values"),
+    ("x_m,y_m,stop\n0,0,maybe\n1,1,\n", 2, "stop: expected"),
+    ("x_m,y_m,stop,wait_s\n0,0,0,3\n1,1,,\n", 2, "not a stop"),
+    ("x_m,y_m,wait_s\n0,0,-1\n1,1,\n", 2, "at least 0"),
+    ("x_m,z\n0,0\n", 1, "header must name"),
+    ("x_m,y_m\n0,nan\n1,1\n", 2, "finite"),
+])
+def test_bad_csv_rows(text: str, line: int, what: str) -> None:
+    with pytest.raises(ConfigError) as exc:
+        parse_waypoints(text, "w.csv")
+    assert exc.value.where == f"w.csv:{line}"
+    assert what in exc.value.what
+
+
+def test_a_stop_comes_to_rest_and_waits() -> None:
+    pts = ((0.0, 0.0), (2.0, 0.5), (4.0, 0.0), (6.0, 1.5), (4.0, 3.0), (1.0, 3.0))
+    stop = tuple((*p, 2.0) if i == 3 else p for i, p in enumerate(pts))
+    no_wait = tuple((*p, 0.0) if i == 3 else p for i, p in enumerate(pts))
+    moving, waiting, halting = (bake(_improved(waypoints=w)) for w in (pts, stop, no_wait))
+    x, y = _column(waiting, "x_m"), _column(waiting, "y_m")
+    speed = _column(waiting, "speed_m_s")
+    at = np.hypot(x - 6.0, y - 1.5) < 0.003          # within 3 mm of the stop
+    assert np.count_nonzero(at & (speed == 0.0)) >= 200      # 2 s at 100 Hz, at rest
+    assert float(np.min(np.hypot(_column(moving, "x_m") - 6.0,
+                                 _column(moving, "y_m") - 1.5)
+                        [_column(moving, "speed_m_s") == 0.0])) > 1.0   # no stop there
+    assert waiting.header["duration_s"] == pytest.approx(halting.header["duration_s"] + 2.0,
+                                                          abs=0.011)
+    assert halting.header["duration_s"] > moving.header["duration_s"] + 1.0
+    # Coming to rest within the profile's deceleration limit.
+    dv = np.diff(_column(waiting, "speed_m_s")) * 100.0
+    assert float(np.min(dv)) >= -0.5 * 1.02
+
+
+def test_the_paper_design_refuses_stops() -> None:
+    cfg = replace(Config(), "trajectory", waypoints=((0.0, 0.0), (1.0, 0.5, 1.0), (2.0, 0.0)))
+    with pytest.raises(DesignError, match="uniform time scaling cannot come to rest"):
+        bake(cfg)
+
+
+def test_figure_eight_has_two_inflections() -> None:
+    path = configured_path(load_config(EXAMPLES / "figure-eight.toml")).curve
+    u = np.linspace(0.0, 1.0, 20001)
+    k = curvature_1_m(path, u)
+    signs = np.sign(k[k != 0.0])
+    # Both passes through the crossing are inflections, inside the path (it starts at x = 3 m).
+    assert np.count_nonzero(signs[:-1] != signs[1:]) == 2
+    assert 1.0 < float(np.max(np.abs(k))) < 2.0

@@ -31,7 +31,9 @@ def sim(cli):
 
 @pytest.mark.parametrize(("name", "guard_m", "guard_deg"), [
     ("paper.toml", 0.0015, 0.1),              # measured 0.053 cm, 0.032°
+    ("figure-eight.toml", 0.0015, 0.1),       # measured 0.053 cm, 0.030°
     ("rounded-rectangle.toml", 0.0015, 0.18),  # measured 0.058 cm, 0.141°
+    ("waypoints.toml", 0.0015, 0.1),          # measured 0.052 cm, 0.030°
 ])
 def test_example_path_tracks_within_the_bars(sim, name: str, guard_m: float,
                                              guard_deg: float) -> None:

@@ -39,10 +39,10 @@ def nominal_start_pose(cfg: Config) -> tuple[float, float, float]:
     """Start of the configured path, the default nominal start pose.
 
     Its first control point, heading along the first distinct control point after it (the
-    curve's tangent at u = 0). Bézier segments: the start of their path, heading along its
-    first defined tangent.
+    curve's tangent at u = 0). Bézier segments or waypoints: the start of their path, heading
+    along its first defined tangent.
     """
-    if cfg.trajectory.segments_m:
+    if cfg.trajectory.segments_m or cfg.trajectory.waypoints:
         from omr_fw.bake import configured_path  # noqa: PLC0415 (offline maths, lazily)
         from omr_fw.trajectory.heading import start_tangent_rad  # noqa: PLC0415
 

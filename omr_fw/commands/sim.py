@@ -138,7 +138,7 @@ def _is_papers_mission(cfg: Config) -> bool:
     paper = Config()
     return bool(cfg.robot == paper.robot
                 and cfg.trajectory.control_points_m == paper.trajectory.control_points_m
-                and not cfg.trajectory.segments_m
+                and not cfg.trajectory.segments_m and not cfg.trajectory.waypoints
                 and cfg.trajectory.speed_limit_m_s == paper.trajectory.speed_limit_m_s)
 
 

@@ -143,14 +143,17 @@ class ProfileTiming:
 def speed_profile(curve: Curve, arc: ArcLength, heading: Heading, *,
                   wheel_rows: npt.ArrayLike, limits: ProfileLimits,
                   where: str = "trajectory.time_scaling",
-                  curvature_steps: tuple[tuple[float, float], ...] = ()) -> ProfileTiming:
+                  curvature_steps: tuple[tuple[float, float], ...] = (),
+                  stops: tuple[tuple[float, float], ...] = ()) -> ProfileTiming:
     """The profile of ``curve`` for ``heading`` within ``limits``.
 
     ``wheel_rows`` (4 × 3) maps a body velocity (vx [m/s], vy [m/s], Ω [rad/s]) to the four
     wheel speeds [rad/s at the wheel] (eq. 1). ``curvature_steps`` are (u, Δκ [1/m]) of the
     joins where the curvature jumps: with a tangent heading the wheels' speed per unit path
     speed steps by ``wheel_rows[:, 2] Δκ`` there, so the speed at the join is capped to make
-    that step at most ``wheel_accel_rad_s2 · period_s``.
+    that step at most ``wheel_accel_rad_s2 · period_s``. ``stops`` are (u, wait [s]): the
+    profile comes to rest (V = 0) at the grid point nearest to u (within half of
+    :data:`GRID_SPACING_M` along the path) and stays there for the wait.
     """
     length = arc.length_m
     if not length > 0.0:
@@ -200,6 +203,10 @@ def speed_profile(curve: Curve, arc: ArcLength, heading: Heading, *,
         step = float(np.max(np.abs(rows[:, 2]))) * abs(jump)   # rad/s per m/s
         v_join = limits.wheel_accel_rad_s2 * limits.period_s / step
         _cap_at(cap2, float(arc.s_of_u(u_join)[0]), ds, v_join * v_join)
+    stop_at = [(min(n, round(float(arc.s_of_u(u_stop)[0]) / ds)), wait_s)
+               for u_stop, wait_s in stops]
+    for k, _ in stop_at:
+        cap2[k] = 0.0
     v2 = _passes(cap2, cw, dcw, ds=ds, limits=limits, w_max=w_max)
     v = np.sqrt(v2)
     dt = np.divide(2.0 * ds, v[:-1] + v[1:], out=np.full(n, np.inf), where=(v[:-1] + v[1:]) > 0)
@@ -208,6 +215,12 @@ def speed_profile(curve: Curve, arc: ArcLength, heading: Heading, *,
         raise DesignError(f"the speed profile comes to a stop at s = {s[k]:.3f} m of "
                           f"{length:.3f} m; the limits allow no motion there", where)
     t = np.concatenate(([0.0], np.cumsum(dt)))
+    # A wait is a piece of zero length and the wait's duration, at rest.
+    for k, wait_s in sorted(stop_at, reverse=True):
+        if wait_s > 0.0 and 0 < k < n:
+            t = np.concatenate((t[:k + 1], t[k:] + wait_s))
+            s = np.concatenate((s[:k + 1], s[k:]))
+            v = np.concatenate((v[:k + 1], v[k:]))
     return ProfileTiming(arc, curve, s_m=s, v_m_s=v, t_s=t)
 
 

@@ -742,6 +742,9 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
         from omr_fw.waypoints_csv import read_waypoints  # noqa: PLC0415 (rarely needed)
         base = Path(path).parent if path is not None else Path.cwd()
         rows = read_waypoints(base / cfg.trajectory.waypoints_file)
+        if cfg.trajectory.waypoints and cfg.trajectory.waypoints != rows:
+            raise ConfigError("give the path one way, got waypoints and waypoints_file (with "
+                              "other points)", f"{where}: trajectory.waypoints")
         cfg = replace(cfg, "trajectory", waypoints=rows)
     return cfg
 

@@ -169,6 +169,8 @@ def test_csv_waypoints_load_relative_to_the_config(tmp_path: Path,
     assert cfg.trajectory.waypoints[3] == (6.0, 1.5, 2.0)
     assert cfg.trajectory.waypoints[0] == (0.0, 0.0)
     assert configured_path(cfg).key == "trajectory.waypoints_file"
+    with pytest.raises(ConfigError, match="waypoints and waypoints_file"):
+        load_config(EXAMPLES / "waypoints.toml", ["trajectory.waypoints=[[0, 0], [1, 1]]"])
 
 
 def test_a_bad_csv_row_is_named_by_its_line(tmp_path: Path) -> None:

@@ -111,11 +111,21 @@ DERIVATIVE_STEP_S = 1e-3
 
 
 def heading_of(cfg: Config) -> Heading:
-    """The configured heading mode with its parameters in radians."""
+    """The configured heading mode with its parameters in radians.
+
+    Waypoints' headings become the schedule's knots at the waypoints' fractions of the path.
+    """
     tr = cfg.trajectory
+    knots = tuple((f, math.radians(d)) for f, d in tr.heading_schedule)
+    if tr.waypoint_headings_deg:
+        curve = configured_path(cfg).curve
+        arc = ArcLength(curve)
+        fractions = arc.s_of_u(curve.breaks) / arc.length_m
+        knots = tuple((float(fractions[int(n) - 1]), math.radians(d))
+                      for n, d in tr.waypoint_headings_deg)
     return Heading(mode=tr.heading_mode,
                    constant_rad=None if tr.heading_deg is None else math.radians(tr.heading_deg),
-                   schedule=tuple((f, math.radians(d)) for f, d in tr.heading_schedule))
+                   schedule=knots)
 
 
 def wheel_rows(cfg: Config) -> FloatArray:

@@ -139,6 +139,11 @@ class TrajectoryConfig:
     waypoints_file: str = spec("", "", "a CSV file of waypoints (columns x_m, y_m and "
                                "optionally stop, wait_s), relative to the configuration file; "
                                "read when the configuration loads")
+    waypoint_headings_deg: tuple[tuple[float, float], ...] = spec(
+        (), "", "[[waypoint number, heading deg], ...]: the robot's heading at these waypoints "
+        "(numbered from 1, increasing), blended between them as heading_schedule is; needs "
+        "heading_mode = \"scheduled\" in place of heading_schedule (a CSV file's heading_deg "
+        "column fills it)")
     speed_limit_m_s: float = spec(0.6, "m/s", "Vdmax: largest path speed", gt=0.0)
     heading_mode: str = spec("tangent", "", "tangent: face along the path (the paper's eq. 15); "
                              "constant: keep trajectory.heading_deg while driving the path "
@@ -184,7 +189,9 @@ class TrajectoryConfig:
                 raise ConfigError(f"heading_schedule knot {i}: path fractions must increase, "
                                   f"got {fraction:g} after {previous:g}")
             previous = fraction
-        if self.heading_mode == "scheduled" and not self.heading_schedule:
+        file_unread = bool(self.waypoints_file) and not self.waypoints  # its headings may come
+        if self.heading_mode == "scheduled" and not self.heading_schedule and \
+                not self.waypoint_headings_deg and not file_unread:
             raise ConfigError("heading_mode = \"scheduled\" needs at least one [fraction, "
                               "deg] knot in heading_schedule")
 
@@ -215,6 +222,24 @@ class TrajectoryConfig:
             if len(row) == 3 and not row[2] >= 0.0:
                 raise ConfigError(f"waypoint {i + 1}: the wait must be at least 0 s, got "
                                   f"{row[2]:g}")
+        self._check_waypoint_headings()
+
+    def _check_waypoint_headings(self) -> None:
+        if not self.waypoint_headings_deg:
+            return
+        if not self.waypoints and not self.waypoints_file:
+            raise ConfigError("waypoint_headings_deg needs waypoints or a waypoints_file")
+        if self.heading_mode != "scheduled" or self.heading_schedule:
+            raise ConfigError("waypoint_headings_deg needs heading_mode = \"scheduled\" and "
+                              "no heading_schedule (the waypoints' headings are the schedule)")
+        previous = 0.0
+        for number, _ in self.waypoint_headings_deg:
+            if number != int(number) or not number > previous or (
+                    self.waypoints and number > len(self.waypoints)):
+                raise ConfigError(f"waypoint_headings_deg: waypoint numbers must be whole, "
+                                  f"increasing and from 1 to {len(self.waypoints) or 'the last'}"
+                                  f", got {number:g}")
+            previous = number
 
 
 #: Slowest loop rate [Hz]: below it a tick is longer than the safety bound of every watchdog.
@@ -741,11 +766,19 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     if cfg.trajectory.waypoints_file:
         from omr_fw.waypoints_csv import read_waypoints  # noqa: PLC0415 (rarely needed)
         base = Path(path).parent if path is not None else Path.cwd()
-        rows = read_waypoints(base / cfg.trajectory.waypoints_file)
+        rows, headings = read_waypoints(base / cfg.trajectory.waypoints_file)
         if cfg.trajectory.waypoints and cfg.trajectory.waypoints != rows:
             raise ConfigError("give the path one way, got waypoints and waypoints_file (with "
                               "other points)", f"{where}: trajectory.waypoints")
-        cfg = replace(cfg, "trajectory", waypoints=rows)
+        if headings and cfg.trajectory.waypoint_headings_deg not in ((), headings):
+            raise ConfigError("the waypoints_file has a heading_deg column: give the headings "
+                              "there or here, not both",
+                              f"{where}: trajectory.waypoint_headings_deg")
+        try:
+            cfg = replace(cfg, "trajectory", waypoints=rows,
+                          waypoint_headings_deg=headings or cfg.trajectory.waypoint_headings_deg)
+        except ConfigError as exc:
+            raise ConfigError(exc.what, exc.where or f"{where}: trajectory") from None
     return cfg
 
 

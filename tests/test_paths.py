@@ -167,6 +167,7 @@ def test_csv_waypoints_load_relative_to_the_config(tmp_path: Path,
     monkeypatch.chdir(tmp_path)       # not the config's directory
     cfg = load_config(EXAMPLES / "waypoints.toml")
     assert cfg.trajectory.waypoints[3] == (6.0, 1.5, 2.0)
+    assert cfg.trajectory.waypoint_headings_deg == ()
     assert cfg.trajectory.waypoints[0] == (0.0, 0.0)
     assert configured_path(cfg).key == "trajectory.waypoints_file"
     with pytest.raises(ConfigError, match="waypoints and waypoints_file"):
@@ -189,6 +190,7 @@ def test_a_bad_csv_row_is_named_by_its_line(tmp_path: Path) -> None:
     ("x_m,y_m,wait_s\n0,0,-1\n1,1,\n", 2, "at least 0"),
     ("x_m,z\n0,0\n", 1, "header must name"),
     ("x_m,y_m\n0,nan\n1,1\n", 2, "finite"),
+    ("x_m,y_m,heading_deg\n0,0,90\n1,1,north\n", 3, "heading_deg: expected a number"),
 ])
 def test_bad_csv_rows(text: str, line: int, what: str) -> None:
     with pytest.raises(ConfigError) as exc:
@@ -231,3 +233,23 @@ def test_figure_eight_has_two_inflections() -> None:
     # Both passes through the crossing are inflections, inside the path (it starts at x = 3 m).
     assert np.count_nonzero(signs[:-1] != signs[1:]) == 2
     assert 1.0 < float(np.max(np.abs(k))) < 2.0
+
+
+def test_waypoint_headings_are_the_schedule_at_the_waypoints(tmp_path: Path) -> None:
+    (tmp_path / "w.csv").write_text("x_m,y_m,heading_deg\n0,0,0\n2,0.5,\n4,0,90\n6,1.5,\n"
+                                    "4,3,180\n")
+    (tmp_path / "c.toml").write_text('[controller]\ndesign = "improved"\n[trajectory]\n'
+                                     'waypoints_file = "w.csv"\nheading_mode = "scheduled"\n')
+    cfg = load_config(tmp_path / "c.toml")
+    assert cfg.trajectory.waypoint_headings_deg == ((1.0, 0.0), (3.0, 90.0), (5.0, 180.0))
+    tables = bake(cfg)
+    x, y, phi = (_column(tables, n) for n in ("x_m", "y_m", "phi_rad"))
+    for (px, py), deg in (((0.0, 0.0), 0.0), ((4.0, 0.0), 90.0), ((4.0, 3.0), 180.0)):
+        k = int(np.argmin(np.hypot(x - px, y - py)))
+        assert np.degrees(phi[k]) == pytest.approx(deg, abs=0.05)
+    with pytest.raises(ConfigError, match="needs heading_mode"):
+        load_config(tmp_path / "c.toml", ["trajectory.heading_mode=tangent"])
+    with pytest.raises(ConfigError, match="increasing and from 1 to 2"):
+        load_config(None, ["trajectory.waypoints=[[0, 0], [1, 1]]",
+                           "trajectory.heading_mode=scheduled",
+                           "trajectory.waypoint_headings_deg=[[1, 0], [3, 90]]"])

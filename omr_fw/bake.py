@@ -94,10 +94,12 @@ def check_path(cfg: Config, path: Path, key_where: KeyWhere = _default_where) ->
     """Refuse what the design cannot drive: broken joins, and stops or curvature jumps at speed.
 
     The uniform time scaling never slows down, so it can neither stop at a waypoint nor slow
-    through a curvature jump; the speed profile does both.
+    through a curvature jump (a step in the wheel speeds with the tangent heading only); the
+    speed profile does both.
     """
     uniform = effective(cfg).time_scaling == "uniform"
-    check_joins(list(path.joins), key_where(path.key), uniform_timing=uniform)
+    check_joins(list(path.joins), key_where(path.key),
+                refuse_curvature_jumps=uniform and cfg.trajectory.heading_mode == "tangent")
     if uniform and path.stops:
         raise DesignError(f"{len(path.stops)} waypoint(s) are stops, which the paper design's "
                           f"uniform time scaling cannot come to rest at; use controller.design "

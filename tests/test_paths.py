@@ -105,6 +105,16 @@ def test_the_paper_design_refuses_a_curvature_jump_saying_so() -> None:
     assert "improved" in exc.value.what
 
 
+def test_a_constant_heading_drives_a_curvature_jump_at_speed() -> None:
+    # The heading does not turn with the path, so the wheels see no step at the join.
+    cfg = replace(load_config(None, ["controller.zeta=1.0"]), "trajectory",
+                  segments_m=(LINE, ARC), heading_mode="constant")
+    tables = bake(cfg)
+    for w in range(1, 5):
+        wheel = _column(tables, f"w{w}_ff_rad_s")
+        assert float(np.max(np.abs(np.diff(wheel)))) < 0.2
+
+
 def test_the_profile_slows_through_a_curvature_jump_within_the_wheel_limit() -> None:
     cfg = _improved(segments_m=(LINE, ARC, QUINTIC))
     tables = bake(cfg)

@@ -6,10 +6,12 @@ Why each matters:
   gap's size, so it is refused;
 * a tangent break (no G1) is a corner: with the tangent heading the robot would have to turn by
   the angle in no time, and the path speed's direction steps, so it is refused;
-* a curvature jump (no G2) is a step in Ωd = V κ and so in the wheel speeds (eq. 1). The improved
-  design's speed profile slows through the join until the step is what the wheels' acceleration
-  limit delivers in one control period (:mod:`~omr_fw.trajectory.profile`); the paper design's
-  uniform time scaling runs through it at speed, so it is refused there.
+* a curvature jump (no G2) is, with the tangent heading, a step in Ωd = V κ and so in the wheel
+  speeds (eq. 1). The improved design's speed profile slows through the join until the step is
+  what the wheels' acceleration limit delivers in one control period
+  (:mod:`~omr_fw.trajectory.profile`); the paper design's uniform time scaling runs through it
+  at speed, so it is refused there. A constant or scheduled heading's Ωd does not depend on κ
+  and the velocity's direction is continuous at a G1 join: no wheel speed steps there.
 
 Tolerances are far below anything a user draws and far above rounding of the control points.
 """
@@ -109,8 +111,8 @@ def joins(curve: CompositeCurve) -> list[Join]:
     return out
 
 
-def check_joins(found: list[Join], where: str, *, uniform_timing: bool) -> None:
-    """Refuse a gap, a tangent break, and (with uniform timing) a curvature jump.
+def check_joins(found: list[Join], where: str, *, refuse_curvature_jumps: bool) -> None:
+    """Refuse a gap, a tangent break, and (``refuse_curvature_jumps``) a curvature jump.
 
     Raises :class:`DesignError` at ``where`` naming the join and the gap, angle or jump.
     """
@@ -124,7 +126,7 @@ def check_joins(found: list[Join], where: str, *, uniform_timing: bool) -> None:
                               f"(a corner, not G1); put the control points on either side of "
                               f"the join on one line through it", where)
     for j in found:
-        if uniform_timing and not j.is_g2:
+        if refuse_curvature_jumps and not j.is_g2:
             raise DesignError(
                 f"{j.name}: the curvature jumps from {j.kappa_before_1_m:.4g} to "
                 f"{j.kappa_after_1_m:.4g} 1/m (not G2), a step in Ωd and the wheel speeds at "

@@ -17,6 +17,7 @@ from omr_fw.trajectory.arclength import ArcLength
 from omr_fw.trajectory.bezier import BezierCurve
 from omr_fw.trajectory.composite import CompositeCurve
 from omr_fw.trajectory.continuity import joins
+from omr_fw.trajectory.profile import ProfileTiming
 from omr_fw.trajectory.reference import curvature_1_m
 from omr_fw.trajectory.waypoints import spline_path
 from omr_fw.waypoints_csv import parse_waypoints
@@ -129,6 +130,7 @@ def test_the_profile_slows_through_a_curvature_jump_within_the_wheel_limit() -> 
     join = path.joins[0]
     limit = step_rad_s / (0.293 / 0.030 * abs(join.curvature_jump_1_m))
     timing = time_scaling(cfg, path.curve, path=path)
+    assert isinstance(timing, ProfileTiming)
     s_m, v_m_s = timing.distance_m(np.linspace(0.0, timing.duration_s, 400_001))
     s_join = float(ArcLength(path.curve).s_of_u(join.u)[0])
     at_join = float(v_m_s[int(np.argmin(np.abs(s_m - s_join)))])

@@ -193,6 +193,11 @@ def test_a_bad_csv_row_is_named_by_its_line(tmp_path: Path) -> None:
         load_config(tmp_path / "c.toml")
     assert exc.value.where == f"{tmp_path / 'w.csv'}:4"
     assert "y_m: expected a number, got 'zero'" in exc.value.what
+    (tmp_path / "c.toml").write_text('[trajectory]\nwaypoints_file = "gone.csv"\n')
+    with pytest.raises(ConfigError) as exc:
+        load_config(tmp_path / "c.toml")
+    assert exc.value.where == str(tmp_path / "gone.csv")
+    assert "not found" in exc.value.what
 
 
 @pytest.mark.parametrize(("text", "line", "what"), [

@@ -2,7 +2,9 @@
 
 Steps (all vectorised over the rows, float64 until the final cast to float32):
 
-1. the Bézier curve of ``trajectory.control_points_m`` (eq. 10);
+1. the path (eq. 10): the Bézier curve of ``trajectory.control_points_m``, the segments of
+   ``trajectory.segments_m`` or the spline through ``trajectory.waypoints``
+   (:mod:`omr_fw.trajectory.path`), its joins checked for continuity;
 2. the time scaling (``uniform``: the smallest T keeping the speed at or below
    ``trajectory.speed_limit_m_s``; ``profile``: from rest to rest within the speed,
    acceleration and wheel limits, :mod:`omr_fw.trajectory.profile`), rounded up to a whole
@@ -29,6 +31,7 @@ Every refusal is a :class:`~omr_fw.errors.DesignError` naming the configuration 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -54,8 +57,10 @@ from omr_fw.tables import (
     summarize,
 )
 from omr_fw.trajectory.arclength import ArcLength
-from omr_fw.trajectory.bezier import BezierCurve, FloatArray
+from omr_fw.trajectory.bezier import Curve, FloatArray
+from omr_fw.trajectory.continuity import check_joins
 from omr_fw.trajectory.heading import Heading
+from omr_fw.trajectory.path import Path, path_of
 from omr_fw.trajectory.profile import ProfileLimits, ProfileTiming, speed_profile
 from omr_fw.trajectory.reference import Reference, curvature_summary, reference
 from omr_fw.trajectory.timing import DENSE_SAMPLES, UniformTiming, speed_extremes, uniform_timing
@@ -71,9 +76,35 @@ def _default_where(key: str) -> str:
     return key
 
 
-def curve_of(cfg: Config) -> BezierCurve:
-    """The configured Bézier curve (eq. 10)."""
-    return BezierCurve(cfg.trajectory.control_points_m)
+def configured_path(cfg: Config) -> Path:
+    """The configured path with its joins and stops."""
+    tr = cfg.trajectory
+    path = path_of(tr.control_points_m, tr.segments_m, tr.waypoints)
+    if tr.waypoints_file:
+        return dataclasses.replace(path, key="trajectory.waypoints_file")
+    return path
+
+
+def curve_of(cfg: Config) -> Curve:
+    """The configured path's curve (eq. 10; several Bézier segments or a spline if so given)."""
+    return configured_path(cfg).curve
+
+
+def check_path(cfg: Config, path: Path, key_where: KeyWhere = _default_where) -> None:
+    """Refuse what the design cannot drive: broken joins, and stops or curvature jumps at speed.
+
+    The uniform time scaling never slows down, so it can neither stop at a waypoint nor slow
+    through a curvature jump (a step in the wheel speeds with the tangent heading only); the
+    speed profile does both.
+    """
+    uniform = effective(cfg).time_scaling == "uniform"
+    check_joins(list(path.joins), key_where(path.key),
+                refuse_curvature_jumps=uniform and cfg.trajectory.heading_mode == "tangent")
+    if uniform and path.stops:
+        raise DesignError(f"{len(path.stops)} waypoint(s) are stops, which the paper design's "
+                          f"uniform time scaling cannot come to rest at; use controller.design "
+                          f"= \"improved\" (or trajectory.time_scaling = \"profile\")",
+                          key_where(path.key))
 
 
 #: Half-width of the central difference that gives q̈_d for the lag compensation [s]: far
@@ -82,11 +113,21 @@ DERIVATIVE_STEP_S = 1e-3
 
 
 def heading_of(cfg: Config) -> Heading:
-    """The configured heading mode with its parameters in radians."""
+    """The configured heading mode with its parameters in radians.
+
+    Waypoints' headings become the schedule's knots at the waypoints' fractions of the path.
+    """
     tr = cfg.trajectory
+    knots = tuple((f, math.radians(d)) for f, d in tr.heading_schedule)
+    if tr.waypoint_headings_deg:
+        curve = configured_path(cfg).curve
+        arc = ArcLength(curve)
+        fractions = arc.s_of_u(curve.breaks) / arc.length_m
+        knots = tuple((float(fractions[int(n) - 1]), math.radians(d))
+                      for n, d in tr.waypoint_headings_deg)
     return Heading(mode=tr.heading_mode,
                    constant_rad=None if tr.heading_deg is None else math.radians(tr.heading_deg),
-                   schedule=tuple((f, math.radians(d)) for f, d in tr.heading_schedule))
+                   schedule=knots)
 
 
 def wheel_rows(cfg: Config) -> FloatArray:
@@ -97,13 +138,17 @@ def wheel_rows(cfg: Config) -> FloatArray:
 Timing = UniformTiming | ProfileTiming
 
 
-def time_scaling(cfg: Config, curve: BezierCurve, key_where: KeyWhere = _default_where,
-                 arc: ArcLength | None = None) -> Timing:
-    """The design's time scaling at its limits (continuous: not rounded to periods)."""
+def time_scaling(cfg: Config, curve: Curve, key_where: KeyWhere = _default_where,
+                 arc: ArcLength | None = None, path: Path | None = None) -> Timing:
+    """The design's time scaling at its limits (continuous: not rounded to periods).
+
+    ``path`` (default: the configured one) gives the profile its curvature jumps and stops.
+    """
     mode = effective(cfg).time_scaling
+    where_path = configured_path(cfg) if path is None else path
     if mode == "uniform":
         return uniform_timing(curve, cfg.trajectory.speed_limit_m_s,
-                              key_where("trajectory.control_points_m"))
+                              key_where(where_path.key))
     if mode != "profile":
         raise DesignError(f"time scaling {mode!r} is not implemented",
                           key_where("trajectory.time_scaling"))
@@ -113,10 +158,11 @@ def time_scaling(cfg: Config, curve: BezierCurve, key_where: KeyWhere = _default
         decel_m_s2=tr.decel_limit_m_s2, lateral_accel_m_s2=tr.lateral_accel_limit_m_s2,
         wheel_speed_rad_s=cfg.limits.wheel_speed_limit_rad_s,
         wheel_accel_rad_s2=cfg.limits.wheel_accel_limit_rad_s2,
-        lag_s=effective(cfg).lag_compensation_s)
+        lag_s=effective(cfg).lag_compensation_s, period_s=1.0 / cfg.controller.rate_hz)
     return speed_profile(curve, arc if arc is not None else ArcLength(curve), heading_of(cfg),
                          wheel_rows=wheel_rows(cfg), limits=limits,
-                         where=key_where("trajectory.time_scaling"))
+                         where=key_where("trajectory.time_scaling"),
+                         curvature_steps=where_path.curvature_steps, stops=where_path.stops)
 
 
 def wheel_speeds_rad_s(cfg: Config, ref: Reference) -> FloatArray:
@@ -146,17 +192,19 @@ def wheel_speed_demand_rad_s(cfg: Config) -> float:
     Evaluated on a dense parameter grid at the continuous T (the tables' T is at most one
     period longer, so their demand is at most this). Used by ``config check``.
     """
-    curve = curve_of(cfg)
+    path = configured_path(cfg)
+    curve = path.curve
     heading = heading_of(cfg)
     arc = ArcLength(curve) if effective(cfg).time_scaling == "profile" or \
         heading.needs_arc_length else None
-    timing = time_scaling(cfg, curve, arc=arc)
+    check_path(cfg, path)
+    timing = time_scaling(cfg, curve, arc=arc, path=path)
     t = np.linspace(0.0, timing.duration_s, DENSE_SAMPLES)
     ref = reference(curve, timing, t, heading=heading, arc=arc)
     return max_wheel_speed_rad_s(wheel_speeds_rad_s(cfg, ref))
 
 
-def _zero_curvature_text(curve: BezierCurve, ref: Reference, u0: float) -> str:
+def _zero_curvature_text(curve: Curve, ref: Reference, u0: float) -> str:
     if not np.any(ref.curvature_1_m[ref.speed_m_s > 0.0]):
         return "the whole path is a straight line"
     t0 = float(np.interp(u0, ref.u, ref.t_s))
@@ -176,11 +224,13 @@ def bake(cfg: Config, key_where: KeyWhere = _default_where) -> Tables:
     rate = cfg.controller.rate_hz
     ctl = cfg.controller
     eff = effective(cfg)
-    curve = curve_of(cfg)
+    path = configured_path(cfg)
+    curve = path.curve
+    check_path(cfg, path, key_where)
     heading = heading_of(cfg)
     arc = ArcLength(curve) if eff.time_scaling == "profile" or heading.needs_arc_length \
         else None
-    t_min = time_scaling(cfg, curve, key_where, arc)
+    t_min = time_scaling(cfg, curve, key_where, arc, path)
     timing = t_min.on_grid(rate)
     n_rows = round(timing.duration_s * rate) + 1
     if n_rows > MAX_ROWS:
@@ -188,7 +238,7 @@ def bake(cfg: Config, key_where: KeyWhere = _default_where) -> Tables:
                           f"the {MAX_ROWS} a bake allows; lower the rate or raise the speed "
                           f"limit", key_where("controller.rate_hz"))
     t = np.arange(n_rows) / rate
-    where_path = key_where("trajectory.control_points_m")
+    where_path = key_where(path.key)
 
     def ref_at(times: FloatArray) -> Reference:
         return reference(curve, timing, times, where=where_path, heading=heading, arc=arc)
@@ -264,6 +314,8 @@ def bake(cfg: Config, key_where: KeyWhere = _default_where) -> Tables:
         "max_wheel_speed_rad_s": w_max,
         "max_motor_speed_rad_s": max_motor_speed_rad_s(cfg, ff_wheels),
         "wheel_speed_limit_rad_s": limit,
+        **({"joins": [j.as_json() for j in path.joins]} if path.joins else {}),
+        **({"stops": [{"u": u, "wait_s": w} for u, w in path.stops]} if path.stops else {}),
         "design": bake_params(cfg),
         "config_hash": bake_hash(cfg),
         # The DBC the configuration was checked against; run refuses tables of another one.
@@ -298,7 +350,7 @@ def _is_wheel_column(name: str) -> bool:
         name.endswith("_ff_rad_s")
 
 
-def _speed_range(curve: BezierCurve, t_min: Timing, timing: Timing, ref: Reference
+def _speed_range(curve: Curve, t_min: Timing, timing: Timing, ref: Reference
                  ) -> dict[str, float]:
     """The speed range of the header: refined on the curve (uniform) or of the rows (profile).
 

@@ -115,6 +115,11 @@ TIME_SCALINGS = ("uniform", "profile")
 MAX_CONTROL_POINTS = 64
 #: Most knots of ``trajectory.heading_schedule``.
 MAX_HEADING_KNOTS = 1000
+#: Most segments of ``trajectory.segments_m`` (each up to MAX_CONTROL_POINTS points); the bake
+#: evaluates the segments one after another, so its time grows with their number.
+MAX_SEGMENTS = 500
+#: Most ``trajectory.waypoints`` (a spline of one cubic segment per pair of neighbours).
+MAX_WAYPOINTS = 500
 
 
 @dataclass(frozen=True)
@@ -123,6 +128,22 @@ class TrajectoryConfig:
 
     control_points_m: tuple[tuple[float, float], ...] = spec(
         PAPER_CONTROL_POINTS_M, "m", "Bézier control points [[x, y], ...] (Table 1)")
+    segments_m: tuple[tuple[tuple[float, float], ...], ...] = spec(
+        (), "m", "a composite path instead of control_points_m: Bézier segments [[[x, y], ...], "
+        "...] of any degree, each starting where the previous one ends (C0) in the direction "
+        "it ends (G1); a curvature jump at a join needs the speed profile (docs/paths.md)")
+    waypoints: tuple[tuple[float, ...], ...] = spec(
+        (), "m", "a path through points instead of control_points_m: [[x, y], ...] fitted by a "
+        "C2 cubic spline; a row [x, y, wait_s] is a stop: the robot comes to rest there and "
+        "waits wait_s (0 = none); first = last point closes the loop (docs/paths.md)")
+    waypoints_file: str = spec("", "", "a CSV file of waypoints (columns x_m, y_m and "
+                               "optionally stop, wait_s), relative to the configuration file; "
+                               "read when the configuration loads")
+    waypoint_headings_deg: tuple[tuple[float, float], ...] = spec(
+        (), "", "[[waypoint number, heading deg], ...]: the robot's heading at these waypoints "
+        "(numbered from 1, increasing), blended between them as heading_schedule is; needs "
+        "heading_mode = \"scheduled\" in place of heading_schedule (a CSV file's heading_deg "
+        "column fills it)")
     speed_limit_m_s: float = spec(0.6, "m/s", "Vdmax: largest path speed", gt=0.0)
     heading_mode: str = spec("tangent", "", "tangent: face along the path (the paper's eq. 15); "
                              "constant: keep trajectory.heading_deg while driving the path "
@@ -155,6 +176,7 @@ class TrajectoryConfig:
             raise ConfigError(
                 f"at most {MAX_CONTROL_POINTS} control points (a Bézier curve of degree "
                 f"{MAX_CONTROL_POINTS - 1}), got {len(self.control_points_m)}")
+        self._check_path_source()
         if len(self.heading_schedule) > MAX_HEADING_KNOTS:
             raise ConfigError(f"heading_schedule: at most {MAX_HEADING_KNOTS} knots, got "
                               f"{len(self.heading_schedule)}")
@@ -167,9 +189,57 @@ class TrajectoryConfig:
                 raise ConfigError(f"heading_schedule knot {i}: path fractions must increase, "
                                   f"got {fraction:g} after {previous:g}")
             previous = fraction
-        if self.heading_mode == "scheduled" and not self.heading_schedule:
+        file_unread = bool(self.waypoints_file) and not self.waypoints  # its headings may come
+        if self.heading_mode == "scheduled" and not self.heading_schedule and \
+                not self.waypoint_headings_deg and not file_unread:
             raise ConfigError("heading_mode = \"scheduled\" needs at least one [fraction, "
                               "deg] knot in heading_schedule")
+
+    def _check_path_source(self) -> None:
+        """One way of giving the path, and its sizes (the geometry is checked by the bake)."""
+        given = [name for name, on in (
+            ("control_points_m", self.control_points_m != PAPER_CONTROL_POINTS_M),
+            ("segments_m", bool(self.segments_m)),
+            ("waypoints", bool(self.waypoints) and not self.waypoints_file),
+            ("waypoints_file", bool(self.waypoints_file))) if on]
+        if len(given) > 1:
+            raise ConfigError(f"give the path one way, got {' and '.join(given)}")
+        if len(self.segments_m) > MAX_SEGMENTS:
+            raise ConfigError(f"segments_m: at most {MAX_SEGMENTS} segments, got "
+                              f"{len(self.segments_m)}")
+        for i, seg in enumerate(self.segments_m):
+            if not 2 <= len(seg) <= MAX_CONTROL_POINTS:
+                raise ConfigError(f"segments_m segment {i + 1}: 2 to {MAX_CONTROL_POINTS} "
+                                  f"control points, got {len(seg)}")
+        if self.waypoints and len(self.waypoints) < 2:
+            raise ConfigError(f"waypoints: need at least two, got {len(self.waypoints)}")
+        if len(self.waypoints) > MAX_WAYPOINTS:
+            raise ConfigError(f"waypoints: at most {MAX_WAYPOINTS}, got {len(self.waypoints)}")
+        for i, row in enumerate(self.waypoints):
+            if len(row) not in (2, 3):
+                raise ConfigError(f"waypoint {i + 1}: expected [x, y] or [x, y, wait_s], got "
+                                  f"{len(row)} numbers")
+            if len(row) == 3 and not row[2] >= 0.0:
+                raise ConfigError(f"waypoint {i + 1}: the wait must be at least 0 s, got "
+                                  f"{row[2]:g}")
+        self._check_waypoint_headings()
+
+    def _check_waypoint_headings(self) -> None:
+        if not self.waypoint_headings_deg:
+            return
+        if not self.waypoints and not self.waypoints_file:
+            raise ConfigError("waypoint_headings_deg needs waypoints or a waypoints_file")
+        if self.heading_mode != "scheduled" or self.heading_schedule:
+            raise ConfigError("waypoint_headings_deg needs heading_mode = \"scheduled\" and "
+                              "no heading_schedule (the waypoints' headings are the schedule)")
+        previous = 0.0
+        for number, _ in self.waypoint_headings_deg:
+            if number != int(number) or not number > previous or (
+                    self.waypoints and number > len(self.waypoints)):
+                raise ConfigError(f"waypoint_headings_deg: waypoint numbers must be whole, "
+                                  f"increasing and from 1 to {len(self.waypoints) or 'the last'}"
+                                  f", got {number:g}")
+            previous = number
 
 
 #: Slowest loop rate [Hz]: below it a tick is longer than the safety bound of every watchdog.
@@ -615,7 +685,24 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     if overrides:
         raw = apply_overrides(raw, overrides, skip_first="plant")
         where = f"{where} with --set"
-    return config_from_dict(raw, where)
+    cfg = config_from_dict(raw, where)
+    if cfg.trajectory.waypoints_file:
+        from omr_fw.waypoints_csv import read_waypoints  # noqa: PLC0415 (rarely needed)
+        base = Path(path).parent if path is not None else Path.cwd()
+        rows, headings = read_waypoints(base / cfg.trajectory.waypoints_file)
+        if cfg.trajectory.waypoints and cfg.trajectory.waypoints != rows:
+            raise ConfigError("give the path one way, got waypoints and waypoints_file (with "
+                              "other points)", f"{where}: trajectory.waypoints")
+        if headings and cfg.trajectory.waypoint_headings_deg not in ((), headings):
+            raise ConfigError("the waypoints_file has a heading_deg column: give the headings "
+                              "there or here, not both",
+                              f"{where}: trajectory.waypoint_headings_deg")
+        try:
+            cfg = replace(cfg, "trajectory", waypoints=rows,
+                          waypoint_headings_deg=headings or cfg.trajectory.waypoint_headings_deg)
+        except ConfigError as exc:
+            raise ConfigError(exc.what, exc.where or f"{where}: trajectory") from None
+    return cfg
 
 
 def render(cfg: Config, cycles: SourceCycles | None = None) -> str:

@@ -41,7 +41,7 @@ import numpy.typing as npt
 
 from omr_fw.errors import DesignError
 from omr_fw.trajectory.arclength import ArcLength
-from omr_fw.trajectory.bezier import BezierCurve, FloatArray
+from omr_fw.trajectory.bezier import Curve, FloatArray
 from omr_fw.trajectory.heading import Heading, scheduled_heading, start_tangent_rad
 from omr_fw.trajectory.reference import geometry
 
@@ -67,6 +67,10 @@ class ProfileLimits:
     wheel_speed_rad_s: float
     wheel_accel_rad_s2: float
     lag_s: float = 0.0
+    #: The control period [s]: a step in the wheel speeds (a curvature jump at a join) is held
+    #: to what the wheel acceleration limit delivers in one period, the size of the steps the
+    #: zero-order hold makes anyway.
+    period_s: float = 0.0
 
 
 class ProfileTiming:
@@ -78,7 +82,7 @@ class ProfileTiming:
 
     __slots__ = ("_a", "_arc", "_d1", "_s", "_t", "_v", "duration_s", "stretch")
 
-    def __init__(self, arc: ArcLength, curve: BezierCurve, *, s_m: FloatArray,
+    def __init__(self, arc: ArcLength, curve: Curve, *, s_m: FloatArray,
                  v_m_s: FloatArray, t_s: FloatArray, stretch: float = 1.0) -> None:
         """``s_m``, ``v_m_s``, ``t_s``: the grid of the unstretched profile."""
         self._arc = arc
@@ -136,13 +140,20 @@ class ProfileTiming:
         return out.reshape(np.shape(t_s))
 
 
-def speed_profile(curve: BezierCurve, arc: ArcLength, heading: Heading, *,
+def speed_profile(curve: Curve, arc: ArcLength, heading: Heading, *,
                   wheel_rows: npt.ArrayLike, limits: ProfileLimits,
-                  where: str = "trajectory.time_scaling") -> ProfileTiming:
+                  where: str = "trajectory.time_scaling",
+                  curvature_steps: tuple[tuple[float, float], ...] = (),
+                  stops: tuple[tuple[float, float], ...] = ()) -> ProfileTiming:
     """The profile of ``curve`` for ``heading`` within ``limits``.
 
     ``wheel_rows`` (4 × 3) maps a body velocity (vx [m/s], vy [m/s], Ω [rad/s]) to the four
-    wheel speeds [rad/s at the wheel] (eq. 1).
+    wheel speeds [rad/s at the wheel] (eq. 1). ``curvature_steps`` are (u, Δκ [1/m]) of the
+    joins where the curvature jumps: with a tangent heading the wheels' speed per unit path
+    speed steps by ``wheel_rows[:, 2] Δκ`` there, so the speed at the join is capped to make
+    that step at most ``wheel_accel_rad_s2 · period_s``. ``stops`` are (u, wait [s]): the
+    profile comes to rest (V = 0) at the grid point nearest to u (within half of
+    :data:`GRID_SPACING_M` along the path) and stays there for the wait.
     """
     length = arc.length_m
     if not length > 0.0:
@@ -187,6 +198,15 @@ def speed_profile(curve: BezierCurve, arc: ArcLength, heading: Heading, *,
         top = np.max(dcw, axis=0)
         cap2 = np.minimum(cap2, np.where(top > 0.0, CURVATURE_SHARE * limits.wheel_accel_rad_s2
                                          / top, np.inf))
+    rows = np.asarray(wheel_rows, dtype=np.float64)
+    for u_join, jump in curvature_steps if heading.mode == "tangent" else ():
+        step = float(np.max(np.abs(rows[:, 2]))) * abs(jump)   # rad/s per m/s
+        v_join = limits.wheel_accel_rad_s2 * limits.period_s / step
+        _cap_at(cap2, float(arc.s_of_u(u_join)[0]), ds, v_join * v_join)
+    stop_at = [(min(n, round(float(arc.s_of_u(u_stop)[0]) / ds)), wait_s)
+               for u_stop, wait_s in stops]
+    for k, _ in stop_at:
+        cap2[k] = 0.0
     v2 = _passes(cap2, cw, dcw, ds=ds, limits=limits, w_max=w_max)
     v = np.sqrt(v2)
     dt = np.divide(2.0 * ds, v[:-1] + v[1:], out=np.full(n, np.inf), where=(v[:-1] + v[1:]) > 0)
@@ -195,7 +215,23 @@ def speed_profile(curve: BezierCurve, arc: ArcLength, heading: Heading, *,
         raise DesignError(f"the speed profile comes to a stop at s = {s[k]:.3f} m of "
                           f"{length:.3f} m; the limits allow no motion there", where)
     t = np.concatenate(([0.0], np.cumsum(dt)))
+    # A wait is a piece of zero length and the wait's duration, at rest.
+    for k, wait_s in sorted(stop_at, reverse=True):
+        if wait_s > 0.0 and 0 < k < n:
+            t = np.concatenate((t[:k + 1], t[k:] + wait_s))
+            s = np.concatenate((s[:k + 1], s[k:]))
+            v = np.concatenate((v[:k + 1], v[k:]))
     return ProfileTiming(arc, curve, s_m=s, v_m_s=v, t_s=t)
+
+
+def _cap_at(cap2: FloatArray, s_m: float, ds: float, value: float) -> None:
+    """Cap V² at the grid points on either side of ``s_m``: V² is linear between them."""
+    lo = min(math.floor(s_m / ds), cap2.size - 1)
+    hi = min(lo + 1, cap2.size - 1)
+    if s_m == lo * ds:
+        hi = lo
+    cap2[lo] = min(cap2[lo], value)
+    cap2[hi] = min(cap2[hi], value)
 
 
 def _passes(cap2: FloatArray, cw: FloatArray, dcw: FloatArray, *, ds: float,

@@ -152,14 +152,20 @@ def fault_catalogue() -> str:
     from hil import faults
 
     out = []
-    for spec in faults.REGISTRY.values():
+    for spec in faults.CATALOGUE.values():
         params = ", ".join(
             f"`{p.name}` = {_value_text(p.default)}{(' ' + p.unit) if p.unit else ''} "
             f"({_cell(p.doc)})" for p in spec.params) or "none"
         out.extend([f"#### `{spec.name}` ({spec.where})", "", f"- what: {_cell(spec.summary)}",
                     (f"- parameters besides `at` and `for` (default {spec.default_for_s:g} s): "
                      f"{params}"),
-                    f"- expected reaction: {_cell(spec.reaction)}", ""])
+                    f"- expected reaction: {_cell(spec.reaction)}"])
+        if spec.reaction_odrive:
+            out.append(f"- on the ODrive backend: {_cell(spec.reaction_odrive)}")
+        if len(spec.protocols) == 1:
+            out.append(f"- applies to `[motors] protocol = \"{spec.protocols[0]}\"` only "
+                       f"(default `at` = {spec.default_at_s:g} s)")
+        out.append("")
     return "\n".join(out)
 
 

@@ -52,6 +52,10 @@ def judge(report: dict[str, Any], *, n_rows: int) -> Outcome:
     injections = report.get("faults", [])
     if report["running_ticks"] == 0:
         refusal = report["start_refusal"]
+        if any(f["as_expected"] and f["expected_fault"] == refusal for f in injections) \
+                and not any(f["as_expected"] is False for f in injections):
+            return Outcome("faults_as_expected", f"the Start was refused ({refusal}) as an "
+                                                 "injected fault should make it")
         if refusal != "none":
             return Outcome("not_started", f"the firmware refused the Start ({refusal})")
         if faulted:

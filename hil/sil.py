@@ -43,15 +43,24 @@ import can
 import numpy as np
 
 from hil.emulator import Emulator
-from hil.faults import Context, Env, Expectation, FaultBus, FaultRunner, Injection, InjectorNode
+from hil.faults import (
+    FLAG,
+    Context,
+    Env,
+    Expectation,
+    FaultBus,
+    FaultRunner,
+    Injection,
+    InjectorNode,
+)
 from hil.odrive.emulator import AnyEmulator, OdriveEmulator, odrive_settings
 from hil.outcome import judge
 from hil.plant_config import PlantConfig, resolve_motor_timeout_s, validate_plant
 from omr_fw.config import Config
-from omr_fw.errors import ConfigError
+from omr_fw.errors import UsageError
 from omr_fw.protocol.dbc import dbc_sha256_of, load_dbc_for, source_cycles
 from omr_fw.runtime.firmware import Firmware
-from omr_fw.runtime.states import State
+from omr_fw.runtime.states import Refusal, State
 from omr_fw.runtime.status import FirmwareStatus
 from omr_fw.tables import Tables
 
@@ -160,9 +169,7 @@ class Rig:
         0 at tick 0), on the virtual :attr:`channel`; ``blackbox_path``: the firmware's black
         box (its exit dump; fault dumps beside it).
         """
-        if cfg.motors.protocol == "odrive" and inject:
-            raise ConfigError("fault injection runs on the omr motor protocol only",
-                              "motors.protocol")
+        refuse_inapplicable(inject, cfg.motors.protocol)
         self.cfg = cfg
         self.plant = plant
         self.db = db = load_dbc_for(cfg.bus)
@@ -202,6 +209,9 @@ class Rig:
             self.env = Env(self.emu, db, self.period_ns, cfg.bus.bitrate, seed, self.fault_bus,
                            self.node)
             self.runner = FaultRunner(inject, self.env)
+            self.runner.on_start = self._before_start
+            #: Per injection starting now: the motors' evidence and watchdog trips before it.
+            self.motors_before: dict[int, tuple[int, int]] = {}
         except BaseException:
             self.shutdown()
             raise
@@ -209,6 +219,11 @@ class Rig:
         self.fw_ticks = 0
         robot = cfg.robot
         self._half_span_m = 0.5 * (robot.wheelbase_m + robot.track_width_m)
+
+    def _before_start(self, i: int) -> None:
+        emu = self.emu
+        self.motors_before[i] = (emu.rejected_total + emu.halves_dropped + emu.watchdog_trips,
+                                 emu.watchdog_trips)
 
     def _log_time(self) -> float:
         return self.now_s
@@ -252,7 +267,8 @@ class Rig:
             ramp_s=cfg.limits.wheel_speed_limit_rad_s / accel,
             accel_rad_s2=self.plant.wheel_accel_limit_rad_s2,
             source_cycle_s=max(cycles.pose_s, cycles.feedback_s),
-            wheel_radius_m=cfg.robot.wheel_radius_m)
+            wheel_radius_m=cfg.robot.wheel_radius_m, arming_timeout_s=cfg.runtime.arming_timeout_s,
+            **_odrive_context(self))
 
     def frames(self) -> dict[str, Any]:
         """Every frame accounted for (``balanced``).
@@ -315,6 +331,25 @@ def reference_columns(tables: Tables) -> dict[str, list[float]]:
         "x_m", "y_m", "phi_rad", "speed_m_s", "omega_rad_s", "k1_1_s", "k2_1_s", "k3_1_s")}
 
 
+def refuse_inapplicable(inject: Sequence[Injection], protocol: str) -> None:
+    """UsageError naming the first fault (its flag) that cannot act on backend ``protocol``."""
+    for inj in inject:
+        if protocol not in inj.spec.protocols:
+            raise UsageError(f"fault {inj.name} applies to motors.protocol = "
+                             f"{' or '.join(inj.spec.protocols)} only, not {protocol}",
+                             f"{FLAG} {inj.text}")
+
+
+def _odrive_context(rig: Rig) -> dict[str, Any]:
+    """The ODrive drives' part of :class:`Context` (nothing on the own protocol)."""
+    emu = rig.emu
+    if not isinstance(emu, OdriveEmulator):
+        return {}
+    limit_ticks = getattr(rig.fw.motors, "heartbeat_limit_ticks", 0)
+    return {"protocol": "odrive", "heartbeat_s": emu.settings.heartbeat_ms / 1000.0,
+            "heartbeat_limit_s": limit_ticks * rig.cfg.period_s}
+
+
 def _by_node(inj: Injection) -> bool:
     """Whether an injection needs the third node (garbage; a replay seen by everyone)."""
     return inj.name == "garbage" or (inj.name == "cmd-replay" and int(inj.params["seen"]) == 1)
@@ -332,20 +367,34 @@ def _drain(bus: can.BusABC) -> int:
 class FaultTracker:
     """What one injection caused: first evidence, the firmware's fault, the stop."""
 
-    def __init__(self, rig: Rig, inj: Injection, tick: int, ctx: Context) -> None:
-        """Snapshot the counters at the tick the injection started."""
+    def __init__(self, rig: Rig, inj: Injection, tick: int, ctx: Context, *,
+                 before: FirmwareStatus | None = None, index: int | None = None) -> None:
+        """Snapshot the counters at the tick the injection started.
+
+        ``before``: the firmware's status before that tick, for its state: a fault that trips
+        in the injection's own tick (a drive error its heartbeat reports at once) is the
+        injection's, not one it found. ``index``: the injection's number in the rig's runner,
+        for the motors' counters from just before it started.
+        """
         self.inj = inj
         self.rig = rig
         self.start_tick = tick
         self.period_s = rig.cfg.period_s
         st = rig.fw.status()
-        ctx = dataclasses.replace(ctx, wheel_rad_s=st.cmd_rad_s)
+        prior = before if before is not None else st
+        ctx = dataclasses.replace(ctx, wheel_rad_s=st.cmd_rad_s,
+                                  started=prior.state not in (State.IDLE, State.ARMED))
         self.expectation: Expectation = inj.spec.expectation(inj.params, inj.for_s, ctx)
         self._fw0 = self._fw_evidence(st)
         self._mot0 = self._motor_evidence()
         self._base = self._counts(st)
+        motors = rig.motors_before.pop(index, None) if index is not None else None
+        if motors is not None:
+            self._mot0, self._base["motor_timeouts"] = motors
         self.counts: dict[str, int] | None = None
-        self.was_faulted = st.state in (State.FAULT, State.EMERGENCY_STOP)
+        self.was_faulted = prior.state in (State.FAULT, State.EMERGENCY_STOP)
+        self.was_refused = prior.refusal != Refusal.NONE
+        self.refused = False
         self.detected_tick: int | None = None
         self.detected_by: str | None = None
         self.fault: str | None = None
@@ -386,7 +435,8 @@ class FaultTracker:
         self._st = st
         if self.detected_tick is None:
             if self._fw_evidence(st) != self._fw0 or (
-                    not self.was_faulted and st.state == State.FAULT):
+                    not self.was_faulted and st.state == State.FAULT) or (
+                    not self.was_refused and st.refusal != Refusal.NONE):
                 self.detected_tick, self.detected_by = k, "firmware"
             elif self._motor_evidence() != self._mot0:
                 self.detected_tick, self.detected_by = k, "motors"
@@ -398,9 +448,15 @@ class FaultTracker:
                 and st.state == State.FAULT):
             self.fault_tick = k
             self.fault = st.fault.name.lower()
+        elif (self.fault_tick is None and attributable and not self.was_refused
+                and st.refusal != Refusal.NONE):
+            self.fault = st.refusal.name.lower()     # a refused Start: nothing to stop
+            self.refused = True
+            self.fault_tick = k
         # A stop is looked for while the fault may still cause one, or after a fault it caused
         # (a drive that ignores disable stops only when its fault ends).
-        wants_stop = (self.expectation.stop and attributable) or self.fault_tick is not None
+        wants_stop = (self.expectation.stop and attributable) or (
+            self.fault_tick is not None and not self.refused)
         if self.stop_tick is None and wants_stop and rig.robot_speed_m_s() < STOP_SPEED_M_S:
             self.stop_tick = k
         if not attributable and self.counts is None:
@@ -459,7 +515,10 @@ class FaultTracker:
     def _reaction(self, counts: dict[str, int]) -> str:
         parts: list[str] = []
         ts = self.period_s
-        if self.fault_tick is not None:
+        if self.fault_tick is not None and self.refused:
+            parts.append(f"firmware: Start refused ({self.fault}) at {self.fault_tick * ts:.3f} "
+                         f"s")
+        elif self.fault_tick is not None:
             parts.append(f"firmware: {self.fault} fault at {self.fault_tick * ts:.3f} s, zero "
                          f"setpoints and disable")
         if self.motor_timeout_tick is not None:
@@ -517,10 +576,12 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
         finished = False
         fault_tick: int | None = None
         k = 0
+        before = fw.status()
         for k in range(max_ticks):
             for i in rig.step(k):
-                trackers[i] = FaultTracker(rig, injections[i], k, ctx)
-            st = fw.status()
+                trackers[i] = FaultTracker(rig, injections[i], k, ctx, before=before,
+                                           index=i)
+            st = before = fw.status()
             for tracker in trackers:
                 if tracker is not None:
                     tracker.update(k, st)

@@ -201,7 +201,7 @@ def _soak(rig: Rig, duration_s: float, rng: np.random.Generator, *, seed: int,
     k = 0
     for k in range(ticks):
         for i in rig.step(k):
-            trackers[i] = FaultTracker(rig, rig.runner.injection(i), k, ctx)
+            trackers[i] = FaultTracker(rig, rig.runner.injection(i), k, ctx, index=i)
         st = fw.status()
         for i in list(trackers):
             tracker = trackers[i]

@@ -7,10 +7,9 @@ import pytest
 from bench.common import paper
 from hil.odrive.emulator import OdriveEmulator
 from hil.plant_config import load_plant
-from hil.sil import Rig, run_sil
+from hil.sil import run_sil
 from omr_fw.bake import bake
 from omr_fw.config import load_config, replace
-from omr_fw.errors import ConfigError
 
 
 @pytest.mark.parametrize("design", ["paper", "improved"])
@@ -32,11 +31,3 @@ def test_tracking_through_odrive_is_within_ten_percent_of_the_own_protocol(desig
     assert rep["frames"]["balanced"]
     assert rep["frames_sha256"] != own["frames_sha256"]
 
-
-def test_fault_injection_is_refused_on_odrive() -> None:
-    from hil.faults import parse_injection
-
-    cfg, tables = paper(100.0)
-    with pytest.raises(ConfigError, match="fault injection runs on the omr motor protocol only"):
-        Rig(replace(cfg, "motors", protocol="odrive"), load_plant("default"), tables,
-            inject=[parse_injection("feedback-loss")])

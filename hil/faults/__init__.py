@@ -16,7 +16,16 @@ has a default (:data:`REGISTRY`, printed by ``omr-fw sim --list-faults``). Where
 * **node** — a third node on the bus (:class:`InjectorNode`): garbage at a bus load, or a node
   replaying the firmware's frames (seen by everyone, the firmware included).
 * **plant** — the emulator's hooks (:meth:`hil.emulator.Emulator.jam_wheel`, ``run_away``,
-  ``set_slip``): motors and wheels that do not do what they are told.
+  ``set_slip``): motors and wheels that do not do what they are told; on the ODrive backend
+  also the drives' own failures (a refused closed loop, a latched axis error, a watchdog
+  expiry, a silent heartbeat: :class:`hil.odrive.emulator.OdriveEmulator`'s hooks).
+
+Bus-side faults name roles (the pose, a wheel's feedback, the motor commands), and the IDs of
+each role come from the motor backend on the bus (:mod:`hil.faults.roles`): the same
+``cmd-loss`` drops the own protocol's MotorCmd frames or an ODrive's CAN Simple commands. A
+fault that cannot act on the configured backend is refused by name (:data:`CATALOGUE`,
+:func:`applicable`); where a backend reacts otherwise (no CRC or counter on CAN Simple), the
+catalogue entry says so and the expected reaction follows it.
 * **loop** — the SIL skips firmware ticks as a late real-time loop does (:class:`FaultRunner`).
 
 Each fault also says what should happen (:meth:`FaultSpec.expectation`), from the firmware's
@@ -27,6 +36,7 @@ it would on a real bus (where high-priority garbage starves everyone: that is ``
 
 from hil.faults.bus import FaultBus, InjectorNode
 from hil.faults.catalogue import (
+    CATALOGUE,
     DEFAULT_AT_S,
     DEFAULT_FOR_S,
     FLAG,
@@ -35,19 +45,29 @@ from hil.faults.catalogue import (
     REGISTRY,
     FaultSpec,
     Param,
+    applicable,
     describe_faults,
 )
 from hil.faults.effects import Effect, Env, make_effect
-from hil.faults.expect import STOP_MARGIN_S, Context, Expectation, ExpectFn, replay_outcome
+from hil.faults.expect import (
+    REFUSALS,
+    STOP_MARGIN_S,
+    Context,
+    Expectation,
+    ExpectFn,
+    replay_outcome,
+)
 from hil.faults.parse import Injection, check_within, parse_injection
 from hil.faults.runner import FaultRunner
 
 __all__ = [
+    "CATALOGUE",
     "DEFAULT_AT_S",
     "DEFAULT_FOR_S",
     "FLAG",
     "MAX_FAULT_TIME_S",
     "MAX_JUMP_M",
+    "REFUSALS",
     "REGISTRY",
     "STOP_MARGIN_S",
     "Context",
@@ -61,6 +81,7 @@ __all__ = [
     "Injection",
     "InjectorNode",
     "Param",
+    "applicable",
     "check_within",
     "describe_faults",
     "make_effect",

@@ -22,12 +22,15 @@ from hil.faults.expect import (
     expect_cmd_loss,
     expect_cmd_reorder,
     expect_cmd_replay,
+    expect_drive_error,
     expect_garbage,
+    expect_heartbeat_silent,
     expect_motor_runaway,
     expect_motor_stuck,
     expect_overrun,
     expect_pose_jump,
     expect_pose_stuck,
+    expect_refuse_closed_loop,
     expect_send_error,
     expect_wheel_slip,
     freshness,
@@ -91,6 +94,11 @@ class FaultSpec:
     params: tuple[Param, ...]
     expect: ExpectFn
     default_for_s: float = DEFAULT_FOR_S
+    #: The reaction on the ODrive backend where it differs from :attr:`reaction` ("": same).
+    reaction_odrive: str = ""
+    #: The motor backends (``[motors] protocol``) the fault applies to.
+    protocols: tuple[str, ...] = ("omr", "odrive")
+    default_at_s: float = DEFAULT_AT_S
 
     def expectation(self, params: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
         """The expected reaction of this fault with these parameters, for this long."""
@@ -106,10 +114,14 @@ _SPECS: tuple[FaultSpec, ...] = (
     FaultSpec("feedback-loss", "the four wheels' feedback frames are lost on the way to the "
               "firmware", "FeedbackTimeout one tick after the feedback timeout: zero setpoints "
               "and disable in that tick; the motors brake at their acceleration limit", "rx",
-              (_P,), freshness("feedback")),
+              (_P,), freshness("feedback"),
+              reaction_odrive="the drives' heartbeats and encoder estimates are lost: "
+              "FeedbackTimeout as on omr (the estimates' timeout is the shorter one)"),
     FaultSpec("wheel-feedback-loss", "one wheel's feedback frames are lost", "as "
               "feedback-loss: FeedbackTimeout one tick after the timeout, zero and disable",
-              "rx", (_WHEEL, _P), freshness("feedback")),
+              "rx", (_WHEEL, _P), freshness("feedback"),
+              reaction_odrive="one drive's heartbeat and encoder estimates are lost: as "
+              "feedback-loss"),
     FaultSpec("pose-loss", "the pose frames (PoseA and PoseB) are lost", "PoseTimeout one tick "
               "after the pose timeout: zero setpoints and disable in that tick", "rx", (_P,),
               freshness("pose")),
@@ -133,13 +145,19 @@ _SPECS: tuple[FaultSpec, ...] = (
     FaultSpec("cmd-loss", "the firmware's command frames (setpoints and enable) are lost",
               "the motor controllers stop by themselves after their command timeout (ramp to "
               "zero, disable, latch CmdTimeout); the firmware sees CmdTimeout in the next "
-              "feedback: MotorFault", "tx", (_P,), expect_cmd_loss),
+              "feedback: MotorFault", "tx", (_P,), expect_cmd_loss,
+              reaction_odrive="every CAN Simple command is lost: each drive's watchdog "
+              "expires after its watchdog_timeout (the plant's motor timeout), latches "
+              "WATCHDOG_TIMER_EXPIRED and goes IDLE; the firmware sees the error in the next "
+              "heartbeat: MotorFault"),
     FaultSpec("cmd-delay", "the firmware's command frames arrive late (a congested gateway); "
               "what is queued when the fault ends arrives at once", "a delay shorter than the "
               "motors' command timeout: sets applied late, no fault; longer: the motors time "
               "out and stop, MotorFault", "tx",
               (Param("delay", 0.05, "s", "how late every frame arrives", lo=0.0, hi=10.0),),
-              expect_cmd_delay),
+              expect_cmd_delay,
+              reaction_odrive="as on omr, the drives' watchdog being the command timeout "
+              "(MotorFault from the next heartbeat)"),
     FaultSpec("cmd-replay", "each command frame is sent again lag frames of its ID later: "
               "seen=1 by another node (the firmware sees its own IDs), seen=0 by the channel (a "
               "gateway or driver re-sending; the firmware cannot see it)", "seen=1: BadFrames "
@@ -150,33 +168,48 @@ _SPECS: tuple[FaultSpec, ...] = (
               (Param("lag", 1, "frames", "how many frames of the same ID later", lo=0, hi=15),
                Param("seen", 1, "", "1 = replayed by another node, 0 = by the channel", lo=0,
                      hi=1)),
-              expect_cmd_replay),
+              expect_cmd_replay,
+              reaction_odrive="no counter and no CRC: the drives take each replay after the "
+              "genuine frame, from the channel or another node alike, and follow setpoints "
+              "lag ticks old: no fault up to 50 ms of lag (unjudged beyond). The firmware "
+              "counts another node's frames on its command IDs as rejected, nothing more"),
     FaultSpec("cmd-corrupt", "bits of the firmware's command frames flip after the CRC was "
               "computed (a faulty controller or gateway)", "every corrupted frame rejected by "
               "the motors' CRC check (CRC-8 0x2F finds every 1- to 3-bit error here), never "
               "applied; with every frame corrupted the motors time out: MotorFault", "tx",
               (_P, Param("bits", 1, "bits", "bits flipped per frame", lo=1, hi=64)),
-              expect_cmd_corrupt),
+              expect_cmd_corrupt,
+              reaction_odrive="no CRC: the drives apply every corrupted setpoint, undetected; "
+              "what follows depends on the bit (a sign or exponent bit: the runaway or "
+              "stuck-wheel monitor may trip; a low mantissa bit or the torque feed-forward: "
+              "nothing): unjudged"),
     FaultSpec("cmd-reorder", "a tick's command frames arrive after the next tick's", "the "
               "older set is out of sequence, rejected and never applied; the motors follow "
               "the newer one, no fault", "tx",
               (Param("p", 1.0, "", "probability that a tick's frames are held back (1 = every "
                      "other tick)", lo=0.0, hi=1.0),),
-              expect_cmd_reorder),
+              expect_cmd_reorder,
+              reaction_odrive="no counter: the held set is applied after the newer one, a "
+              "tick late; no fault"),
     FaultSpec("garbage", "a node sends random IDs (standard and extended, remote and error "
               "frames) and random payloads at a bus load", "every frame counted and ignored by "
               "the firmware and the motors; no fault. A random frame that happens to be E2E-"
               "valid on one of the firmware's own IDs (1 in 256 of those) is BadFrames", "node",
               (Param("load", 0.2, "", "fraction of the bitrate", lo=0.0, hi=1.0),),
-              expect_garbage),
+              expect_garbage,
+              reaction_odrive="a random frame in a drive's 32 IDs is a command to it (an "
+              "Estop, a state request, a random speed; no CRC): chance decides what happens, "
+              "unjudged. The firmware counts and ignores what reaches it"),
     FaultSpec("send-error", "send() raises as python-can does on ENOBUFS or bus-off",
               "SendError after monitor.send_error_ticks failing ticks; the disable cannot get "
               "out, so the motors stop by their own command timeout (or by the disable once "
-              "the bus is back)", "tx", (_P,), expect_send_error),
+              "the bus is back)", "tx", (_P,), expect_send_error,
+              reaction_odrive="as on omr; the drives stop by their watchdog"),
     FaultSpec("bus-silent", "the firmware's link is dead both ways (a cut cable, a controller "
               "that is bus-off): sends succeed and go nowhere, nothing arrives", "the shorter "
               "freshness timeout trips (FeedbackTimeout at the defaults); the motors stop by "
-              "their own command timeout", "rx/tx", (), expect_bus_silent),
+              "their own command timeout", "rx/tx", (), expect_bus_silent,
+              reaction_odrive="as on omr; the drives stop by their watchdog"),
     FaultSpec("motor-stuck", "a wheel jams: it stands still at once whatever it is told",
               "MotorFault once the measured speed has stayed below the commanded one by more "
               "than monitor.runaway_tolerance_rad_s for monitor.runaway_time_s (only while it "
@@ -207,8 +240,46 @@ _SPECS: tuple[FaultSpec, ...] = (
               expect_overrun, default_for_s=0.0),
 )
 
-#: Every fault by name, in the order ``--list-faults`` prints them.
+_ODRIVE = ("odrive",)
+_ODRIVE_SPECS: tuple[FaultSpec, ...] = (
+    FaultSpec("drive-refuses-closed-loop", "an ODrive axis fails its closed-loop entry (a failed "
+              "check: calibration, encoder, DC bus) and stays IDLE without an error",
+              "at the Start: the firmware arms, repeats the closed-loop request, and refuses "
+              "the Start with MotorsNotEnabled after runtime.arming_timeout_s; the robot never "
+              "moves. While driving: the axis is in closed loop already, nothing happens",
+              "plant", (_WHEEL,), expect_refuse_closed_loop, default_for_s=3.0,
+              protocols=_ODRIVE, default_at_s=0.0),
+    FaultSpec("drive-error", "an ODrive axis latches an axis error (motor: 0.5 MOTOR_FAILED, "
+              "0.6 DRV_FAULT; encoder: 0.5 ENCODER_FAILED, 0.6 MISSING_ESTIMATE) and drops to "
+              "IDLE until Clear_Errors", "MotorFault from the drive's next heartbeat (the error "
+              "bits named by wheel and node), or earlier from the stuck-wheel monitor: zero "
+              "and disable; the erroring wheel brakes at once. The error stays latched after "
+              "the fault ends", "plant",
+              (_WHEEL, Param("error", "motor", "", "motor or encoder",
+                             choices=("motor", "encoder"))),
+              expect_drive_error, protocols=_ODRIVE),
+    FaultSpec("drive-watchdog", "an ODrive axis's watchdog expires (a watchdog_timeout set too "
+              "short for the loop's jitter): WATCHDOG_TIMER_EXPIRED latched, IDLE",
+              "as drive-error: MotorFault from the next heartbeat, zero and disable (cmd-loss "
+              "ends the same way, a watchdog_timeout after the last setpoint)",
+              "plant", (_WHEEL,), expect_drive_error, default_for_s=0.0, protocols=_ODRIVE),
+    FaultSpec("heartbeat-silent", "an ODrive stops sending its heartbeat (heartbeat rate 0, a "
+              "drive firmware that hangs its CAN task); the encoder estimates go on",
+              "MotorFault once that heartbeat lags the newest frame by more than three "
+              "heartbeat cycles (the motors no longer count as enabled): zero and disable. "
+              "The drive itself would go on following its setpoints", "plant", (_WHEEL,),
+              expect_heartbeat_silent, protocols=_ODRIVE),
+)
+
+#: Every fault that applies to both motor backends, by name, in ``--list-faults`` order.
 REGISTRY: dict[str, FaultSpec] = {s.name: s for s in _SPECS}
+#: Every fault by name: :data:`REGISTRY` and the ones of one backend only.
+CATALOGUE: dict[str, FaultSpec] = {s.name: s for s in (*_SPECS, *_ODRIVE_SPECS)}
+
+
+def applicable(protocol: str) -> dict[str, FaultSpec]:
+    """The faults that apply to motor backend ``protocol``, by name."""
+    return {n: s for n, s in CATALOGUE.items() if protocol in s.protocols}
 
 
 def format_value(v: Any) -> str:
@@ -220,14 +291,17 @@ def describe_faults() -> str:
     """The ``--list-faults`` text: every fault, its parameters and what should happen."""
     lines = [(f"faults for {FLAG} NAME[:at=S,for=S,KEY=VALUE,...] (repeatable; times in "
               f"simulated seconds from the start of the run; for=0 is one tick):"), ""]
-    for spec in _SPECS:
-        params = [f"at={DEFAULT_AT_S:g} s", f"for={spec.default_for_s:g} s"]
+    for spec in CATALOGUE.values():
+        params = [f"at={spec.default_at_s:g} s", f"for={spec.default_for_s:g} s"]
         for p in spec.params:
             unit = f" {p.unit}" if p.unit else ""
             params.append(f"{p.name}={format_value(p.default)}{unit}")
-        lines.append(f"{spec.name}  [{spec.where}]  {'  '.join(params)}")
+        only = f"  ({', '.join(spec.protocols)} only)" if len(spec.protocols) == 1 else ""
+        lines.append(f"{spec.name}  [{spec.where}]  {'  '.join(params)}{only}")
         lines.append(f"    what:     {spec.summary}")
         lines.extend(f"    {p.name + ':':<9} {p.doc}" for p in spec.params)
         lines.append(f"    expected: {spec.reaction}")
+        if spec.reaction_odrive:
+            lines.append(f"    on odrive: {spec.reaction_odrive}")
         lines.append("")
     return "\n".join(lines)

@@ -14,17 +14,15 @@ from hil.codec import FrameCodec
 from hil.emulator import NS_PER_S
 from hil.faults.bus import FaultBus, InjectorNode
 from hil.faults.parse import Injection
-from hil.odrive.emulator import AnyEmulator
+from hil.faults.roles import FrameRoles, roles_of
+from hil.odrive.emulator import AnyEmulator, OdriveEmulator
+from hil.odrive.frames import DRIVE_ERRORS
 from omr_fw.protocol.busload import frame_bits_worst_case
-
-POSE_MESSAGES = ("PoseA", "PoseB")
-FEEDBACK_MESSAGES = ("WheelFb1", "WheelFb2", "WheelFb3", "WheelFb4")
-COMMAND_MESSAGES = ("MotorCmdA", "MotorCmdB", "MotorEnable")
 
 
 @dataclass
 class Env:
-    """What effects act on: the emulator, the DBC, the frame IDs by role, the timing."""
+    """What effects act on: the emulator, the DBC, the frame IDs by role (its backend's), timing."""
 
     emulator: AnyEmulator
     db: Any
@@ -33,16 +31,17 @@ class Env:
     seed: int
     fault_bus: FaultBus
     node: InjectorNode | None = None
+    roles: FrameRoles = field(init=False)
     pose_ids: frozenset[int] = field(init=False)
-    feedback_ids: tuple[int, ...] = field(init=False)
+    feedback_ids: tuple[frozenset[int], ...] = field(init=False)
     command_ids: frozenset[int] = field(init=False)
 
     def __post_init__(self) -> None:
-        """IDs from the DBC by message name."""
-        ids = {m.name: int(m.frame_id) for m in self.db.messages}
-        self.pose_ids = frozenset(ids[n] for n in POSE_MESSAGES)
-        self.feedback_ids = tuple(ids[n] for n in FEEDBACK_MESSAGES)
-        self.command_ids = frozenset(ids[n] for n in COMMAND_MESSAGES)
+        """IDs by role from the emulator's backend (:func:`hil.faults.roles.roles_of`)."""
+        self.roles = roles = roles_of(self.emulator, self.db)
+        self.pose_ids = roles.pose_ids
+        self.feedback_ids = roles.feedback_ids
+        self.command_ids = roles.command_ids
 
 
 class Effect:
@@ -223,6 +222,8 @@ class _CorruptTx(Effect):
             return msg
         data = bytearray(msg.data)
         nbits = 8 * len(data)
+        if nbits == 0:
+            return msg          # nothing to flip (0.5's Clear_Errors has no payload)
         bits = min(int(self.inj.params["bits"]), nbits)
         for bit in self.rng.choice(nbits, size=bits, replace=False):
             data[int(bit) // 8] ^= 1 << (int(bit) % 8)
@@ -351,14 +352,52 @@ class _Overrun(Effect):
         return self.ticks
 
 
+class _Odrive(Effect):
+    """A fault of an ODrive drive itself: acts through the ODrive emulator's hooks."""
+
+    def __init__(self, inj: Injection, env: Env, index: int) -> None:
+        super().__init__(inj, env, index)
+        emu = env.emulator
+        if not isinstance(emu, OdriveEmulator):
+            raise TypeError(f"{inj.name} acts on ODrive drives only")
+        self.odrive = emu
+        self.wheel = int(inj.params["wheel"])
+
+
+class _RefuseClosedLoop(_Odrive):
+    def start(self) -> None:
+        self.odrive.refuse_closed_loop(self.wheel, refuse=True)
+
+    def stop(self) -> None:
+        self.odrive.refuse_closed_loop(self.wheel, refuse=False)
+
+
+class _DriveError(_Odrive):
+    def start(self) -> None:
+        firmware = self.odrive.settings.firmware
+        self.odrive.latch_error(self.wheel, DRIVE_ERRORS[str(self.inj.params["error"])][firmware])
+
+
+class _WatchdogExpiry(_Odrive):
+    def start(self) -> None:
+        self.odrive.expire_watchdog(self.wheel)
+
+
+class _HeartbeatSilent(_Odrive):
+    def start(self) -> None:
+        self.odrive.mute_heartbeat(self.wheel, muted=True)
+
+    def stop(self) -> None:
+        self.odrive.mute_heartbeat(self.wheel, muted=False)
+
+
 def make_effect(inj: Injection, env: Env, index: int) -> Effect:
     """The run-time effect of one injection."""
     name = inj.name
     if name == "feedback-loss":
-        return _DropRx(inj, env, index, frozenset(env.feedback_ids))
+        return _DropRx(inj, env, index, frozenset().union(*env.feedback_ids))
     if name == "wheel-feedback-loss":
-        return _DropRx(inj, env, index,
-                       frozenset({env.feedback_ids[int(inj.params["wheel"]) - 1]}))
+        return _DropRx(inj, env, index, env.feedback_ids[int(inj.params["wheel"]) - 1])
     if name == "pose-loss":
         return _DropRx(inj, env, index, env.pose_ids)
     simple: dict[str, type[Effect]] = {
@@ -366,5 +405,7 @@ def make_effect(inj: Injection, env: Env, index: int) -> Effect:
         "cmd-delay": _DelayTx, "cmd-replay": _Replay, "cmd-corrupt": _CorruptTx,
         "cmd-reorder": _ReorderTx, "garbage": _Garbage, "send-error": _SendError,
         "bus-silent": _BusSilent, "motor-stuck": _MotorStuck, "motor-runaway": _MotorRunaway,
-        "wheel-slip": _WheelSlip, "overrun": _Overrun}
+        "wheel-slip": _WheelSlip, "overrun": _Overrun,
+        "drive-refuses-closed-loop": _RefuseClosedLoop, "drive-error": _DriveError,
+        "drive-watchdog": _WatchdogExpiry, "heartbeat-silent": _HeartbeatSilent}
     return simple[name](inj, env, index)

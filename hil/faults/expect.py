@@ -16,6 +16,11 @@ from omr_fw.runtime.monitors import SLIP_WINDOW_S
 
 #: Margin on every expected stop latency, for the tick quantisation of detection and stop [s].
 STOP_MARGIN_S = 0.05
+#: Expected "faults" that are refusals of the Start (the firmware never leaves IDLE for them).
+REFUSALS = frozenset({"motors_not_enabled"})
+#: Longest replay delay [s] a loop at the default gains follows without any monitor tripping:
+#: beyond it an ODrive replay (taken without a counter check) is judged by nothing.
+ODRIVE_REPLAY_SAFE_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -45,6 +50,16 @@ class Context:
     #: The commanded speed of each wheel when the fault starts [rad/s at the wheel]: a stuck or
     #: slipping wheel only shows while it is told to turn.
     wheel_rad_s: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    #: The motor backend (``[motors] protocol``): ``"omr"`` or ``"odrive"``.
+    protocol: str = "omr"
+    #: ODrive: the drives' heartbeat cycle [s] and how far a heartbeat may lag the newest frame
+    #: before the firmware stops counting the motors as enabled [s].
+    heartbeat_s: float = 0.0
+    heartbeat_limit_s: float = 0.0
+    #: How long the firmware's Start waits for the motors to report enabled [s].
+    arming_timeout_s: float = 1.0
+    #: Whether the firmware had got past arming when the fault started (the SIL sets it).
+    started: bool = True
 
 
 @dataclass(frozen=True)
@@ -127,7 +142,10 @@ def expect_pose_jump(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expect
 
 
 def _motor_timeout_stop(ctx: Context) -> float:
-    # The motors brake themselves; the firmware sees CmdTimeout in the next feedback frame.
+    # The motors brake themselves; the firmware sees CmdTimeout in the next feedback frame (an
+    # ODrive's WATCHDOG_TIMER_EXPIRED in its next heartbeat).
+    if ctx.protocol == "odrive":
+        return ctx.motor_timeout_s + ctx.heartbeat_s + 2.0 * ctx.period_s
     return ctx.motor_timeout_s + 0.02
 
 
@@ -162,6 +180,12 @@ def replay_outcome(lag: int, max_delta: int) -> str:
 
 def expect_cmd_replay(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
     lag = int(p["lag"])
+    if ctx.protocol == "odrive":
+        # No counter, no CRC: the drives take each replay after the genuine frame, seen or not
+        # (any node may command them): they follow setpoints ``lag`` ticks old. Short: no fault.
+        if lag * ctx.period_s <= ODRIVE_REPLAY_SAFE_S:
+            return Expectation(fault=None, stop=False)
+        return _unjudged()
     outcome = replay_outcome(lag, ctx.motor_max_delta)
     if int(p["seen"]):
         # Nothing is replayed before lag + 1 frames of an ID were heard while the fault is on
@@ -185,12 +209,17 @@ def expect_cmd_replay(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expec
 
 
 def expect_cmd_corrupt(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
+    if ctx.protocol == "odrive":
+        return _unjudged()      # no CRC: the drives apply it; its size decides what trips
     if float(p["p"]) < 1.0 or int(p["bits"]) > 3:
         return _unjudged()      # CRC-8 0x2F finds every 1- to 3-bit error in these frames
     return _after(for_s, ctx.motor_timeout_s, ctx, "motor_fault", _motor_timeout_stop(ctx))
 
 
 def expect_cmd_reorder(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
+    if ctx.protocol == "odrive":
+        # No counter: the held set is applied after the newer one, a tick late; no fault.
+        return Expectation(fault=None, stop=False)
     # A held tick's frames follow the next tick's: the newer set must pass the window.
     need = 3 if float(p["p"]) >= 1.0 else 2
     if ctx.motor_max_delta >= need:
@@ -199,7 +228,11 @@ def expect_cmd_reorder(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expe
 
 
 def expect_garbage(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
-    del p, for_s, ctx
+    del p, for_s
+    if ctx.protocol == "odrive":
+        # A random frame in a drive's 32 IDs is a command to it (an Estop, a state request, a
+        # random speed): chance decides what happens.
+        return _unjudged()
     return Expectation(fault=None, stop=False)
 
 
@@ -272,3 +305,41 @@ def expect_overrun(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectat
     return Expectation(fault="overrun", stop=True,
                        stop_within_s=float(p["late"]) + 2.0 * ctx.period_s + ctx.ramp_s
                        + STOP_MARGIN_S)
+
+
+def _drive_fault(ctx: Context, limit_s: float) -> Expectation:
+    """MotorFault once the firmware sees what the drive's heartbeat says, ``limit_s`` at most."""
+    return Expectation(fault="motor_fault", stop=True,
+                       stop_within_s=limit_s + 2.0 * ctx.period_s + ctx.ramp_s + STOP_MARGIN_S)
+
+
+def expect_refuse_closed_loop(p: Mapping[str, Any], for_s: float, ctx: Context
+                              ) -> Expectation:
+    del p
+    if ctx.started:
+        return Expectation(fault=None, stop=False)      # in closed loop already: no request
+    # The Start comes once pose and feedback are fresh (within a second of the first tick),
+    # its refusal an arming timeout later; a refusal that ends before may let it arm.
+    if for_s < ctx.arming_timeout_s + 1.0:
+        return _unjudged()
+    return Expectation(fault="motors_not_enabled", stop=False)
+
+
+def expect_drive_error(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
+    del p, for_s
+    if not ctx.started:
+        return _unjudged()      # latched before the Start: its arming decides
+    # The error is latched (for= does not matter): the next heartbeat carries it.
+    return _drive_fault(ctx, ctx.heartbeat_s)
+
+
+def expect_heartbeat_silent(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
+    del p
+    if not ctx.started:
+        return _unjudged()
+    limit = ctx.heartbeat_limit_s
+    # The last heartbeat came up to one cycle before the fault: it may trip that much earlier.
+    expected = _after(for_s, limit, ctx, "motor_fault", limit, early_s=ctx.heartbeat_s)
+    if not expected.stop:
+        return expected
+    return _drive_fault(ctx, limit)

@@ -7,10 +7,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from hil.faults.catalogue import (
-    DEFAULT_AT_S,
+    CATALOGUE,
     FLAG,
     MAX_FAULT_TIME_S,
-    REGISTRY,
     FaultSpec,
     Param,
     format_value,
@@ -49,11 +48,11 @@ def parse_injection(text: str, flag: str = FLAG) -> Injection:
     """Parse ``NAME[:at=S,for=S,KEY=VALUE,...]``; UsageError naming the flag and the bad part."""
     where = f"{flag} {text}"
     name, _, rest = text.strip().partition(":")
-    spec = REGISTRY.get(name.strip())
+    spec = CATALOGUE.get(name.strip())
     if spec is None:
-        raise UsageError(f"unknown fault {name.strip()!r} (known: {', '.join(REGISTRY)}; "
+        raise UsageError(f"unknown fault {name.strip()!r} (known: {', '.join(CATALOGUE)}; "
                          f"omr-fw sim --list-faults describes them)", where)
-    at_s = DEFAULT_AT_S
+    at_s = spec.default_at_s
     for_s = spec.default_for_s
     values: dict[str, Any] = {p.name: p.default for p in spec.params}
     by_name = {p.name: p for p in spec.params}

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from hil.emulator import NS_PER_S
@@ -33,6 +33,9 @@ class FaultRunner:
         self.node = env.node
         self._items: dict[int, _Item] = {}
         self._next_id = 0
+        #: Called with an injection's number just before it is switched on (the SIL takes the
+        #: counters an effect may change at once, such as a drive's watchdog expiry).
+        self.on_start: Callable[[int], None] | None = None
         for inj in injections:
             self.add(inj)
 
@@ -79,6 +82,8 @@ class FaultRunner:
             item.active = on
             if on:
                 started.append(i)
+                if self.on_start is not None:
+                    self.on_start(i)
                 self._attach(item.effect)
                 item.effect.start()
             else:

@@ -130,6 +130,8 @@ class OdriveAxes:
         self._watchdog_bit = f.WATCHDOG_EXPIRED[fw]
         self._estop_bit = f.ESTOP_REQUESTED[fw]
         self.other_frames = 0
+        #: Node IDs whose closed-loop entry fails now (the settings', and injected ones).
+        self.refusing: set[int] = set(settings.refuse_closed_loop)
 
     def handles(self, frame_id: int) -> bool:
         """Whether ``frame_id`` is addressed to one of the emulated nodes."""
@@ -194,7 +196,7 @@ class OdriveAxes:
     def _on_state_request(self, axis: OdriveAxis, state: int) -> None:
         axis.stats.state_requests += 1
         if state == f.STATE_CLOSED_LOOP:
-            if axis.error or axis.node_id in self.settings.refuse_closed_loop:
+            if axis.error or axis.node_id in self.refusing:
                 axis.stats.refused += 1
                 return
             axis.state = f.STATE_CLOSED_LOOP
@@ -229,13 +231,21 @@ class OdriveAxes:
         times = [a.watchdog_ns for a in self.axes if a.watchdog_ns is not None]
         return min(times) if times else None
 
+    def latch_error(self, axis: OdriveAxis, bits: int) -> None:
+        """Latch axis error ``bits`` on ``axis`` (a drive-side failure): it drops to IDLE."""
+        self._latch(axis, bits)
+
+    def expire_watchdog(self, axis: OdriveAxis) -> None:
+        """``axis``'s watchdog expires now, as on a missed feed (it waits for the next one)."""
+        axis.watchdog_ns = None
+        axis.stats.watchdog_trips += 1
+        self._latch(axis, self._watchdog_bit)
+
     def on_watchdog(self, t_ns: int) -> None:
         """Expire every watchdog due at or before ``t_ns`` (it trips once, then waits a feed)."""
         for axis in self.axes:
             if axis.watchdog_ns is not None and axis.watchdog_ns <= t_ns:
-                axis.watchdog_ns = None
-                axis.stats.watchdog_trips += 1
-                self._latch(axis, self._watchdog_bit)
+                self.expire_watchdog(axis)
 
     def arm_watchdogs(self, t_ns: int) -> None:
         """Start every watchdog at ``t_ns`` (the drives' power-up: it runs from boot)."""

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import can
@@ -45,6 +45,15 @@ class _Cyclic:
     fill: Callable[[], None]
     messages: tuple[can.Message, ...]
     sent: int = 0
+    #: Indices into ``messages`` not sent (a drive whose cyclic message is switched off).
+    muted: frozenset[int] = frozenset()
+    #: Per index into ``messages``: cycles it was muted in.
+    skipped: dict[int, int] = field(default_factory=dict)
+
+    def sent_of(self, i: int) -> int:
+        """How many times message ``i`` went out."""
+        rounds = (self.sent + sum(self.skipped.values())) // len(self.messages)
+        return rounds - self.skipped.get(i, 0)
 
 
 class OdriveEmulator:
@@ -68,8 +77,10 @@ class OdriveEmulator:
         self._pose = PoseSource(self.db, plant, pose_noise)
         self._cyclic: list[_Cyclic] = []
         s = self.settings
+        self._heartbeats: _Cyclic | None = None
         if s.heartbeat_ms:
-            self._cyclic.append(self._publisher(f.CMD_HEARTBEAT, s.heartbeat_ms, "heartbeat"))
+            self._heartbeats = self._publisher(f.CMD_HEARTBEAT, s.heartbeat_ms, "heartbeat")
+            self._cyclic.append(self._heartbeats)
         if s.encoder_ms:
             self._cyclic.append(self._publisher(f.CMD_ENCODER_ESTIMATES, s.encoder_ms,
                                                 "encoder_estimates"))
@@ -167,10 +178,10 @@ class OdriveEmulator:
         axes = [a.stats for a in self.axes.axes]
         by_name: dict[str, int] = {}
         for c in self._cyclic:
-            for msg in c.messages:
+            for i, msg in enumerate(c.messages):
                 fid = msg.arbitration_id
                 name = f"Node{fid >> 5}_{fid & 31:#04x}"
-                by_name[name] = by_name.get(name, 0) + c.sent // len(c.messages)
+                by_name[name] = by_name.get(name, 0) + c.sent_of(i)
         received = sum(a.frames for a in axes)
         bad = sum(a.bad_length for a in axes)
         return EmulatorStats(
@@ -231,6 +242,35 @@ class OdriveEmulator:
         self._drive(wheel)
         self._plant.set_extra_slip(wheel - 1, slip)
 
+    def refuse_closed_loop(self, wheel: int, refuse: bool) -> None:
+        """Wheel ``wheel``'s axis fails (or passes again) its closed-loop entry from now on."""
+        node = self._axis(wheel).node_id
+        if refuse:
+            self.axes.refusing.add(node)
+        else:
+            self.axes.refusing.discard(node)
+
+    def latch_error(self, wheel: int, bits: int) -> None:
+        """Wheel ``wheel``'s axis latches error ``bits`` now and drops to IDLE (until cleared)."""
+        self.axes.latch_error(self._axis(wheel), bits)
+
+    def expire_watchdog(self, wheel: int) -> None:
+        """Wheel ``wheel``'s watchdog expires now: WATCHDOG_TIMER_EXPIRED latched, IDLE."""
+        self.axes.expire_watchdog(self._axis(wheel))
+
+    def mute_heartbeat(self, wheel: int, muted: bool) -> None:
+        """Wheel ``wheel``'s drive stops (or resumes) sending its cyclic heartbeat."""
+        i = self.axes.axes.index(self._axis(wheel))
+        beats = self._heartbeats
+        if beats is None:
+            return          # heartbeats are off on every drive already
+        beats.muted = beats.muted | {i} if muted else beats.muted - {i}
+
+    def _axis(self, wheel: int) -> OdriveAxis:
+        if wheel not in (1, 2, 3, 4):
+            raise ValueError(f"wheels are 1..4, got {wheel}")
+        return self.axes.axes[wheel - 1]
+
     def _drive(self, wheel: int) -> WheelDrive:
         if wheel not in (1, 2, 3, 4):
             raise ValueError(f"wheels are 1..4, got {wheel}")
@@ -258,10 +298,14 @@ class OdriveEmulator:
         for c in self._cyclic:
             if c.due_ns == t_ns:
                 c.fill()
-                for msg in c.messages:
+                muted = c.muted
+                for i, msg in enumerate(c.messages):
+                    if muted and i in muted:
+                        c.skipped[i] = c.skipped.get(i, 0) + 1
+                        continue
                     msg.timestamp = t_ns / NS_PER_S
                     self._send(msg)
-                c.sent += len(c.messages)
+                c.sent += len(c.messages) - len(muted)
                 c.due_ns += c.period_ns
 
     def _send(self, msg: can.Message) -> None:

@@ -26,6 +26,9 @@ INPUT_VEL_RAMP = 2
 #: Axis error bits the emulator raises, per firmware line.
 WATCHDOG_EXPIRED = {"0.5": 0x800, "0.6": 0x01000000}
 ESTOP_REQUESTED = {"0.5": 0x4000, "0.6": 0x02000000}
+#: A drive-side failure by kind, per firmware line: 0.5's axis errors MOTOR_FAILED and
+#: ENCODER_FAILED, 0.6's DRV_FAULT (gate driver) and MISSING_ESTIMATE (encoder).
+DRIVE_ERRORS = {"motor": {"0.5": 0x40, "0.6": 0x20}, "encoder": {"0.5": 0x100, "0.6": 0x08}}
 
 #: Heartbeat: u32 axis error, u8 axis state, then (0.5) three flag bytes, (0.6) u8 procedure
 #: result, u8 trajectory-done flag and a reserved byte.

@@ -9,9 +9,10 @@ progress goes to stderr.
 Measurements (each in its own module under ``bench/``): the controller step alone and its
 largest allocation (:mod:`bench.step`); a full firmware tick on the SIL's own frames
 (:mod:`bench.tick`); packer, unpacker and CRC against cantools (:mod:`bench.codec`); the SIL's
-real-time factor at 100 Hz and 1 kHz and its python-can floor (:mod:`bench.sil`); bake time and
-bus load (:mod:`bench.offline`); the naive baseline (:mod:`bench.naive`); the real-time loop
-with and without the deployment options (:mod:`bench.realtime`).
+real-time factor at 100 Hz and 1 kHz and its python-can floor (:mod:`bench.sil`); the tick and
+the SIL/floor ratio on the ODrive backend, beside the own protocol's (:mod:`bench.odrive`); bake
+time and bus load (:mod:`bench.offline`); the naive baseline (:mod:`bench.naive`); the real-time
+loop with and without the deployment options (:mod:`bench.realtime`).
 
 ``--quick`` runs every measurement, shorter (about a minute); the full run takes a few minutes
 (see the README). ``python bench/hotspots.py`` profiles the tick and the SIL.
@@ -34,7 +35,7 @@ if sys.path and Path(sys.path[0]).resolve() == _HERE:
 elif str(_HERE.parent) not in sys.path:
     sys.path.insert(0, str(_HERE.parent))
 
-from bench import codec, naive, offline, realtime, sil, step, tick  # noqa: E402
+from bench import codec, naive, odrive, offline, realtime, sil, step, tick  # noqa: E402
 from bench.common import (  # noqa: E402
     REPO_ROOT,
     Row,
@@ -70,6 +71,23 @@ def _commit() -> dict[str, Any]:
 
 def _f(v: float, fmt: str = ".1f") -> str:
     return format(v, fmt)
+
+
+def _odrive_table(od: dict[str, Any], own_tick_us: float, own_ratio: float) -> None:
+    """The ODrive backend's tick and SIL/floor ratio beside the own protocol's (same run)."""
+    tk = od["tick_running"]
+    print_table("ODrive backend (motors.protocol = odrive, same trajectory, plant and method)", [
+        Row(f"tick p50 running, odrive / own [µs] ({tk['n']} ticks)",
+            f"{tk['p50']:.1f} / {own_tick_us:.1f}", f"p50 <= {GOAL_TICK_US:g}",
+            verdict(tk["p50"] <= GOAL_TICK_US)),
+        Row("frames read / sent per tick", f"{od['frames_in_per_tick']:.2f} / "
+                                           f"{od['frames_out_per_tick']:.2f}"),
+        Row(f"SIL 100 Hz µs per tick / python-can floor ({od['runs']} pairs)",
+            f"{od['sil_us_per_tick']:.0f} / {od['floor_us_per_tick']:.0f}"),
+        Row("sil_floor_ratio 100 Hz, odrive / own", f"{od['sil_floor_ratio']:.2f} / "
+                                                    f"{own_ratio:.2f}",
+            f"<= {GOAL_FLOOR:g}", verdict(od["sil_floor_ratio"] <= GOAL_FLOOR)),
+    ])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -113,6 +131,9 @@ def main(argv: list[str] | None = None) -> int:
         del cap1k
     floor100, floor1k = sil100["floor"], sil1k["floor"]
     res["sil"] = {"100hz": sil100, "1khz": sil1k}
+
+    progress("ODrive backend: tick (replay), SIL timed alternating with its floor")
+    res["odrive"] = odrive.bench_odrive(runs=1 if q else 3, passes=1 if q else 3)
 
     progress("firmware tick (replay)")
     res["tick"], rep = tick.bench_tick(cap100, passes=1 if q else 3)
@@ -198,6 +219,7 @@ def main(argv: list[str] | None = None) -> int:
                         verdict(fl["sil_floor_ratio"] <= GOAL_FLOOR) if key == "100 Hz"
                         else ""))
     print_table("SIL (run_sil, paper trajectory, default plant)", rows)
+    _odrive_table(res["odrive"], res["tick"]["running"]["p50"], floor100["sil_floor_ratio"])
     print_table("Bake (omr_fw.bake.bake, paper tables)", [
         Row(f"bake 100 Hz ({bk['100']['rows']} rows): median / first [s]",
             f"{bk['100']['median_s']:.3f} / {bk['100']['first_s']:.3f}"),
@@ -260,6 +282,8 @@ def main(argv: list[str] | None = None) -> int:
         "sil_wall_s_100hz": sil100["wall_s"], "sil_wall_s_1khz": sil1k["wall_s"],
         "sil_floor_ratio": floor100["sil_floor_ratio"],
         "sil_floor_ratio_1khz": floor1k["sil_floor_ratio"] if floor1k else None,
+        "tick_us_p50_odrive": res["odrive"]["tick_running"]["p50"],
+        "sil_floor_ratio_odrive": res["odrive"]["sil_floor_ratio"],
         "bake_s_100hz": bk["100"]["median_s"], "bake_s_1khz": bk["1000"]["median_s"],
         "naive_ratio": nv["naive_ratio"],
         "busload": {f"{c['rate_hz']:g}hz_{c['bitrate'] // 1000}k": c["fraction"]

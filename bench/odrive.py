@@ -1,0 +1,211 @@
+"""The firmware tick and the SIL/floor ratio on the ODrive backend, measured as the own protocol's.
+
+The same paper trajectory at 100 Hz on the default plant with ``[motors] protocol = "odrive"``:
+the firmware sends four ``Set_Input_Vel`` a tick instead of MotorCmdA/B, and hears four encoder
+estimates every 10 ms and four heartbeats every 100 ms instead of four WheelFb (the SIL's other
+side is :class:`hil.odrive.emulator.OdriveEmulator`). The method is :mod:`bench.tick`'s and
+:mod:`bench.sil`'s:
+
+* **tick** — the SIL's frames captured per tick (by the simulated time the SIL stamps on the
+  firmware's traffic), replayed into a fresh firmware on
+  python-can's virtual bus, only ``Firmware.tick`` timed, its frames checked bit-exact against
+  the SIL's; the figure is over the running ticks.
+* **floor** — exactly the captured frames through two bare virtual buses, no work, with the
+  firmware's frames of the type it sends (:class:`~omr_fw.protocol.frame_buffer.TxMessage`) and
+  the emulator's as ``can.Message``; each timed SIL run is followed by a floor run and the
+  ratio is the median of the pairs.
+"""
+
+from __future__ import annotations
+
+import functools
+import gc
+import statistics
+import time
+from typing import Any
+
+import can
+
+from bench.common import (
+    Capture,
+    Frame,
+    TickFrames,
+    firmware_tx_ids,
+    fresh_channel,
+    us_stats,
+)
+from omr_fw.config import Config, load_config
+from omr_fw.protocol.dbc import load_dbc
+from omr_fw.protocol.frame_buffer import FrameBuffer, TxMessage
+from omr_fw.protocol.odrive.motors import OdriveMotorLink
+from omr_fw.runtime.firmware import Firmware
+from omr_fw.runtime.states import State
+from omr_fw.tables import Tables
+
+PLANT = "default"
+
+
+@functools.cache
+def setup(rate_hz: float) -> tuple[Config, Tables]:
+    """The paper's configuration at ``rate_hz`` on the ODrive backend, and its tables."""
+    from omr_fw.bake import bake  # noqa: PLC0415  (offline maths: only where tables are needed)
+
+    cfg = load_config(None, [f"controller.rate_hz={rate_hz}", "motors.protocol=odrive"])
+    return cfg, bake(cfg)
+
+
+@functools.cache
+def _fw_ids(rate_hz: float) -> frozenset[int]:
+    """Every ID the firmware sends on the ODrive backend (its own frames and CAN Simple's)."""
+    cfg, _ = setup(rate_hz)
+    db = load_dbc()
+    return firmware_tx_ids(db) | frozenset(OdriveMotorLink.from_config(cfg, db).tx_frame_ids)
+
+
+class _Recorder:
+    """The firmware's traffic log cut into ticks by its simulated-time stamps.
+
+    The SIL stamps every frame the firmware reads or sends with the tick's time; a tick's
+    disarm repeats wheel 1's Set_Input_Vel, so the ID alone cannot open a tick here.
+    """
+
+    def __init__(self, rate_hz: float, fw_ids: frozenset[int]) -> None:
+        self.rate_hz = rate_hz
+        self.fw_ids = fw_ids
+        self.ticks: list[TickFrames] = []
+
+    def on_message_received(self, msg: can.Message) -> None:
+        k = round(msg.timestamp * self.rate_hz)
+        while len(self.ticks) <= k:
+            self.ticks.append(TickFrames())
+        frame = (msg.arbitration_id, bytes(msg.data))   # the firmware reuses its tx buffers
+        tick = self.ticks[k]
+        (tick.tx if msg.arbitration_id in self.fw_ids and not msg.is_rx else tick.rx).append(frame)
+
+
+def capture(rate_hz: float = 100.0) -> Capture:
+    """One SIL run on the ODrive backend with every frame recorded, proven equal by SHA-256."""
+    from hil.plant_config import load_plant  # noqa: PLC0415
+    from hil.sil import run_sil  # noqa: PLC0415
+
+    cfg, tables = setup(rate_hz)
+    rec = _Recorder(rate_hz, _fw_ids(rate_hz))
+    report = run_sil(cfg, load_plant(PLANT), tables, plant_name=PLANT, logger=rec).report
+    cap = Capture(rate_hz, rec.ticks, report)
+    assert len(cap.ticks) == report["ticks"], (len(cap.ticks), report["ticks"])
+    assert cap.n_frames == report["frames_tx"], (cap.n_frames, report["frames_tx"])
+    assert cap.sha256() == report["frames_sha256"], "the capture differs from the SIL's frames"
+    return cap
+
+
+def messages(frames: list[Frame], rate_hz: float) -> list[can.Message]:
+    """``can.Message`` objects of the type, and with the payload type, their sender uses."""
+    fw = _fw_ids(rate_hz)
+    return [TxMessage(arbitration_id=fid, is_extended_id=False, data=FrameBuffer(data))
+            if fid in fw else can.Message(arbitration_id=fid, is_extended_id=False,
+                                          data=bytearray(data))
+            for fid, data in frames]
+
+
+def replay_running_ns(cap: Capture, max_ticks: int | None = None) -> list[int]:
+    """Each running tick's ``Firmware.tick`` time [ns] on the captured frames, checked bit-exact.
+
+    ``max_ticks`` stops early.
+    """
+    cfg, tables = setup(cap.rate_hz)
+    channel = fresh_channel("bench-odrive-tick")
+    bus_fw = can.Bus(interface="virtual", channel=channel)
+    feeder = can.Bus(interface="virtual", channel=channel)
+    out: list[int] = []
+    try:
+        fw = Firmware(cfg, tables, bus_fw)
+        fw.request_autostart()
+        rx_msgs = [messages(t.rx, cap.rate_hz) for t in cap.ticks[:max_ticks]]
+        pc = time.perf_counter_ns
+        gc.collect()
+        for k, frames in enumerate(cap.ticks[:max_ticks]):
+            for msg in rx_msgs[k]:
+                feeder.send(msg)
+            t0 = pc()
+            fw.tick(k)
+            dt = pc() - t0
+            sent = []
+            while (m := feeder.recv(0.0)) is not None:
+                sent.append((m.arbitration_id, bytes(m.data)))
+            assert sent == frames.tx, f"tick {k}: the firmware sent other frames than in the SIL"
+            if fw.status().state == State.RUNNING:
+                out.append(dt)
+    finally:
+        bus_fw.shutdown()
+        feeder.shutdown()
+    return out
+
+
+def floor_s(cap: Capture) -> float:
+    """Wall time [s] to pass every captured frame through two bare virtual buses, no work."""
+    channel = fresh_channel("bench-odrive-floor")
+    fw_side = can.Bus(interface="virtual", channel=channel)
+    emu_side = can.Bus(interface="virtual", channel=channel)
+    plan = [(messages(t.rx, cap.rate_hz), messages(t.tx, cap.rate_hz)) for t in cap.ticks]
+    try:
+        gc.collect()
+        fw_send, fw_recv = fw_side.send, fw_side.recv
+        emu_send, emu_recv = emu_side.send, emu_side.recv
+        t0 = time.perf_counter()
+        for rx, tx in plan:
+            for m in rx:
+                emu_send(m)
+            while fw_recv(0.0) is not None:
+                pass
+            for m in tx:
+                fw_send(m)
+            while emu_recv(timeout=0) is not None:
+                pass
+        return time.perf_counter() - t0
+    finally:
+        fw_side.shutdown()
+        emu_side.shutdown()
+
+
+def _sil_wall_s(cap: Capture) -> float:
+    """One timed SIL run (its report's ``wall_s``), checked to put the captured frames out."""
+    from hil.plant_config import load_plant  # noqa: PLC0415
+    from hil.sil import run_sil  # noqa: PLC0415
+
+    cfg, tables = setup(cap.rate_hz)
+    gc.collect()
+    report = run_sil(cfg, load_plant(PLANT), tables, plant_name=PLANT).report
+    assert report["frames_sha256"] == cap.report["frames_sha256"], \
+        "the timed SIL run put other frames on the bus than the captured one"
+    return float(report["wall_s"])
+
+
+def bench_odrive(*, runs: int, passes: int, rate_hz: float = 100.0) -> dict[str, Any]:
+    """Tick over ``passes`` replays, and ``runs`` SIL runs each followed by a floor run."""
+    cap = capture(rate_hz)
+    run_ns: list[int] = []
+    for _ in range(passes):
+        run_ns += replay_running_ns(cap)
+    walls: list[float] = []
+    floors: list[float] = []
+    for _ in range(runs):
+        walls.append(_sil_wall_s(cap))
+        floors.append(floor_s(cap))
+    ticks = int(cap.report["ticks"])
+    tick = us_stats(run_ns)
+    return {
+        "rate_hz": rate_hz,
+        "tick_running": tick,
+        "passes": passes,
+        "frames_in_per_tick": sum(len(t.rx) for t in cap.ticks) / ticks,
+        "frames_out_per_tick": sum(len(t.tx) for t in cap.ticks) / ticks,
+        "sil_wall_s": statistics.median(walls),
+        "sil_wall_s_all": walls,
+        "sil_us_per_tick": 1e6 * statistics.median(walls) / ticks,
+        "floor_s_all": floors,
+        "floor_us_per_tick": 1e6 * statistics.median(floors) / ticks,
+        "sil_floor_ratio": statistics.median(w / f for w, f in zip(walls, floors, strict=True)),
+        "runs": runs,
+        "final_state": cap.report["final_state"],
+        "frames_sha256": cap.report["frames_sha256"],
+    }

@@ -50,7 +50,6 @@ from hil.faults.catalogue import (
 )
 from hil.faults.effects import Effect, Env, make_effect
 from hil.faults.expect import (
-    REFUSALS,
     STOP_MARGIN_S,
     Context,
     Expectation,
@@ -67,7 +66,6 @@ __all__ = [
     "FLAG",
     "MAX_FAULT_TIME_S",
     "MAX_JUMP_M",
-    "REFUSALS",
     "REGISTRY",
     "STOP_MARGIN_S",
     "Context",

@@ -16,10 +16,10 @@ from omr_fw.runtime.monitors import SLIP_WINDOW_S
 
 #: Margin on every expected stop latency, for the tick quantisation of detection and stop [s].
 STOP_MARGIN_S = 0.05
-#: Expected "faults" that are refusals of the Start (the firmware never leaves IDLE for them).
-REFUSALS = frozenset({"motors_not_enabled"})
-#: Longest replay delay [s] a loop at the default gains follows without any monitor tripping:
-#: beyond it an ODrive replay (taken without a counter check) is judged by nothing.
+#: Replay delay [s] up to which an ODrive replay (taken without a counter check: the drive
+#: follows setpoints that much older) is expected to trip nothing: five ticks at 100 Hz, the
+#: default plant's motor lag. Longer delays are unjudged: whether a monitor trips then
+#: depends on the trajectory's accelerations.
 ODRIVE_REPLAY_SAFE_S = 0.05
 
 

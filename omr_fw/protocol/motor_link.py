@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 from omr_fw.errors import ConfigError
@@ -45,6 +46,20 @@ class MotorProtocolError(ConfigError):
     """The configured motor protocol is unknown, or its backend cannot be loaded."""
 
 
+@dataclass(frozen=True)
+class WheelReport:
+    """One wheel's controller as the bring-up tools show it, in the protocol's own words."""
+
+    #: Which controller: ``node 3`` (ODrive) or the feedback frame (``WheelFb3 0x183``).
+    where: str
+    #: Whether any frame of this controller was accepted.
+    heard: bool
+    #: Its state (``Enabled``, ``CLOSED_LOOP_CONTROL``; ``never heard`` before any frame).
+    state: str
+    #: Its latched error, "" when none.
+    error: str
+
+
 class MotorLink(Protocol):
     """What the loop needs from the motor controllers of the four wheels (index 0..3 = wheel 1..4).
 
@@ -64,6 +79,14 @@ class MotorLink(Protocol):
     per_tick_messages: tuple[str, ...]
     #: Cycle [s] at which the loop repeats the last arm or disarm frames (None: every tick).
     arm_cycle_s: float | None
+    #: Remote requests ``(arbitration_id, dlc)`` that make the controllers report at once (the
+    #: bring-up scan asks with them); empty where the protocol has none.
+    request_frames: tuple[tuple[int, int], ...]
+    #: Whether :attr:`position_counts` counts the motor shaft while :attr:`speed_rad_s` is the
+    #: controller's own wheel speed, so their ratio checks ``[wheels.wN] gear_ratio`` and
+    #: ``direction``. False where this link derives both from one motor measurement through
+    #: those keys (then a wrong key cannot show on the bus).
+    counts_check_mounting: bool
     speed_rad_s: list[float]
     position_counts: list[int]
     status: list[int]
@@ -101,6 +124,19 @@ class MotorLink(Protocol):
 
     def motors_faulted(self) -> bool:
         """Some motor's last accepted status reports a fault of its own (diagnostics)."""
+        ...
+
+    def describe_wheel(self, wheel: int) -> WheelReport:
+        """Wheel index ``wheel``'s controller: where it is, whether heard, state and error."""
+        ...
+
+    def foreign_node(self, frame_id: int, length: int) -> int | None:
+        """The node ID of a controller of this protocol that is not configured, or None.
+
+        A frame of ``length`` bytes on ``frame_id`` that a controller of this protocol sends
+        and that no configured wheel owns (a drive set to the wrong node ID); None for every
+        other frame, and always where node IDs are fixed by the protocol.
+        """
         ...
 
 

@@ -32,6 +32,7 @@ from omr_fw.protocol.e2e import (
     RxStatus,
 )
 from omr_fw.protocol.frame_buffer import FrameBuffer
+from omr_fw.protocol.motor_link import WheelReport
 
 WHEELS = (1, 2, 3, 4)
 _RX_OK = RxStatus.OK                # module globals: cheaper than enum class attributes
@@ -60,6 +61,11 @@ class OmrMotorLink:
 
     #: The frames sent every tick (bus load): the setpoint set.
     per_tick_messages: tuple[str, ...] = SETPOINT_MESSAGES
+    #: The controllers report cyclically and take no requests.
+    request_frames: tuple[tuple[int, int], ...] = ()
+    #: ``W<n>_Speed`` is the controller's wheel speed (it applies its gear and direction),
+    #: ``W<n>_Position`` counts its motor shaft: their ratio is ``direction × gear_ratio``.
+    counts_check_mounting = True
 
     def __init__(self, db: Any, codecs: dict[str, MessageCodec] | None = None, *,
                  max_delta: int = DEFAULT_MAX_DELTA,
@@ -130,6 +136,7 @@ class OmrMotorLink:
         #: included): cleared by an enable frame with ``Motor_ClearFault``.
         self._fault_codes = (choice_code(fb[0], "W1_Status", "CmdTimeout"),
                              choice_code(fb[0], "W1_Status", "Fault"))
+        self._fb_names = tuple(f"{c.name} 0x{c.frame_id:03X}" for c in fb)
         self.checks = tuple(CounterCheck(max_delta, max_bad_in_row, sync_frames) for _ in fb)
         self.speed_rad_s: list[float] = [0.0, 0.0, 0.0, 0.0]
         self.position_counts: list[int] = [0, 0, 0, 0]
@@ -227,3 +234,21 @@ class OmrMotorLink:
         faults = self._fault_codes
         s = self.status
         return s[0] in faults or s[1] in faults or s[2] in faults or s[3] in faults
+
+    def describe_wheel(self, wheel: int) -> WheelReport:
+        """Wheel index ``wheel``: its feedback frame, its last ``W<n>_Status`` by name.
+
+        CmdTimeout and Fault are latched errors of the controller (cleared by an enable
+        with ``Motor_ClearFault``).
+        """
+        heard = self.rx_tick[wheel] >= 0
+        code = self.status[wheel]
+        label = next((k for k, v in self.status_codes.items() if v == code), str(code))
+        return WheelReport(where=self._fb_names[wheel], heard=heard,
+                           state=label if heard else "never heard",
+                           error=label if heard and code in self._fault_codes else "")
+
+    def foreign_node(self, frame_id: int, length: int) -> int | None:
+        """None: the protocol's wheels have fixed frames, there is no node to misconfigure."""
+        del frame_id, length
+        return None

@@ -37,6 +37,7 @@ from typing import Any
 from omr_fw.errors import ConfigError, ProtocolError
 from omr_fw.protocol.e2e import RxStatus
 from omr_fw.protocol.frame_buffer import FrameBuffer
+from omr_fw.protocol.motor_link import WheelReport
 from omr_fw.protocol.odrive.dbc_source import CMD_BITS
 from omr_fw.protocol.odrive.layout import Layout, load_odrive_dbc, node_layout
 
@@ -84,6 +85,10 @@ class OdriveMotorLink:
     :attr:`axis_error` (its axis error bits), :attr:`rx_tick` (encoder estimates) and
     :attr:`heartbeat_tick` (heartbeat), -1 = never.
     """
+
+    #: Position and velocity are both the drive's motor estimates, turned into wheel units
+    #: here through ``[wheels.wN]``: a wrong gear or direction cancels on the way back.
+    counts_check_mounting = False
 
     def __init__(self, db: Any, *, node_ids: Sequence[int], gear_ratios: Sequence[float],
                  directions: Sequence[int], counts_per_rev: int, period_s: float,
@@ -149,6 +154,17 @@ class OdriveMotorLink:
                                            for lay in (*vel, *state, *mode, *clear, *stop)}
         self.frame_ids: tuple[int, ...] = (*(b.frame_id for b in beat),
                                            *(e.frame_id for e in enc))
+        #: RTR requests for every node's heartbeat and encoder estimates (CAN Simple answers
+        #: a remote frame of a Get message with that message).
+        self.request_frames: tuple[tuple[int, int], ...] = (
+            *((b.frame_id, b.length) for b in beat), *((e.frame_id, e.length) for e in enc))
+        state_signal = db.get_message_by_name(beat[0].name).get_signal_by_name("Axis_State")
+        self._state_names: dict[int, str] = {int(k): str(v) for k, v in
+                                             (state_signal.choices or {}).items()}
+        self._beat_length = beat[0].length
+        self._beat_cmd = beat[0].frame_id & ((1 << CMD_BITS) - 1)
+        #: Arbitration IDs of the firmware's own frames on this bus (never a drive's).
+        self.own_ids: frozenset[int] = frozenset()
         self._route: dict[int, tuple[int, int, Any, int]] = {}
         for i, (b, e) in enumerate(zip(beat, enc, strict=True)):
             self._route[b.frame_id] = (i, _HEARTBEAT, b.fmt.unpack_from, b.length)
@@ -179,11 +195,14 @@ class OdriveMotorLink:
         if own_db is not None:
             check_node_ids(m.node_ids, {msg.frame_id: msg.name for msg in own_db.messages})
         wheels = cfg.wheels.as_tuple()
-        return cls(load_odrive_dbc(m.odrive_firmware), node_ids=m.node_ids,
+        link = cls(load_odrive_dbc(m.odrive_firmware), node_ids=m.node_ids,
                    gear_ratios=[w.gear_ratio for w in wheels],
                    directions=[w.direction for w in wheels],
                    counts_per_rev=cfg.robot.encoder_counts_per_rev, period_s=cfg.period_s,
                    input_mode=m.odrive_input_mode)
+        if own_db is not None:
+            link.own_ids = frozenset(int(msg.frame_id) for msg in own_db.messages)
+        return link
 
     # -- tx -------------------------------------------------------------------------------
 
@@ -290,6 +309,27 @@ class OdriveMotorLink:
         parts = [f"wheel {i + 1} (node {n}): axis error 0x{self.axis_error[i]:08X}, state "
                  f"{self.status[i]}" for i, n in enumerate(self.node_ids) if self.axis_error[i]]
         return "; ".join(parts) if parts else "no axis error"
+
+
+    def describe_wheel(self, wheel: int) -> WheelReport:
+        """Wheel index ``wheel``: its node, its heartbeat's axis state by name, its axis error."""
+        heard = self.heartbeat_tick[wheel] >= 0 or self.rx_tick[wheel] >= 0
+        if self.heartbeat_tick[wheel] < 0:
+            state = "no heartbeat" if heard else "never heard"
+        else:
+            code = self.status[wheel]
+            state = self._state_names.get(code, f"state {code}")
+        err = self.axis_error[wheel]
+        return WheelReport(where=f"node {self.node_ids[wheel]}", heard=heard, state=state,
+                           error=f"axis error 0x{err:08X}" if err else "")
+
+    def foreign_node(self, frame_id: int, length: int) -> int | None:
+        """The node of a heartbeat from a drive whose node ID is not in ``[motors] node_ids``."""
+        if (frame_id & ((1 << CMD_BITS) - 1) != self._beat_cmd or length != self._beat_length
+                or frame_id in self.own_ids or frame_id > 0x7FF):
+            return None
+        node = frame_id >> CMD_BITS
+        return None if node in self.node_ids else node
 
 
 def _expect(layout: Layout, fields: tuple[str, ...]) -> None:

@@ -56,3 +56,9 @@ class BusError(OmrError):
     """The CAN bus cannot be opened or used."""
 
     exit_code = 5
+
+
+class MotorCheckError(OmrError):
+    """A motor bring-up check failed: a controller is missing, does not arm, or disagrees."""
+
+    exit_code = 6

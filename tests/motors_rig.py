@@ -1,0 +1,117 @@
+"""A bring-up tool and an emulator of ``hil`` in lockstep on python-can's virtual bus.
+
+The tool's configuration and the emulator's may differ: the emulator's ``[wheels]`` is how the
+motors are really mounted, the tool's what the user configured.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+
+from hil.emulator import Emulator
+from hil.odrive.axes import OdriveSettings
+from hil.odrive.emulator import OdriveEmulator, odrive_settings
+from hil.plant_config import PlantConfig, load_plant, resolve_motor_timeout_s
+from omr_fw.bringup.driver import MotorDriver
+from omr_fw.config import Config, load_config
+from omr_fw.protocol.dbc import load_dbc_for
+from omr_fw.protocol.motor_link import open_motor_link
+
+_channels = itertools.count()
+
+
+def config(protocol: str, *sets: str) -> Config:
+    return load_config(None, [f"motors.protocol={protocol}", *sets])
+
+
+@dataclass
+class Lockstep:
+    """The driver's clock: before tick k the emulator takes the frames of tick k-1, then runs
+    to t_k (the SIL's order); it integrates the true wheel angles from the plant's truth."""
+
+    emu: Any
+    period_ns: int
+    on_tick: Callable[[int], None] | None = None
+    next_tick: int = 0
+    angle_rad: list[float] = field(default_factory=lambda: [0.0] * 4)
+
+    def start(self) -> None:
+        """Time only runs forward: a second run continues where the first ended."""
+
+    def wait_next(self) -> int:
+        k = self.next_tick
+        before = self.emu.truth.wheel_rad_s
+        self.emu.receive()
+        self.emu.run_until(k * self.period_ns)
+        after = self.emu.truth.wheel_rad_s
+        dt = self.period_ns * 1e-9 if k else 0.0
+        for i in range(4):
+            self.angle_rad[i] += 0.5 * (before[i] + after[i]) * dt
+        self.next_tick = k + 1
+        if self.on_tick is not None:
+            self.on_tick(k)
+        return k
+
+
+class DroppingBus(can.BusABC):
+    """The tool's side of the bus, losing every frame on ``drop`` (an unplugged controller)."""
+
+    def __init__(self, inner: can.BusABC, drop: frozenset[int]) -> None:
+        self.inner = inner
+        self.drop = drop
+        super().__init__(channel=inner.channel_info)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        while True:
+            msg = self.inner.recv(timeout)
+            if msg is None or msg.arbitration_id not in self.drop:
+                return msg, False
+
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+        super().shutdown()
+
+
+@dataclass
+class Rig:
+    driver: MotorDriver
+    emu: Any
+    clock: Lockstep
+    buses: tuple[can.BusABC, ...]
+    channel: str
+
+    def close(self) -> None:
+        for bus in self.buses:
+            bus.shutdown()
+
+
+def rig(tool_cfg: Config, true_cfg: Config | None = None, *, plant: PlantConfig | None = None,
+        settings: OdriveSettings | None = None, drop: frozenset[int] = frozenset()) -> Rig:
+    true_cfg = true_cfg if true_cfg is not None else tool_cfg
+    plant = plant if plant is not None else load_plant("default")
+    channel = f"omr-motors-{next(_channels)}"
+    bus_tool = can.Bus(interface="virtual", channel=channel)
+    bus_emu = can.Bus(interface="virtual", channel=channel)
+    db = load_dbc_for(tool_cfg.bus)
+    rate = true_cfg.controller.rate_hz
+    emu: Any
+    if true_cfg.motors.protocol == "odrive":
+        emu = OdriveEmulator(true_cfg, plant, bus_emu, initial_pose=(0.0, 0.0, 0.0), db=db,
+                             settings=settings or odrive_settings(
+                                 true_cfg, resolve_motor_timeout_s(plant, rate, true_cfg)))
+    else:
+        emu = Emulator(true_cfg, plant, bus_emu, rate_hz=rate, initial_pose=(0.0, 0.0, 0.0),
+                       db=db)
+    clock = Lockstep(emu, round(tool_cfg.period_s * 1e9))
+    link = open_motor_link(tool_cfg.motors.protocol, db, cfg=tool_cfg)
+    tool_bus: can.BusABC = DroppingBus(bus_tool, drop) if drop else bus_tool
+    driver = MotorDriver(tool_bus, link, clock, tool_cfg.period_s)
+    return Rig(driver, emu, clock, (tool_bus, bus_emu), channel)

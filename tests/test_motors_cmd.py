@@ -323,3 +323,15 @@ def test_identify_notes_a_speed_limit_and_a_step_too_small(rigs: list[Rig]) -> N
     lines, notes = config_lines(ident.fits)
     assert not any(line.startswith("wheel_accel_limit") for line in lines)
     assert any("never reached the acceleration limit" in n for n in notes)
+
+
+def test_identify_separates_a_command_latency_from_the_lag(rigs: list[Rig]) -> None:
+    """Commands that act 20 ms late: the dead time, not the lag, takes the 20 ms."""
+    plant = load_plant("default", [f"plant.motor_lag_s={LAG_S}", "plant.cmd_latency_s=0.02"])
+    r = rig(config("omr"), plant=plant)
+    rigs.append(r)
+    ident = Identify(r.driver, (2,), 10.0, 1.0)
+    r.driver.run(ident)
+    (fit,) = ident.fits
+    assert fit.fit.tau_s == pytest.approx(LAG_S, rel=TOLERANCE)
+    assert fit.fit.dead_time_s == pytest.approx(0.02, abs=0.006)

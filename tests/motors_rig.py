@@ -94,7 +94,8 @@ class Rig:
 
 
 def rig(tool_cfg: Config, true_cfg: Config | None = None, *, plant: PlantConfig | None = None,
-        settings: OdriveSettings | None = None, drop: frozenset[int] = frozenset()) -> Rig:
+        settings: OdriveSettings | None = None, drop: frozenset[int] = frozenset(),
+        echo: bool = False) -> Rig:
     true_cfg = true_cfg if true_cfg is not None else tool_cfg
     plant = plant if plant is not None else load_plant("default")
     channel = f"omr-motors-{next(_channels)}"
@@ -113,5 +114,34 @@ def rig(tool_cfg: Config, true_cfg: Config | None = None, *, plant: PlantConfig 
     clock = Lockstep(emu, round(tool_cfg.period_s * 1e9))
     link = open_motor_link(tool_cfg.motors.protocol, db, cfg=tool_cfg)
     tool_bus: can.BusABC = DroppingBus(bus_tool, drop) if drop else bus_tool
+    if echo:
+        tool_bus = EchoingBus(tool_bus)
     driver = MotorDriver(tool_bus, link, clock, tool_cfg.period_s)
     return Rig(driver, emu, clock, (tool_bus, bus_emu), channel)
+
+
+class EchoingBus(can.BusABC):
+    """A bus that hands back every frame this process sends, as python-can's udp_multicast
+    does (:func:`omr_fw.busio.echoes_own_frames` tells such a bus by its module)."""
+
+    __module__ = "can.interfaces.udp_multicast.bus"
+
+    def __init__(self, inner: can.BusABC) -> None:
+        self.inner = inner
+        self.echoes: list[can.Message] = []
+        super().__init__(channel=inner.channel_info)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.inner.send(msg, timeout)
+        self.echoes.append(can.Message(arbitration_id=msg.arbitration_id, data=bytes(msg.data),
+                                       is_extended_id=msg.is_extended_id,
+                                       is_remote_frame=msg.is_remote_frame, dlc=msg.dlc))
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self.echoes:
+            return self.echoes.pop(0), False
+        return self.inner.recv(timeout), False
+
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+        super().shutdown()

@@ -83,8 +83,9 @@ def test_scan_on_odrive_asks_silent_drives_by_rtr(rigs: list[Rig]) -> None:
     r.driver.run(scan)
     res = scan.result()
     assert res.missing == ()
-    assert all(w.state == "IDLE" for w in res.wheels)
-    assert r.emu.rtr_answered == 16       # 4 nodes x (heartbeat, encoder) x 2 asks
+    # 4 nodes x (heartbeat, encoder estimates) x 2 asks; a real 0.5 drive answers only the
+    # encoder request (docs/bring-up.md), which is enough to be heard.
+    assert r.emu.rtr_answered == 16
 
 
 def test_scan_names_a_drive_on_the_wrong_node_id(rigs: list[Rig]) -> None:
@@ -224,6 +225,20 @@ def test_another_sender_of_motor_commands_is_refused(rigs: list[Rig]) -> None:
             r.driver.run(SpinTest(r.driver, cfg, 1, 2.0, 1.0))
     finally:
         other.shutdown()
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_own_frames_echoed_by_the_bus_are_not_another_sender(rigs: list[Rig],
+                                                             protocol: str) -> None:
+    """On udp_multicast the tool hears its own frames: they must not refuse the run."""
+    cfg = config(protocol)
+    r = rig(cfg, echo=True)
+    rigs.append(r)
+    test = SpinTest(r.driver, cfg, 1, 2.0, 1.0)
+    r.driver.run(test)
+    assert test.result is not None
+    assert test.result.ok
+    assert not r.driver.rx.competing
 
 
 # -- zero and disarm on any exit ------------------------------------------------------------

@@ -8,7 +8,9 @@ exception, a stop request from a signal handler), a driver that sent anything dr
 zero setpoints and the disarm for :data:`STOP_ROUNDS` ticks before it returns, with SIGINT and
 SIGTERM deferred (:func:`omr_fw.runtime.signals.run_uninterrupted`), as ``omr-fw run`` does.
 
-The clock is injected: :class:`~omr_fw.runtime.clock.RealTimeClock` on a bus, a lockstep clock
+A bus that hands this process's own frames back (python-can's ``udp_multicast``) has them
+told from another sender's by :class:`~omr_fw.protocol.own_echo.OwnEchoes`, as the firmware
+does. The clock is injected: :class:`~omr_fw.runtime.clock.RealTimeClock` on a bus, a lockstep clock
 that steps an emulator in tests.
 """
 
@@ -20,7 +22,9 @@ from typing import Any, Protocol
 
 import can
 
+from omr_fw.busio import echoes_own_frames
 from omr_fw.protocol.motor_link import Frame, MotorLink
+from omr_fw.protocol.own_echo import OwnEchoes
 from omr_fw.runtime.signals import run_uninterrupted
 
 #: Ticks of zero setpoints and disarm sent when a run ends.
@@ -101,6 +105,7 @@ class MotorDriver:
         self.tick = -1
         self._ids = frozenset(link.frame_ids)
         self._tx_ids = frozenset(link.tx_frame_ids)
+        self._echoes = OwnEchoes(link.tx_frame_ids) if echoes_own_frames(bus) else None
         self._drove = False
         self._armed: bool | None = None
         self._arm_tick = 0
@@ -156,7 +161,8 @@ class MotorDriver:
                 else:
                     rx.accepted[fid] += 1
             elif fid in self._tx_ids:
-                rx.competing[fid] += 1
+                if self._echoes is None or not self._echoes.take(fid, msg.data):
+                    rx.competing[fid] += 1
             else:
                 node = link.foreign_node(fid, len(msg.data))
                 if node is None:
@@ -184,8 +190,12 @@ class MotorDriver:
                               else link.disarm_frames())
 
     def _send_frames(self, frames: tuple[Frame, ...]) -> None:
+        echoes = self._echoes
         for fid, data in frames:
-            self._send(can.Message(arbitration_id=fid, is_extended_id=False, data=bytes(data)))
+            payload = bytes(data)
+            if echoes is not None:
+                echoes.note(fid, payload)
+            self._send(can.Message(arbitration_id=fid, is_extended_id=False, data=payload))
 
     def _send(self, msg: Any) -> None:
         """Send one frame; a failure is counted (the next tick sends again)."""

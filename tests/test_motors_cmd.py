@@ -16,7 +16,7 @@ from hil.plant_config import load_plant
 from omr_fw.bringup.driver import Command, MotorDriver, StopRequestedError
 from omr_fw.bringup.identify import Identify, config_lines
 from omr_fw.bringup.scan import Scan, render
-from omr_fw.bringup.spin import SpinTest
+from omr_fw.bringup.spin import SpinResult, SpinTest, ask_seen, judge_seen
 from omr_fw.errors import MotorCheckError
 from tests.motors_rig import Rig, config, rig
 
@@ -172,6 +172,57 @@ def test_spin_on_odrive_says_what_to_watch_where_the_bus_cannot_tell(rigs: list[
     assert mirrored.result is not None
     assert r_right.clock.angle_rad[1] == pytest.approx(right.result.turned_rad, rel=0.02)
     assert r_mirrored.clock.angle_rad[1] == pytest.approx(-mirrored.result.turned_rad, rel=0.02)
+
+
+@pytest.mark.parametrize(("tool_sets", "key", "value"), [
+    ((), "", ""),
+    (("wheels.w2.direction=-1",), "wheels.w2.direction", "1"),
+    (("wheels.w2.gear_ratio=2",), "wheels.w2.gear_ratio", "1"),
+    (("wheels.w2.gear_ratio=0.5",), "wheels.w2.gear_ratio", "1"),
+])
+def test_spin_on_odrive_names_the_key_from_what_the_user_saw(
+        rigs: list[Rig], tool_sets: tuple[str, ...], key: str, value: str) -> None:
+    """The user answers with the turns they counted: here the emulated wheel's true turns."""
+    test, r = spin(rigs, "odrive", *tool_sets)
+    assert test.result is not None
+    true_turns = r.clock.angle_rad[1] / (2.0 * math.pi)
+    asked: list[str] = []
+
+    def user(question: str) -> str:
+        asked.append(question)
+        return "what?" if len(asked) == 1 else f"{true_turns:.3f}"
+
+    wheel = config("odrive", *tool_sets).wheels.w2
+    finding = ask_seen(test.result, wheel, user)
+    assert finding is not None
+    assert len(asked) == 2
+    assert f"about {abs(test.result.expected_turns):.2f} turns forward" in asked[0]
+    assert finding.ok == (key == "")
+    assert finding.key == key
+    if value:
+        assert float(finding.value) == pytest.approx(float(value), rel=0.01)
+
+
+def test_judge_seen_reads_yes_backward_and_counts() -> None:
+    from omr_fw.config import WheelConfig
+
+    wheel = WheelConfig(gear_ratio=10.0)
+    ok = judge_seen("Y", 0.64, wheel, 3)
+    assert ok is not None
+    assert ok.ok
+    back = judge_seen("backward", 0.64, wheel, 3)
+    assert back is not None
+    assert (back.key, back.value) == ("wheels.w3.direction", "-1")
+    far = judge_seen("1.28", 0.64, wheel, 3)
+    assert far is not None
+    assert (far.key, far.value) == ("wheels.w3.gear_ratio", "5")
+    still = judge_seen("0", 0.64, wheel, 3)
+    assert still is not None
+    assert not still.ok
+    assert not still.key
+    assert judge_seen("nan", 0.64, wheel, 3) is None
+    assert judge_seen("a bit", 0.64, wheel, 3) is None
+    assert ask_seen(SpinResult(3, 2.0, 2.0, 4.0, ()), wheel, lambda _q: "?") is None
 
 
 def test_spin_on_odrive_with_a_gear_too_large_is_a_wheel_that_does_not_follow(

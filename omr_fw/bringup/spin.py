@@ -14,17 +14,19 @@ window (the speed has settled by then at a slow speed):
   off by more than :data:`SPEED_TOLERANCE` a wrong ``gear_ratio`` (the value that fits is
   given). Where the link converts both ways itself (ODrive: the drive measures its motor), a
   wrong key cannot show on the bus: the verdict says so, and what the user must see instead
-  (the wheel's turns, forward being the direction that drives the robot forward).
+  (the wheel's turns, forward being the direction that drives the robot forward); what the
+  user saw, asked afterwards (:func:`ask_seen`), names the key then.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from omr_fw.bringup.arming import ARMED_STILL, Arming
 from omr_fw.bringup.driver import Command, MotorDriver
-from omr_fw.config import Config
+from omr_fw.config import Config, WheelConfig
 
 #: Relative speed or count mismatch still taken as right.
 SPEED_TOLERANCE = 0.1
@@ -64,6 +66,11 @@ class SpinResult:
     def ok(self) -> bool:
         """Every check passed."""
         return all(f.ok for f in self.findings)
+
+    @property
+    def expected_turns(self) -> float:
+        """Wheel turns by its feedback, positive forward: what a user watching should see."""
+        return self.turned_rad / (2.0 * math.pi)
 
 
 class SpinTest:
@@ -196,3 +203,62 @@ def _right(text: str) -> Finding:
 
 def _wrong(text: str, key: str = "", value: str = "") -> Finding:
     return Finding(ok=False, text=text, key=key, value=value)
+
+
+#: Answers asked for at most this many times before the check stays unchecked.
+ASK_TRIES = 3
+
+
+def judge_seen(answer: str, expected_turns: float, wheel: WheelConfig,
+               n: int) -> Finding | None:
+    """What the user saw wheel ``n`` do, against the turns its feedback says, as a finding.
+
+    ``answer``: ``y``/``yes`` (as expected), ``b``/``backward`` (as far, the other way), or the
+    turns counted (negative = backward). None for an answer of none of these forms. The wheel
+    turned ``k = seen / expected`` times what the configuration makes of the drive's turns:
+    ``k < 0`` is a mirrored ``direction``, ``|k|`` off by more than :data:`SPEED_TOLERANCE` a
+    ``gear_ratio`` ``|k|`` times too large.
+    """
+    text = answer.strip().lower()
+    if text in ("y", "yes"):
+        seen = expected_turns
+    elif text in ("b", "backward", "backwards"):
+        seen = -expected_turns
+    else:
+        try:
+            seen = float(text)
+        except ValueError:
+            return None
+        if not math.isfinite(seen):
+            return None
+    if expected_turns == 0.0:
+        return _wrong(f"wheel {n} did not turn by its feedback: nothing to compare")
+    k = seen / expected_turns
+    said = f"seen {seen:+.2f} turns where the feedback says {expected_turns:+.2f}"
+    if k < 0.0:
+        return _wrong(f"wheel {n} turns the other way ({said})", f"wheels.w{n}.direction",
+                      str(-wheel.direction))
+    if k == 0.0:
+        return _wrong(f"wheel {n} did not turn although its drive did ({said}): check the "
+                      "coupling between motor and wheel")
+    if abs(k - 1.0) > SPEED_TOLERANCE:
+        return _wrong(f"wheel {n} turns {k:.3g} times as far as configured ({said})",
+                      f"wheels.w{n}.gear_ratio", f"{wheel.gear_ratio / k:.4g}")
+    return _right(f"wheel {n}'s direction and gear ratio match what was seen ({said})")
+
+
+def ask_seen(result: SpinResult, wheel: WheelConfig, ask: Callable[[str], str]) -> Finding | None:
+    """Ask the user what wheel ``result.wheel`` did (``ask`` prompts, as :func:`input` does).
+
+    None when :data:`ASK_TRIES` answers are all unreadable (the check stays unchecked).
+    """
+    n = result.wheel
+    turns = result.expected_turns
+    question = (f"did wheel {n} turn about {abs(turns):.2f} turns "
+                f"{'forward' if turns >= 0.0 else 'backward'}? [y]es, [b]ackward, or the turns "
+                "you saw (negative = backward): ")
+    for _ in range(ASK_TRIES):
+        finding = judge_seen(ask(question), turns, wheel, n)
+        if finding is not None:
+            return finding
+    return None

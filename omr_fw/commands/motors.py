@@ -138,7 +138,7 @@ def _scan(args: argparse.Namespace) -> int:
 
 
 def _test(args: argparse.Namespace) -> int:
-    from omr_fw.bringup.spin import SpinTest
+    from omr_fw.bringup.spin import SpinTest, ask_seen
 
     _require_blocks(args, f"spin wheel {args.wheel}")
     check_seconds(args.duration, "--for", high_s=MAX_SECONDS)
@@ -156,12 +156,16 @@ def _test(args: argparse.Namespace) -> int:
         return code
     spin, result = res[0]
     _print_cleared(spin.arming.cleared)
-    for f in result.findings:
-        print(("ok      " if f.ok and f.checked else "WATCH   " if f.ok else "WRONG   ") + f.text)
-        if f.key:
-            print(f"        set {f.key} = {f.value}")
-    if not result.ok:
-        first = next(f for f in result.findings if not f.ok)
+    findings = list(result.findings)
+    for f in findings:
+        _print_finding(f)
+    if any(not f.checked for f in findings) and sys.stdin.isatty():
+        seen = ask_seen(result, cfg.wheels.as_tuple()[args.wheel - 1], input)
+        if seen is not None:
+            _print_finding(seen)
+            findings.append(seen)
+    if not all(f.ok for f in findings):
+        first = next(f for f in findings if not f.ok)
         fix = f"; set {first.key} = {first.value}" if first.key else ""
         raise MotorCheckError(first.text + fix, f"motors test --wheel {args.wheel}")
     return 0
@@ -203,6 +207,12 @@ def _identify(args: argparse.Namespace) -> int:
     for line in lines:
         print(line)
     return 0
+
+
+def _print_finding(f: Any) -> None:
+    print(("ok      " if f.ok and f.checked else "WATCH   " if f.ok else "WRONG   ") + f.text)
+    if f.key:
+        print(f"        set {f.key} = {f.value}")
 
 
 def _print_cleared(cleared: list[str]) -> None:

@@ -61,4 +61,4 @@ class BusError(OmrError):
 class MotorCheckError(OmrError):
     """A motor bring-up check failed: a controller is missing, does not arm, or disagrees."""
 
-    exit_code = 6
+    exit_code = 10

@@ -52,7 +52,7 @@ def test_bad_flags_are_one_error_line(cli: Callable[..., CliResult], argv: list[
 
 def test_scan_of_an_empty_bus_names_the_missing_wheels(cli: Callable[..., CliResult]) -> None:
     res = cli("motors", "scan", "-i", "virtual", "-c", "omr-motors-cli-empty", "--for", "0.1")
-    assert res.code == 6
+    assert res.code == 10
     assert res.out.count("MISSING") == 4
     assert res.err == ("error: no frame from wheel 1, 2, 3, 4 in 0.1 s (is it powered, on this "
                        "bus, at this bitrate and node ID?), motors scan\n")

@@ -43,7 +43,7 @@ def add_subparser(subparsers: Any) -> None:
 
     scan = sub.add_parser("scan", help="list the controllers that answer, with state and errors",
                           description="Listen (and ask, where the protocol allows) for the "
-                                      "motor controllers; exit 6 when a configured wheel's "
+                                      "motor controllers; exit 10 when a configured wheel's "
                                       "controller is missing.")
     _common_args(scan)
     scan.add_argument("--for", dest="duration", type=float, default=1.0, metavar="S",
@@ -59,7 +59,7 @@ def add_subparser(subparsers: Any) -> None:
                       help="wheel 1..4")
     _blocks_arg(test)
     test.add_argument("--speed", default="2", metavar="RAD_S",
-                      help="wheel speed [rad/s], positive = forward (default 2)")
+                      help="wheel speed forward [rad/s] (default 2)")
     test.add_argument("--for", dest="duration", type=float, default=2.0, metavar="S",
                       help="spin for S seconds (default 2)")
     test.set_defaults(func=_test)

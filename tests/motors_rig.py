@@ -95,7 +95,7 @@ class Rig:
 
 def rig(tool_cfg: Config, true_cfg: Config | None = None, *, plant: PlantConfig | None = None,
         settings: OdriveSettings | None = None, drop: frozenset[int] = frozenset(),
-        echo: bool = False) -> Rig:
+        echo: bool = False, fail_at: int = 0) -> Rig:
     true_cfg = true_cfg if true_cfg is not None else tool_cfg
     plant = plant if plant is not None else load_plant("default")
     channel = f"omr-motors-{next(_channels)}"
@@ -116,8 +116,35 @@ def rig(tool_cfg: Config, true_cfg: Config | None = None, *, plant: PlantConfig 
     tool_bus: can.BusABC = DroppingBus(bus_tool, drop) if drop else bus_tool
     if echo:
         tool_bus = EchoingBus(tool_bus)
+    if fail_at:
+        tool_bus = FailingBus(tool_bus, fail_at)
     driver = MotorDriver(tool_bus, link, clock, tool_cfg.period_s)
     return Rig(driver, emu, clock, (tool_bus, bus_emu), channel)
+
+
+class FailingBus(can.BusABC):
+    """The tool's side of the bus, whose receive fails from the ``fail_at``-th call on."""
+
+    def __init__(self, inner: can.BusABC, fail_at: int) -> None:
+        self.inner = inner
+        self.fail_at = fail_at
+        self.calls = 0
+        self.sent: list[can.Message] = []
+        super().__init__(channel=inner.channel_info)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.sent.append(msg)
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        self.calls += 1
+        if self.calls >= self.fail_at:
+            raise can.CanOperationError("adapter gone")
+        return self.inner.recv(timeout), False
+
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+        super().shutdown()
 
 
 class EchoingBus(can.BusABC):

@@ -335,6 +335,24 @@ def test_any_exit_zeroes_and_disarms(rigs: list[Rig], protocol: str, by_signal: 
     assert r.emu.setpoints_rad_s == (0.0, 0.0, 0.0, 0.0)
 
 
+def test_a_bus_that_stops_receiving_is_a_bus_error_after_the_stop(rigs: list[Rig]) -> None:
+    from omr_fw.errors import BusError
+    from tests.motors_rig import FailingBus
+
+    cfg = config("omr")
+    r = rig(cfg, fail_at=400)
+    rigs.append(r)
+    with pytest.raises(BusError, match="receiving failed"):
+        r.driver.run(SpinTest(r.driver, cfg, 1, 2.0, 2.0))
+    bus = r.driver.bus
+    assert isinstance(bus, FailingBus)
+    # the safe stop after the failure: MotorCmdA, MotorCmdB (zero), MotorEnable (off), 3 times
+    assert [m.arbitration_id for m in bus.sent[-9:]] == [0x101, 0x102, 0x100] * 3
+    r.emu.receive()
+    assert not r.emu.enabled
+    assert r.emu.setpoints_rad_s == (0.0, 0.0, 0.0, 0.0)
+
+
 # -- identify -------------------------------------------------------------------------------
 
 #: A plant whose motors are not the configuration's defaults (0.05 s, 60 rad/s^2).

@@ -16,6 +16,7 @@ that steps an emulator in tests.
 
 from __future__ import annotations
 
+import contextlib
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -23,6 +24,7 @@ from typing import Any, Protocol
 import can
 
 from omr_fw.busio import echoes_own_frames
+from omr_fw.errors import BusError
 from omr_fw.protocol.motor_link import Frame, MotorLink
 from omr_fw.protocol.own_echo import OwnEchoes
 from omr_fw.runtime.signals import run_uninterrupted
@@ -137,17 +139,25 @@ class MotorDriver:
         link = self.link
         for _ in range(STOP_ROUNDS):
             self.tick = k = self.clock.wait_next()
-            self.receive(k)
+            with contextlib.suppress(BusError):   # the stop goes out all the same
+                self.receive(k)
             self._send_frames(link.setpoint_frames(ZERO_RAD_S))
             self._send_frames(link.disarm_frames())
         self._armed = False
 
     def receive(self, tick: int) -> None:
-        """Every waiting frame: the link's into :meth:`MotorLink.accept`, the rest counted."""
+        """Every waiting frame: the link's into :meth:`MotorLink.accept`, the rest counted.
+
+        A bus that fails to receive (an adapter unplugged) is a :class:`BusError`.
+        """
         link = self.link
         rx = self.rx
         for _ in range(MAX_FRAMES_PER_TICK):
-            msg = self.bus.recv(timeout=0)
+            try:
+                msg = self.bus.recv(timeout=0)
+            except (can.CanError, OSError) as exc:
+                raise BusError(f"receiving failed ({exc})",
+                               f"bus {self.bus.channel_info}") from exc
             if msg is None:
                 return
             fid = msg.arbitration_id

@@ -26,6 +26,10 @@ _channels = itertools.count()
 
 
 def config(protocol: str, *sets: str) -> Config:
+    """The default configuration on ``protocol``; ``odrive-0.5`` is ODrive on firmware 0.5."""
+    if protocol == "odrive-0.5":
+        return load_config(None, ["motors.protocol=odrive", 'motors.odrive_firmware="0.5"',
+                                  *sets])
     return load_config(None, [f"motors.protocol={protocol}", *sets])
 
 

@@ -20,7 +20,7 @@ from omr_fw.bringup.spin import SpinResult, SpinTest, ask_seen, judge_seen
 from omr_fw.errors import MotorCheckError
 from tests.motors_rig import Rig, config, rig
 
-PROTOCOLS = ("omr", "odrive")
+PROTOCOLS = ("omr", "odrive", "odrive-0.5")
 
 
 @pytest.fixture

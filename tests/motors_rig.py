@@ -43,6 +43,12 @@ class Lockstep:
     on_tick: Callable[[int], None] | None = None
     next_tick: int = 0
     angle_rad: list[float] = field(default_factory=lambda: [0.0] * 4)
+    #: The emulator runs this far ahead of the tool: :meth:`stall` models a host that stops.
+    offset_ns: int = 0
+
+    def stall(self, seconds: float) -> None:
+        """The tool's process stops for ``seconds`` (the plant and its controllers run on)."""
+        self.offset_ns += round(seconds * 1e9)
 
     def start(self) -> None:
         """Time only runs forward: a second run continues where the first ended."""
@@ -51,7 +57,7 @@ class Lockstep:
         k = self.next_tick
         before = self.emu.truth.wheel_rad_s
         self.emu.receive()
-        self.emu.run_until(k * self.period_ns)
+        self.emu.run_until(k * self.period_ns + self.offset_ns)
         after = self.emu.truth.wheel_rad_s
         dt = self.period_ns * 1e-9 if k else 0.0
         for i in range(4):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from typing import Any
 
 import pytest
 
@@ -351,6 +352,27 @@ def test_a_bus_that_stops_receiving_is_a_bus_error_after_the_stop(rigs: list[Rig
     r.emu.receive()
     assert not r.emu.enabled
     assert r.emu.setpoints_rad_s == (0.0, 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+@pytest.mark.parametrize("tool", ["test", "identify"])
+def test_a_stall_that_trips_the_controllers_is_an_error(rigs: list[Rig], protocol: str,
+                                                        tool: str) -> None:
+    """The host stops for 0.5 s mid-run: the controllers' timeout (the ODrive watchdog) drops
+    them out, and the tool says so instead of measuring a braking wheel."""
+    cfg = config(protocol)
+    settings = None
+    if protocol != "omr":
+        settings = OdriveSettings(firmware=cfg.motors.odrive_firmware,
+                                  node_ids=cfg.motors.node_ids, watchdog_timeout_s=0.1)
+    r = rig(cfg, settings=settings)
+    rigs.append(r)
+    r.clock.on_tick = lambda k: r.clock.stall(0.5) if k == 80 else None
+    proc: Any = (SpinTest(r.driver, cfg, 1, 2.0, 2.0) if tool == "test"
+                 else Identify(r.driver, (1,), 10.0, 1.0))
+    with pytest.raises(MotorCheckError, match="the motors dropped out while driving: wheel 1"):
+        r.driver.run(proc)
+    assert not r.emu.enabled
 
 
 # -- identify -------------------------------------------------------------------------------

@@ -80,3 +80,14 @@ def describe_wheels(driver: MotorDriver) -> str:
         parts.append(f"wheel {i + 1} ({r.where}): {r.state}" + (f", {r.error}" if r.error
                                                                 else ""))
     return "; ".join(parts)
+
+
+def check_still_armed(driver: MotorDriver, where: str) -> None:
+    """MotorCheckError when a motor dropped out after arming (a latched fault, a timeout).
+
+    A run that missed its setpoints (a stalled host) trips the controllers' command timeout;
+    what follows would measure a braking wheel, not the step asked for.
+    """
+    if not driver.link.motors_enabled():
+        raise MotorCheckError(f"the motors dropped out while driving: {describe_wheels(driver)}",
+                              where)

@@ -3,7 +3,9 @@
 After the shared start (:mod:`omr_fw.bringup.arming`), each chosen wheel in turn, the others
 zero: :data:`HOLD_S` at rest, a step to ``speed_rad_s`` for ``step_s``, then zero again for
 ``step_s`` (a wheel that does not stand by then is an error: the next step would start moving).
-The step's feedback samples (time of reception, measured wheel speed) are fitted by
+The step's feedback samples (time of reception, measured wheel speed) are kept, and fitted
+once the run is over (a fit takes longer than a loop period, and a stalled loop would trip the
+controllers' command timeout) by
 :func:`omr_fw.bringup.fit.fit_step` against the plateau the wheel reached (the mean of the
 step's last :data:`PLATEAU_FRACTION`), so a wheel held below the command by its controller's
 speed limit still fits; that it fell short is reported.
@@ -21,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from omr_fw.bringup.arming import ARMED_STILL, Arming
+from omr_fw.bringup.arming import ARMED_STILL, Arming, check_still_armed
 from omr_fw.bringup.driver import Command, MotorDriver
 from omr_fw.bringup.fit import StepFit, fit_step
 from omr_fw.errors import MotorCheckError
@@ -48,7 +50,7 @@ class WheelFit:
 
 
 class Identify:
-    """The procedure; :attr:`fits` holds one :class:`WheelFit` per wheel stepped."""
+    """The procedure; :attr:`fits` is one :class:`WheelFit` per wheel stepped, after the run."""
 
     def __init__(self, driver: MotorDriver, wheels: tuple[int, ...], speed_rad_s: float,
                  step_s: float) -> None:
@@ -64,7 +66,16 @@ class Identify:
         self._last_rx = -1
         self._samples: list[tuple[int, float]] = []
         self._w0 = 0.0
-        self.fits: list[WheelFit] = []
+        #: (wheel, samples (ticks after the step, speed), speed before the step) per step.
+        self._steps: list[tuple[int, list[tuple[int, float]], float]] = []
+        self._fits: list[WheelFit] | None = None
+
+    @property
+    def fits(self) -> list[WheelFit]:
+        """The fit of each wheel stepped, computed on first use (after the run)."""
+        if self._fits is None:
+            self._fits = [self._fit(*step) for step in self._steps]
+        return self._fits
 
     def step(self, tick: int) -> Command | None:
         """Arm, then hold, step up and step down each wheel in turn; None when all are done."""
@@ -73,6 +84,7 @@ class Identify:
             return cmd
         if self._t0 < 0:
             self._t0 = tick
+        check_still_armed(self.driver, self.arming.where)
         age = tick - self._t0
         n_done, phase = divmod(age, self._per_wheel)
         if n_done >= len(self.wheels):
@@ -96,7 +108,7 @@ class Identify:
             speeds[index] = self.speed_rad_s
             return Command(wheel_rad_s=(speeds[0], speeds[1], speeds[2], speeds[3]), armed=True)
         if phase == self._hold + self._step:
-            self.fits.append(self._fit(index + 1))
+            self._steps.append((index + 1, list(self._samples), self._w0))
         if n_done == len(self.wheels) - 1 and phase == self._per_wheel - 1:
             self._check_standing(index + 1)
         return ARMED_STILL
@@ -107,9 +119,9 @@ class Identify:
             raise MotorCheckError(f"wheel {wheel} still turns at {speed:+.3g} rad/s after its "
                                   "step down: lengthen --step", "motors identify")
 
-    def _fit(self, wheel: int) -> WheelFit:
+    def _fit(self, wheel: int, samples: list[tuple[int, float]], w0: float) -> WheelFit:
         p = self.driver.period_s
-        pts = [(k, w) for k, w in self._samples if k <= self._step]
+        pts = [(k, w) for k, w in samples if k <= self._step]
         if len(pts) < 8:
             raise MotorCheckError(f"wheel {wheel} sent {len(pts)} feedback frames during its "
                                   "step, too few to fit", "motors identify")
@@ -117,7 +129,7 @@ class Identify:
         w = np.array([v for _, v in pts])
         tail = w[t >= (1.0 - PLATEAU_FRACTION) * t[-1]]
         plateau = float(np.mean(tail))
-        return WheelFit(wheel, self.speed_rad_s, plateau, fit_step(t, w, self._w0, plateau, p),
+        return WheelFit(wheel, self.speed_rad_s, plateau, fit_step(t, w, w0, plateau, p),
                         len(pts))
 
 

@@ -24,7 +24,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from omr_fw.bringup.arming import ARMED_STILL, Arming
+from omr_fw.bringup.arming import ARMED_STILL, Arming, check_still_armed
 from omr_fw.bringup.driver import Command, MotorDriver
 from omr_fw.config import Config, WheelConfig
 
@@ -105,6 +105,7 @@ class SpinTest:
         if self._t0 < 0:
             self._t0 = tick
             self._last_rx = self.driver.link.rx_tick[self.index]
+        check_still_armed(self.driver, self.arming.where)
         age = tick - self._t0
         self._sample(age)
         if age < self._spin_ticks:

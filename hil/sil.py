@@ -42,6 +42,7 @@ from typing import Any
 import can
 import numpy as np
 
+from hil.angles import wrap_angle_rad
 from hil.emulator import Emulator
 from hil.faults import Context, Env, Expectation, FaultBus, FaultRunner, Injection, InjectorNode
 from hil.odrive.emulator import AnyEmulator, OdriveEmulator, odrive_settings
@@ -137,10 +138,6 @@ class SilResult:
 
     report: dict[str, Any]
     series: Series | None = None
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class Rig:
@@ -480,7 +477,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             inject: Sequence[Injection] = (),
             observer: Callable[[int, Firmware, Any], None] | None = None,
             stop_after_s: float | None = None,
-            blackbox_path: str | Path | None = None) -> SilResult:
+            blackbox_path: str | Path | None = None,
+            instrument: Callable[[Rig], None] | None = None) -> SilResult:
     """Run the whole mission through firmware and emulator; returns the report.
 
     The firmware starts itself (``--autostart``, with the start-pose assertion an honest
@@ -491,7 +489,10 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
     every tick (tests watch the firmware tick by tick with it); ``stop_after_s`` ends the run
     at that simulated time at the latest (a fault test need not fly the whole mission).
     ``blackbox_path``: the firmware's black box (fault dumps; the exit dump is the caller's
-    ``Firmware.shutdown``).
+    ``Firmware.shutdown``). ``instrument(rig)`` is called once, when the rig is built and
+    before the first tick: a benchmark wraps the parts it times on those instances
+    (``rig.step``, ``rig.emu.run_until``, ``rig.fw.tick``, ``rig.emu.receive``), which the loop
+    looks up every tick; None, the default, adds nothing to the loop.
     """
     rig = Rig(cfg, plant, tables, seed=seed, logger=logger, inject=inject,
               blackbox_path=blackbox_path)
@@ -502,6 +503,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
         injections = rig.runner.injections
         trackers: list[FaultTracker | None] = [None] * len(injections)
         series = Series() if record_series else None
+        if instrument is not None:
+            instrument(rig)
         wall0 = time.perf_counter()
         stats = _Stats()
         period_s = cfg.period_s
@@ -633,7 +636,7 @@ def _measure(st: _Stats, series: Series | None, fw: FirmwareStatus, emu: AnyEmul
     x, y, phi, vx, vy, omega = emu.pose_and_velocity()
     xd, yd, phid = cols["x_m"][row], cols["y_m"][row], cols["phi_rad"][row]
     pos = math.hypot(x - xd, y - yd)
-    head = abs(_wrap(phid - phi))
+    head = abs(wrap_angle_rad(phid - phi))
     speed = math.hypot(vx, vy)
     e_speed = abs(speed - cols["speed_m_s"][row])
     e_yaw = abs(omega - cols["omega_rad_s"][row])
@@ -662,7 +665,7 @@ def _measure(st: _Stats, series: Series | None, fw: FirmwareStatus, emu: AnyEmul
         series.omega_rad_s.append(omega)
         series.omega_d_rad_s.append(cols["omega_rad_s"][row])
         series.pos_err_m.append(pos)
-        series.heading_err_deg.append(math.degrees(_wrap(phid - phi)))
+        series.heading_err_deg.append(math.degrees(wrap_angle_rad(phid - phi)))
         c = fw.cmd_rad_s
         series.wheel_cmd_rad_s.append((c[0], c[1], c[2], c[3]))
         series.wheel_rad_s.append(emu.truth.wheel_rad_s)

@@ -20,17 +20,18 @@ from hil.faults import parse_injection
 from hil.plant_config import load_plant
 from hil.sil import Rig, run_sil
 from omr_fw.bake import bake
-from omr_fw.config import Config, cross_check, load_config
+from omr_fw.config import Config, load_config
+from omr_fw.config_check import cross_check
 from omr_fw.kinematics import MecanumKinematics
 from omr_fw.protocol.codec import build_codecs
 from omr_fw.protocol.dbc import load_dbc, source_cycles
 from omr_fw.protocol.e2e import RxStatus
 from omr_fw.protocol.host_link import HostCommandReceiver, HostCommandTransmitter
+from omr_fw.reaction_times import SLIP_WINDOW_S
 from omr_fw.runtime.monitors import (
     MOTOR_OK,
     MOTOR_RUNAWAY,
     MOTOR_STUCK,
-    SLIP_WINDOW_S,
     MotorMonitor,
     PathToleranceMonitor,
     SlipMonitor,

@@ -7,8 +7,9 @@ exception end in :meth:`Firmware.shutdown`: zero setpoints and disable are sent,
 and the black box are closed, then it exits.
 
 The first SIGINT/SIGTERM ends the loop at the next tick. A further one aborts the tick only when
-the loop has not come round to its stop check for :data:`STUCK_S` (a tick stuck in Python code),
-which still ends in the shutdown, exit 130; two quick Ctrl-C presses just stop (exit 0). Once
+the loop has not come round to its stop check for :data:`~omr_fw.reaction_times.STUCK_S` (a
+tick stuck in Python code; :class:`~omr_fw.runtime.signals.StopRequest`), which still ends in
+the shutdown, exit 130; two quick Ctrl-C presses just stop (exit 0). Once
 the shutdown has begun, no signal can cut it short: :meth:`Firmware.shutdown` defers them until
 zero setpoints, disable and the black box are out (:mod:`omr_fw.runtime.signals`), and this
 command's handler then only records them.
@@ -20,22 +21,22 @@ import argparse
 import signal
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 from omr_fw.commands._common import (
     add_bus_args,
     add_config_args,
+    at_source,
+    check_problems,
     check_seconds,
     config_from_args,
     describe_config,
 )
-from omr_fw.config import Config, resolve_timeouts
-from omr_fw.config_check import check_config
-from omr_fw.errors import ConfigError, TablesError, UsageError
-from omr_fw.protocol.busload import bus_load, max_rate_hz
+from omr_fw.config import Config, replace, resolve_timeouts
+from omr_fw.config_check import problems, tables_problems
+from omr_fw.errors import TablesError, UsageError
+from omr_fw.protocol.busload import bus_load, motor_traffic
 from omr_fw.protocol.dbc import (
     dbc_identity_of,
     dbc_sha256_of,
@@ -43,13 +44,10 @@ from omr_fw.protocol.dbc import (
     load_dbc_for,
     source_cycles,
 )
+from omr_fw.runtime.signals import StopRequest
 
-#: A stop request older than this, the loop not out yet: a further signal aborts the tick [s].
-STUCK_S = 1.0
 #: Longest ``--duration`` [s] (a year); without the flag the firmware runs until a signal.
 MAX_DURATION_S = 365 * 86400.0
-#: Load above which a real bus gets a warning at start-up.
-BUS_LOAD_WARN = 0.70
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -128,24 +126,15 @@ def _startup_report(cfg: Config, tables: Any, path: Path, db: Any, *, interface:
     if cfg.unsafe.allow:
         print(f"warning: safety bounds lifted by [unsafe] allow: {', '.join(cfg.unsafe.allow)}",
               file=sys.stderr)
-    load = bus_load(db, c.rate_hz, bitrate)
+    load = bus_load(db, c.rate_hz, bitrate, motor_traffic(cfg, db))
     print(f"  bus: {interface} {channel} at {bitrate} bit/s, load {load.fraction:.1%} "
           f"({load.frames_per_s:.0f} frames/s, worst-case stuffing)", file=sys.stderr)
-    if interface != "virtual":
-        if load.fraction > 1.0:
-            raise ConfigError(
-                f"{c.rate_hz:g} Hz needs {load.fraction:.0%} of the bus; the highest rate "
-                f"that fits is {max_rate_hz(db, bitrate):.0f} Hz", "controller.rate_hz")
-        if load.fraction > BUS_LOAD_WARN:
-            print(f"warning: bus load {load.fraction:.0%} is above {BUS_LOAD_WARN:.0%}; "
-                  f"{max_rate_hz(db, bitrate, BUS_LOAD_WARN):.0f} Hz would stay below it",
-                  file=sys.stderr)
 
 
 def _run(args: argparse.Namespace) -> int:
     import can
 
-    from omr_fw.busio import describe_filters, firmware_rx_filters, open_bus
+    from omr_fw.busio import describe_filters, firmware_rx_filters, open_bus, resolve_bus
     from omr_fw.runtime.blackbox import check_writable
     from omr_fw.runtime.deploy_opts import apply_deploy_options
     from omr_fw.runtime.firmware import Firmware
@@ -161,16 +150,13 @@ def _run(args: argparse.Namespace) -> int:
                          "against: add --assume-at-start to state that the robot stands at "
                          "the trajectory's start", "--autostart")
     db = load_dbc_for(cfg.bus)
-    problems = check_config(cfg, db, with_trajectory=False)
-    if problems:
-        raise ConfigError(problems[0].reason, f"{args.config or 'defaults'}: {problems[0].key}")
+    settings = resolve_bus(args.interface, args.channel, args.bitrate, cfg.bus)
+    on_bus = replace(cfg, "bus", interface=settings.interface, bitrate=settings.bitrate)
+    where = at_source(args.config or "defaults")
+    check_problems(problems(on_bus, db), where)
     tables, path = _load_tables(args, cfg)
     check_tables_dbc(tables, dbc_sha256_of(db), str(path))
-    limit = cfg.limits.wheel_speed_limit_rad_s
-    need = float(tables.header.get("max_wheel_speed_rad_s", 0.0))
-    if need > limit:
-        raise ConfigError(f"the tables need {need:.2f} rad/s but the wheel-speed limit is "
-                          f"{limit:g} rad/s", "limits.wheel_speed_limit_rad_s")
+    check_problems(tables_problems(cfg, tables), where)
     filters = firmware_rx_filters(db) if args.kernel_filter else None
     bus = open_bus(args.interface, args.channel, args.bitrate, cfg.bus, filters)
     interface = str(getattr(bus, "_omr_interface", args.interface or cfg.bus.interface or "?"))
@@ -235,36 +221,11 @@ def _close_bus(bus: Any) -> None:
         print(f"warning: closing the bus failed ({exc})", file=sys.stderr)
 
 
-class _StopRequest:
-    """The signal handler of the loop: the first signal asks to stop (see the module docstring).
-
-    A further signal raises ``KeyboardInterrupt`` (aborting the tick) only when the request is
-    older than :data:`STUCK_S` and the shutdown has not begun: a loop that does not come round
-    to its stop check. Once :attr:`stopping` is set every signal is only counted.
-    """
-
-    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
-        self.requested = False
-        self.stopping = False
-        self.signals = 0
-        self._clock = clock
-        self._requested_at = 0.0
-
-    def __call__(self, _signum: int, _frame: FrameType | None) -> None:
-        self.signals += 1
-        now = self._clock()
-        if not self.requested:
-            self.requested = True
-            self._requested_at = now
-        elif not self.stopping and now - self._requested_at > STUCK_S:
-            raise KeyboardInterrupt
-
-
 def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:
     from omr_fw.runtime.clock import RealTimeClock
     from omr_fw.runtime.states import State
 
-    stop = _StopRequest()
+    stop = StopRequest()
     old_int = signal.signal(signal.SIGINT, stop)
     old_term = signal.signal(signal.SIGTERM, stop)
     clock = RealTimeClock(cfg.period_s)
@@ -314,9 +275,9 @@ def stop_line(fw: Any, overruns: int) -> str:
     Rejected frames are given by reason (the inbox's counters), because the reason is the
     diagnosis: a loop that stalled loses frames in the receive queue, which shows as
     ``wrong_sequence`` and ``syncing``, whereas ``bad_crc`` or ``repeated`` point at a sender.
-    Overruns (deadlines missed by a whole period) and the ticks the firmware saw skipped are
-    given together, so that a rejection can be set against the stalls that explain it. The
-    other nonzero counters (halves without a partner, receive errors, own echoes) follow as
+    The overruns (ticks the loop skipped because it was a whole period late) are given beside
+    them, so that a rejection can be set against the stalls that explain it. The other nonzero
+    counters (halves without a partner, receive errors, own echoes) follow as
     extra counts.
     """
     from omr_fw.protocol.e2e import RxStatus
@@ -326,8 +287,8 @@ def stop_line(fw: Any, overruns: int) -> str:
     by_reason = [f"{k} {v}" for k, v in counters.items() if k in reasons and v]
     extra = [f"{k} {v}" for k, v in counters.items() if k not in reasons and v]
     line = (f"stopped at tick {fw.tick_index}: state {fw.sm.state.name}, fault "
-            f"{fw.sm.fault.name}, overruns {overruns}, ticks skipped {fw.ticks_skipped}, "
-            f"frames sent {fw.frames_tx}, received frames rejected {fw.inbox.rejected_total}")
+            f"{fw.sm.fault.name}, overruns {overruns}, frames sent {fw.frames_tx}, received "
+            f"frames rejected {fw.inbox.rejected_total}")
     if by_reason:
         line += f" ({', '.join(by_reason)})"
     if extra:

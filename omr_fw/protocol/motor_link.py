@@ -42,6 +42,18 @@ MOTOR_PROTOCOLS: tuple[str, ...] = tuple(BACKENDS)
 PROTOCOL_KEY = "motors.protocol"
 
 
+@dataclass(frozen=True)
+class Traffic:
+    """One kind of frame a motor link puts on the bus, in either direction (for the bus load)."""
+
+    name: str
+    data_bytes: int
+    #: Frames of this kind per tick (``cycle_s`` None) or per cycle.
+    count: int
+    #: Their cycle [s]; None: every tick.
+    cycle_s: float | None
+
+
 class MotorProtocolError(ConfigError):
     """The configured motor protocol is unknown, or its backend cannot be loaded."""
 
@@ -137,6 +149,10 @@ class MotorLink(Protocol):
         and that no configured wheel owns (a drive set to the wrong node ID); None for every
         other frame, and always where node IDs are fixed by the protocol.
         """
+        ...
+
+    def bus_traffic(self) -> tuple[Traffic, ...]:
+        """Every frame of this protocol on the bus, both directions, with its rate (bus load)."""
         ...
 
 

@@ -83,6 +83,7 @@ from typing import Any
 
 import can
 
+from omr_fw.angles import wrap_angle_rad
 from omr_fw.busio import echoes_own_frames, marks_own_frames, rx_pending_probe
 from omr_fw.config import Config, resolve_timeouts
 from omr_fw.config_check import check_bus_range
@@ -123,8 +124,8 @@ from omr_fw.runtime.status import FirmwareStatus
 from omr_fw.runtime.traffic_log import TrafficLog
 from omr_fw.tables import Tables
 
-# Enum members the tick compares against, as module globals (a class-attribute read of an enum
-# member costs ~70 ns in CPython 3.11; the tick does dozens).
+# Enum members the tick compares against, as module globals (one global lookup instead of an
+# attribute lookup on the enum class; each alias is the member itself).
 _IDLE, _ARMED, _RUNNING, _STOPPING = State.IDLE, State.ARMED, State.RUNNING, State.STOPPING
 _ESTOP = State.EMERGENCY_STOP
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
@@ -561,7 +562,7 @@ class Firmware:
 
     def _is_near_start(self, x_m: float, y_m: float, phi_rad: float) -> bool:
         x0, y0, phi0 = self._start_pose
-        dphi = abs((phi0 - phi_rad + math.pi) % (2 * math.pi) - math.pi)
+        dphi = abs(wrap_angle_rad(phi0 - phi_rad))
         return math.hypot(x_m - x0, y_m - y0) <= self._tol_m and dphi <= self._tol_rad
 
     def _act(self, k: int, state: State) -> None:

@@ -1,7 +1,8 @@
 """``omr-fw sim``: the whole mission through firmware and emulator, in lockstep, with a report.
 
-The one sub-command that loads the SIL harness (``hil``), lazily, as cantools loads its optional
-sub-commands: the firmware core never imports it. It bakes the tables in memory from the
+It lives beside the SIL harness it runs and reaches ``omr-fw`` through the ``omr_fw.commands``
+entry points (:mod:`omr_fw.cli`), so the firmware package never imports the emulator; the
+harness itself loads only when the command runs. It bakes the tables in memory from the
 effective configuration (or loads ``--tables``, refusing ones baked for another rate or config),
 runs the trajectory on a named or custom plant and prints the paper's figures beside this run's.
 Faults are injected by name (``--inject``, ``--list-faults``: :mod:`hil.faults`); the report's
@@ -20,10 +21,10 @@ import json
 import sys
 from typing import Any
 
-from omr_fw.commands._common import add_config_args, check_seed, config_with_design_and_rate
+from hil.outcome import EXIT_CODE_HELP, EXIT_CODES
+from omr_fw.cli_options import add_config_args, check_seed, config_with_design_and_rate
 from omr_fw.config import DESIGNS, Config
 from omr_fw.errors import UsageError
-from omr_fw.sim_outcomes import EXIT_CODE_HELP, EXIT_CODES
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -83,8 +84,8 @@ def _sim(args: argparse.Namespace) -> int:
     check_seed(args.seed)
     inject = [parse_injection(text) for text in args.inject]
     cfg = config_with_design_and_rate(args)
-    _check_safety(cfg, args.config or "defaults")
     plant = load_plant(args.plant, list(args.overrides))
+    _check_problems(cfg, plant, args)
     if args.compare:
         if args.tables or args.plot or args.log or inject:
             raise UsageError("bakes and runs both designs itself: no --tables, --plot, --log "
@@ -168,15 +169,23 @@ def _tables(args: argparse.Namespace, cfg: Config) -> Any:
     return bake(cfg)
 
 
-def _check_safety(cfg: Config, source: str) -> None:
-    """The safety bounds of the resolved timeouts and the black box's size, as ``run`` has.
+def _check_problems(cfg: Config, plant: Any, args: argparse.Namespace) -> None:
+    """:func:`~omr_fw.config_check.problems` of the config and the plant, as ``run`` has.
 
-    Not all of ``run``'s checks: the bus load of the real bus is only reported here.
+    On python-can's virtual bus, where the simulation runs: the load of the real bus is only
+    reported (:func:`_print_bus_load`). A plant key is named by ``plant NAME`` or ``plant FILE``.
     """
-    from omr_fw.config import check_safety
-    from omr_fw.protocol.dbc import load_dbc, source_cycles
+    from omr_fw.cli_options import check_problems
+    from omr_fw.config import replace
+    from omr_fw.config_check import VIRTUAL_INTERFACE, problems
+    from omr_fw.protocol.dbc import load_dbc_for
 
-    check_safety(cfg, source_cycles(load_dbc()), source)
+    config_source = args.config or "defaults"
+    virtual = replace(cfg, "bus", interface=VIRTUAL_INTERFACE)
+    plant_source = f"plant {args.plant}"
+    check_problems(problems(virtual, load_dbc_for(cfg.bus), plant=plant),
+                   lambda key: f"{plant_source if key.startswith('plant.') else config_source}: "
+                               f"{key}")
 
 
 def _check_injections(inject: list[Any], cfg: Config, tables: Any) -> None:
@@ -195,10 +204,11 @@ def _print_bus_load(cfg: Config) -> None:
 
     Reported, not enforced: the simulation itself runs on python-can's virtual bus.
     """
-    from omr_fw.protocol.busload import bus_load
+    from omr_fw.protocol.busload import bus_load, motor_traffic
     from omr_fw.protocol.dbc import load_dbc_for
 
-    load = bus_load(load_dbc_for(cfg.bus), cfg.controller.rate_hz, cfg.bus.bitrate)
+    db = load_dbc_for(cfg.bus)
+    load = bus_load(db, cfg.controller.rate_hz, cfg.bus.bitrate, motor_traffic(cfg, db))
     print(f"bus load at {cfg.controller.rate_hz:g} Hz on {cfg.bus.bitrate} bit/s: "
           f"{load.fraction:.1%} ({load.frames_per_s:.0f} frames/s, worst-case stuffing; "
           "virtual bus here, reported only)", file=sys.stderr)

@@ -1,4 +1,8 @@
-"""Shared fixtures: a CLI runner that captures exit code, stdout and stderr in-process."""
+"""Shared fixtures: a CLI runner that captures exit code, stdout and stderr in-process.
+
+Hypothesis runs without its per-example deadline: tests assert behaviour, never speed, and a
+shared machine under load takes longer than the default 200 ms for an example now and then.
+"""
 
 from __future__ import annotations
 
@@ -6,8 +10,12 @@ import dataclasses
 from collections.abc import Callable
 
 import pytest
+from hypothesis import settings
 
 from omr_fw.cli import main
+
+settings.register_profile("omr-fw", deadline=None)
+settings.load_profile("omr-fw")
 
 
 @dataclasses.dataclass

@@ -31,6 +31,7 @@ import pytest
 from tests.realbus import (
     MOVE_LIMIT_S,
     START_LIMIT_S,
+    CpuShare,
     Proc,
     Processes,
     TruthFollower,
@@ -38,6 +39,8 @@ from tests.realbus import (
     emulator_final,
     firmware_stop_line,
     has_line,
+    judge_rejections,
+    pace,
     report,
     script,
     set_args,
@@ -46,6 +49,8 @@ from tests.realbus import (
 
 #: python-can's default IPv4 group of udp_multicast.
 GROUP = "239.74.163.2"
+#: The emulator's step [s] (its late steps are judged against it).
+EMULATOR_STEP_S = 0.02
 #: How far the robot must get along the path for the run to count as driven [m].
 DRIVE_M = 0.5
 _HERE = Path(__file__).resolve()
@@ -162,13 +167,16 @@ def test_udp_firmware_emulator_and_host_as_three_processes(
     bus = ["-i", "udp_multicast", "-c", GROUP]
     with Processes() as run:
         emu = run.add(Proc("omr-hil emulate", [
-            script("omr-hil"), "emulate", *bus, "--truth-log", str(truth), "--step", "0.02",
+            script("omr-hil"), "emulate", *bus, "--truth-log", str(truth), "--step",
+            str(EMULATOR_STEP_S),
             *set_args()]))
         fw = run.add(Proc("omr-fw run", [
             script("omr-fw"), "run", *bus, "--tables", str(tables),
             "--blackbox", str(tmp_path / "blackbox.csv"), kernel_filter, *set_args()]))
         wait_for("the firmware's loop", has_line(fw, "running; SIGINT"), run.procs,
                  START_LIMIT_S)
+        cpu = CpuShare(fw, emu)          # over the loop, not the start-up's imports
+        cpu.start()
         follower = TruthFollower(truth)
         wait_for("the emulator's truth log", lambda: bool(follower.poll()), run.procs,
                  START_LIMIT_S)
@@ -176,10 +184,13 @@ def test_udp_firmware_emulator_and_host_as_three_processes(
         wait_for(f"robot {DRIVE_M} m from its start",
                  lambda: follower.distance_from_start_m() >= DRIVE_M, run.procs,
                  START_LIMIT_S + MOVE_LIMIT_S)
+        shares = cpu.shares()
         assert fw.signal_and_wait() == 0, fw.text()
         assert emu.signal_and_wait() == 0, emu.text()
     stop = firmware_stop_line(fw)
-    assert (stop["state"], stop["fault"], stop["rejected"]) == ("RUNNING", "NONE", "0"), stop
+    run_pace = pace(stop, emu.out, EMULATOR_STEP_S, shares)
+    assert (stop["state"], stop["fault"]) == ("RUNNING", "NONE"), f"{stop}; {run_pace}"
+    judge_rejections(stop, run_pace)     # only what the run's stalls explain
     assert emulator_final(emu).startswith("final: motors disabled"), emu.text()
     report(capsys, f"udp_multicast {GROUP} (loopback-only namespace, {kernel_filter}): "
                    f"firmware, emulator and host; robot "

@@ -506,6 +506,30 @@ def test_the_band_spans_the_command_delay() -> None:
         assert any(r != MOTOR_OK for r in results) == trips
 
 
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.integers(-6, 6), st.booleans()), min_size=1, max_size=200),
+       st.sampled_from([0.0, 0.02, 0.1]))
+def test_the_kept_band_is_the_min_and_max_of_the_history(steps: list[tuple[int, bool]],
+                                                         delay_s: float) -> None:
+    """The band advance keeps equals min/max of every prediction and command of the delay.
+
+    Commands on a coarse grid (whole rad/s against a 0.6 rad/s step per tick) repeat values,
+    so the band's edge is often held by several entries at once and dropped while others
+    keep it; turning the motors off and on makes the prediction and the command cross.
+    """
+    depth = max(1, math.ceil(delay_s / TS - 1e-9) + 1)
+    mon = MotorMonitor(TS, wheel_accel_limit_rad_s2=60.0, tolerance_rad_s=1.0, time_s=0.05,
+                       command_delay_s=delay_s)
+    history: list[list[float]] = [[0.0, 0.0] for _ in range(4)] * depth   # at rest before
+    history = [[0.0] * (2 * depth) for _ in range(4)]      # the motors at rest before
+    for n, (cmd, enabled) in enumerate(steps):
+        cmds = [float(cmd), -float(cmd), 0.5 * cmd, float(n % 3)]
+        mon.advance(cmds, enabled=enabled)
+        for i in range(4):
+            history[i] = [*history[i][2:], mon.predicted_rad_s[i], cmds[i] if enabled else 0.0]
+            assert (mon._band_lo[i], mon._band_hi[i]) == (min(history[i]), max(history[i]))
+
+
 # --------------------------------------------------------------------------- path tolerance
 
 def test_the_path_tolerance_trips_after_its_time_and_not_one_tick_less() -> None:

@@ -57,7 +57,10 @@ class MotorMonitor:
     """Runaway and stuck detection from commanded vs measured motor speeds (see module doc)."""
 
     __slots__ = (
-        "_hist",
+        "_band_hi",
+        "_band_lo",
+        "_hist_hi",
+        "_hist_lo",
         "_hist_slot",
         "_out_ticks",
         "_rate",
@@ -82,11 +85,16 @@ class MotorMonitor:
         #: Speed each wheel should have now if its motor follows the commands [rad/s].
         self.predicted_rad_s = [0.0, 0.0, 0.0, 0.0]
         self._out_ticks = [0, 0, 0, 0]
-        # Per wheel: prediction and command of each of the last ceil(delay / Ts) + 1 ticks
-        # (pairs, the newest written by advance), the motor at rest before the first.
+        # Per wheel: the smaller and the larger of the prediction and the command of each of
+        # the last ceil(delay / Ts) + 1 ticks (the newest written by advance), the motor at
+        # rest before the first; and the band, min of the one ring and max of the other, kept
+        # equal to them by advance (see there).
         depth = max(1, math.ceil(command_delay_s / period_s - 1e-9) + 1)
-        self._hist = [[0.0] * (2 * depth) for _ in range(4)]
+        self._hist_lo = [[0.0] * depth for _ in range(4)]
+        self._hist_hi = [[0.0] * depth for _ in range(4)]
         self._hist_slot = 0
+        self._band_lo = [0.0, 0.0, 0.0, 0.0]
+        self._band_hi = [0.0, 0.0, 0.0, 0.0]
         #: Wheel index (0..3) of the last trip, -1 = none.
         self.tripped_wheel = -1
         #: Largest distance outside the expected band since the last reset [rad/s].
@@ -111,15 +119,15 @@ class MotorMonitor:
             for i in range(4):
                 out[i] = 0
             return MOTOR_OK
-        hist = self._hist
+        band_lo = self._band_lo
+        band_hi = self._band_hi
         tol = self._tol
         trip = self._trip_ticks
         result = MOTOR_OK
         for i in range(4):
             m = measured_rad_s[i]
-            h = hist[i]
-            lo = min(h)
-            hi = max(h)
+            lo = band_lo[i]
+            hi = band_hi[i]
             if m > hi + tol:
                 dev = m - hi
                 slower = hi < 0.0 and m < tol        # above a negative band, toward zero
@@ -140,12 +148,24 @@ class MotorMonitor:
         return result
 
     def advance(self, cmd_rad_s: list[float], *, enabled: bool) -> None:
-        """Move the prediction over one tick toward this tick's command (0 when disabled)."""
+        """Move the prediction over one tick toward this tick's command (0 when disabled).
+
+        The pair (prediction, command) replaces the oldest in the history, and the band
+        follows without a scan of the history unless the pair it drops held the band's edge
+        and the new pair does not reach that edge. That keeps the band equal to the min/max
+        of the rings only while every value entering them is finite, so that comparisons
+        order them totally: the firmware's commands are (the controller returns its clamped
+        setpoints or zeros, the ramp scales them down, and the prediction moves toward them
+        in finite steps).
+        """
         pred = self.predicted_rad_s
         rate = self._rate
-        hist = self._hist
+        hist_lo = self._hist_lo
+        hist_hi = self._hist_hi
+        band_lo = self._band_lo
+        band_hi = self._band_hi
         j = self._hist_slot
-        self._hist_slot = j + 2 if j + 2 < len(hist[0]) else 0
+        self._hist_slot = j + 1 if j + 1 < len(hist_lo[0]) else 0
         for i in range(4):
             target = cmd_rad_s[i] if enabled else 0.0
             p = pred[i]
@@ -157,9 +177,28 @@ class MotorMonitor:
             else:
                 p = target
             pred[i] = p
-            h = hist[i]
-            h[j] = p
-            h[j + 1] = target
+            if p < target:
+                new_lo = p
+                new_hi = target
+            else:
+                new_lo = target
+                new_hi = p
+            h = hist_lo[i]
+            dropped = h[j]
+            h[j] = new_lo
+            edge = band_lo[i]
+            if new_lo <= edge:
+                band_lo[i] = new_lo
+            elif dropped == edge:
+                band_lo[i] = min(h)
+            h = hist_hi[i]
+            dropped = h[j]
+            h[j] = new_hi
+            edge = band_hi[i]
+            if new_hi >= edge:
+                band_hi[i] = new_hi
+            elif dropped == edge:
+                band_hi[i] = max(h)
 
     def reset(self) -> None:
         """Forget persistence counts and the diagnostics (after a host Reset)."""

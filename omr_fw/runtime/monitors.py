@@ -170,19 +170,19 @@ class MotorMonitor:
             target = cmd_rad_s[i] if enabled else 0.0
             p = pred[i]
             step = rate[i]
+            # The rate limit's comparison also orders the pair: short of the target by more
+            # than a step the prediction stays below (above) it, else it reaches it.
             if target > p + step:
                 p += step
-            elif target < p - step:
-                p -= step
-            else:
-                p = target
-            pred[i] = p
-            if p < target:
                 new_lo = p
                 new_hi = target
-            else:
+            elif target < p - step:
+                p -= step
                 new_lo = target
                 new_hi = p
+            else:
+                p = new_lo = new_hi = target
+            pred[i] = p
             h = hist_lo[i]
             dropped = h[j]
             h[j] = new_lo
@@ -362,7 +362,8 @@ class SlipMonitor:
         ephi = dphi - (cum_phi[b] - cum_phi[a])
         d = (math.hypot(ex, ey) + abs(ephi) * self._lever_m) / (dt_ticks * self._ts)
         self.disagreement_m_s = d
-        self.worst_m_s = max(self.worst_m_s, d)
+        if d > self.worst_m_s:  # noqa: PLR1730  (max(worst, d) keeps worst unless d > worst)
+            self.worst_m_s = d
         first = self._first_above
         if d <= self._tol:
             first = -1
@@ -455,8 +456,12 @@ class PathToleranceMonitor:
         """One running tick's controller error; returns :attr:`tripped`."""
         pos = math.hypot(e_xr_m, e_yr_m)
         head = abs(e_phi_rad)
-        self.worst_m = max(self.worst_m, pos)
-        self.worst_rad = max(self.worst_rad, head)
+        # max(worst, x) keeps worst unless x > worst: the same comparison, without the call
+        # (builtin max parses its arguments, keywords included, on every call).
+        if pos > self.worst_m:  # noqa: PLR1730
+            self.worst_m = pos
+        if head > self.worst_rad:  # noqa: PLR1730
+            self.worst_rad = head
         if pos > self._tol_m or head > self._tol_rad:
             self._over_ticks += 1
         else:

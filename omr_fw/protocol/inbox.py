@@ -114,24 +114,25 @@ class Inbox:
                 except Exception as exc:  # a receiver bug must not stop the loop: count it
                     status = _RX_INTERNAL_ERROR
                     self.last_error = f"{type(rx).__name__}: {exc!r}"
-                if status == 0:
-                    if accepted_tick[0] == tick:
-                        self.superseded += 1
-                    else:
-                        accepted_tick[0] = tick
                 if pairs_seen is not None:
                     pairs = rx.incomplete_pairs
                     if pairs != pairs_seen[0]:
                         pairs_seen[0] = pairs
                         self.counters["incomplete_pair"] = self.incomplete_pairs - \
                             self._pairs_base
+                # Only a receiver accepts (0): every other branch sets a rejection, so the
+                # one test for acceptance is here.
+                if status == 0:
+                    if accepted_tick[0] == tick:
+                        self.superseded += 1
+                    else:
+                        accepted_tick[0] = tick
+                    self.accepted_total += 1
+                    return status
             elif fid in self._known:
                 status = _RX_UNHANDLED_ID
             else:
                 status = _RX_UNKNOWN_ID
-        if status == 0:
-            self.accepted_total += 1
-            return status
         if not isinstance(status, int) or not 0 < status < len(self._names):
             status = _RX_INTERNAL_ERROR     # a receiver returned something else: a bug
         self.counters[self._names[status]] += 1

@@ -515,6 +515,7 @@ class Firmware:
         pending = self._rx_pending
         echoes = self._echoes
         own_marked = self._own_marked
+        screen_own = own_marked or echoes is not None    # fixed by the bus: one test a frame
         for _ in range(self._max_frames_per_tick):
             try:
                 msg = bus.recv(0.0)
@@ -525,16 +526,17 @@ class Firmware:
                 if pending is None or not pending():
                     return True
                 continue    # a dropped frame or answer line, more behind it (busio)
-            if (own_marked and not msg.is_rx) or (
-                    echoes is not None and echoes.take(msg.arbitration_id, msg.data)):
+            if screen_own and ((own_marked and not msg.is_rx) or (
+                    echoes is not None and echoes.take(msg.arbitration_id, msg.data))):
                 counters = inbox.counters     # our own frame handed back (busio, own_echo)
                 counters["own_echo"] = counters.get("own_echo", 0) + 1
                 continue
             status = inbox.feed(msg, k)
             # A frame on an ID this firmware sends, E2E-valid, is another node's, CAN FD or not:
             # a motor controller that also speaks FD could take it for a command.
-            if status == _RX_UNHANDLED_ID or (status == _RX_FD_FRAME
-                                              and not msg.is_extended_id):
+            # Both statuses are rejections (non-zero): an accepted frame takes one test.
+            if status and (status == _RX_UNHANDLED_ID or (status == _RX_FD_FRAME
+                                                          and not msg.is_extended_id)):
                 codec = own.get(msg.arbitration_id)
                 if codec is not None and codec.crc_ok(msg.data):
                     self.own_id_frames += 1

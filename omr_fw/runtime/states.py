@@ -188,7 +188,7 @@ def rank_faults(ev: FaultEvidence) -> Fault:
         return Fault.WHEEL_SLIP
     if ev.host_silent:
         return Fault.HOST_TIMEOUT
-    return Fault.NONE
+    return _NO_FAULT        # the usual answer: the member through a global, not the enum class
 
 
 class StateMachine:

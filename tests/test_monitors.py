@@ -506,28 +506,65 @@ def test_the_band_spans_the_command_delay() -> None:
         assert any(r != MOTOR_OK for r in results) == trips
 
 
-@settings(max_examples=300, deadline=None)
-@given(st.lists(st.tuples(st.integers(-6, 6), st.booleans()), min_size=1, max_size=200),
-       st.sampled_from([0.0, 0.02, 0.1]))
-def test_the_kept_band_is_the_min_and_max_of_the_history(steps: list[tuple[int, bool]],
-                                                         delay_s: float) -> None:
-    """The band advance keeps equals min/max of every prediction and command of the delay.
+def reference_band_check(history: list[list[float]], measured: list[float], tol: float,
+                         out: list[int], trip: int) -> tuple[int, float, int]:
+    """MotorMonitor.check by its definition: min/max over every prediction and command kept.
 
-    Commands on a coarse grid (whole rad/s against a 0.6 rad/s step per tick) repeat values,
-    so the band's edge is often held by several entries at once and dropped while others
-    keep it; turning the motors off and on makes the prediction and the command cross.
+    Returns the verdict, the largest deviation of this tick (0 if none) and the tripped wheel
+    (-1 if none); ``out`` holds the persistence counts.
+    """
+    result, worst, wheel = MOTOR_OK, 0.0, -1
+    for i in range(4):
+        m, lo, hi = measured[i], min(history[i]), max(history[i])
+        if m > hi + tol:
+            dev, slower = m - hi, hi < 0.0 and m < tol
+        elif m < lo - tol:
+            dev, slower = lo - m, lo > 0.0 and m > -tol
+        else:
+            out[i] = 0
+            continue
+        worst = max(worst, dev)
+        out[i] += 1
+        if out[i] >= trip:
+            wheel = i
+            if not slower:
+                result = MOTOR_RUNAWAY
+            elif result == MOTOR_OK:
+                result = MOTOR_STUCK
+    return result, worst, wheel
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.integers(-6, 6), st.booleans(), st.integers(-9, 9)), min_size=1,
+                max_size=200),
+       st.sampled_from([0.0, 0.02, 0.1]))
+def test_the_band_is_the_min_and_max_of_the_history(steps: list[tuple[int, bool, int]],
+                                                     delay_s: float) -> None:
+    """check judges against min/max of every prediction and command of the delay, exactly.
+
+    Commands on a coarse grid (whole rad/s against a 0.6 rad/s step per tick) repeat values
+    and trend for several ticks; turning the motors off and on makes prediction and command
+    cross; measured speeds from far below to far above the band (tolerance 1 rad/s) take
+    the in-band shortcut, the exact band on either side, trips and their resets.
     """
     depth = max(1, math.ceil(delay_s / TS - 1e-9) + 1)
-    mon = MotorMonitor(TS, wheel_accel_limit_rad_s2=60.0, tolerance_rad_s=1.0, time_s=0.05,
+    mon = MotorMonitor(TS, wheel_accel_limit_rad_s2=60.0, tolerance_rad_s=1.0, time_s=0.03,
                        command_delay_s=delay_s)
-    history: list[list[float]] = [[0.0, 0.0] for _ in range(4)] * depth   # at rest before
     history = [[0.0] * (2 * depth) for _ in range(4)]      # the motors at rest before
-    for n, (cmd, enabled) in enumerate(steps):
+    out = [0, 0, 0, 0]
+    worst = 0.0
+    for n, (cmd, enabled, offset) in enumerate(steps):
+        measured = [mon.predicted_rad_s[i] + 0.7 * offset * (-1) ** i for i in range(4)]
+        verdict, dev, wheel = reference_band_check(history, measured, 1.0, out, 3)
+        before = mon.tripped_wheel
+        assert mon.check(measured, fresh=True) == verdict, n
+        worst = max(worst, dev)
+        assert mon.worst_rad_s == worst
+        assert mon.tripped_wheel == (wheel if wheel >= 0 else before)
         cmds = [float(cmd), -float(cmd), 0.5 * cmd, float(n % 3)]
         mon.advance(cmds, enabled=enabled)
         for i in range(4):
             history[i] = [*history[i][2:], mon.predicted_rad_s[i], cmds[i] if enabled else 0.0]
-            assert (mon._band_lo[i], mon._band_hi[i]) == (min(history[i]), max(history[i]))
 
 
 # --------------------------------------------------------------------------- path tolerance

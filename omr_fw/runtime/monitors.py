@@ -57,10 +57,9 @@ class MotorMonitor:
     """Runaway and stuck detection from commanded vs measured motor speeds (see module doc)."""
 
     __slots__ = (
-        "_band_hi",
-        "_band_lo",
         "_hist_hi",
         "_hist_lo",
+        "_hist_newest",
         "_hist_slot",
         "_out_ticks",
         "_rate",
@@ -86,15 +85,14 @@ class MotorMonitor:
         self.predicted_rad_s = [0.0, 0.0, 0.0, 0.0]
         self._out_ticks = [0, 0, 0, 0]
         # Per wheel: the smaller and the larger of the prediction and the command of each of
-        # the last ceil(delay / Ts) + 1 ticks (the newest written by advance), the motor at
-        # rest before the first; and the band, min of the one ring and max of the other, kept
-        # equal to them by advance (see there).
+        # the last ceil(delay / Ts) + 1 ticks, the motor at rest before the first; the band is
+        # min of the one ring and max of the other. advance writes slot _hist_slot and notes
+        # it as the newest.
         depth = max(1, math.ceil(command_delay_s / period_s - 1e-9) + 1)
         self._hist_lo = [[0.0] * depth for _ in range(4)]
         self._hist_hi = [[0.0] * depth for _ in range(4)]
         self._hist_slot = 0
-        self._band_lo = [0.0, 0.0, 0.0, 0.0]
-        self._band_hi = [0.0, 0.0, 0.0, 0.0]
+        self._hist_newest = 0
         #: Wheel index (0..3) of the last trip, -1 = none.
         self.tripped_wheel = -1
         #: Largest distance outside the expected band since the last reset [rad/s].
@@ -113,21 +111,31 @@ class MotorMonitor:
         Call before :meth:`advance` of the same tick: the feedback sampled at t_k answers the
         commands sent up to tick k − 1. Stale feedback (``fresh`` False) judges nothing and
         restarts the persistence counts (the loop's freshness check owns that case).
+
+        The newest pair is part of the history, so the band contains it: a speed within the
+        tolerance of the newest pair is within the band's (rounding is monotonic), and only a
+        speed outside it needs the band itself, the min/max over the history.
         """
         out = self._out_ticks
         if not fresh:
             for i in range(4):
                 out[i] = 0
             return MOTOR_OK
-        band_lo = self._band_lo
-        band_hi = self._band_hi
+        hist_lo = self._hist_lo
+        hist_hi = self._hist_hi
+        newest = self._hist_newest
         tol = self._tol
         trip = self._trip_ticks
         result = MOTOR_OK
         for i in range(4):
             m = measured_rad_s[i]
-            lo = band_lo[i]
-            hi = band_hi[i]
+            h_lo = hist_lo[i]
+            h_hi = hist_hi[i]
+            if h_lo[newest] - tol <= m <= h_hi[newest] + tol:
+                out[i] = 0                           # inside the band (docstring)
+                continue
+            lo = min(h_lo)
+            hi = max(h_hi)
             if m > hi + tol:
                 dev = m - hi
                 slower = hi < 0.0 and m < tol        # above a negative band, toward zero
@@ -150,11 +158,10 @@ class MotorMonitor:
     def advance(self, cmd_rad_s: list[float], *, enabled: bool) -> None:
         """Move the prediction over one tick toward this tick's command (0 when disabled).
 
-        The pair (prediction, command) replaces the oldest in the history, and the band
-        follows without a scan of the history unless the pair it drops held the band's edge
-        and the new pair does not reach that edge. That keeps the band equal to the min/max
-        of the rings only while every value entering them is finite, so that comparisons
-        order them totally: the firmware's commands are (the controller returns its clamped
+        The pair (prediction, command) replaces the oldest in the history, split into its
+        smaller and larger value: the band's min over the one ring and max over the other are
+        the min and max over all the pairs' values while they are finite, so that comparisons
+        order them totally. The firmware's commands are (the controller returns its clamped
         setpoints or zeros, the ramp scales them down, and the prediction moves toward them
         in finite steps).
         """
@@ -162,9 +169,8 @@ class MotorMonitor:
         rate = self._rate
         hist_lo = self._hist_lo
         hist_hi = self._hist_hi
-        band_lo = self._band_lo
-        band_hi = self._band_hi
         j = self._hist_slot
+        self._hist_newest = j
         self._hist_slot = j + 1 if j + 1 < len(hist_lo[0]) else 0
         for i in range(4):
             target = cmd_rad_s[i] if enabled else 0.0
@@ -183,22 +189,8 @@ class MotorMonitor:
             else:
                 p = new_lo = new_hi = target
             pred[i] = p
-            h = hist_lo[i]
-            dropped = h[j]
-            h[j] = new_lo
-            edge = band_lo[i]
-            if new_lo <= edge:
-                band_lo[i] = new_lo
-            elif dropped == edge:
-                band_lo[i] = min(h)
-            h = hist_hi[i]
-            dropped = h[j]
-            h[j] = new_hi
-            edge = band_hi[i]
-            if new_hi >= edge:
-                band_hi[i] = new_hi
-            elif dropped == edge:
-                band_hi[i] = max(h)
+            hist_lo[i][j] = new_lo
+            hist_hi[i][j] = new_hi
 
     def reset(self) -> None:
         """Forget persistence counts and the diagnostics (after a host Reset)."""

@@ -57,7 +57,9 @@ class MotorMonitor:
     """Runaway and stuck detection from commanded vs measured motor speeds (see module doc)."""
 
     __slots__ = (
-        "_hist",
+        "_hist_hi",
+        "_hist_lo",
+        "_hist_newest",
         "_hist_slot",
         "_out_ticks",
         "_rate",
@@ -82,11 +84,15 @@ class MotorMonitor:
         #: Speed each wheel should have now if its motor follows the commands [rad/s].
         self.predicted_rad_s = [0.0, 0.0, 0.0, 0.0]
         self._out_ticks = [0, 0, 0, 0]
-        # Per wheel: prediction and command of each of the last ceil(delay / Ts) + 1 ticks
-        # (pairs, the newest written by advance), the motor at rest before the first.
+        # Per wheel: the smaller and the larger of the prediction and the command of each of
+        # the last ceil(delay / Ts) + 1 ticks, the motor at rest before the first; the band is
+        # min of the one ring and max of the other. advance writes slot _hist_slot and notes
+        # it as the newest.
         depth = max(1, math.ceil(command_delay_s / period_s - 1e-9) + 1)
-        self._hist = [[0.0] * (2 * depth) for _ in range(4)]
+        self._hist_lo = [[0.0] * depth for _ in range(4)]
+        self._hist_hi = [[0.0] * depth for _ in range(4)]
         self._hist_slot = 0
+        self._hist_newest = 0
         #: Wheel index (0..3) of the last trip, -1 = none.
         self.tripped_wheel = -1
         #: Largest distance outside the expected band since the last reset [rad/s].
@@ -105,21 +111,31 @@ class MotorMonitor:
         Call before :meth:`advance` of the same tick: the feedback sampled at t_k answers the
         commands sent up to tick k − 1. Stale feedback (``fresh`` False) judges nothing and
         restarts the persistence counts (the loop's freshness check owns that case).
+
+        The newest pair is part of the history, so the band contains it: a speed within the
+        tolerance of the newest pair is within the band's (rounding is monotonic), and only a
+        speed outside it needs the band itself, the min/max over the history.
         """
         out = self._out_ticks
         if not fresh:
             for i in range(4):
                 out[i] = 0
             return MOTOR_OK
-        hist = self._hist
+        hist_lo = self._hist_lo
+        hist_hi = self._hist_hi
+        newest = self._hist_newest
         tol = self._tol
         trip = self._trip_ticks
         result = MOTOR_OK
         for i in range(4):
             m = measured_rad_s[i]
-            h = hist[i]
-            lo = min(h)
-            hi = max(h)
+            h_lo = hist_lo[i]
+            h_hi = hist_hi[i]
+            if h_lo[newest] - tol <= m <= h_hi[newest] + tol:
+                out[i] = 0                           # inside the band (docstring)
+                continue
+            lo = min(h_lo)
+            hi = max(h_hi)
             if m > hi + tol:
                 dev = m - hi
                 slower = hi < 0.0 and m < tol        # above a negative band, toward zero
@@ -140,26 +156,41 @@ class MotorMonitor:
         return result
 
     def advance(self, cmd_rad_s: list[float], *, enabled: bool) -> None:
-        """Move the prediction over one tick toward this tick's command (0 when disabled)."""
+        """Move the prediction over one tick toward this tick's command (0 when disabled).
+
+        The pair (prediction, command) replaces the oldest in the history, split into its
+        smaller and larger value: the band's min over the one ring and max over the other are
+        the min and max over all the pairs' values while they are finite, so that comparisons
+        order them totally. The firmware's commands are (the controller returns its clamped
+        setpoints or zeros, the ramp scales them down, and the prediction moves toward them
+        in finite steps).
+        """
         pred = self.predicted_rad_s
         rate = self._rate
-        hist = self._hist
+        hist_lo = self._hist_lo
+        hist_hi = self._hist_hi
         j = self._hist_slot
-        self._hist_slot = j + 2 if j + 2 < len(hist[0]) else 0
+        self._hist_newest = j
+        self._hist_slot = j + 1 if j + 1 < len(hist_lo[0]) else 0
         for i in range(4):
             target = cmd_rad_s[i] if enabled else 0.0
             p = pred[i]
             step = rate[i]
+            # The rate limit's comparison also orders the pair: short of the target by more
+            # than a step the prediction stays below (above) it, else it reaches it.
             if target > p + step:
                 p += step
+                new_lo = p
+                new_hi = target
             elif target < p - step:
                 p -= step
+                new_lo = target
+                new_hi = p
             else:
-                p = target
+                p = new_lo = new_hi = target
             pred[i] = p
-            h = hist[i]
-            h[j] = p
-            h[j + 1] = target
+            hist_lo[i][j] = new_lo
+            hist_hi[i][j] = new_hi
 
     def reset(self) -> None:
         """Forget persistence counts and the diagnostics (after a host Reset)."""
@@ -323,7 +354,8 @@ class SlipMonitor:
         ephi = dphi - (cum_phi[b] - cum_phi[a])
         d = (math.hypot(ex, ey) + abs(ephi) * self._lever_m) / (dt_ticks * self._ts)
         self.disagreement_m_s = d
-        self.worst_m_s = max(self.worst_m_s, d)
+        if d > self.worst_m_s:  # noqa: PLR1730  (max(worst, d) keeps worst unless d > worst)
+            self.worst_m_s = d
         first = self._first_above
         if d <= self._tol:
             first = -1
@@ -416,8 +448,12 @@ class PathToleranceMonitor:
         """One running tick's controller error; returns :attr:`tripped`."""
         pos = math.hypot(e_xr_m, e_yr_m)
         head = abs(e_phi_rad)
-        self.worst_m = max(self.worst_m, pos)
-        self.worst_rad = max(self.worst_rad, head)
+        # max(worst, x) keeps worst unless x > worst: the same comparison, without the call
+        # (builtin max parses its arguments, keywords included, on every call).
+        if pos > self.worst_m:  # noqa: PLR1730
+            self.worst_m = pos
+        if head > self.worst_rad:  # noqa: PLR1730
+            self.worst_rad = head
         if pos > self._tol_m or head > self._tol_rad:
             self._over_ticks += 1
         else:

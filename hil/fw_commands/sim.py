@@ -49,6 +49,10 @@ def add_subparser(subparsers: Any) -> None:
                         help="log the firmware's bus traffic with python-can's loggers (.blf, "
                              ".asc, .log), stamped with simulated time from 0: received frames "
                              "Rx, sent ones Tx")
+    parser.add_argument("--record", metavar="FILE.mcap",
+                        help="record the run as MCAP in simulated time for Foxglove: raw CAN "
+                             "frames, poses (estimate, reference, truth), the path, wheels, "
+                             "errors, counters, state log (needs omr-fw[telemetry])")
     parser.add_argument("--plot", metavar="DIR", help="write PNG figures to DIR (matplotlib)")
     parser.add_argument("--json", action="store_true",
                         help="print the report as one JSON object on one line of stdout")
@@ -87,9 +91,9 @@ def _sim(args: argparse.Namespace) -> int:
     plant = load_plant(args.plant, list(args.overrides))
     _check_problems(cfg, plant, args)
     if args.compare:
-        if args.tables or args.plot or args.log or inject:
-            raise UsageError("bakes and runs both designs itself: no --tables, --plot, --log "
-                             "or --inject with it", "--compare")
+        if args.tables or args.plot or args.log or args.record or inject:
+            raise UsageError("bakes and runs both designs itself: no --tables, --plot, --log, "
+                             "--record or --inject with it", "--compare")
         from hil.compare import compare, format_compare
 
         both = compare(cfg, plant, seed=args.seed, plant_name=str(args.plant))
@@ -105,6 +109,7 @@ def _sim(args: argparse.Namespace) -> int:
     _print_bus_load(cfg)
     if args.plot:
         _check_matplotlib()
+    recorder = _recorder(args.record, tables, cfg)
     logger = _logger(args.log)
     progress = _progress_bar() if sys.stderr.isatty() and not args.json else None
     from hil.sil import run_sil
@@ -112,10 +117,16 @@ def _sim(args: argparse.Namespace) -> int:
     try:
         result = run_sil(cfg, plant, tables, seed=args.seed, plant_name=str(args.plant),
                          logger=logger, record_series=bool(args.plot), progress=progress,
-                         inject=inject)
+                         inject=inject,
+                         observer=None if recorder is None else recorder.observe,
+                         instrument=None if recorder is None else recorder.instrument)
     finally:
         if logger is not None:
             logger.stop()
+        if recorder is not None:
+            recorder.close()
+    if recorder is not None:
+        print(f"recorded the run to {args.record}", file=sys.stderr)
     report = result.report
     if args.plot and result.series is not None:
         from hil.plots import write_plots
@@ -220,6 +231,15 @@ def _check_matplotlib() -> None:
     except ImportError:
         raise UsageError("plots need matplotlib: pip install 'omr-fw[plot]'", "--plot") \
             from None
+
+
+def _recorder(path: str | None, tables: Any, cfg: Config) -> Any:
+    """The MCAP recorder of ``--record`` (:mod:`hil.record`), None without the flag."""
+    if path is None:
+        return None
+    from hil.record import SimRecorder
+
+    return SimRecorder(path, tables, round(1e9 / cfg.controller.rate_hz))
 
 
 def _logger(path: str | None) -> Any:

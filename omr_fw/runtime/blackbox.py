@@ -95,6 +95,18 @@ class BlackBox:
         if self.count < self.capacity:
             self.count += 1
 
+    def latest_into(self, out: array[float]) -> bool:
+        """Copy the last recorded tick into ``out`` (a :meth:`new_row`); False when none yet.
+
+        A recorder reads each tick's row this way, between ticks (the firmware's tick path
+        never calls it).
+        """
+        if self.count == 0:
+            return False
+        start = ((self._next - 1) % self.capacity) * self.width
+        out[:] = self._ring[start:start + self.width]
+        return True
+
     def rows(self) -> list[list[float]]:
         """The recorded ticks, oldest first."""
         w = self.width

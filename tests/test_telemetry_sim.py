@@ -1,0 +1,125 @@
+"""``omr-fw sim --record FILE.mcap``: the run read back with the ``mcap`` reader.
+
+The file holds the topics in their schemas, one message per tick (or per running tick) stamped
+k × the loop period in simulated time, every frame that went on the bus in both directions,
+and tracking errors whose maximum is the report's; recording changes nothing on the bus.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import subprocess
+import sys
+from collections import Counter, defaultdict
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("foxglove")
+from mcap.reader import make_reader
+
+FAST = ("--rate", "10", "--plant", "ideal")
+PERIOD_NS = 100_000_000
+
+
+def read(path: Path) -> tuple[dict[str, str], dict[str, list[Any]]]:
+    """Schema name per topic, and (log_time, message) per topic."""
+    schemas: dict[str, str] = {}
+    messages: dict[str, list[Any]] = defaultdict(list)
+    with path.open("rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            assert schema is not None
+            schemas[channel.topic] = schema.name
+            data = json.loads(message.data) if channel.message_encoding == "json" \
+                else message.data
+            messages[channel.topic].append((message.log_time, data))
+    return schemas, messages
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
+    path = tmp_path_factory.mktemp("rec") / "run.mcap"
+    out = subprocess.run([sys.executable, "-m", "omr_fw.cli", "sim", *FAST, "--json",
+                          "--record", str(path)], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout), path
+
+
+def test_the_topics_have_foxglove_schemas(recorded: Any) -> None:
+    _, path = recorded
+    schemas, _ = read(path)
+    assert schemas == {
+        "/firmware/pose": "foxglove.PoseInFrame", "/reference/pose": "foxglove.PoseInFrame",
+        "/truth/pose": "foxglove.PoseInFrame", "/reference/path": "foxglove.SceneUpdate",
+        "/firmware/log": "foxglove.Log", "/firmware/wheels": "omr.Wheels",
+        "/firmware/errors": "omr.ControllerErrors", "/firmware/counters": "omr.Counters",
+        "/truth/errors": "omr.TrackingErrors", "/can/frames": "omr.CanFrame"}
+
+
+def test_one_message_per_tick_one_period_apart(recorded: Any) -> None:
+    report, path = recorded
+    _, msgs = read(path)
+    for topic in ("/firmware/pose", "/truth/pose", "/firmware/wheels", "/firmware/counters"):
+        times = [t for t, _ in msgs[topic]]
+        assert len(times) == report["ticks"], topic
+        assert times == [k * PERIOD_NS for k in range(report["ticks"])], topic
+    running = [t for t, _ in msgs["/truth/errors"]]
+    assert len(running) == report["running_ticks"]
+    assert all(b - a == PERIOD_NS for a, b in itertools.pairwise(running))
+    assert len(msgs["/reference/path"]) == 1
+
+
+def test_the_recorded_errors_give_the_reports_figures(recorded: Any) -> None:
+    report, path = recorded
+    _, msgs = read(path)
+    errors = [m for _, m in msgs["/truth/errors"]]
+    assert max(e["pos_err_m"] for e in errors) == report["max_pos_err_m"]
+    assert max(e["heading_err_deg"] for e in errors) == report["max_heading_err_deg"]
+    assert max(e["speed_err_m_s"] for e in errors) == report["max_speed_err_m_s"]
+    assert max(e["yaw_rate_err_rad_s"] for e in errors) == report["max_yaw_rate_err_rad_s"]
+    last = msgs["/firmware/counters"][-1][1]
+    assert last["frames_rejected"] == report["frames_rejected"]
+    assert last["rejected_by_reason"] == report["firmware_rejected"]
+
+
+def test_every_frame_on_the_bus_is_recorded_in_both_directions(recorded: Any) -> None:
+    report, path = recorded
+    _, msgs = read(path)
+    frames = [m for _, m in msgs["/can/frames"]]
+    assert len(frames) == report["frames_tx"]
+    senders = Counter(f["sender"] for f in frames)
+    assert senders["Firmware"] == report["firmware_frames_tx"]
+    assert sum(senders.values()) - senders["Firmware"] == report["emulator_frames_tx"]
+    times = [t for t, _ in msgs["/can/frames"]]
+    assert times == sorted(times)
+
+
+def test_state_changes_are_logged(recorded: Any) -> None:
+    _, path = recorded
+    _, msgs = read(path)
+    texts = [bytes(m) for _, m in msgs["/firmware/log"]]
+    assert any(b"state RUNNING" in t for t in texts)
+    assert b"state FINISHED" in texts[-1]
+
+
+def test_recording_changes_nothing_on_the_bus(recorded: Any) -> None:
+    report, _ = recorded
+    out = subprocess.run([sys.executable, "-m", "omr_fw.cli", "sim", *FAST, "--json"],
+                         capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout)["frames_sha256"] == report["frames_sha256"]
+
+
+def test_without_the_extra_one_error_line(tmp_path: Path) -> None:
+    code = ("import sys; sys.modules['foxglove'] = None\n"
+            "from omr_fw.cli import main\n"
+            f"sys.exit(main(['sim', '--rate', '10', '--plant', 'ideal', '--record', "
+            f"{str(tmp_path / 'x.mcap')!r}]))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=False)
+    assert res.returncode != 0
+    errors = [line for line in res.stderr.splitlines() if line.startswith("error:")]
+    assert errors == [("error: recording needs the Foxglove SDK: pip install "
+                       "'omr-fw[telemetry]', --record")], res.stderr
+    assert "Traceback" not in res.stderr
+    assert not (tmp_path / "x.mcap").exists()

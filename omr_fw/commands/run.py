@@ -81,6 +81,11 @@ def add_subparser(subparsers: Any) -> None:
                              "blackbox-<start time>.csv); each fault's dump goes beside it, "
                              "<stem>-fault-t<loop time>s-<fault>.csv; files are never "
                              "overwritten or written through a symlink")
+    parser.add_argument("--record", metavar="FILE.mcap",
+                        help="record the firmware's state as MCAP for Foxglove, in wall time, "
+                             "from a thread of its own (the loop never waits: ticks a stalled "
+                             "writer cannot take are dropped and counted in the stop line; "
+                             "needs omr-fw[telemetry])")
     parser.add_argument("--kernel-filter", action=argparse.BooleanOptionalAction, default=False,
                         help="receive only the frames the DBC addresses to the firmware (wheel "
                              "feedback, pose, host command): filtered in the kernel on "
@@ -141,6 +146,10 @@ def _run(args: argparse.Namespace) -> int:
     from omr_fw.tables import check_tables_dbc
 
     check_seconds(args.duration, "--duration", high_s=MAX_DURATION_S)
+    if args.record:
+        from omr_fw.telemetry.recording import require_sdk
+
+        require_sdk("--record")
     cfg = config_from_args(args)
     if args.assume_at_start and not args.autostart:
         raise UsageError("only with --autostart (host start --at-start is its counterpart "
@@ -188,7 +197,13 @@ def _run(args: argparse.Namespace) -> int:
                                         cpu_affinity=rt.cpu_affinity, gc_freeze=rt.gc_freeze,
                                         mlockall=rt.mlockall):
             print(f"  {'ok' if res.applied else 'warning'}: {res.message}", file=sys.stderr)
-        return _loop(fw, cfg, args)
+        recorder = None
+        if args.record:
+            from omr_fw.telemetry.background import open_recorder
+
+            recorder = open_recorder(args.record, fw, period_ns=round(cfg.period_s * 1e9),
+                                     t0_ns=time.time_ns())
+        return _loop(fw, cfg, args, recorder)
     finally:
         if logger is not None:
             logger.stop()
@@ -221,7 +236,7 @@ def _close_bus(bus: Any) -> None:
         print(f"warning: closing the bus failed ({exc})", file=sys.stderr)
 
 
-def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:
+def _loop(fw: Any, cfg: Config, args: argparse.Namespace, recorder: Any = None) -> int:
     from omr_fw.runtime.clock import RealTimeClock
     from omr_fw.runtime.states import State
 
@@ -235,6 +250,8 @@ def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:
     running = State.RUNNING
     try:
         clock.start()
+        if recorder is not None:
+            recorder.t0_ns = time.time_ns()     # tick k: this wall time + k periods
         print("running; SIGINT or SIGTERM stops with zero setpoints and disabled motors",
               file=sys.stderr)
         while not stop.requested:
@@ -242,7 +259,10 @@ def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:
             if end_tick is not None and k >= end_tick:
                 break
             fw.tick(k)
-            state = fw.status().state
+            st = fw.status()
+            state = st.state
+            if recorder is not None:
+                recorder.submit(k, st)
             if not started:
                 started = state == running
                 waits = fw.autostart_wait()
@@ -257,7 +277,11 @@ def _loop(fw: Any, cfg: Config, args: argparse.Namespace) -> int:
         stop.stopping = True        # first: from here on a signal cannot interrupt the stop
         fw.shutdown()
         st = fw.status()
-        print(stop_line(fw, st.overruns), file=sys.stderr)
+        line = stop_line(fw, st.overruns)
+        if recorder is not None:
+            recorder.close()
+            line += f", {recorder.describe(args.record)}"
+        print(line, file=sys.stderr)
         if st.blackbox_error:
             print(f"warning: the black box was not written ({st.blackbox_error})",
                   file=sys.stderr)

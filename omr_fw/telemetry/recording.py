@@ -84,6 +84,11 @@ def _foxglove(flag: str) -> Any:
     return foxglove
 
 
+def require_sdk(flag: str = "--record") -> None:
+    """Raise the one-line error now when the extra is absent (before a bus is opened)."""
+    _foxglove(flag)
+
+
 class Recording:
     """The channels of one MCAP file and the firmware-side messages of each tick.
 

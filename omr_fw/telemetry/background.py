@@ -1,0 +1,98 @@
+"""``omr-fw run --record``: the recording written by a thread of its own, never by the loop.
+
+The loop hands each tick over with :meth:`TickRecorder.submit`: a copy of the black-box row
+and the status it already took, appended to a bounded deque (an append never waits on a lock
+the writer holds). A full queue drops the tick and counts it: the loop never waits for the
+file. The writer thread polls the queue and writes through
+:class:`~omr_fw.telemetry.recording.Recording`; :meth:`TickRecorder.close` writes what is still
+queued and finishes the file. The counts go into ``run``'s stop line (:meth:`describe`).
+"""
+
+from __future__ import annotations
+
+import threading
+from array import array
+from collections import deque
+from typing import Any
+
+from omr_fw.runtime.status import FirmwareStatus
+from omr_fw.telemetry.recording import Recording, reference_of
+
+#: Ticks the queue holds before it drops [s of loop time]: a writer stalled this long loses
+#: ticks, the loop nothing.
+QUEUE_S = 5.0
+#: How long the writer sleeps on an empty queue [s].
+POLL_S = 0.02
+
+
+class TickRecorder:
+    """Queue of ticks from the loop to a writer thread that records them (module docstring)."""
+
+    def __init__(self, fw: Any, recording: Any, *, period_ns: int, t0_ns: int,
+                 capacity: int) -> None:
+        """``t0_ns``: the stamp of tick 0; tick k is stamped ``t0_ns + k × period_ns``."""
+        self._fw = fw
+        self._rec = recording
+        self._period_ns = period_ns
+        self.t0_ns = t0_ns
+        self.capacity = max(1, capacity)
+        self._queue: deque[tuple[int, array[float], FirmwareStatus]] = deque()
+        self._row = fw.blackbox.new_row()
+        self.submitted = 0
+        self.dropped = 0
+        self.written = 0
+        self.error = ""
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._write_loop, name="omr-record",
+                                        daemon=True)
+        self._thread.start()
+
+    def submit(self, k: int, st: FirmwareStatus) -> None:
+        """Hand tick ``k`` (just run; ``st`` its status) to the writer, or count it dropped."""
+        self.submitted += 1
+        if len(self._queue) >= self.capacity or not self._fw.blackbox.latest_into(self._row):
+            self.dropped += 1
+            return
+        self._queue.append((self.t0_ns + k * self._period_ns, array("d", self._row), st))
+
+    def _write_loop(self) -> None:
+        queue = self._queue
+        stop = self._stop
+        try:
+            while True:
+                if queue:
+                    t_ns, row, st = queue.popleft()
+                    self._rec.tick(t_ns, row, st)
+                    self.written += 1
+                elif stop.is_set():
+                    return
+                else:
+                    stop.wait(POLL_S)
+        except Exception as exc:  # a full disk: the run goes on, the stop line says so
+            self.error = f"{type(exc).__name__}: {exc}"
+
+    def close(self) -> None:
+        """Write what is queued, finish the file and end the thread."""
+        self._stop.set()
+        self._thread.join()
+        try:
+            self._rec.close()
+        except Exception as exc:  # reported in the stop line, not raised past the safe stop
+            self.error = self.error or f"{type(exc).__name__}: {exc}"
+
+    def describe(self, path: str) -> str:
+        """The stop line's part: what was written and dropped."""
+        lost = self.submitted - self.written - self.dropped
+        text = f"recorded {self.written} ticks to {path}, dropped {self.dropped}"
+        if self.error:
+            text += f", recording failed ({self.error}; {lost} ticks lost)"
+        return text
+
+
+def open_recorder(path: str, fw: Any, *, period_ns: int, t0_ns: int) -> TickRecorder:
+    """The recorder of ``run --record PATH`` (raises the one-line error without the extra)."""
+    recording = Recording(path, reference_of(fw.tables))
+    capacity = round(QUEUE_S * 1e9 / period_ns)
+    return TickRecorder(fw, recording, period_ns=period_ns, t0_ns=t0_ns, capacity=capacity)
+
+

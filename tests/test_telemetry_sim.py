@@ -184,3 +184,13 @@ def test_the_reference_pose_is_the_tables_row(recorded: Any) -> None:
         assert x == pytest.approx(float(tables.column("x_m")[r]), abs=1e-12)
         assert y == pytest.approx(float(tables.column("y_m")[r]), abs=1e-12)
         assert phi == pytest.approx(float(tables.column("phi_rad")[r]), abs=1e-9)
+
+
+def test_an_unwritable_file_is_one_error_line(cli: Any, tmp_path: Path) -> None:
+    where = tmp_path / "no-such-dir" / "x.mcap"
+    res = cli("sim", *FAST, "--record", str(where))
+    assert res.code == 2
+    errors = [line for line in res.err.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1, res.err
+    assert errors[0].startswith("error: cannot record to this file (")
+    assert errors[0].endswith(f"), --record {where}")

@@ -6,11 +6,16 @@ the writer holds). A full queue drops the tick and counts it: the loop never wai
 file. The writer thread polls the queue and writes through
 :class:`~omr_fw.telemetry.recording.Recording`; :meth:`TickRecorder.close` writes what is still
 queued and finishes the file. The counts go into ``run``'s stop line (:meth:`describe`).
+
+Both threads share the interpreter lock: the writer gives it up after every tick it writes, so
+that a loop waking while the writer is busy need not wait out the interpreter's switch interval
+(5 ms by default, half a period at 100 Hz).
 """
 
 from __future__ import annotations
 
 import threading
+import time
 from array import array
 from collections import deque
 from typing import Any
@@ -64,6 +69,7 @@ class TickRecorder:
                     t_ns, row, st = queue.popleft()
                     self._rec.tick(t_ns, row, st)
                     self.written += 1
+                    time.sleep(0)   # hand the GIL to a loop that woke meanwhile
                 elif stop.is_set():
                     return
                 else:

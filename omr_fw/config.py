@@ -23,6 +23,9 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from omr_fw.errors import ConfigError
+from omr_fw.protocol.cia402.profiles import PROFILES as CIA402_PROFILES
+from omr_fw.protocol.cia402.profiles import ZLAC8015D
+from omr_fw.protocol.cia402.units import VELOCITY_UNITS as CIA402_VELOCITY_UNITS
 from omr_fw.protocol.motor_link import MOTOR_PROTOCOLS
 from omr_fw.protocol.odrive.dbc_source import FIRMWARES as ODRIVE_FIRMWARES
 from omr_fw.schema import (
@@ -315,11 +318,69 @@ class MotorsConfig:
     odrive_input_mode: str = spec("passthrough", "", "odrive: input mode set when arming "
                                   "(vel_ramp ramps at the drive's vel_ramp_rate)",
                                   choices=("passthrough", "vel_ramp"))
+    cia402_node_ids: tuple[int, int, int, int] = spec(
+        (1, 2, 3, 4), "", "cia402: CANopen node ID of wheel 1..4's drive (1..127); a "
+        "zlac8015d node drives two wheels, the first listed on its left axis", ge=1, le=127)
+    cia402_profiles: tuple[str, str, str, str] = spec(
+        ("generic",) * 4, "", "cia402: drive profile of wheel 1..4 (generic: one axis per "
+        "node; zlac8015d: two axes per node)")
+    cia402_velocity_unit: str = spec("rpm", "", "cia402 generic drives: unit of 0x60FF and "
+                                     "0x606C (motor r/min, 0.1 r/min, or user units)",
+                                     choices=CIA402_VELOCITY_UNITS)
+    cia402_units_per_rpm: float = spec(1.0, "units/rpm", "cia402 generic drives with the user "
+                                       "unit: velocity units per motor r/min (the drive's "
+                                       "factor group)", gt=0.0, le=1e9)
+    cia402_profile_accel: int = spec(0, "", "cia402: 0x6083/0x6084 as written, in the drive's "
+                                     "units (generic: velocity units/s; zlac8015d: ms); 0 = "
+                                     "the drive's own (generic) or 100 ms (zlac8015d)",
+                                     ge=0, le=0xFFFFFFFF)
+    cia402_master_node_id: int = spec(127, "", "cia402: this firmware's node ID (its "
+                                      "heartbeat is 0x700 + it)", ge=1, le=127)
+    cia402_heartbeat_ms: int = spec(100, "ms", "cia402: heartbeat period of the firmware "
+                                    "and of every drive (0x1017)", gt=0, le=10000)
+    cia402_heartbeat_timeout_ms: int = spec(300, "ms", "cia402: a drive stops after this "
+                                            "long without the firmware's heartbeat (0x1016), "
+                                            "and a drive heartbeat this old is lost",
+                                            gt=0, le=65535)
 
     def __post_init__(self) -> None:
         if len(set(self.node_ids)) != len(self.node_ids):
             raise ConfigError(f"each wheel needs its own node ID, got {list(self.node_ids)}",
                               "motors.node_ids")
+        check_cia402_drives(self.cia402_node_ids, self.cia402_profiles,
+                            self.cia402_master_node_id)
+        if self.cia402_heartbeat_timeout_ms <= self.cia402_heartbeat_ms:
+            raise ConfigError(f"must be longer than cia402_heartbeat_ms "
+                              f"({self.cia402_heartbeat_ms} ms), got "
+                              f"{self.cia402_heartbeat_timeout_ms}",
+                              "motors.cia402_heartbeat_timeout_ms")
+
+
+def check_cia402_drives(node_ids: tuple[int, ...], profiles: tuple[str, ...],
+                        master_node_id: int) -> None:
+    """ConfigError unless every wheel's drive is consistent.
+
+    A known profile per wheel; a generic node drives one wheel, a zlac8015d node exactly two
+    (both listed as zlac8015d); the firmware's node ID is none of the drives'.
+    """
+    for i, p in enumerate(profiles):
+        if p not in CIA402_PROFILES:
+            raise ConfigError(f"wheel {i + 1}: unknown profile {p!r} (known: "
+                              f"{', '.join(CIA402_PROFILES)})", "motors.cia402_profiles")
+    for n in dict.fromkeys(node_ids):
+        wheels = [i for i, m in enumerate(node_ids) if m == n]
+        kinds = {profiles[i] for i in wheels}
+        names = ", ".join(str(i + 1) for i in wheels)
+        if len(kinds) > 1:
+            raise ConfigError(f"node {n} drives wheels {names} with different profiles",
+                              "motors.cia402_profiles")
+        need = 2 if kinds == {ZLAC8015D} else 1
+        if len(wheels) != need:
+            raise ConfigError(f"node {n} ({kinds.pop()}) drives {need} wheel(s), got wheels "
+                              f"{names}", "motors.cia402_node_ids")
+    if master_node_id in node_ids:
+        raise ConfigError(f"the firmware's node ID {master_node_id} is a drive's too",
+                          "motors.cia402_master_node_id")
 
 
 @dataclass(frozen=True)

@@ -76,8 +76,8 @@ def test_the_backend_table_knows_omr_and_loads_it_lazily() -> None:
 
 def test_an_unknown_protocol_is_a_named_error_with_the_known_ones() -> None:
     with pytest.raises(MotorProtocolError) as err:
-        motor_link_class("canopen")
-    assert str(err.value) == ("unknown motor protocol 'canopen' (known: omr, odrive), "
+        motor_link_class("ethercat")
+    assert str(err.value) == ("unknown motor protocol 'ethercat' (known: omr, odrive, cia402), "
                               "motors.protocol")
 
 
@@ -119,12 +119,12 @@ def test_the_loop_speaks_to_the_motors_only_through_the_configured_backend(
 
 def test_config_check_refuses_an_unknown_motor_protocol(tmp_path: Path) -> None:
     path = tmp_path / "robot.toml"
-    path.write_text('[motors]\nprotocol = "canopen"\n')
+    path.write_text('[motors]\nprotocol = "ethercat"\n')
     res = subprocess.run([sys.executable, "-m", "omr_fw.cli", "config", "check", str(path)],
                          capture_output=True, text=True, check=False)
     assert res.returncode == 2
-    assert res.stderr.strip() == (f"error: must be one of omr, odrive, got 'canopen', {path}: "
-                                  "motors.protocol")
+    assert res.stderr.strip() == ("error: must be one of omr, odrive, cia402, got 'ethercat', "
+                                  f"{path}: motors.protocol")
     assert load_config(None, ["motors.protocol=omr"]).motors.protocol == "omr"
 
 

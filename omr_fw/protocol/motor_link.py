@@ -35,6 +35,7 @@ Bytes = bytes | bytearray | memoryview
 BACKENDS: dict[str, tuple[str, str]] = {
     "omr": ("omr_fw.protocol.omr_motors", "OmrMotorLink"),
     "odrive": ("omr_fw.protocol.odrive.motors", "OdriveMotorLink"),
+    "cia402": ("omr_fw.protocol.cia402.motors", "Cia402MotorLink"),
 }
 #: The names :data:`BACKENDS` knows, in order (the configuration's choices).
 MOTOR_PROTOCOLS: tuple[str, ...] = tuple(BACKENDS)

@@ -181,6 +181,10 @@ def _run(args: argparse.Namespace) -> int:
               f"warning: the black box cannot be written: {problem}, {bb}", file=sys.stderr)
         fw = Firmware(cfg, tables, bus, db=db, logger=logger, blackbox_path=bb,
                       log_channel=_log_channel(args, cfg, channel))
+        start_up = getattr(fw.motors, "start_up", None)
+        if start_up is not None:        # a backend whose drives are configured over the bus
+            print("  motors: configuring the drives", file=sys.stderr)
+            start_up(bus)
         if args.autostart:
             fw.request_autostart(at_start=args.assume_at_start)
         rt = cfg.runtime

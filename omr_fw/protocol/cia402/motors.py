@@ -40,7 +40,7 @@ from typing import Any
 from omr_fw.errors import ConfigError
 from omr_fw.protocol.cia402 import cob
 from omr_fw.protocol.cia402.profiles import GENERIC, PROFILE_OF, Pdo, Profile
-from omr_fw.protocol.cia402.startup import DriveSetup
+from omr_fw.protocol.cia402.startup import DriveSetup, configure_drives
 from omr_fw.protocol.cia402.states import (
     CW_DISABLE_VOLTAGE,
     CW_FAULT_RESET,
@@ -267,6 +267,13 @@ class Cia402MotorLink:
             link.check_own_frames({msg.frame_id: msg.name for msg in own_db.messages
                                    if msg.name not in _OMR_MOTOR_FRAMES})
         return link
+
+    def start_up(self, bus: Any) -> None:
+        """Configure every drive on ``bus`` by SDO and start it (before the loop's first tick).
+
+        Raises :class:`~omr_fw.protocol.cia402.startup.DriveSetupError` naming the drive.
+        """
+        configure_drives(bus, self.setups)
 
     def check_own_frames(self, own_ids: dict[int, str]) -> None:
         """ConfigError when a COB-ID this link uses is one of the firmware's own frames.

@@ -1,0 +1,254 @@
+"""One emulated CiA 402 drive node: ``canopen``'s LocalNode for SDO and NMT, the rest here.
+
+LocalNode serves SDO and NMT. It neither applies received RPDOs to its dictionary nor sends
+TPDOs on SYNC, and it has no heartbeat consumer; its heartbeat producer runs on a wall-clock
+thread. So this module reads the PDO configuration the master wrote (COB-IDs, transmission
+types, mappings) and applies and sends PDOs itself, consumes the master's heartbeat and reacts
+by the abort-connection option 0x6007 and error behaviour 0x1029, produces its own heartbeat and
+the boot-up message on the simulated clock, and sends an EMCY on every fault (code 0 when a
+fault reset clears it). PDOs are taken and sent only in NMT operational.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import canopen
+
+from hil.cia402.axis import EMCY_HEARTBEAT, Axis
+from hil.cia402.dictionary import build_dictionary
+
+NMT_BYTE = {"INITIALISING": 0x00, "PRE-OPERATIONAL": 0x7F, "OPERATIONAL": 0x05, "STOPPED": 0x04}
+_SIGNED = {0x606C, 0x6064, 0x60FF, 0x6060, 0x6061, 0x6007}
+NS_PER_MS = 1_000_000
+
+
+@dataclass(frozen=True)
+class DriveSpec:
+    """What an emulated drive is: node, axes, units and ramp."""
+
+    node_id: int
+    #: 1 (generic) or 2 (ZLAC8015D layout).
+    axes: int = 1
+    #: Actual-velocity units per target-velocity unit (ZLAC8015D: 0.1 r/min per r/min = 10).
+    actual_per_target: float = 1.0
+    #: Position counts per target unit and second (counts per rev / 60 for r/min).
+    counts_per_unit_s: float = 4096.0 / 60.0
+    #: The ramp when the master writes none [target units/s].
+    accel_units_s: float = 1.0e6
+
+
+class EmulatedDrive:
+    """A drive on ``network`` (a ``canopen.Network`` whose bus this emulator owns)."""
+
+    def __init__(self, network: Any, spec: DriveSpec) -> None:
+        self.spec = spec
+        self.network = network
+        n = spec.node_id
+        self.node = canopen.LocalNode(n, build_dictionary(n, spec.axes))
+        network.add_node(self.node)
+        # Heartbeats go on the simulated clock (run_until), not on LocalNode's thread.
+        self.node._write_callbacks.remove(self.node.nmt.on_write)
+        self.node.add_write_callback(self._on_write)  # type: ignore[no-untyped-call]
+        self.axes = [Axis(spec.accel_units_s, spec.counts_per_unit_s) for _ in range(spec.axes)]
+        network.subscribe(0x000, self._on_nmt)
+        network.subscribe(0x080, self._on_sync)
+        self._rpdo_ids: dict[int, int] = {}
+        self._sync_count = 0
+        self._master_id = -1
+        self._master_timeout_ns = 0
+        self._master_seen_ns = -1
+        self._next_beat_ns = -1
+        self.now_ns = 0
+        #: Counters: heartbeat losses reacted to, EMCYs sent, RPDOs applied, TPDOs sent.
+        self.heartbeat_losses = 0
+        self.emcy_sent = 0
+        self.rpdos_applied = 0
+        self.tpdos_sent = 0
+
+    # -- dictionary --------------------------------------------------------------------
+
+    def get(self, index: int, sub: int = 0) -> int:
+        """An integer object as the master last wrote it (or its default)."""
+        data = self.node.get_data(index, sub, check_readable=False)
+        return int.from_bytes(data, "little", signed=index in _SIGNED)
+
+    def _put(self, index: int, sub: int, value: int, size: int) -> None:
+        self.node.set_data(index, sub, value.to_bytes(size, "little", signed=index in _SIGNED),
+                           check_writable=False)
+
+    def _on_write(self, index: int, subindex: int, od: Any,  # noqa: ARG002 (canopen's keywords)
+                  data: bytes) -> None:
+        value = int.from_bytes(data, "little", signed=index in _SIGNED)
+        if index == 0x6060:
+            self._put(0x6061, 0, value, 1)
+        elif index == 0x6040:
+            self._controlword(value)
+        elif index == 0x60FF:
+            self.axes[max(0, subindex - 1)].target = value
+        elif index == 0x6083:
+            self.axes[max(0, subindex - 1)].accel_units_s = self._accel(value)
+        elif index == 0x1016 and subindex == 1:
+            if self._master_id >= 0:
+                self.network.unsubscribe(0x700 + self._master_id, self._on_master_beat)
+            self._master_id = value >> 16 & 0x7F
+            self._master_timeout_ns = (value & 0xFFFF) * NS_PER_MS
+            self._master_seen_ns = -1
+            if self._master_timeout_ns:
+                self.network.subscribe(0x700 + self._master_id, self._on_master_beat)
+        elif index == 0x1017:
+            self._next_beat_ns = self.now_ns + value * NS_PER_MS if value else -1
+
+    def _accel(self, value: int) -> float:
+        """0x6083 as a ramp [target units/s]: generic units/s; ZLAC8015D ms per 1000 r/min.
+
+        The ZLAC8015D's reading (the time of a 1000 r/min step) is this emulator's assumption:
+        the public sources give the unit (ms) but not the speed step it refers to.
+        """
+        if not value:
+            return self.spec.accel_units_s
+        return 1000.0 / (value / 1000.0) if self.spec.axes == 2 else float(value)
+
+    # -- NMT and heartbeats ------------------------------------------------------------
+
+    @property
+    def nmt_state(self) -> str:
+        """The node's NMT state (canopen's name)."""
+        return str(self.node.nmt.state)
+
+    def boot(self) -> None:
+        """Power-on or reset: defaults back, boot-up message, pre-operational."""
+        self.node.data_store.clear()
+        self.node.nmt._state = 0
+        for a in self.axes:
+            a.boot()
+        self._rpdo_ids = {}
+        self._next_beat_ns = -1
+        self._master_seen_ns = -1
+        self.network.send_message(0x700 + self.spec.node_id, bytes([0x00]))
+        self.node.nmt.state = "PRE-OPERATIONAL"
+
+    def _on_nmt(self, _can_id: int, data: bytearray, _timestamp: float) -> None:
+        if len(data) < 2 or data[1] not in (0, self.spec.node_id):
+            return
+        if data[0] in (0x81, 0x82):
+            self.boot()
+        elif data[0] == 0x01:
+            self._read_rpdo_ids()
+
+    def _on_master_beat(self, _can_id: int, _data: bytearray, _timestamp: float) -> None:
+        self._master_seen_ns = self.now_ns
+
+    def _read_rpdo_ids(self) -> None:
+        for old in self._rpdo_ids:
+            self.network.unsubscribe(old, self._on_rpdo)
+        self._rpdo_ids = {}
+        for i in range(4):
+            cob = self.get(0x1400 + i, 1)
+            if not cob >> 31:
+                self._rpdo_ids[cob & 0x7FF] = i
+                self.network.subscribe(cob & 0x7FF, self._on_rpdo)
+
+    # -- PDOs --------------------------------------------------------------------------
+
+    def _mapping(self, index: int) -> list[tuple[int, int, int]]:
+        return [(e >> 16, e >> 8 & 0xFF, e & 0xFF)
+                for e in (self.get(index, s) for s in range(1, self.get(index, 0) + 1))]
+
+    def _on_rpdo(self, can_id: int, data: bytearray, _timestamp: float) -> None:
+        if self.nmt_state != "OPERATIONAL" or can_id not in self._rpdo_ids:
+            return
+        mapping = self._mapping(0x1600 + self._rpdo_ids[can_id])
+        if sum(bits for _, _, bits in mapping) != 8 * len(data):
+            return                      # a PDO of another length is ignored
+        offset = 0
+        for index, sub, bits in mapping:
+            raw = bytes(data[offset:offset + bits // 8])
+            offset += bits // 8
+            self.node.set_data(index, sub, raw, check_writable=False)   # and the callbacks
+        self.rpdos_applied += 1
+
+    def _value(self, index: int, sub: int) -> int:
+        axis = self.axes[max(0, sub - 1)]
+        if index == 0x6041:
+            words = [a.statusword for a in self.axes]
+            return words[0] | (words[1] << 16 if len(words) == 2 else 0)
+        if index == 0x606C:
+            return round(axis.velocity * self.spec.actual_per_target)
+        if index == 0x6064:
+            return round(axis.position)
+        return self.get(index, sub)
+
+    def _on_sync(self, _can_id: int, _data: bytearray, _timestamp: float) -> None:
+        if self.nmt_state != "OPERATIONAL":
+            return
+        self._sync_count += 1
+        for i in range(4):
+            cob = self.get(0x1800 + i, 1)
+            ttype = self.get(0x1800 + i, 2)
+            if cob >> 31 or not 1 <= ttype <= 240 or self._sync_count % ttype:
+                continue
+            out = bytearray()
+            for index, sub, bits in self._mapping(0x1A00 + i):
+                out += (self._value(index, sub) & ((1 << bits) - 1)).to_bytes(bits // 8, "little")
+            self.network.send_message(cob & 0x7FF, bytes(out))
+            self.tpdos_sent += 1
+
+    # -- the drive ---------------------------------------------------------------------
+
+    def _controlword(self, cw: int) -> None:
+        cleared = False
+        for a in self.axes:
+            cleared |= a.controlword(cw)
+        if cleared and not any(a.fault_code for a in self.axes):
+            self._put(0x603F, 0, 0, 2)
+            self.emcy(0, 0)
+
+    def emcy(self, code: int, register: int) -> None:
+        """Send an EMCY (code 0: error reset) and keep the code in 0x603F."""
+        self._put(0x603F, 0, code, 2)
+        self.network.send_message(0x80 + self.spec.node_id,
+                                  code.to_bytes(2, "little") + bytes([register]) + bytes(5))
+        self.emcy_sent += 1
+
+    def inject_fault(self, axis: int, code: int) -> None:
+        """A drive fault on ``axis`` (0-based): fault reaction, EMCY with ``code``."""
+        self.axes[axis].fault(code)
+        self.emcy(code, 0x01)
+
+    def run_until(self, t_ns: int) -> None:
+        """Advance to ``t_ns``: the axes, the heartbeat consumer, the heartbeat producer."""
+        dt_s = (t_ns - self.now_ns) * 1e-9
+        self.now_ns = t_ns
+        if dt_s > 0.0:
+            for a in self.axes:
+                a.step(dt_s)
+        seen = self._master_seen_ns
+        if seen >= 0 and t_ns - seen > self._master_timeout_ns:
+            self._master_seen_ns = -1           # reacted; armed again by the next heartbeat
+            self._heartbeat_lost()
+        period_ms = self.get(0x1017)
+        while period_ms and 0 <= self._next_beat_ns <= t_ns:
+            self.network.send_message(0x700 + self.spec.node_id,
+                                      bytes([NMT_BYTE.get(self.nmt_state, 0x7F)]))
+            self._next_beat_ns += period_ms * NS_PER_MS
+
+    def _heartbeat_lost(self) -> None:
+        self.heartbeat_losses += 1
+        option = self.get(0x6007)
+        if option == 1:
+            for a in self.axes:
+                a.fault(EMCY_HEARTBEAT)
+            self.emcy(EMCY_HEARTBEAT, 0x11)
+        elif option == 2:
+            for a in self.axes:
+                a.controlword(0x00)
+        elif option == 3:
+            for a in self.axes:
+                a.quick_stop()
+        behaviour = self.get(0x1029, 1)
+        if behaviour == 0 and self.nmt_state == "OPERATIONAL":
+            self.node.nmt.state = "PRE-OPERATIONAL"
+        elif behaviour == 2:
+            self.node.nmt.state = "STOPPED"

@@ -157,6 +157,9 @@ class Rig:
         0 at tick 0), on the virtual :attr:`channel`; ``blackbox_path``: the firmware's black
         box (its exit dump; fault dumps beside it).
         """
+        if cfg.motors.protocol not in ("omr", "odrive"):
+            raise ConfigError(f"the SIL has no plant for the {cfg.motors.protocol} motor "
+                              "protocol (omr and odrive only)", "motors.protocol")
         if cfg.motors.protocol == "odrive" and inject:
             raise ConfigError("fault injection runs on the omr motor protocol only",
                               "motors.protocol")

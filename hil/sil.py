@@ -58,7 +58,7 @@ from hil.odrive.emulator import AnyEmulator, OdriveEmulator, odrive_settings
 from hil.outcome import judge
 from hil.plant_config import PlantConfig, resolve_motor_timeout_s, validate_plant
 from omr_fw.config import Config
-from omr_fw.errors import UsageError
+from omr_fw.errors import ConfigError, UsageError
 from omr_fw.protocol.dbc import dbc_sha256_of, load_dbc_for, source_cycles
 from omr_fw.runtime.firmware import Firmware
 from omr_fw.runtime.states import Refusal, State
@@ -166,6 +166,9 @@ class Rig:
         0 at tick 0), on the virtual :attr:`channel`; ``blackbox_path``: the firmware's black
         box (its exit dump; fault dumps beside it).
         """
+        if cfg.motors.protocol not in ("omr", "odrive"):
+            raise ConfigError(f"the SIL has no plant for the {cfg.motors.protocol} motor "
+                              "protocol (omr and odrive only)", "motors.protocol")
         refuse_inapplicable(inject, cfg.motors.protocol)
         self.cfg = cfg
         self.plant = plant

@@ -22,7 +22,7 @@ from omr_fw.trajectory.reference import curvature_1_m
 from omr_fw.trajectory.waypoints import spline_path
 from omr_fw.waypoints_csv import parse_waypoints
 
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 #: A straight line, a quarter circle drawn at another parametric speed, a quintic: C0 and G1.
 LINE = ((0.0, 0.0), (2.0, 0.0))

@@ -190,16 +190,18 @@ def _firmware_ids() -> frozenset[int]:
     return firmware_tx_ids(load_dbc())
 
 
-def messages_of(frames: Sequence[Frame]) -> list[can.Message]:
+def messages_of(frames: Sequence[Frame],
+                fw_ids: frozenset[int] | None = None) -> list[can.Message]:
     """Prebuilt ``can.Message`` objects of the type, and with the payload type, their sender uses.
 
     The firmware's frames are a :class:`~omr_fw.protocol.frame_buffer.TxMessage` holding a
     :class:`~omr_fw.protocol.frame_buffer.FrameBuffer` (both cheap to deep-copy), the
     emulator's a ``can.Message`` holding a plain ``bytearray`` (python-can's virtual bus
     deep-copies each sent message per receiver, and the two cost differently): a floor built
-    from these messages pays what the SIL's own sends pay.
+    from these messages pays what the SIL's own sends pay. ``fw_ids``: the IDs the firmware
+    sends (default: those of the own protocol's DBC; another motor backend adds its own).
     """
-    fw = _firmware_ids()
+    fw = _firmware_ids() if fw_ids is None else fw_ids
     return [TxMessage(arbitration_id=fid, is_extended_id=False, data=FrameBuffer(data))
             if fid in fw else can.Message(arbitration_id=fid, is_extended_id=False,
                                           data=bytearray(data))

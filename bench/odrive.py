@@ -21,25 +21,22 @@ from __future__ import annotations
 import functools
 import gc
 import statistics
-import time
 from typing import Any
 
 import can
 
+from bench import sil, tick
 from bench.common import (
     Capture,
     Frame,
     TickFrames,
     firmware_tx_ids,
-    fresh_channel,
+    messages_of,
     us_stats,
 )
 from omr_fw.config import Config, load_config
 from omr_fw.protocol.dbc import load_dbc
-from omr_fw.protocol.frame_buffer import FrameBuffer, TxMessage
 from omr_fw.protocol.odrive.motors import OdriveMotorLink
-from omr_fw.runtime.firmware import Firmware
-from omr_fw.runtime.states import State
 from omr_fw.tables import Tables
 
 PLANT = "default"
@@ -100,71 +97,22 @@ def capture(rate_hz: float = 100.0) -> Capture:
 
 def messages(frames: list[Frame], rate_hz: float) -> list[can.Message]:
     """``can.Message`` objects of the type, and with the payload type, their sender uses."""
-    fw = _fw_ids(rate_hz)
-    return [TxMessage(arbitration_id=fid, is_extended_id=False, data=FrameBuffer(data))
-            if fid in fw else can.Message(arbitration_id=fid, is_extended_id=False,
-                                          data=bytearray(data))
-            for fid, data in frames]
+    return messages_of(frames, _fw_ids(rate_hz))
 
 
 def replay_running_ns(cap: Capture, max_ticks: int | None = None) -> list[int]:
     """Each running tick's ``Firmware.tick`` time [ns] on the captured frames, checked bit-exact.
 
-    ``max_ticks`` stops early.
+    :func:`bench.tick.replay` on this backend's configuration; ``max_ticks`` stops early.
     """
-    cfg, tables = setup(cap.rate_hz)
-    channel = fresh_channel("bench-odrive-tick")
-    bus_fw = can.Bus(interface="virtual", channel=channel)
-    feeder = can.Bus(interface="virtual", channel=channel)
-    out: list[int] = []
-    try:
-        fw = Firmware(cfg, tables, bus_fw)
-        fw.request_autostart()
-        rx_msgs = [messages(t.rx, cap.rate_hz) for t in cap.ticks[:max_ticks]]
-        pc = time.perf_counter_ns
-        gc.collect()
-        for k, frames in enumerate(cap.ticks[:max_ticks]):
-            for msg in rx_msgs[k]:
-                feeder.send(msg)
-            t0 = pc()
-            fw.tick(k)
-            dt = pc() - t0
-            sent = []
-            while (m := feeder.recv(0.0)) is not None:
-                sent.append((m.arbitration_id, bytes(m.data)))
-            assert sent == frames.tx, f"tick {k}: the firmware sent other frames than in the SIL"
-            if fw.status().state == State.RUNNING:
-                out.append(dt)
-    finally:
-        bus_fw.shutdown()
-        feeder.shutdown()
-    return out
+    r = tick.replay(cap, max_ticks=max_ticks, setup=setup(cap.rate_hz),
+                    fw_ids=_fw_ids(cap.rate_hz))
+    return [dt for dt, running in zip(r.tick_ns, r.running, strict=True) if running]
 
 
 def floor_s(cap: Capture) -> float:
-    """Wall time [s] to pass every captured frame through two bare virtual buses, no work."""
-    channel = fresh_channel("bench-odrive-floor")
-    fw_side = can.Bus(interface="virtual", channel=channel)
-    emu_side = can.Bus(interface="virtual", channel=channel)
-    plan = [(messages(t.rx, cap.rate_hz), messages(t.tx, cap.rate_hz)) for t in cap.ticks]
-    try:
-        gc.collect()
-        fw_send, fw_recv = fw_side.send, fw_side.recv
-        emu_send, emu_recv = emu_side.send, emu_side.recv
-        t0 = time.perf_counter()
-        for rx, tx in plan:
-            for m in rx:
-                emu_send(m)
-            while fw_recv(0.0) is not None:
-                pass
-            for m in tx:
-                fw_send(m)
-            while emu_recv(timeout=0) is not None:
-                pass
-        return time.perf_counter() - t0
-    finally:
-        fw_side.shutdown()
-        emu_side.shutdown()
+    """:func:`bench.sil.floor_s` with this backend's firmware IDs."""
+    return sil.floor_s(cap, _fw_ids(cap.rate_hz))
 
 
 def _sil_wall_s(cap: Capture) -> float:

@@ -42,12 +42,15 @@ def _sil_once(rate_hz: float, plant_name: str) -> tuple[float, float, dict[str, 
     return float(report["wall_s"]), time.perf_counter() - t0, report
 
 
-def floor_s(cap: Capture) -> float:
-    """Wall time [s] to pass every captured frame through two bare virtual buses, no work."""
+def floor_s(cap: Capture, fw_ids: frozenset[int] | None = None) -> float:
+    """Wall time [s] to pass every captured frame through two bare virtual buses, no work.
+
+    ``fw_ids``: the IDs the firmware sends (:func:`~bench.common.messages_of`).
+    """
     channel = fresh_channel("bench-floor")
     fw_side = can.Bus(interface="virtual", channel=channel)
     emu_side = can.Bus(interface="virtual", channel=channel)
-    plan = [(messages_of(t.rx), messages_of(t.tx)) for t in cap.ticks]
+    plan = [(messages_of(t.rx, fw_ids), messages_of(t.tx, fw_ids)) for t in cap.ticks]
     try:
         gc.collect()
         fw_send, fw_recv = fw_side.send, fw_side.recv

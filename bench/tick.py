@@ -85,7 +85,8 @@ def _observe(fw: Any) -> tuple[bool, int, tuple[float, float, float, float],
 
 def replay(cap: Capture, *, check: bool = True, trace_alloc: bool = False,
            max_ticks: int | None = None, bus: str = "virtual",
-           count_window: tuple[int, int] | None = None) -> Replay:
+           count_window: tuple[int, int] | None = None,
+           setup: tuple[Any, Any] | None = None, fw_ids: frozenset[int] | None = None) -> Replay:
     """Feed the captured rx frames to a fresh Firmware tick by tick, timing each tick.
 
     With ``trace_alloc`` the ticks run under tracemalloc and ``tick_ns`` holds each tick's
@@ -97,8 +98,11 @@ def replay(cap: Capture, *, check: bool = True, trace_alloc: bool = False,
     ``breakpoint()`` with ``sys.breakpointhook`` set to the tick, untimed. ``breakpoint`` is a
     builtin nothing else calls, so callgrind with ``--toggle-collect=builtin_breakpoint``
     counts exactly those ticks' instructions (and the hook's call), none of the feeding.
+
+    ``setup``: the (configuration, tables) the capture was made with (default: the paper's at
+    the capture's rate); ``fw_ids``: the IDs the firmware sends, for another motor backend.
     """
-    cfg, tables = paper(cap.rate_hz)
+    cfg, tables = paper(cap.rate_hz) if setup is None else setup
     bus_fw, feeder = _buses(bus, fresh_channel("bench-tick"))
     out = Replay()
     ticks = cap.ticks if max_ticks is None else cap.ticks[:max_ticks]
@@ -107,7 +111,9 @@ def replay(cap: Capture, *, check: bool = True, trace_alloc: bool = False,
         fw.request_autostart()
         if count_window is not None:
             sys.breakpointhook = fw.tick
-        rx_msgs = [messages_of(t.rx) for t in ticks]
+        # One argument unless asked: the worker also runs against an older tree's bench.common.
+        rx_msgs = [messages_of(t.rx) if fw_ids is None else messages_of(t.rx, fw_ids)
+                   for t in ticks]
         pc = time.perf_counter_ns
         gc.collect()
         if trace_alloc:

@@ -1,0 +1,68 @@
+"""Campaign runs as Dask ``distributed`` tasks: a local cluster, or one at a scheduler address.
+
+The tables of each distinct configuration are baked in one task whose result every run of that
+configuration depends on (Dask moves the bytes to the workers that need them). When the worker
+running a task dies, the scheduler runs the task again elsewhere; only after
+``allowed_failures`` such deaths is the run reported lost (``KilledWorker``), never silently
+dropped. A local cluster binds 127.0.0.1 and opens no dashboard.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+from typing import Any
+
+import dask
+from distributed import Client, LocalCluster, as_completed
+
+from hil.campaign import worker
+from hil.campaign.executor import OnError, OnRow, RunFn
+from hil.campaign.sampling import RunSpec
+
+
+class DaskExecutor:
+    """Runs as Dask tasks on a local cluster of ``workers`` processes or at ``scheduler``."""
+
+    def __init__(self, *, workers: int = 2, scheduler: str | None = None,
+                 run_fn: RunFn = worker.run_one, allowed_failures: int | None = None) -> None:
+        self.run_fn = run_fn
+        self._config = dask.config.set(
+            {"distributed.scheduler.allowed-failures": allowed_failures}
+            if allowed_failures is not None else {})
+        self._config.__enter__()
+        self.cluster: Any = None
+        if scheduler is None:
+            self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                        host="127.0.0.1", dashboard_address=None,
+                                        silence_logs=logging.ERROR)
+            self.client = Client(self.cluster)
+        else:
+            self.client = Client(scheduler)
+
+    def run(self, specs: Iterable[RunSpec], on_row: OnRow, on_error: OnError) -> None:
+        """Submit every run, then collect them as they finish."""
+        bakes: dict[str, Any] = {}
+        futures = {}
+        for spec in specs:
+            key = worker.bake_key(spec.argv)
+            if key not in bakes:
+                bakes[key] = self.client.submit(worker.bake_bytes, spec.argv,
+                                                key=f"omr-bake-{key}")
+            fut = self.client.submit(self.run_fn, spec.index, spec.argv, bakes[key],
+                                     key=f"omr-run-{spec.index}-{key[:16]}-{id(self)}",
+                                     pure=False)
+            futures[fut] = spec.index
+        for fut in as_completed(list(futures)):
+            index = futures[fut]
+            try:
+                on_row(fut.result())
+            except Exception as exc:  # a run's error or KilledWorker: reported, not fatal
+                on_error(index, f"{type(exc).__name__}: {exc}")
+
+    def close(self) -> None:
+        """Close the client and the local cluster (if this executor started it)."""
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        self._config.__exit__(None, None, None)

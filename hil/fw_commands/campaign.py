@@ -1,0 +1,163 @@
+"""``omr-fw campaign CAMPAIGN.toml``: many SIL runs over a spread of plants and faults.
+
+Each run is one ``omr-fw sim`` command line drawn from the campaign file and its index
+(:mod:`hil.campaign`); the runs execute on Dask ``distributed`` (the ``campaign`` extra): a local
+cluster of ``--workers`` processes bound to 127.0.0.1, or the cluster at ``--scheduler``
+(its workers with this project installed), or in this process with ``--workers 0``. Every
+finished run is appended to the results table at once, so a stopped campaign started again
+runs only what is missing. The report: failure rate with its Wilson interval, quantiles of the
+errors, the worst runs with their replay commands (``--json``: one line).
+
+Exit 0 when every run has its row (failed missions are results, not errors); 1 with an
+``error:`` line when runs raised or their workers kept dying (they are not in the table: running
+the campaign again retries them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from omr_fw.errors import ConfigError, OmrError, UsageError
+
+
+def add_subparser(subparsers: Any) -> None:
+    """Register ``campaign``."""
+    parser = subparsers.add_parser(
+        "campaign", help="run a robustness campaign: many SIL runs, on Dask or in-process",
+        description="Draw every run of a campaign file (plant knobs, designs, rates, faults), "
+                    "run them as omr-fw sim runs on a Dask cluster and report the failure "
+                    "rate and the worst runs with the commands that replay them.")
+    parser.add_argument("campaign", metavar="CAMPAIGN.toml", help="the campaign file")
+    parser.add_argument("--workers", type=int, default=2, metavar="N",
+                        help="worker processes of the local Dask cluster (default 2); 0 runs "
+                             "every run in this process, without Dask")
+    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                        help="use this running Dask scheduler instead of a local cluster")
+    parser.add_argument("--results", metavar="FILE",
+                        help="the results table (CSV; default: CAMPAIGN.results.csv beside "
+                             "the campaign file); an existing one is resumed")
+    parser.add_argument("--json", action="store_true",
+                        help="print the summary as one JSON object on one line of stdout")
+    parser.set_defaults(func=_campaign)
+
+
+def _campaign(args: argparse.Namespace) -> int:
+    from hil.campaign.report import format_summary, summarise
+    from hil.campaign.results import ResultsTable
+    from hil.campaign.sampling import run_spec
+    from hil.campaign.spec import load_campaign
+
+    if args.workers < 0 or args.workers > 256:
+        raise UsageError(f"expected 0 to 256 workers, got {args.workers}", "--workers")
+    camp = load_campaign(args.campaign)
+    path = args.results or str(Path(args.campaign).with_suffix(".results.csv"))
+    table = ResultsTable(path, camp.sha256)
+    done = table.done()
+    specs = [run_spec(camp, i) for i in range(camp.runs) if i not in done]
+    by_index = {s.index: s for s in specs}
+    _check_runs(specs, camp.path)
+    errors: list[tuple[int, str]] = []
+    progress = _Progress(camp.runs, len(done),
+                         sum(r["failed"] == "true" for r in table.rows.values()))
+
+    def on_row(row: dict[str, Any]) -> None:
+        spec = by_index[int(row["index"])]
+        full = {**spec.params, **row, "command": spec.command()}
+        table.append(full)
+        progress.add(bool(row["failed"]))
+
+    def on_error(index: int, message: str) -> None:
+        errors.append((index, message))
+        progress.add(failed=False, lost=True)
+
+    if specs:
+        executor = _executor(args)
+        try:
+            executor.run(specs, on_row, on_error)
+        finally:
+            executor.close()
+            progress.end()
+    summary = summarise(list(table.rows.values()), camp.runs)
+    summary["results"] = path
+    print(json.dumps(summary, sort_keys=True) if args.json else format_summary(summary))
+    if errors:
+        index, message = sorted(errors)[0]
+        sys.stdout.flush()
+        print(f"error: {len(errors)} runs did not finish (not in the table; run the campaign "
+              f"again to retry them), first run {index}: {message}, {camp.path}",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def _executor(args: argparse.Namespace) -> Any:
+    if args.scheduler is None and args.workers == 0:
+        from hil.campaign.executor import LoopExecutor
+
+        return LoopExecutor()
+    try:
+        from hil.campaign.dask_executor import DaskExecutor
+    except ImportError as exc:
+        raise UsageError(f"Dask is not installed ({exc}): pip install 'omr-fw[campaign]', or "
+                         f"--workers 0 to run in this process", "--workers") from None
+    try:
+        return DaskExecutor(workers=args.workers, scheduler=args.scheduler)
+    except OSError as exc:
+        raise UsageError(f"cannot reach the Dask scheduler ({exc})",
+                         f"--scheduler {args.scheduler}") from None
+
+
+def _check_runs(specs: list[Any], where: str) -> None:
+    """Every run's command line builds (config, plant, injections) before any run starts."""
+    from hil.campaign.worker import build
+    from hil.faults import parse_injection
+
+    for spec in specs:
+        try:
+            parsed, _, _ = build(spec.argv)
+            for text in parsed.inject:
+                parse_injection(text)
+        except OmrError as exc:
+            raise ConfigError(f"run {spec.index} ({exc.where}): {exc.what}", where) from None
+
+
+class _Progress:
+    """``runs done/total, failures, time left`` on stderr (a rewritten line on a terminal)."""
+
+    def __init__(self, total: int, done: int, failures: int) -> None:
+        self.total = total
+        self.done = done
+        self.failures = failures
+        self.lost = 0
+        self.started = done
+        self.t0 = time.monotonic()
+        self.tty = sys.stderr.isatty()
+        self.step = max(1, total // 20)
+
+    def add(self, failed: bool, *, lost: bool = False) -> None:
+        """One run finished (or was lost)."""
+        if lost:
+            self.lost += 1
+        else:
+            self.done += 1
+            self.failures += failed
+        finished = self.done + self.lost - self.started
+        left = self.total - self.done - self.lost
+        eta_s = (time.monotonic() - self.t0) / finished * left
+        line = (f"campaign: {self.done}/{self.total} runs, {self.failures} failed"
+                f"{f', {self.lost} lost' if self.lost else ''}, {eta_s:.0f} s left")
+        if self.tty:
+            sys.stderr.write("\r" + line)
+        elif finished % self.step == 0 or left == 0:
+            sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+
+    def end(self) -> None:
+        """End the rewritten line."""
+        if self.tty:
+            sys.stderr.write("\n")

@@ -10,8 +10,9 @@ Measurements (each in its own module under ``bench/``): the controller step alon
 largest allocation (:mod:`bench.step`); a full firmware tick on the SIL's own frames
 (:mod:`bench.tick`); packer, unpacker and CRC against cantools (:mod:`bench.codec`); the SIL's
 real-time factor at 100 Hz and 1 kHz and its python-can floor (:mod:`bench.sil`); bake time and
-bus load (:mod:`bench.offline`); the naive baseline (:mod:`bench.naive`); the real-time loop
-with and without the deployment options (:mod:`bench.realtime`).
+bus load (:mod:`bench.offline`); the naive baseline (:mod:`bench.naive`); campaign throughput
+on Dask (:mod:`bench.campaign`); the real-time loop with and without the deployment options
+(:mod:`bench.realtime`).
 
 ``--quick`` runs every measurement, shorter (about a minute); the full run takes a few minutes
 (see the README). ``python bench/hotspots.py`` profiles the tick and the SIL.
@@ -39,7 +40,17 @@ if sys.path and Path(sys.path[0]).resolve() == _HERE:
 elif str(_HERE.parent) not in sys.path:
     sys.path.insert(0, str(_HERE.parent))
 
-from bench import codec, naive, offline, realtime, sil, step, tick, tick_against  # noqa: E402
+from bench import (  # noqa: E402
+    campaign,
+    codec,
+    naive,
+    offline,
+    realtime,
+    sil,
+    step,
+    tick,
+    tick_against,
+)
 from bench.common import (  # noqa: E402
     REPO_ROOT,
     Row,
@@ -58,6 +69,8 @@ GOAL_SIL_S = 3.0
 GOAL_FLOOR = 3.0
 GOAL_BAKE_S = 0.5
 GOAL_NAIVE_X = 2.0
+#: The issue's bound on 2 workers over 1 on a 2-core machine.
+GOAL_CAMPAIGN_SCALING = 1.7
 #: The issue's bound on a slower tick: the working tree / the commit compared with.
 GOAL_TICK_RATIO = 1.05
 TICK_ROUNDS = 7
@@ -76,6 +89,14 @@ def _commit() -> dict[str, Any]:
     head = git("rev-parse", "--short", "HEAD")
     dirty = git("status", "--porcelain", "--untracked-files=no", "--", "omr_fw", "hil")
     return {"commit": head or None, "dirty": bool(dirty) if head else None}
+
+
+def _campaign(runs: int) -> dict[str, Any]:
+    """:func:`bench.campaign.bench_campaign`, or why not (Dask is an optional extra)."""
+    try:
+        return campaign.bench_campaign(runs)
+    except ImportError as exc:
+        return {"error": f"Dask not installed ({exc}): pip install 'omr-fw[campaign]'"}
 
 
 def _f(v: float, fmt: str = ".1f") -> str:
@@ -201,6 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     res["naive"] = naive.bench_naive(cap100, rep, 1500 if q else None)
     del cap100, rep
 
+    progress("campaign throughput (plain loop, Dask 1 and 2 workers)")
+    res["campaign"] = _campaign(8 if q else 24)
+
     progress("real-time loop (subprocesses)")
     res["realtime"] = realtime.bench_realtime(2.0 if q else 10.0)
 
@@ -311,6 +335,20 @@ def main(argv: list[str] | None = None) -> int:
                                 o["message"]))
     print_table(f"Real-time loop (RealTimeClock, firmware + emulator, "
                 f"{'2' if q else '10'} s each; reported, not asserted)", rows)
+    cp = res["campaign"]
+    if "error" in cp:
+        print_table("Campaign throughput", [Row("campaign", f"not measured: {cp['error']}")])
+    else:
+        print_table(f"Campaign throughput ({cp['runs']} runs of a short mission, runs/min)", [
+            Row("plain loop of run_sil / Dask 1 worker / 2 workers",
+                f"{cp['campaign_runs_per_min_loop']:.0f} / {cp['campaign_runs_per_min_1']:.0f} "
+                f"/ {cp['campaign_runs_per_min_2']:.0f}"),
+            Row("campaign_scaling (2 workers / 1)", f"{cp['campaign_scaling']:.2f}x",
+                f">= {GOAL_CAMPAIGN_SCALING:g}x",
+                verdict(cp["campaign_scaling"] >= GOAL_CAMPAIGN_SCALING)),
+            Row("executor overhead per run vs the loop [s]",
+                f"{cp['executor_overhead_s_per_run']:.3f}"),
+        ])
     bl = res["busload"]
     rows = [Row(f"{c['rate_hz']:g} Hz at {c['bitrate'] // 1000} kbit/s",
                 f"{100 * c['fraction']:.1f} % ({c['frames_per_s']:.0f} frames/s)")
@@ -337,6 +375,9 @@ def main(argv: list[str] | None = None) -> int:
         "sil_floor_ratio_1khz": floor1k["sil_floor_ratio"] if floor1k else None,
         "bake_s_100hz": bk["100"]["median_s"], "bake_s_1khz": bk["1000"]["median_s"],
         "naive_ratio": nv["naive_ratio"],
+        "campaign_runs_per_min_1": res["campaign"].get("campaign_runs_per_min_1"),
+        "campaign_runs_per_min_2": res["campaign"].get("campaign_runs_per_min_2"),
+        "campaign_scaling": res["campaign"].get("campaign_scaling"),
         "busload": {f"{c['rate_hz']:g}hz_{c['bitrate'] // 1000}k": c["fraction"]
                     for c in bl["cases"]},
         "quick": q,

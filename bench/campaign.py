@@ -2,16 +2,17 @@
 
 ``python bench/campaign.py [--runs N]`` (also part of ``bench/run.py``). Every executor runs the
 same campaign (:data:`CAMPAIGN`: the default plant's knobs spread, both designs, a 2.5 m
-mission, a few seconds of robot time), timed from the first submitted run to the last row, so
-the local cluster's start-up (reported apart) is not in the throughput. ``campaign_scaling``
-is 2 workers over 1; the per-run overhead of the executor is (1-worker time - loop time) /
-runs. On a machine shared with other jobs the scaling says as much about them as about Dask:
-the load average is in the JSON.
+mission, a few seconds of robot time), timed from the first submitted run to the last row: the
+local cluster's start-up and the workers' imports are timed apart. ``campaign_scaling`` is 2
+workers over 1; the per-run overhead of the executor is (1-worker time - loop time) / runs. On
+a machine shared with other jobs the scaling says as much about them as about Dask: the load
+average is in the JSON.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import sys
@@ -81,6 +82,8 @@ def bench_campaign(runs: int = 24) -> dict[str, Any]:
     for n in (1, 2):
         t0 = time.perf_counter()
         ex = DaskExecutor(workers=n)
+        # every worker imports the SIL before the clock starts, as the loop's process has
+        ex.client.run(importlib.import_module, "hil.campaign.worker")
         out[f"startup_s_{n}"] = time.perf_counter() - t0
         try:
             wall = _timed(ex, specs)

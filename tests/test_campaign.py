@@ -289,6 +289,28 @@ def test_wilson_interval() -> None:
     assert wilson(0, 0) == (0.0, 1.0)
 
 
+def test_the_report_counts_failures_per_design_and_compares_knobs() -> None:
+    from hil.campaign.report import summarise
+
+    def row(i: int, design: str, failed: int, lag: float) -> dict[str, str]:
+        return {"index": str(i), "failed": "true" if failed else "false", "design": design,
+                "outcome": "faulted" if failed else "finished", "command": f"cmd {i}",
+                "max_pos_err_m": str(0.1 * i), "plant.motor_lag_s": repr(lag),
+                "plant.wheel_slip": "0.1 0.2 0.3 0.4"}
+
+    rows = [row(0, "paper", 0, 0.02), row(1, "paper", 1, 0.08),
+            row(2, "improved", 0, 0.04), row(3, "improved", 0, 0.03)]
+    s = summarise(rows, 5)
+    assert (s["runs"], s["done"], s["failures"], s["failure_rate"]) == (5, 4, 1, 0.25)
+    assert s["by_design"]["paper"]["failures"] == 1
+    assert s["by_design"]["improved"]["failures"] == 0
+    assert [w["index"] for w in s["worst"]] == [1, 3, 2, 0]       # failures first
+    assert s["errors"]["max_pos_err_m"]["q100"] == pytest.approx(0.3)
+    assert s["knobs_failed_vs_not"]["plant.motor_lag_s"] == pytest.approx(
+        {"failed": 0.08, "not_failed": 0.03})
+    assert s["knobs_failed_vs_not"]["plant.wheel_slip"]["failed"] == pytest.approx(0.25)
+
+
 def _write(directory: Path, name: str, text: str) -> Path:
     path = directory / name
     path.write_text(text)

@@ -69,10 +69,32 @@ def summarise(rows: list[dict[str, str]], runs: int) -> dict[str, Any]:
     outcomes: dict[str, int] = {}
     for r in rows:
         outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+    knobs = knob_means(rows) if failed and len(failed) < n else {}
     return {"runs": runs, "done": n, "failures": len(failed),
             "failure_rate": len(failed) / n if n else None,
             "failure_rate_ci95": [low, high], "outcomes": outcomes, "errors": errors,
-            "by_design": by_design, "worst": worst}
+            "by_design": by_design, "worst": worst, "knobs_failed_vs_not": knobs}
+
+
+def knob_means(rows: list[dict[str, str]]) -> dict[str, dict[str, float]]:
+    """Each drawn plant knob's mean over the failed runs and over the others.
+
+    A first look at what the failures depend on: a knob whose two means lie far apart against
+    its spread is worth a plot. A per-wheel knob counts as the mean of its four values.
+    """
+    out: dict[str, dict[str, float]] = {}
+    for col in sorted(k for k in rows[0] if k.startswith("plant.")):
+        split: dict[bool, list[float]] = {True: [], False: []}
+        for r in rows:
+            try:
+                values = [float(v) for v in r[col].split()]
+            except ValueError:
+                break
+            split[r["failed"] == "true"].append(sum(values) / len(values))
+        else:
+            out[col] = {"failed": sum(split[True]) / len(split[True]),
+                        "not_failed": sum(split[False]) / len(split[False])}
+    return out
 
 
 def format_summary(s: dict[str, Any]) -> str:
@@ -90,6 +112,10 @@ def format_summary(s: dict[str, Any]) -> str:
         lines.append(f"{'':24}" + "".join(f"{k:>12}" for k in next(iter(s["errors"].values()))))
         for col, qs in s["errors"].items():
             lines.append(f"{col:24}" + "".join(f"{v:12.4g}" for v in qs.values()))
+    if s["knobs_failed_vs_not"]:
+        lines.append("mean knob value, failed runs / the others:")
+        lines += [f"  {col}: {m['failed']:.4g} / {m['not_failed']:.4g}"
+                  for col, m in s["knobs_failed_vs_not"].items()]
     lines.append("worst runs:")
     lines += [f"  run {w['index']} ({w['design']}, {w['outcome']}, max position error "
               f"{w['max_pos_err_m'] * 100:.3g} cm): {w['command']}" for w in s["worst"]]

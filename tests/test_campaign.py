@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 
 from hil.campaign import worker
-from hil.campaign.dask_executor import DaskExecutor
+from hil.campaign.dask_executor import LOOPBACK_SCHEDULER, DaskExecutor
 from hil.campaign.executor import LoopExecutor
 from hil.campaign.report import wilson
 from hil.campaign.sampling import run_spec
@@ -137,6 +137,32 @@ def test_one_dask_worker_and_two_give_the_loops_table(tmp_path: Path, loop_table
         assert main(["campaign", str(path), "--workers", str(n), "--json"]) == 0
         tables.append(comparable(path.with_suffix(".results.csv")))
     assert tables[0] == tables[1] == comparable(loop_table)
+
+
+def test_a_running_scheduler_gives_the_same_table(tmp_path: Path, loop_table: Path) -> None:
+    from distributed import LocalCluster
+
+    from omr_fw.cli import main
+
+    path = _write(tmp_path, "s.toml", CAMPAIGN)
+    make: Any = LocalCluster                             # distributed has no annotations
+    with make(n_workers=2, threads_per_worker=1, host="127.0.0.1",
+              scheduler_kwargs=LOOPBACK_SCHEDULER) as cluster:
+        assert main(["campaign", str(path), "--scheduler", cluster.scheduler_address]) == 0
+        assert len(cluster.workers) == 2                  # the cluster outlives the campaign
+        assert {"omr-run", "omr-bake"} <= set(cluster.scheduler.task_prefixes)   # and ran it
+    assert comparable(path.with_suffix(".results.csv")) == comparable(loop_table)
+
+
+def test_an_unreachable_scheduler_is_one_error_line(camp: Path, cli: Any) -> None:
+    import dask
+
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        res = cli("campaign", str(camp), "--scheduler", "tcp://127.0.0.1:9")
+    assert res.code == 2
+    line, = res.err.strip().splitlines()
+    assert line.startswith("error: cannot reach the Dask scheduler")
+    assert line.endswith("--scheduler tcp://127.0.0.1:9")
 
 
 def test_a_stopped_campaign_resumes_without_repeating_a_run(camp: Path, cli: Any) -> None:
@@ -309,6 +335,17 @@ def test_the_report_counts_failures_per_design_and_compares_knobs() -> None:
     assert s["knobs_failed_vs_not"]["plant.motor_lag_s"] == pytest.approx(
         {"failed": 0.08, "not_failed": 0.03})
     assert s["knobs_failed_vs_not"]["plant.wheel_slip"]["failed"] == pytest.approx(0.25)
+
+
+def test_the_documented_campaign_file_builds_every_run() -> None:
+    from hil.campaign.worker import build
+
+    c = load_campaign(Path(__file__).parent.parent / "docs" / "campaigns" / "default-pm50.toml")
+    assert (c.runs, c.designs) == (200, ("paper", "improved"))
+    for i in (0, 199):
+        _, cfg, plant = build(run_spec(c, i).argv)
+        assert 15.0 <= plant.wheel_speed_limit_rad_s <= 45.0
+        assert cfg.controller.design == run_spec(c, i).params["design"]
 
 
 def _write(directory: Path, name: str, text: str) -> Path:

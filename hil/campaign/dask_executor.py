@@ -4,7 +4,7 @@ The tables of each distinct configuration are baked in one task whose result eve
 configuration depends on (Dask moves the bytes to the workers that need them). When the worker
 running a task dies, the scheduler runs the task again elsewhere; only after
 ``allowed_failures`` such deaths is the run reported lost (``KilledWorker``), never silently
-dropped. A local cluster binds 127.0.0.1 and opens no dashboard.
+dropped. A local cluster binds 127.0.0.1 only and opens no dashboard.
 """
 
 from __future__ import annotations
@@ -20,6 +20,10 @@ from hil.campaign import worker
 from hil.campaign.executor import OnError, OnRow, RunFn
 from hil.campaign.sampling import RunSpec
 
+#: The scheduler's HTTP server (health and metrics routes, always started) on a free loopback
+#: port, without the dashboard: a fixed port would collide with another campaign's cluster.
+LOOPBACK_SCHEDULER = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
+
 
 class DaskExecutor:
     """Runs as Dask tasks on a local cluster of ``workers`` processes or at ``scheduler``."""
@@ -34,8 +38,8 @@ class DaskExecutor:
         self.cluster: Any = None
         if scheduler is None:
             self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                        host="127.0.0.1", dashboard_address=None,
-                                        silence_logs=logging.ERROR)
+                                        host="127.0.0.1", silence_logs=logging.ERROR,
+                                        scheduler_kwargs=LOOPBACK_SCHEDULER)
             self.client = Client(self.cluster)
         else:
             self.client = Client(scheduler)

@@ -340,7 +340,8 @@ def test_the_report_counts_failures_per_design_and_compares_knobs() -> None:
 def test_the_documented_campaign_file_builds_every_run() -> None:
     from hil.campaign.worker import build
 
-    c = load_campaign(Path(__file__).resolve().parents[1] / "docs" / "campaigns" / "default-pm50.toml")
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    c = load_campaign(docs / "campaigns" / "default-pm50.toml")
     assert (c.runs, c.designs) == (200, ("paper", "improved"))
     for i in (0, 199):
         _, cfg, plant = build(run_spec(c, i).argv)

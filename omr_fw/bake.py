@@ -99,12 +99,21 @@ def check_path(cfg: Config, path: Path, key_where: KeyWhere = _default_where) ->
     """
     uniform = effective(cfg).time_scaling == "uniform"
     check_joins(list(path.joins), key_where(path.key),
-                refuse_curvature_jumps=uniform and cfg.trajectory.heading_mode == "tangent")
+                refuse_curvature_jumps=refuses_curvature_jumps(cfg))
     if uniform and path.stops:
         raise DesignError(f"{len(path.stops)} waypoint(s) are stops, which the paper design's "
                           f"uniform time scaling cannot come to rest at; use controller.design "
                           f"= \"improved\" (or trajectory.time_scaling = \"profile\")",
                           key_where(path.key))
+
+
+def refuses_curvature_jumps(cfg: Config) -> bool:
+    """Whether ``cfg``'s design refuses a curvature jump at a join (see :func:`check_path`).
+
+    Only the uniform time scaling with the tangent heading does: it cannot slow through the
+    step in Ωd = Vκ, and the other headings' Ωd does not depend on κ.
+    """
+    return effective(cfg).time_scaling == "uniform" and cfg.trajectory.heading_mode == "tangent"
 
 
 #: Half-width of the central difference that gives q̈_d for the lag compensation [s]: far

@@ -1,8 +1,8 @@
-"""``omr-fw path import``: a path from an SVG drawing.
+"""``omr-fw path import|show``: a path from an SVG drawing, and a path's figures before a bake.
 
-``import`` needs the optional extra ``svg`` (svgelements); it and the offline maths are
-imported inside the function, so listing the commands (and ``omr-fw run``, which builds the
-same parser) loads none of them.
+``import`` needs the optional extra ``svg`` (svgelements), ``show --plot`` the extra ``plot``
+(matplotlib); both, and the offline maths, are imported inside the functions, so listing the
+commands (and ``omr-fw run``, which builds the same parser) loads none of them.
 """
 
 from __future__ import annotations
@@ -13,12 +13,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from omr_fw.commands._common import add_config_args, at_source, config_from_args
 from omr_fw.errors import UsageError
 
 
 def add_subparser(subparsers: Any) -> None:
     """Register ``path`` and its two actions."""
-    parser = subparsers.add_parser("path", help="import a path from SVG")
+    parser = subparsers.add_parser("path", help="import a path from SVG, show a path's figures")
     actions = parser.add_subparsers(title="actions", dest="action", metavar="ACTION",
                                     required=True)
     imp = actions.add_parser(
@@ -40,6 +41,16 @@ def add_subparser(subparsers: Any) -> None:
     imp.add_argument("-o", "--output", metavar="FILE",
                      help="write the section to FILE instead of stdout")
     imp.set_defaults(func=_import)
+    show = actions.add_parser(
+        "show", help="print a path's length, duration, radius, wheel speed, joins, "
+                     "inflections and what the bake refuses",
+        description="The configured path's figures before it is baked (the tables are "
+                    "computed in memory, not written). Exits non-zero, after the figures, when "
+                    "the configuration or the bake would be refused.")
+    add_config_args(show)
+    show.add_argument("--plot", metavar="FILE.png",
+                      help="draw the path, its marks, curvature and speed (needs omr-fw[plot])")
+    show.set_defaults(func=_show)
 
 
 def _positive(text: str, flag: str) -> float:
@@ -117,4 +128,83 @@ def _import(args: argparse.Namespace) -> int:
     print(f"{len(found)} join(s): {len(bad)} corner(s) the bake refuses, {jumps} curvature "
           f"jump(s) (slowed through by the improved design, refused by the paper design with "
           f"the tangent heading)", file=sys.stderr)
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    from omr_fw.bake import bake, configured_path, refuses_curvature_jumps
+    from omr_fw.config import effective
+    from omr_fw.config_check import problems, refuse
+    from omr_fw.errors import DesignError
+    from omr_fw.protocol.dbc import load_dbc_for
+    from omr_fw.trajectory.arclength import ArcLength
+    from omr_fw.trajectory.continuity import ANGLE_TOL_RAD, GAP_TOL_M, check_joins
+    from omr_fw.trajectory.reference import curvature_summary
+    from omr_fw.trajectory.survey import inflections
+
+    if args.plot:
+        try:
+            import matplotlib as mpl  # noqa: F401
+        except ImportError:
+            raise UsageError("plots need matplotlib: pip install 'omr-fw[plot]'",
+                             "--plot") from None
+    cfg = config_from_args(args)
+    source = (args.config or "defaults") + (" with --set" if args.overrides else "")
+    where = at_source(source)
+    found = problems(cfg, load_dbc_for(cfg.bus), trajectory=True)
+    path = configured_path(cfg)
+    curve = path.curve
+    arc = ArcLength(curve)
+    rho_min_m = curvature_summary(curve).rho_min_m
+    bends = inflections(curve, arc)
+    refusal: DesignError | None = None
+    try:
+        tables = bake(cfg, where)
+    except DesignError as exc:
+        tables, refusal = None, exc
+    segments = len(curve.breaks) - 1
+    out = [f"path: {path.key} of {source}, {segments} segment(s)",
+           f"length: {arc.length_m:.4f} m"]
+    if tables is not None:
+        h = tables.header
+        out += [(f"duration: {tables.duration_s:.2f} s ({h['controller_design']} design, "
+                f"{h['time_scaling']} time scaling, {tables.rate_hz:g} Hz)"),
+                (f"maximum wheel speed: {h['max_wheel_speed_rad_s']:.3f} rad/s (limit "
+                f"{h['wheel_speed_limit_rad_s']:g} rad/s)")]
+    else:
+        out += ["duration: not baked (the bake refuses, below)",
+                "maximum wheel speed: not baked"]
+    out.append("minimum radius: " + ("∞ (straight)" if math.isinf(rho_min_m)
+                                     else f"{rho_min_m:.4f} m"))
+    out.append(f"joins: {len(path.joins)}")
+    jumps_refused = refuses_curvature_jumps(cfg)
+    profile = effective(cfg).time_scaling == "profile"
+    for j in path.joins:
+        kind = ("a gap" if j.gap_m > GAP_TOL_M else "a corner, not G1"
+                if j.angle_rad > ANGLE_TOL_RAD else "G2" if j.is_g2 else "G1, a curvature jump")
+        try:
+            check_joins([j], "", refuse_curvature_jumps=jumps_refused)
+            verdict = ("" if j.is_g2 else ", slowed through" if profile
+                       else ", no wheel-speed step with this heading")
+        except DesignError:
+            verdict = ", refused"
+        out.append(f"  {j.index + 1}-{j.index + 2} at x = {j.point_m[0]:.4f} m, y = "
+                   f"{j.point_m[1]:.4f} m: {kind} (gap {j.gap_m:.3g} m, tangent turns "
+                   f"{math.degrees(j.angle_rad):.3g}°, curvature {j.kappa_before_1_m + 0.0:.4g} → "
+                   f"{j.kappa_after_1_m + 0.0:.4g} 1/m){verdict}")
+    out.append(f"inflections: {len(bends)}")
+    out += [f"  at x = {b.point_m[0]:.4f} m, y = {b.point_m[1]:.4f} m (s = {b.s_m:.3f} m)"
+            for b in bends]
+    errors = [p for p in found if p.severity == "error"]
+    out.append("bake: " + ("refused" if refusal is not None or errors else "ok"))
+    print("\n".join(out))
+    if args.plot:
+        from omr_fw.path_plot import plot_path
+
+        plot_path(args.plot, path, arc, bends, tables)
+        print(f"wrote {args.plot}")
+    for line in refuse(found, where):
+        print(line, file=sys.stderr)
+    if refusal is not None:
+        raise refusal
     return 0

@@ -104,7 +104,7 @@ def _import(args: argparse.Namespace) -> int:
     rows = ",\n".join("  [" + ", ".join(f"[{_num(x)}, {_num(y)}]" for x, y in seg) + "]"
                       for seg in got.segments_m)
     arcs = (f"; {got.arcs} arc(s) as {got.arc_pieces} cubic(s) within "
-            f"{got.arc_deviation_m:.2g} m" if got.arcs else "")
+            f"{got.arc_deviation_m:.3g} m" if got.arcs else "")
     text = (f"# from {Path(args.svg).name}, path {args.path_id!r}, {scale:g} m per unit, "
             f"{len(got.segments_m)} segment(s){arcs}\n"
             f"[trajectory]\nsegments_m = [\n{rows},\n]\n")

@@ -104,6 +104,18 @@ def test_an_arc_becomes_cubics_within_the_tolerance(cli, tmp_path, tol):
     assert ys.max() == pytest.approx(1.0, abs=tol)
 
 
+def test_a_closed_circle_is_cubics_only_all_joins_g2(cli, tmp_path):
+    # The closing line of a shape lands on its start: it adds no segment of zero length.
+    svg = drawing(tmp_path, '<circle id="c" cx="50" cy="50" r="20"/>')
+    res = cli("path", "import", str(svg), "--path-id", "c", "--scale", "0.1")
+    assert res.code == 0, res.err
+    segs = segments(res.out)
+    assert [len(s) for s in segs] == [4] * 8                 # 2 m radius: two cubics a quarter
+    assert "7 join(s): 0 corner(s) the bake refuses, 0 curvature jump(s)" in res.err
+    assert deviation_from_circle(segs, (-2.0, 0.0), 2.0) <= 2.5e-4
+    assert segs[-1][-1].tolist() == [0.0, 0.0]
+
+
 def test_transforms_and_the_viewbox_are_applied(cli, tmp_path):
     body = ('<g transform="translate(30,20) rotate(90)">'
             '<path id="t" d="M 0 0 L 10 0 Q 20 0 20 10" transform="scale(2)"/></g>')
@@ -139,6 +151,8 @@ def test_a_polygon_corner_is_reported_with_its_position(cli, tmp_path):
     ('<path id="p" d=""/>', "p", "draws nothing"),
     ('<path id="p" d="M 0 0 L 0 0"/>', "p", "draws nothing"),
     ('<path id="p" d="M 0 0 L 1 0 M 5 5 L 6 5"/>', "p", "more than one subpath"),
+    ('<path id="p" d="L 5 5"/>', "p", "does not start with a move-to"),
+    ('<path id="p" d="M 0 0 L 1e308 0 L 1e308 1e308"/>', "p", "not finite in metres"),
 ])
 def test_bad_paths_are_one_error_naming_the_file_and_id(cli, tmp_path, body, path_id, what):
     svg = drawing(tmp_path, body)

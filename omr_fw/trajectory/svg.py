@@ -24,6 +24,7 @@ import numpy as np
 
 from omr_fw.errors import ConfigError
 from omr_fw.trajectory.bezier import FloatArray
+from omr_fw.trajectory.continuity import GAP_TOL_M
 
 #: Largest deviation of an arc's cubics from the arc [m] when none is given: a twentieth of the
 #: 0.5 cm tracking bar.
@@ -172,14 +173,29 @@ def read_svg(svg_path: str, path_id: str, scale_m_per_unit: float,
             pts = (seg.start, seg.control1, seg.control2, seg.end)
         else:
             raise ConfigError(f"cannot import a {type(seg).__name__} segment", where)
-        raw.append(np.array([[float(p.x), float(p.y)] for p in pts]))
-    raw = [p for p in raw if np.ptp(p, axis=0).any()]      # drop the segments that stay put
+        if any(q is None for q in pts):
+            raise ConfigError("the path data does not start with a move-to (M)", where)
+        raw.append(np.array([[float(q.x), float(q.y)] for q in pts]))
     if not raw:
         raise ConfigError("the path draws nothing (no segment of non-zero length)", where)
-    origin = raw[0][0].copy()
-    out = []
+    kept: list[FloatArray] = []
     for p in raw:
-        m = (p - origin) * scale_m_per_unit
-        m[:, 1] = -m[:, 1]                                  # SVG's y points down
-        out.append(np.round(m + np.asarray(start_m), DECIMALS) + 0.0)
+        with np.errstate(over="ignore", invalid="ignore"):
+            m = p * np.array([scale_m_per_unit, -scale_m_per_unit])   # SVG's y points down
+        if not np.all(np.isfinite(m)):
+            raise ConfigError(f"a point is not finite in metres ({scale_m_per_unit:g} m per "
+                              f"unit)", where)
+        if np.max(np.hypot(*(m - m[0]).T)) <= GAP_TOL_M:
+            continue            # stays put (a closing line onto the start): no segment
+        if kept and np.hypot(*(m[0] - kept[-1][-1])) <= GAP_TOL_M:
+            m[0] = kept[-1][-1]  # rounding of the parser's arithmetic, or a dropped segment
+        kept.append(m)
+    if not kept:
+        raise ConfigError("the path draws nothing (no segment of non-zero length)", where)
+    with np.errstate(over="ignore", invalid="ignore"):
+        shift = np.asarray(start_m) - kept[0][0]
+        out = [np.round(m + shift, DECIMALS) + 0.0 for m in kept]
+    if not all(np.all(np.isfinite(m)) for m in out):
+        raise ConfigError(f"a point is not finite in metres ({scale_m_per_unit:g} m per unit)",
+                          where)
     return Imported(out, arcs, pieces, deviation)

@@ -152,6 +152,8 @@ def test_a_polygon_corner_is_reported_with_its_position(cli, tmp_path):
     ('<path id="p" d="M 0 0 L 0 0"/>', "p", "draws nothing"),
     ('<path id="p" d="M 0 0 L 1 0 M 5 5 L 6 5"/>', "p", "more than one subpath"),
     ('<path id="p" d="L 5 5"/>', "p", "does not start with a move-to"),
+    ('<path id="p" d="M 0 0 L nan 0"/>', "p", "the <path> with this id is no path or shape"),
+    ('<text id="p">hello</text>', "p", "the <text> with this id is no path or shape"),
     ('<path id="p" d="M 0 0 L 1e308 0 L 1e308 1e308"/>', "p", "not finite in metres"),
 ])
 def test_bad_paths_are_one_error_naming_the_file_and_id(cli, tmp_path, body, path_id, what):

@@ -109,6 +109,25 @@ def arc_to_cubics(arc: Any, tolerance: float) -> tuple[list[FloatArray], float]:
         n += 1
 
 
+def _missing(svg_path: str, path_id: str) -> str:
+    """Why svgelements has no element ``path_id``: none in the file, or one it dropped.
+
+    svgelements leaves out what it cannot render (text, path data it cannot parse, such as a
+    NaN): the file's own XML tells the two apart.
+    """
+    import xml.etree.ElementTree as ET  # noqa: PLC0415 (only for this message)
+
+    try:
+        found = [e for e in ET.parse(svg_path).iter() if e.get("id") == path_id]  # noqa: S314
+    except (OSError, ET.ParseError):
+        found = []
+    if not found:
+        return "no element with this id in the file"
+    tag = found[0].tag.rpartition("}")[2]
+    return (f"the <{tag}> with this id is no path or shape svgelements can read (bad path data, "
+            f"or an element that draws no outline)")
+
+
 def _element(svg_path: str, path_id: str) -> Any:
     import svgelements  # noqa: PLC0415 (the optional extra, loaded only by the import)
 
@@ -121,7 +140,7 @@ def _element(svg_path: str, path_id: str) -> Any:
         raise ConfigError(f"not a readable SVG file ({exc})", svg_path) from None
     elem = doc.get_element_by_id(path_id)
     if elem is None:
-        raise ConfigError("no element with this id in the file", where)
+        raise ConfigError(_missing(svg_path, path_id), where)
     if not isinstance(elem, svgelements.Shape):
         raise ConfigError(f"the element is a {type(elem).__name__}, not a path or shape",
                           where)

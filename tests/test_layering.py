@@ -22,7 +22,8 @@ ROOT = Path(__file__).resolve().parents[1]
 ON_TARGET = ("omr_fw.cli", "omr_fw.commands.run", "omr_fw.commands.safe_stop",
              "omr_fw.commands.host", "omr_fw.runtime.firmware", "omr_fw.tables",
              "omr_fw.controller", "omr_fw.busio", "omr_fw.doctor")
-FORBIDDEN = ("omr_fw.trajectory", "omr_fw.gains", "omr_fw.bake", "hil", "matplotlib")
+FORBIDDEN = ("omr_fw.trajectory", "omr_fw.gains", "omr_fw.bake", "hil", "matplotlib",
+             "svgelements")
 
 
 def test_the_on_target_path_loads_no_offline_maths_no_emulator_no_plots() -> None:

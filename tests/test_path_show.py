@@ -57,6 +57,8 @@ def test_the_rounded_rectangle_figures_match_the_path_and_the_bake(cli):
     assert printed == pytest.approx(tables.header["max_wheel_speed_rad_s"], abs=5e-4)
     assert printed >= wheels - 5e-4
     assert figure(res.out, "minimum radius") == pytest.approx(smallest_radius_m(segs), abs=1e-4)
+    # The tangent heading at the start of the first side, along +x, at the origin.
+    assert "start pose: x = 0.0000 m, y = 0.0000 m, heading 0.00°" in res.out
     assert figure(res.out, "joins") == 7
     joins = [line for line in res.out.splitlines() if line.startswith("  ")]
     assert len(joins) == 7
@@ -86,6 +88,7 @@ def test_what_the_bake_refuses_is_printed_after_the_figures(cli):
     res = cli("path", "show", "--config", RR, "--set", 'controller.design="paper"')
     assert res.code == 2        # as `config check` refuses it
     assert "duration: not baked" in res.out
+    assert "start pose: not baked" in res.out
     assert figure(res.out, "length") == pytest.approx(10 + 3 * np.pi, abs=2e-3)
     assert res.out.count(", refused") == 7
     assert res.out.rstrip().endswith("bake: refused")
@@ -117,6 +120,11 @@ def test_the_plot_is_a_png(cli, tmp_path):
               "--plot", str(refused))
     assert res.code == 2
     assert refused.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    nowhere = tmp_path / "missing" / "x.png"
+    res = cli("path", "show", "--config", EIGHT, "--plot", str(nowhere))
+    assert res.code == 2
+    assert res.err.strip().splitlines()[-1] == (
+        f"error: cannot write the plot (No such file or directory), {nowhere}")
 
 
 def test_without_matplotlib_the_plot_says_what_to_install(cli, tmp_path, monkeypatch):
@@ -137,3 +145,16 @@ def test_a_refusal_only_the_bake_finds_is_its_error_and_exit_code(cli):
     assert len(lines) == 1
     assert lines[0].startswith("error: the path has a straight segment or an inflection")
     assert lines[0].endswith("with --set: controller.zeta")
+
+
+def test_listing_the_commands_loads_neither_the_path_maths_nor_its_extras() -> None:
+    # `omr-fw run` builds the same parser, so the path command's module must stay light.
+    import subprocess
+
+    code = ("import sys\nfrom omr_fw.cli import build_parser\nbuild_parser(['run'])\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('svgelements', 'matplotlib') or m.startswith(('omr_fw.trajectory', "
+            "'omr_fw.bake', 'omr_fw.path_plot'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"

@@ -170,10 +170,13 @@ def _show(args: argparse.Namespace) -> int:
         out += [(f"duration: {tables.duration_s:.2f} s ({h['controller_design']} design, "
                 f"{h['time_scaling']} time scaling, {tables.rate_hz:g} Hz)"),
                 (f"maximum wheel speed: {h['max_wheel_speed_rad_s']:.3f} rad/s (limit "
-                f"{h['wheel_speed_limit_rad_s']:g} rad/s)")]
+                f"{h['wheel_speed_limit_rad_s']:g} rad/s)"),
+                (f"start pose: x = {float(tables.column('x_m')[0]):.4f} m, y = "
+                 f"{float(tables.column('y_m')[0]):.4f} m, heading "
+                 f"{math.degrees(float(tables.column('phi_rad')[0])):.2f}°")]
     else:
         out += ["duration: not baked (the bake refuses, below)",
-                "maximum wheel speed: not baked"]
+                "maximum wheel speed: not baked", "start pose: not baked"]
     out.append("minimum radius: " + ("∞ (straight)" if math.isinf(rho_min_m)
                                      else f"{rho_min_m:.4f} m"))
     out.append(f"joins: {len(path.joins)}")
@@ -201,7 +204,10 @@ def _show(args: argparse.Namespace) -> int:
     if args.plot:
         from omr_fw.path_plot import plot_path
 
-        plot_path(args.plot, path, arc, bends, tables)
+        try:
+            plot_path(args.plot, path, arc, bends, tables)
+        except OSError as exc:
+            raise UsageError(f"cannot write the plot ({exc.strerror})", args.plot) from None
         print(f"wrote {args.plot}")
     for line in refuse(found, where):
         print(line, file=sys.stderr)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 import math
 import sys
 import tomllib
@@ -212,3 +213,21 @@ def test_the_deviation_bound_is_an_upper_bound_on_an_ellipse():
         for q in BezierCurve(p).evaluate(np.linspace(0.0, 1.0, 65)):
             worst = max(worst, float(np.min(np.hypot(ex - q[0], ey - q[1]))))
     assert worst <= bound + 1e-6
+
+
+def test_an_imported_drawing_bakes_and_tracks_within_the_bars(cli, tmp_path):
+    # A 4.5 × 2.5 m track with 0.75 m corners, drawn in a 60 × 40 mm document: the improved
+    # design through the lockstep SIL on the default plant (simulated clock).
+    svg = drawing(tmp_path, '<rect id="track" x="5" y="5" width="45" height="25" rx="7.5"/>',
+                  w="60mm", h="40mm", vb='viewBox="0 0 60 40"')
+    out = tmp_path / "track.toml"
+    assert cli("path", "import", str(svg), "--path-id", "track", "--scale", "0.1",
+               "-o", str(out)).code == 0
+    res = cli("sim", "--plant", "default", "--design", "improved", "--config", str(out),
+              "--json")
+    assert res.code == 0, res.err
+    report = json.loads(res.out)
+    assert report["outcome"] == "finished", report
+    assert report["max_pos_err_m"] <= 0.005                   # the bar: 0.5 cm (0.052 cm)
+    assert report["max_heading_err_deg"] <= 0.2               # the bar: 0.2° (0.119°)
+    assert report["final_speed_m_s"] == 0.0

@@ -85,7 +85,7 @@ def _import(args: argparse.Namespace) -> int:
     except ImportError:
         raise UsageError("reading SVG needs svgelements: pip install 'omr-fw[svg]'",
                          "omr-fw path import") from None
-    from omr_fw.config import MAX_CONTROL_POINTS, MAX_SEGMENTS
+    from omr_fw.config import MAX_SEGMENTS
     from omr_fw.errors import ConfigError
     from omr_fw.trajectory.bezier import BezierCurve
     from omr_fw.trajectory.composite import CompositeCurve
@@ -108,7 +108,6 @@ def _import(args: argparse.Namespace) -> int:
     text = (f"# from {Path(args.svg).name}, path {args.path_id!r}, {scale:g} m per unit, "
             f"{len(got.segments_m)} segment(s){arcs}\n"
             f"[trajectory]\nsegments_m = [\n{rows},\n]\n")
-    assert max(len(s) for s in got.segments_m) <= MAX_CONTROL_POINTS   # degrees 1 to 3
     if args.output:
         try:
             Path(args.output).write_text(text, encoding="utf-8")

@@ -16,6 +16,8 @@ from typing import Any
 
 import pytest
 
+pytest.importorskip("distributed")      # the campaign extra (CI's dev install has it)
+
 from hil.campaign import worker
 from hil.campaign.dask_executor import LOOPBACK_SCHEDULER, DaskExecutor
 from hil.campaign.executor import LoopExecutor

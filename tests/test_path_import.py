@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytest.importorskip("svgelements")      # the svg extra (CI's dev install has it)
+
 from omr_fw.config import load_config
 from omr_fw.trajectory.bezier import BezierCurve
 

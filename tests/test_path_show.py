@@ -111,6 +111,7 @@ def test_a_configuration_problem_is_reported_like_config_check(cli):
 
 
 def test_the_plot_is_a_png(cli, tmp_path):
+    pytest.importorskip("matplotlib")   # the plot extra
     out = tmp_path / "eight.png"
     res = cli("path", "show", "--config", EIGHT, "--plot", str(out))
     assert res.code == 0, res.err

@@ -17,7 +17,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from hil.emulator import NS_PER_S, Emulator
+from hil.emulator import NS_PER_S
+from hil.odrive.emulator import AnyEmulator
 from hil.truth_log import TruthLog
 
 #: Default real-time step [s]: commands are applied within this of their arrival.
@@ -34,7 +35,7 @@ class RealtimeResult:
     wall_s: float
 
 
-def run_realtime(emulator: Emulator, *, duration_s: float | None = None,
+def run_realtime(emulator: AnyEmulator, *, duration_s: float | None = None,
                  stop: threading.Event | None = None, step_s: float = STEP_S,
                  truth_log: TruthLog | None = None,
                  clock: Callable[[], float] = time.monotonic,

@@ -21,7 +21,8 @@ import can
 
 from hil.commands._common import add_plant_args
 from hil.emulator import Emulator, snapshot
-from hil.plant_config import PlantConfig
+from hil.odrive.emulator import AnyEmulator, OdriveEmulator, odrive_settings
+from hil.plant_config import PlantConfig, resolve_motor_timeout_s
 from hil.realtime import STEP_S, run_realtime
 from hil.truth_log import TruthLog
 from omr_fw.cli_options import check_seed
@@ -127,19 +128,37 @@ def run_until_stopped(args: argparse.Namespace, loaded: tuple[Config, PlantConfi
     return bus
 
 
+def build_emulator(args: argparse.Namespace, loaded: tuple[Config, PlantConfig, float],
+                   bus: Any) -> tuple[AnyEmulator, float]:
+    """The plant side ``[motors] protocol`` names, and its motor command timeout [s].
+
+    ``odrive``: four CAN Simple drives set up as the configuration expects them (node IDs,
+    firmware), their watchdog at the plant's motor timeout; else the own protocol's emulator.
+    """
+    cfg, plant, rate = loaded
+    pose = _start_pose(args, cfg)
+    if cfg.motors.protocol == "odrive":
+        timeout_s = resolve_motor_timeout_s(plant, rate, cfg)
+        return OdriveEmulator(cfg, plant, bus, initial_pose=pose, seed=args.seed,
+                              db=load_dbc_for(cfg.bus),
+                              settings=odrive_settings(cfg, timeout_s)), timeout_s
+    emulator = Emulator(cfg, plant, bus, rate_hz=rate, initial_pose=pose, seed=args.seed,
+                        db=load_dbc_for(cfg.bus))
+    return emulator, emulator.motor_timeout_s
+
+
 def serve(args: argparse.Namespace, loaded: tuple[Config, PlantConfig, float], bus: Any,
-          log_file: TextIO | None) -> Emulator:
+          log_file: TextIO | None) -> AnyEmulator:
     """Run the emulator on ``bus`` in real time until a signal or ``--duration``.
 
     After the last step the commands that arrived meanwhile are applied, so that the final
     state printed (enabled or not, setpoints in force) includes a disable sent just before
     the stop.
     """
-    cfg, plant, rate = loaded
-    emulator = Emulator(cfg, plant, bus, rate_hz=rate, initial_pose=_start_pose(args, cfg),
-                        seed=args.seed, db=load_dbc_for(cfg.bus))
-    print(f"omr-hil: emulating on {bus.channel_info} (plant {args.plant}, seed "
-          f"{args.seed}, motor timeout {emulator.motor_timeout_s:g} s); "
+    emulator, timeout_s = build_emulator(args, loaded, bus)
+    what = "ODrive drives, " if isinstance(emulator, OdriveEmulator) else ""
+    print(f"omr-hil: emulating on {bus.channel_info} ({what}plant {args.plant}, seed "
+          f"{args.seed}, motor timeout {timeout_s:g} s); "
           f"{'Ctrl-C' if args.duration is None else f'{args.duration:g} s'} to stop",
           file=sys.stderr)
     stop = threading.Event()
@@ -154,7 +173,7 @@ def serve(args: argparse.Namespace, loaded: tuple[Config, PlantConfig, float], b
     return emulator
 
 
-def print_final(emulator: Emulator) -> None:
+def print_final(emulator: AnyEmulator) -> None:
     """The emulator's counters, then whether the motors are enabled and the setpoints."""
     for key, value in snapshot(emulator.stats).items():
         print(f"{key}: {value}")

@@ -11,6 +11,12 @@ Events at one instant: watchdog expiries, pose samples, then frames (heartbeats,
 estimates, pose, each group in frame-ID order). Encoder estimates are the plant's exact speed
 and angle: the omr encoder model (quantisation, speed noise) is the own protocol's feedback and
 does not apply to an ODrive's float estimates. An RTR request is answered at once.
+
+On python-can's ``udp_multicast`` every process receives its own datagrams too (a CAN
+controller never does): there the emulator recognises the exact copies of what it sent
+(:class:`omr_fw.protocol.own_echo.OwnEchoes`, each send explaining one echo) and skips them, so
+its own heartbeats do not reach its axes as frames to the node (on 0.5 any such frame would
+feed the watchdog).
 """
 
 from __future__ import annotations
@@ -32,8 +38,10 @@ from hil.plant import Plant, Truth
 from hil.plant_config import PlantConfig
 from hil.pose_source import PoseSource
 from hil.robot import offset_pose
+from omr_fw.busio import echoes_own_frames
 from omr_fw.config import Config
 from omr_fw.protocol.dbc import load_dbc
+from omr_fw.protocol.own_echo import OwnEchoes
 
 
 @dataclass(eq=False)
@@ -93,6 +101,11 @@ class OdriveEmulator:
         self.send_errors = 0
         self.frames_received = 0
         self.rtr_answered = 0
+        #: On a bus that hands our own frames back (udp_multicast): what we sent, per ID.
+        self._echoes = (OwnEchoes({m.arbitration_id for c in self._cyclic for m in c.messages})
+                        if echoes_own_frames(bus) else None)
+        #: Own frames handed back by the bus and skipped.
+        self.own_echoes = 0
 
     def _publisher(self, cmd: int, period_ms: int, payload: str) -> _Cyclic:
         axes = self.axes.axes
@@ -129,7 +142,11 @@ class OdriveEmulator:
         """Drain the bus without blocking and act on every frame now (answering RTRs)."""
         now_ns = self._plant.t_ns
         axes = self.axes
+        echoes = self._echoes
         while (msg := self.bus.recv(timeout=0)) is not None:
+            if echoes is not None and echoes.take(msg.arbitration_id, msg.data):
+                self.own_echoes += 1
+                continue
             self.frames_received += 1
             fid = msg.arbitration_id
             if msg.is_extended_id or msg.is_error_frame or msg.is_fd or not axes.handles(fid):
@@ -313,6 +330,9 @@ class OdriveEmulator:
             self.bus.send(msg)
         except can.CanError:
             self.send_errors += 1
+            return
+        if self._echoes is not None:
+            self._echoes.note(msg.arbitration_id, msg.data)
 
 
 def odrive_settings(cfg: Config, watchdog_timeout_s: float) -> OdriveSettings:

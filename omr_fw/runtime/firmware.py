@@ -277,7 +277,8 @@ class Firmware:
         #: Where a None from recv(0) may not mean "empty": whether frames still wait.
         self._rx_pending = rx_pending_probe(bus)
         #: On a bus that hands our own frames back unmarked (udp_multicast): what we sent.
-        self._echoes = OwnEchoes(self._own_codecs) if echoes_own_frames(bus) else None
+        self._echoes = (OwnEchoes((*self._own_codecs, *self.motors.tx_frame_ids))
+                        if echoes_own_frames(bus) else None)
         #: Whether ``is_rx = False`` marks this process's own frames (busio.marks_own_frames).
         self._own_marked = marks_own_frames(bus)
         self._pose_samples_seen = 0

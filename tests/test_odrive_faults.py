@@ -185,7 +185,8 @@ def test_a_latched_drive_error_is_a_motor_fault_naming_the_drive(
     assert f["fault"] == "motor_fault"
     # The heartbeat after the error (100 ms cycle) carries it; the firmware faults in that tick.
     assert f["fault_at_s"] == pytest.approx(5.1)
-    assert described == [f"wheel 4 (node 4): axis error 0x{bits:08X}, state 1"]
+    assert described == [f"wheel 4 (node 4): axis error 0x{bits:08X}, state IDLE"]
+    assert r["motor_fault_detail"] == described[0]      # what the firmware took on the fault
 
 
 def test_a_watchdog_expiry_latches_and_is_reported() -> None:

@@ -140,7 +140,7 @@ def test_enabled_needs_four_fresh_closed_loop_heartbeats_without_error() -> None
     link.accept(fid(3, HEARTBEAT), beat(0x01000000, 1), 32)
     assert not link.motors_enabled()
     assert link.motors_faulted()
-    assert link.describe_fault() == "wheel 3 (node 3): axis error 0x01000000, state 1"
+    assert link.describe_fault() == "wheel 3 (node 3): axis error 0x01000000, state IDLE"
 
 
 def test_a_node_id_that_holds_the_firmwares_own_frames_is_refused() -> None:

@@ -278,7 +278,8 @@ def stop_line(fw: Any, overruns: int) -> str:
     The overruns (ticks the loop skipped because it was a whole period late) are given beside
     them, so that a rejection can be set against the stalls that explain it. The other nonzero
     counters (halves without a partner, receive errors, own echoes) follow as
-    extra counts.
+    extra counts. Under a MotorFault the line ends with the controllers' own report of it
+    (which wheel, which error), as it was when the fault latched.
     """
     from omr_fw.protocol.e2e import RxStatus
 
@@ -295,6 +296,9 @@ def stop_line(fw: Any, overruns: int) -> str:
         line += f", extra counts ({', '.join(extra)})"
     if fw.blackbox_written:
         line += f", black box {fw.blackbox_written}"
+    detail = fw.status().motor_fault_detail
+    if detail:
+        line += f"; motor fault: {detail}"
     return line
 
 

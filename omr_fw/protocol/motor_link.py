@@ -156,6 +156,26 @@ class MotorLink(Protocol):
         ...
 
 
+def describe_fault(link: MotorLink) -> str:
+    """Which controllers report an error, in the protocol's words, for a MotorFault's message.
+
+    A backend may define ``describe_fault() -> str`` of its own (optional: not a member of
+    :class:`MotorLink`); else every wheel whose :meth:`MotorLink.describe_wheel` names an error.
+    When none does (the fault is the loop's own judgement: a motor not enabled while driving, a
+    wheel that does not turn), every wheel's state is given instead, so the message still says
+    which controller stopped.
+    """
+    own = getattr(link, "describe_fault", None)
+    if callable(own):
+        return str(own())
+    reports = [link.describe_wheel(i) for i in range(4)]
+    errors = [f"wheel {i + 1} ({r.where}): {r.error}" for i, r in enumerate(reports) if r.error]
+    if errors:
+        return "; ".join(errors)
+    return "no controller reports an error (" + ", ".join(
+        f"wheel {i + 1} ({r.where}) {r.state}" for i, r in enumerate(reports)) + ")"
+
+
 def motor_link_class(name: str) -> type[Any]:
     """The backend class of motor protocol ``name``, its module imported now.
 

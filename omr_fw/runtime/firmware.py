@@ -97,6 +97,7 @@ from omr_fw.protocol.frame_buffer import FrameBuffer, TxMessage
 from omr_fw.protocol.host_link import HostCommandReceiver, StatusTransmitter
 from omr_fw.protocol.inbox import Inbox
 from omr_fw.protocol.motor_link import MotorLink, open_motor_link
+from omr_fw.protocol.motor_link import describe_fault as describe_motor_fault
 from omr_fw.protocol.own_echo import OwnEchoes
 from omr_fw.protocol.pose_rx import PoseReceiver
 from omr_fw.runtime import blackbox as bb
@@ -305,6 +306,9 @@ class Firmware:
         self._tol_m = cfg.start.position_tolerance_m
         self._tol_rad = math.radians(cfg.start.heading_tolerance_deg)
         self.blackbox_written: Path | None = None
+        #: Which controllers reported what when the last MotorFault latched (the motor link's
+        #: words, taken once on that transition; "" before any).
+        self.motor_fault_detail = ""
         self._autostart = False
         self._autostart_command = _CMD_START
 
@@ -326,7 +330,8 @@ class Firmware:
             pose_ages_rejected=est.ages_rejected, host_rate_limited=self.host_rx.rate_limited,
             motor_worst_rad_s=self.motor_mon.worst_rad_s, slip_worst_m_s=self.slip_mon.worst_m_s,
             path_worst_m=self.path_mon.worst_m, path_worst_rad=self.path_mon.worst_rad,
-            blackbox_written=self.blackbox_written, blackbox_error=self.blackbox_error)
+            blackbox_written=self.blackbox_written, blackbox_error=self.blackbox_error,
+            motor_fault_detail=self.motor_fault_detail if sm.fault == Fault.MOTOR_FAULT else "")
 
     @property
     def enable_sent(self) -> bool:
@@ -684,6 +689,8 @@ class Firmware:
         r[bb.RX_REJECTED] = self.inbox.rejected_total
         self.blackbox.record(r)
         if sm.changed and sm.state in _LATCHED_STATES:
+            if sm.fault == Fault.MOTOR_FAULT:
+                self.motor_fault_detail = describe_motor_fault(self.motors)
             self.write_fault_dump()
 
     # ------------------------------------------------------------------ exit

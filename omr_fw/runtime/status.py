@@ -60,3 +60,5 @@ class FirmwareStatus(NamedTuple):
     #: The last black-box file written (None: none yet) and why the last dump failed ("").
     blackbox_written: Path | None
     blackbox_error: str
+    #: Under a MotorFault: which controllers reported what when it latched ("" otherwise).
+    motor_fault_detail: str = ""

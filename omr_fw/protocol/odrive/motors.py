@@ -317,11 +317,27 @@ class OdriveMotorLink:
         return self._traffic
 
     def describe_fault(self) -> str:
-        """Which drives report an axis error, by wheel and node, with the error bits (hex)."""
-        parts = [f"wheel {i + 1} (node {n}): axis error 0x{self.axis_error[i]:08X}, state "
-                 f"{self.status[i]}" for i, n in enumerate(self.node_ids) if self.axis_error[i]]
-        return "; ".join(parts) if parts else "no axis error"
+        """Which drives report an axis error: wheel, node, error bits (hex), state by name.
 
+        When none does, the drives whose heartbeat is stale (:meth:`heartbeats_fresh`'s limit
+        behind the newest frame), else every drive's heartbeat state (one that dropped out of
+        closed loop without an error).
+        """
+        reports = [self.describe_wheel(i) for i in range(4)]
+        parts = [f"wheel {i + 1} ({r.where}): {r.error}, state {r.state}"
+                 for i, r in enumerate(reports) if r.error]
+        if parts:
+            return "; ".join(parts)
+        hb = self.heartbeat_tick
+        stale = [f"wheel {i + 1} ({r.where}): " + (
+            f"heartbeat stale ({self._newest_tick - hb[i]} ticks behind the newest frame, "
+            f"last state {r.state})" if hb[i] >= 0 else r.state)
+            for i, r in enumerate(reports)
+            if hb[i] < 0 or self._newest_tick - hb[i] > self.heartbeat_limit_ticks]
+        if stale:
+            return "; ".join(stale)
+        return "no drive reports an axis error (" + ", ".join(
+            f"wheel {i + 1} ({r.where}) {r.state}" for i, r in enumerate(reports)) + ")"
 
     def describe_wheel(self, wheel: int) -> WheelReport:
         """Wheel index ``wheel``: its node, its heartbeat's axis state by name, its axis error."""

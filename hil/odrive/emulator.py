@@ -81,7 +81,10 @@ class OdriveEmulator:
         self.axes = OdriveAxes(self.settings, self._plant.drives,
                                [w.gear_ratio for w in wheels], [w.direction for w in wheels])
         self.axes.arm_watchdogs(0)
-        (pose_noise,) = streams(seed, 1)
+        # The own emulator's two children, the pose stream second: one seed gives both
+        # backends the same pose noise, so their tracking is compared on one realisation
+        # (the first child, the own protocol's wheel-speed noise, has no use here).
+        _speed_noise, pose_noise = streams(seed, 2)
         self._pose = PoseSource(self.db, plant, pose_noise)
         self._cyclic: list[_Cyclic] = []
         s = self.settings

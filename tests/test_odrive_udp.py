@@ -11,6 +11,7 @@ itself unless the process sees only ``lo``.
 from __future__ import annotations
 
 import importlib.util
+import re
 import shutil
 import socket
 import subprocess
@@ -23,6 +24,7 @@ from tests.realbus import (
     EMULATOR_STEP_S,
     MOVE_LIMIT_S,
     START_LIMIT_S,
+    CpuShare,
     Proc,
     Processes,
     TruthFollower,
@@ -74,7 +76,7 @@ def test_odrive_udp_in_a_loopback_only_namespace(capsys: pytest.CaptureFixture[s
                          capture_output=True, text=True, cwd=_HERE.parents[1], timeout=600)
     summary = res.stdout.strip().splitlines()[-1] if res.stdout.strip() else ""
     assert res.returncode == 0, res.stdout + res.stderr
-    assert "3 passed" in summary, res.stdout + res.stderr
+    assert "4 passed" in summary, res.stdout + res.stderr
     assert "skipped" not in summary, res.stdout + res.stderr
     for line in res.stdout.splitlines():
         at = line.find("odrive on udp_multicast")
@@ -132,6 +134,8 @@ def test_udp_firmware_drives_the_emulated_odrive_robot(
             str(tmp_path / "blackbox.csv"), *set_args(), *ODRIVE]))
         wait_for("the firmware's loop", has_line(fw, "running; SIGINT"), run.procs,
                  START_LIMIT_S)
+        cpu = CpuShare(fw, emu)
+        cpu.start()
         follower = TruthFollower(truth)
         wait_for("the emulator's truth log", lambda: bool(follower.poll()), run.procs,
                  START_LIMIT_S)
@@ -139,12 +143,13 @@ def test_udp_firmware_drives_the_emulated_odrive_robot(
         wait_for(f"robot {DRIVE_M} m from its start",
                  lambda: follower.distance_from_start_m() >= DRIVE_M, run.procs,
                  START_LIMIT_S + MOVE_LIMIT_S)
+        shares = cpu.shares()
         assert fw.signal_and_wait() == 0, fw.text()
         assert emu.signal_and_wait() == 0, emu.text()
     stop = firmware_stop_line(fw)
     assert (stop["state"], stop["fault"]) == ("RUNNING", "NONE"), fw.text()
     # Only what a stall of either process explains (a pose counter jump), nothing else.
-    rejections = judge_rejections(stop, pace(stop, emu.out, EMULATOR_STEP_S, (0.0, 0.0)))
+    rejections = judge_rejections(stop, pace(stop, emu.out, EMULATOR_STEP_S, shares))
     assert emulator_final(emu).startswith("final: motors disabled"), emu.text()
     # The drives' watchdog never tripped: every setpoint got through, no own echo fed it.
     assert any(line == "timeouts: 0" for line in emu.out), emu.text()
@@ -171,3 +176,37 @@ def test_udp_motors_scan_finds_the_four_emulated_drives(
         assert sum(f"wheel {n} (node {n}): IDLE" in line for line in nodes) == 1, scan.stdout
     assert not any("never heard" in line for line in nodes), scan.stdout
     report(capsys, f"odrive on udp_multicast {GROUP}: motors scan: " + "; ".join(nodes))
+
+
+_IDENTIFIED = re.compile(r"^wheel 1: lag (?P<lag_ms>[\d.]+) ms, acceleration "
+                         r"(?P<accel>[\d.]+) rad/s\^2")
+
+
+@needs_namespace
+def test_udp_motors_test_and_identify_against_the_emulated_drives(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """``motors test`` finds wheel 2 following its setpoint; ``motors identify`` measures the
+    emulated plant's lag (``plant.motor_lag_s`` 50 ms) and acceleration limit (60 rad/s²)."""
+    # At 100 Hz (the real-bus runs' 20 Hz would sample the 50 ms lag only once per period).
+    bus = [*BUS, *set_args(), *ODRIVE, "--set", "controller.rate_hz=100"]
+    with Processes() as run:
+        emu = run.add(Proc("omr-hil emulate", [
+            script("omr-hil"), "emulate", *bus, "--step", "0.005"]))
+        wait_for("the emulator", has_line(emu, "ODrive drives"), run.procs, START_LIMIT_S)
+        test = subprocess.run([script("omr-fw"), "motors", "test", *bus, "--wheel", "2",
+                               "--i-am-on-blocks"], check=False, capture_output=True,
+                              text=True, timeout=START_LIMIT_S)
+        ident = subprocess.run([script("omr-fw"), "motors", "identify", *bus, "--wheel", "1",
+                                "--i-am-on-blocks"], check=False, capture_output=True,
+                               text=True, timeout=START_LIMIT_S)
+        assert emu.signal_and_wait() == 0, emu.text()
+    assert test.returncode == 0, test.stdout + test.stderr
+    assert any(line.startswith("ok      wheel 2 follows its setpoint")
+               for line in test.stdout.splitlines()), test.stdout
+    assert ident.returncode == 0, ident.stdout + ident.stderr
+    m = next(filter(None, map(_IDENTIFIED.match, ident.stdout.splitlines())), None)
+    assert m is not None, ident.stdout
+    # Within 10 %: both processes run in real time on a shared machine (measured: exact).
+    assert float(m["lag_ms"]) == pytest.approx(50.0, rel=0.1), ident.stdout
+    assert float(m["accel"]) == pytest.approx(60.0, rel=0.1), ident.stdout
+    report(capsys, f"odrive on udp_multicast {GROUP}: motors identify: {m.group(0)}")

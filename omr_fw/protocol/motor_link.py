@@ -79,6 +79,10 @@ class MotorLink(Protocol):
     ``speed_rad_s`` (wheel speed as on the bus [rad/s]), ``position_counts``, ``status`` (the
     protocol's own status code, for the black box and diagnostics) and ``rx_tick`` (loop tick
     of the last accepted feedback frame, -1 = never; freshness is the loop's judgement).
+
+    Optional, not a member: ``describe_fault() -> str``, the backend's own account of a
+    MotorFault (which controller, which error), read once when the fault latches through
+    :func:`describe_fault`, which falls back to :meth:`describe_wheel` without it.
     """
 
     #: Arbitration IDs whose frames :meth:`accept` consumes (the inbox routes them here).

@@ -80,6 +80,10 @@ class MotorLink(Protocol):
     ``speed_rad_s`` (wheel speed as on the bus [rad/s]), ``position_counts``, ``status`` (the
     protocol's own status code, for the black box and diagnostics) and ``rx_tick`` (loop tick
     of the last accepted feedback frame, -1 = never; freshness is the loop's judgement).
+
+    Optional, not a member: ``describe_fault() -> str``, the backend's own account of a
+    MotorFault (which controller, which error), read once when the fault latches through
+    :func:`describe_fault`, which falls back to :meth:`describe_wheel` without it.
     """
 
     #: Arbitration IDs whose frames :meth:`accept` consumes (the inbox routes them here).
@@ -155,6 +159,26 @@ class MotorLink(Protocol):
     def bus_traffic(self) -> tuple[Traffic, ...]:
         """Every frame of this protocol on the bus, both directions, with its rate (bus load)."""
         ...
+
+
+def describe_fault(link: MotorLink) -> str:
+    """Which controllers report an error, in the protocol's words, for a MotorFault's message.
+
+    A backend may define ``describe_fault() -> str`` of its own (optional: not a member of
+    :class:`MotorLink`); else every wheel whose :meth:`MotorLink.describe_wheel` names an error.
+    When none does (the fault is the loop's own judgement: a motor not enabled while driving, a
+    wheel that does not turn), every wheel's state is given instead, so the message still says
+    which controller stopped.
+    """
+    own = getattr(link, "describe_fault", None)
+    if callable(own):
+        return str(own())
+    reports = [link.describe_wheel(i) for i in range(4)]
+    errors = [f"wheel {i + 1} ({r.where}): {r.error}" for i, r in enumerate(reports) if r.error]
+    if errors:
+        return "; ".join(errors)
+    return "no controller reports an error (" + ", ".join(
+        f"wheel {i + 1} ({r.where}) {r.state}" for i, r in enumerate(reports)) + ")"
 
 
 def motor_link_class(name: str) -> type[Any]:

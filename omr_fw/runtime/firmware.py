@@ -97,6 +97,7 @@ from omr_fw.protocol.frame_buffer import FrameBuffer, TxMessage
 from omr_fw.protocol.host_link import HostCommandReceiver, StatusTransmitter
 from omr_fw.protocol.inbox import Inbox
 from omr_fw.protocol.motor_link import MotorLink, open_motor_link
+from omr_fw.protocol.motor_link import describe_fault as describe_motor_fault
 from omr_fw.protocol.own_echo import OwnEchoes
 from omr_fw.protocol.pose_rx import PoseReceiver
 from omr_fw.runtime import blackbox as bb
@@ -277,7 +278,8 @@ class Firmware:
         #: Where a None from recv(0) may not mean "empty": whether frames still wait.
         self._rx_pending = rx_pending_probe(bus)
         #: On a bus that hands our own frames back unmarked (udp_multicast): what we sent.
-        self._echoes = OwnEchoes(self._own_codecs) if echoes_own_frames(bus) else None
+        self._echoes = (OwnEchoes((*self._own_codecs, *self.motors.tx_frame_ids))
+                        if echoes_own_frames(bus) else None)
         #: Whether ``is_rx = False`` marks this process's own frames (busio.marks_own_frames).
         self._own_marked = marks_own_frames(bus)
         self._pose_samples_seen = 0
@@ -304,6 +306,9 @@ class Firmware:
         self._tol_m = cfg.start.position_tolerance_m
         self._tol_rad = math.radians(cfg.start.heading_tolerance_deg)
         self.blackbox_written: Path | None = None
+        #: Which controllers reported what when the last MotorFault latched (the motor link's
+        #: words, taken once on that transition; "" before any).
+        self.motor_fault_detail = ""
         self._autostart = False
         self._autostart_command = _CMD_START
 
@@ -325,7 +330,8 @@ class Firmware:
             pose_ages_rejected=est.ages_rejected, host_rate_limited=self.host_rx.rate_limited,
             motor_worst_rad_s=self.motor_mon.worst_rad_s, slip_worst_m_s=self.slip_mon.worst_m_s,
             path_worst_m=self.path_mon.worst_m, path_worst_rad=self.path_mon.worst_rad,
-            blackbox_written=self.blackbox_written, blackbox_error=self.blackbox_error)
+            blackbox_written=self.blackbox_written, blackbox_error=self.blackbox_error,
+            motor_fault_detail=self.motor_fault_detail if sm.fault == Fault.MOTOR_FAULT else "")
 
     @property
     def enable_sent(self) -> bool:
@@ -685,6 +691,8 @@ class Firmware:
         r[bb.RX_REJECTED] = self.inbox.rejected_total
         self.blackbox.record(r)
         if sm.changed and sm.state in _LATCHED_STATES:
+            if sm.fault == Fault.MOTOR_FAULT:
+                self.motor_fault_detail = describe_motor_fault(self.motors)
             self.write_fault_dump()
 
     # ------------------------------------------------------------------ exit

@@ -60,6 +60,7 @@ from hil.plant_config import PlantConfig, resolve_motor_timeout_s, validate_plan
 from omr_fw.config import Config
 from omr_fw.errors import ConfigError, UsageError
 from omr_fw.protocol.dbc import dbc_sha256_of, load_dbc_for, source_cycles
+from omr_fw.protocol.motor_link import motor_link_class
 from omr_fw.runtime.firmware import Firmware
 from omr_fw.runtime.states import Refusal, State
 from omr_fw.runtime.status import FirmwareStatus
@@ -149,6 +150,10 @@ class SilResult:
     series: Series | None = None
 
 
+#: Motor protocols whose own emulator the SIL runs (the own one answers every other backend
+#: that speaks the DBC's motor frames).
+_EMULATED_PROTOCOLS = ("omr", "odrive")
+
 class Rig:
     """Firmware, emulator, fault machinery and buses on one simulated clock, one tick a step.
 
@@ -166,9 +171,13 @@ class Rig:
         0 at tick 0), on the virtual :attr:`channel`; ``blackbox_path``: the firmware's black
         box (its exit dump; fault dumps beside it).
         """
-        if cfg.motors.protocol not in ("omr", "odrive"):
+        if cfg.motors.protocol not in _EMULATED_PROTOCOLS and hasattr(
+                motor_link_class(cfg.motors.protocol), "from_config"):
+            # A backend built from the configuration speaks frames of its own, which only its
+            # own emulator answers; any other speaks the DBC's, which the own emulator answers.
             raise ConfigError(f"the SIL has no plant for the {cfg.motors.protocol} motor "
-                              "protocol (omr and odrive only)", "motors.protocol")
+                              f"protocol ({' and '.join(_EMULATED_PROTOCOLS)} only)",
+                              "motors.protocol")
         refuse_inapplicable(inject, cfg.motors.protocol)
         self.cfg = cfg
         self.plant = plant

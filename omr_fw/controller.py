@@ -45,7 +45,7 @@ import numpy as np
 
 from omr_fw.angles import wrap_angle_rad
 from omr_fw.errors import TablesError
-from omr_fw.kinematics import MecanumKinematics
+from omr_fw.kinematics import MecanumKinematics, saturate_jointly
 
 #: Table columns the control law reads, in the order it unpacks them.
 REQUIRED_COLUMNS = ("x_m", "y_m", "phi_rad", "vx_m_s", "vy_m_s", "omega_rad_s",
@@ -169,17 +169,7 @@ class LtvController:
 
     def _limit(self, out: list[float]) -> None:
         """Saturate all four together, then rate-limit the change of all four together."""
-        peak = max(abs(out[0]), abs(out[1]), abs(out[2]), abs(out[3]))
-        limit = self._speed_limit
-        if peak > limit:
-            scale = limit / peak
-            out[0] *= scale
-            out[1] *= scale
-            out[2] *= scale
-            out[3] *= scale
-            self.saturated = True
-        else:
-            self.saturated = False
+        self.saturated = saturate_jointly(out, self._speed_limit)
         prev = self._prev
         step_max = self._rate_limit_per_tick
         if step_max > 0.0:

@@ -96,3 +96,21 @@ class MecanumKinematics:
     def forward_matrix(self) -> npt.NDArray[np.float64]:
         """The 3×4 pseudo-inverse J⁺ (body velocity = J⁺ @ wheel speeds)."""
         return np.array([self._fx, self._fy, self._fw], dtype=np.float64)
+
+
+def saturate_jointly(out_rad_s: list[float], limit_rad_s: float) -> bool:
+    """Scale all four wheel speeds by one factor so that none exceeds ``limit_rad_s``.
+
+    One factor keeps the ratios of the wheels, and so the direction of the body velocity and
+    its curvature: clipping wheels one by one would turn the robot off its course. Returns
+    whether it scaled.
+    """
+    peak = max(abs(out_rad_s[0]), abs(out_rad_s[1]), abs(out_rad_s[2]), abs(out_rad_s[3]))
+    if not peak > limit_rad_s:     # written so: a NaN peak is left to the caller's check
+        return False
+    scale = limit_rad_s / peak
+    out_rad_s[0] *= scale
+    out_rad_s[1] *= scale
+    out_rad_s[2] *= scale
+    out_rad_s[3] *= scale
+    return True

@@ -30,7 +30,8 @@ from omr_fw.runtime.firmware import Firmware
 
 def test_the_filter_passes_exactly_what_the_dbc_addresses_to_the_firmware() -> None:
     ids = firmware_rx_ids(load_dbc())
-    assert ids == (0x010, 0x181, 0x182, 0x183, 0x184, 0x191, 0x192)  # HostCommand, WheelFb, Pose
+    # HostCommand, HostVelocity, WheelFb, Pose
+    assert ids == (0x010, 0x011, 0x181, 0x182, 0x183, 0x184, 0x191, 0x192)
     assert firmware_rx_filters(load_dbc()) == [
         {"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
 
@@ -38,12 +39,13 @@ def test_the_filter_passes_exactly_what_the_dbc_addresses_to_the_firmware() -> N
 def test_the_filter_ids_are_the_ids_the_firmware_consumes() -> None:
     """The DBC's receivers and the firmware's receivers agree: a new motor protocol module
     consuming other IDs would have to be reflected in the DBC (or this filter drops its
-    feedback)."""
+    feedback). HostVelocity (0x011) has no receiver in this firmware: it passes the filter and
+    is counted unhandled."""
     cfg = load_config(None, ["controller.rate_hz=10"])
     bus = can.Bus(interface="virtual", channel=f"flt-{uuid.uuid4().hex}")
     try:
         fw = Firmware(cfg, bake(cfg), bus)
-        consumed = {*fw.motors.frame_ids, *fw.pose_rx.frame_ids, *fw.host_rx.frame_ids}
+        consumed = {*fw.motors.frame_ids, *fw.pose_rx.frame_ids, *fw.host_rx.frame_ids, 0x011}
     finally:
         bus.shutdown()
     assert consumed == set(firmware_rx_ids(fw.db))
@@ -69,7 +71,8 @@ def test_open_bus_applies_the_filters_from_the_first_frame() -> None:
             got.append((m.arbitration_id, m.is_extended_id))
         assert got == [(0x181, False), (0x010, False)]
         assert describe_filters(bus, filters) == (
-            "7 IDs (0x010, 0x181, 0x182, 0x183, 0x184, 0x191, 0x192), in python-can (user space)")
+            "8 IDs (0x010, 0x011, 0x181, 0x182, 0x183, 0x184, 0x191, 0x192), in python-can "
+            "(user space)")
     finally:
         bus.shutdown()
         sender.shutdown()
@@ -98,8 +101,8 @@ def tables(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.mark.parametrize(("flag", "expected"), [
-    ("--kernel-filter", ("receive filter: 7 IDs (0x010, 0x181, 0x182, 0x183, 0x184, 0x191, "
-                         "0x192), in python-can (user space)")),
+    ("--kernel-filter", ("receive filter: 8 IDs (0x010, 0x011, 0x181, 0x182, 0x183, 0x184, "
+                         "0x191, 0x192), in python-can (user space)")),
     ("--no-kernel-filter", "receive filter: none")])
 def test_run_reports_the_receive_filter(cli: Any, tables: Path, tmp_path: Path, flag: str,
                                         expected: str) -> None:

@@ -144,13 +144,13 @@ def test_watch_prints_one_line_per_frame(cli: Cli, channel: str) -> None:
     bad.data[4] ^= 0xFF
     frames = [
         fw_frame("FwStatus", 0, Fw_State=2, Fw_FaultCode=0, Fw_StartRefusal=0,
-                 Fw_DbcVersion=2, Fw_Tick=1234),
+                 Fw_DbcVersion=3, Fw_Tick=1234),
         can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False),  # not ours
         fw_frame("FwTelemetry", 0, Fw_PosErr=0.0123, Fw_HeadingErr=-0.5, Fw_Progress=45.5,
                  Fw_Overruns=2),
         bad,
         fw_frame("FwStatus", 1, Fw_State=5, Fw_FaultCode=2, Fw_StartRefusal=3,
-                 Fw_DbcVersion=2, Fw_Tick=1244),
+                 Fw_DbcVersion=3, Fw_Tick=1244),
     ]
     thread = send_when_watched(channel, frames)
     result = cli("host", "watch", "-i", "virtual", "-c", channel, "--count", "4",
@@ -158,10 +158,10 @@ def test_watch_prints_one_line_per_frame(cli: Cli, channel: str) -> None:
     thread.join(5)
     assert result.code == 0, result.err
     assert result.out.splitlines() == [
-        "FwStatus    state=Running fault=None refusal=None tick=1234 dbc=2",
+        "FwStatus    state=Running fault=None refusal=None tick=1234 dbc=3",
         "FwTelemetry pos_err=0.0123 m heading_err=-0.500 deg progress=45.5 % overruns=2",
         "FwStatus    rejected: bad_crc",
-        "FwStatus    state=Fault fault=FeedbackTimeout refusal=NoPose tick=1244 dbc=2",
+        "FwStatus    state=Fault fault=FeedbackTimeout refusal=NoPose tick=1244 dbc=3",
     ]
 
 

@@ -25,6 +25,10 @@ def sm_in(state: State) -> StateMachine:
     if state in (State.FAULT, State.EMERGENCY_STOP) and state == State.EMERGENCY_STOP:
         sm.step(TickInputs(command=Command.EMERGENCY_STOP))
         return sm
+    if state == State.VELOCITY:
+        sm.step(ready(velocity_request=True))
+        sm.step(ready(motors_enabled=True))
+        return sm
     sm.step(ready(command=Command.START))
     assert sm.state == State.ARMED
     if state == State.ARMED:

@@ -1,4 +1,4 @@
-"""The firmware's state machine: idle -> armed -> running -> finished, plus stop, fault, e-stop.
+"""The firmware's state machine: idle -> armed -> running -> finished, velocity mode, stop, faults.
 
 Pure logic on one tick's inputs; the loop shell feeds it and acts on the result. Values match the
 DBC's ``Fw_State``, ``Fw_FaultCode`` and ``Fw_StartRefusal`` value tables (a test checks them).
@@ -31,6 +31,14 @@ Rules:
 * Stop: ARMED -> IDLE; RUNNING -> STOPPING (ramp to zero) -> IDLE once the setpoints are zero.
 * RUNNING -> FINISHED after the last table row.
 * Idle, finished, fault and e-stop send zero setpoints and keep the motors disabled.
+* Velocity mode (``[drive] velocity_mode``): a HostVelocity frame in IDLE (``velocity_request``)
+  is judged like a Start without the start-pose checks (FaultLatched, TooSoonAfterReset,
+  NoPose, NoFeedback), and ARMED then leads to VELOCITY instead of RUNNING. HostVelocity frames
+  in any other state change nothing: a mission is not steered by a host. In VELOCITY (or while
+  arming for it) a command older than ``[drive] velocity_timeout_s`` (``velocity_stale``) or a
+  Stop -> STOPPING (the same controlled ramp as a mission's Stop) -> IDLE; a stale command is
+  no fault, and a fault or EmergencyStop is handled as in every motion state. A stale command
+  while still arming for velocity -> IDLE at once (nothing was moving).
 """
 
 from __future__ import annotations
@@ -49,6 +57,7 @@ class State(IntEnum):
     STOPPING = 4
     FAULT = 5
     EMERGENCY_STOP = 6
+    VELOCITY = 7
 
 
 class Fault(IntEnum):
@@ -95,7 +104,7 @@ class Command(IntEnum):
     START_AT_START_POSE = 6
 
 
-MOTION_STATES = frozenset({State.ARMED, State.RUNNING, State.STOPPING})
+MOTION_STATES = frozenset({State.ARMED, State.RUNNING, State.STOPPING, State.VELOCITY})
 
 # Module-level aliases of the members the per-tick code compares against: one global lookup
 # each instead of an attribute lookup on the enum class. Each alias is the member itself, so
@@ -103,6 +112,7 @@ MOTION_STATES = frozenset({State.ARMED, State.RUNNING, State.STOPPING})
 _IDLE, _ARMED, _RUNNING, _FINISHED, _STOPPING, _FAULT, _ESTOP = (
     State.IDLE, State.ARMED, State.RUNNING, State.FINISHED, State.STOPPING, State.FAULT,
     State.EMERGENCY_STOP)
+_VELOCITY = State.VELOCITY
 _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
 _RESETTABLE_STATES = (State.FAULT, State.EMERGENCY_STOP, State.FINISHED)
@@ -130,6 +140,10 @@ class TickInputs:
     motors_enabled: bool = False
     trajectory_done: bool = False
     stopped: bool = False
+    #: A HostVelocity frame was accepted this tick (velocity mode enabled).
+    velocity_request: bool = False
+    #: The last accepted HostVelocity frame is older than ``[drive] velocity_timeout_s``.
+    velocity_stale: bool = False
 
 
 class FaultEvidence:
@@ -215,12 +229,17 @@ class StateMachine:
         self._reset_step = -start_after_reset_ticks - 1
         self._armed_ticks = 0
         self.entered_running = False
+        #: VELOCITY was entered in this step (the velocity ramp starts from rest).
+        self.entered_velocity = False
+        #: The ARMED state arms for velocity mode, not for the mission.
+        self.arming_velocity = False
         self.changed = False
 
     def step(self, inp: TickInputs) -> State:
         """Apply one tick's inputs; returns the new state (``changed`` tells if it moved)."""
         before = state = self.state
         self.entered_running = False
+        self.entered_velocity = False
         self._step += 1
         cmd = inp.command
         if cmd == _CMD_ESTOP:
@@ -244,8 +263,10 @@ class StateMachine:
         elif cmd == _CMD_STOP:
             if state == _ARMED:
                 self.state = _IDLE
-            elif state == _RUNNING:
+            elif state in (_RUNNING, _VELOCITY):
                 self.state = _STOPPING
+        elif inp.velocity_request and state == _IDLE:
+            self._start_velocity(inp)
         self._advance(inp)
         self.changed = self.state != before
         return self.state
@@ -255,7 +276,8 @@ class StateMachine:
         self.fault = Fault.NONE
         self.refusal = Refusal.NONE
 
-    def _start(self, inp: TickInputs) -> None:
+    def _refused_entry(self, inp: TickInputs) -> bool:
+        """The refusals a Start and a velocity request share; True when one was set."""
         if self.state in _LATCHED_STATES:
             self.refusal = Refusal.FAULT_LATCHED
         elif self.state not in _STARTABLE_STATES:
@@ -266,13 +288,28 @@ class StateMachine:
             self.refusal = Refusal.NO_POSE
         elif not inp.feedback_fresh:
             self.refusal = Refusal.NO_FEEDBACK
-        elif inp.start_pose_unknown:
+        else:
+            return False
+        return True
+
+    def _start_velocity(self, inp: TickInputs) -> None:
+        if not self._refused_entry(inp):
+            self.refusal = Refusal.NONE
+            self.state = _ARMED
+            self.arming_velocity = True
+            self._armed_ticks = 0
+
+    def _start(self, inp: TickInputs) -> None:
+        if self._refused_entry(inp):
+            return
+        if inp.start_pose_unknown:
             self.refusal = Refusal.NEEDS_START_AT_START_POSE
         elif not inp.near_start:
             self.refusal = Refusal.FAR_FROM_START
         else:
             self.refusal = Refusal.NONE
             self.state = _ARMED
+            self.arming_velocity = False
             self._armed_ticks = 0
 
     def _advance(self, inp: TickInputs) -> None:
@@ -281,10 +318,19 @@ class StateMachine:
         if state == _RUNNING:
             if inp.trajectory_done:
                 self.state = _FINISHED
+        elif state == _VELOCITY:
+            if inp.velocity_stale:
+                self.state = _STOPPING
         elif state == _ARMED:
-            if inp.motors_enabled:
-                self.state = _RUNNING
-                self.entered_running = True
+            if self.arming_velocity and inp.velocity_stale:
+                self.state = _IDLE
+            elif inp.motors_enabled:
+                if self.arming_velocity:
+                    self.state = _VELOCITY
+                    self.entered_velocity = True
+                else:
+                    self.state = _RUNNING
+                    self.entered_running = True
             else:
                 self._armed_ticks += 1
                 if self._armed_ticks > self.arming_timeout_ticks:

@@ -539,6 +539,36 @@ class RuntimeConfig:
                                 safe_le=MAX_WATCHDOG_S)
 
 
+#: Safety bound of ``drive.velocity_timeout_s`` [s]: a teleop host that went silent may keep
+#: the robot moving for this long at most before the controlled stop begins.
+MAX_VELOCITY_TIMEOUT_S = 0.5
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """Velocity mode: a host drives the robot with HostVelocity frames (teleop, a planner).
+
+    Off by default: a firmware that runs missions only takes no motion from a host but its
+    command codes. The limits apply to what the host asks for; the wheels are then saturated
+    jointly at ``limits.wheel_speed_limit_rad_s`` and ramped at
+    ``limits.wheel_accel_limit_rad_s2`` like a mission's setpoints.
+    """
+
+    velocity_mode: bool = spec(default=False, unit="",
+                               doc="accept HostVelocity frames (a host may move the robot)")
+    velocity_timeout_s: float = spec(0.2, "s", "deadman: no HostVelocity frame for this long "
+                                     "is a controlled stop (not a fault)", gt=0.0,
+                                     safe_le=MAX_VELOCITY_TIMEOUT_S)
+    max_speed_m_s: float = spec(0.3, "m/s", "largest translational speed |(vx, vy)| a host "
+                                "may command; faster requests are scaled down", gt=0.0, le=3.0)
+    max_omega_rad_s: float = spec(1.0, "rad/s", "largest yaw rate a host may command", gt=0.0,
+                                  le=6.5)
+    accel_m_s2: float = spec(0.5, "m/s^2", "translational acceleration toward the commanded "
+                             "velocity", gt=0.0, le=10.0)
+    alpha_rad_s2: float = spec(2.0, "rad/s^2", "yaw acceleration toward the commanded yaw rate",
+                               gt=0.0, le=50.0)
+
+
 @dataclass(frozen=True)
 class UnsafeConfig:
     """Safety bounds lifted by name: the one place a configuration goes beyond them.
@@ -569,6 +599,7 @@ class Config:
     motors: MotorsConfig = MotorsConfig()
     monitor: MonitorConfig = MonitorConfig()
     runtime: RuntimeConfig = RuntimeConfig()
+    drive: DriveConfig = DriveConfig()
     unsafe: UnsafeConfig = UnsafeConfig()
 
     @property

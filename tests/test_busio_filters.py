@@ -39,13 +39,15 @@ def test_the_filter_passes_exactly_what_the_dbc_addresses_to_the_firmware() -> N
 def test_the_filter_ids_are_the_ids_the_firmware_consumes() -> None:
     """The DBC's receivers and the firmware's receivers agree: a new motor protocol module
     consuming other IDs would have to be reflected in the DBC (or this filter drops its
-    feedback). HostVelocity (0x011) has no receiver in this firmware: it passes the filter and
-    is counted unhandled."""
-    cfg = load_config(None, ["controller.rate_hz=10"])
+    feedback). HostVelocity is consumed with velocity mode on; off, it passes the filter and is
+    counted unhandled."""
+    cfg = load_config(None, ["controller.rate_hz=10", "drive.velocity_mode=true"])
     bus = can.Bus(interface="virtual", channel=f"flt-{uuid.uuid4().hex}")
     try:
         fw = Firmware(cfg, bake(cfg), bus)
-        consumed = {*fw.motors.frame_ids, *fw.pose_rx.frame_ids, *fw.host_rx.frame_ids, 0x011}
+        assert fw.vel_rx is not None
+        consumed = {*fw.motors.frame_ids, *fw.pose_rx.frame_ids, *fw.host_rx.frame_ids,
+                    *fw.vel_rx.frame_ids}
     finally:
         bus.shutdown()
     assert consumed == set(firmware_rx_ids(fw.db))

@@ -26,8 +26,9 @@ the interval to the previous Start or Reset that was let through is dropped and 
 that keeps faulting, nor clear its faults faster than a person can look. Commands that only make
 the robot safer or carry nothing (Stop, EmergencyStop, Heartbeat) are never limited. A dropped
 command's frame was E2E-valid, so it is an accepted *frame* (the inbox counts it as such) whose
-*command* the policy refused. No host frame carries a wheel speed: the only thing a host can ask
-for is one of the DBC's command codes.
+*command* the policy refused. No host frame carries a wheel speed: HostCommand carries one of the
+DBC's command codes, and HostVelocity (:mod:`omr_fw.protocol.host_velocity`, only with
+``[drive] velocity_mode = true``) a body velocity that the firmware limits itself.
 """
 
 from __future__ import annotations

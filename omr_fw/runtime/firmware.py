@@ -95,6 +95,7 @@ from omr_fw.protocol.dbc import cycle_time_s, load_dbc, source_cycles
 from omr_fw.protocol.e2e import RxStatus
 from omr_fw.protocol.frame_buffer import FrameBuffer, TxMessage
 from omr_fw.protocol.host_link import HostCommandReceiver, StatusTransmitter
+from omr_fw.protocol.host_velocity import HostVelocityReceiver
 from omr_fw.protocol.inbox import Inbox
 from omr_fw.protocol.motor_link import MotorLink, open_motor_link
 from omr_fw.protocol.own_echo import OwnEchoes
@@ -122,15 +123,16 @@ from omr_fw.runtime.states import (
 )
 from omr_fw.runtime.status import FirmwareStatus
 from omr_fw.runtime.traffic_log import TrafficLog
+from omr_fw.runtime.velocity import VelocityCommander
 from omr_fw.tables import Tables
 
 # Enum members the tick compares against, as module globals (one global lookup instead of an
 # attribute lookup on the enum class; each alias is the member itself).
 _IDLE, _ARMED, _RUNNING, _STOPPING = State.IDLE, State.ARMED, State.RUNNING, State.STOPPING
-_ESTOP = State.EMERGENCY_STOP
+_ESTOP, _VELOCITY = State.EMERGENCY_STOP, State.VELOCITY
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
 _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
-_DRIVING_STATES = (State.RUNNING, State.STOPPING)
+_DRIVING_STATES = (State.RUNNING, State.STOPPING, State.VELOCITY)
 _CMD_NONE, _CMD_START, _CMD_RESET, _CMD_START_AT = (
     Command.NONE, Command.START, Command.RESET, Command.START_AT_START_POSE)
 _NO_FAULT = Fault.NONE
@@ -199,7 +201,20 @@ class Firmware:
         self.host_rx = HostCommandReceiver(self.db, codecs, period_s=self.period_s,
                                            min_interval_s=mon.host_command_interval_s)
         self.status_tx = StatusTransmitter(self.db, codecs)
-        self.inbox = Inbox(self.db, self.motors, self.pose_rx, self.host_rx)
+        drive = cfg.drive
+        #: Velocity mode's receiver; None when ``[drive] velocity_mode`` is off (the inbox then
+        #: rejects HostVelocity frames as unhandled).
+        self.vel_rx = (HostVelocityReceiver(self.db, codecs, period_s=self.period_s)
+                       if drive.velocity_mode else None)
+        self.inbox = Inbox(self.db, self.motors, self.pose_rx, self.host_rx,
+                           *(() if self.vel_rx is None else (self.vel_rx,)))
+        self.velocity = VelocityCommander(
+            self.kin, self.period_s, max_speed_m_s=drive.max_speed_m_s,
+            max_omega_rad_s=drive.max_omega_rad_s, accel_m_s2=drive.accel_m_s2,
+            alpha_rad_s2=drive.alpha_rad_s2,
+            wheel_speed_limit_rad_s=cfg.limits.wheel_speed_limit_rad_s,
+            wheel_accel_limit_rad_s2=cfg.limits.wheel_accel_limit_rad_s2)
+        self._velocity_timeout_ticks = math.ceil(drive.velocity_timeout_s / self.period_s - 1e-9)
         r = cfg.robot.wheel_radius_m
         k_m = 0.5 * (cfg.robot.wheelbase_m + cfg.robot.track_width_m)
         w_max = cfg.limits.wheel_speed_limit_rad_s
@@ -460,8 +475,11 @@ class Firmware:
         ev.motor_runaway = motor == MOTOR_RUNAWAY
         ev.motor_stuck = motor == MOTOR_STUCK
         ev.wheel_slip = self.slip_mon.tripped
+        alive = self.host_rx.alive_tick
+        if self.vel_rx is not None:
+            alive = max(alive, self.vel_rx.rx_tick)
         ev.host_silent = bool(self._heartbeat_ticks) and state in MOTION_STATES and k - max(
-            self.host_rx.alive_tick, self._motion_since_tick) > self._heartbeat_ticks
+            alive, self._motion_since_tick) > self._heartbeat_ticks
         return rank_faults(ev)
 
     def _decide(self, k: int, fault: Fault) -> State:
@@ -491,12 +509,18 @@ class Firmware:
                                               or self._is_near_start(*est.last_sample))
         inputs.trajectory_done = before == _RUNNING and k - self._start_tick >= self.ctrl.n_rows
         inputs.stopped = self._stopped
+        vel_rx = self.vel_rx
+        if vel_rx is not None:
+            inputs.velocity_request = vel_rx.take(k)
+            inputs.velocity_stale = vel_rx.stale(k, self._velocity_timeout_ticks)
         state = sm.step(inputs)
         if asserted and not needs_pose and sm.changed and state == _ARMED:
             est.seed(*self._start_pose)     # the operator's word is the only pose there is
         if sm.entered_running:
             self._start_tick = k
             self.ctrl.reset()
+        if sm.entered_velocity:
+            self.velocity.reset()
         if sm.changed and state == _ARMED:
             self._motion_since_tick = k
         if command == _CMD_RESET and state in _STARTABLE_STATES:
@@ -581,6 +605,11 @@ class Firmware:
             cmd[0], cmd[1], cmd[2], cmd[3] = out[0], out[1], out[2], out[3]
             if self.sm.state != _RUNNING:
                 cmd[0] = cmd[1] = cmd[2] = cmd[3] = 0.0
+            self._stopped = False
+        elif state == _VELOCITY and (vel_rx := self.vel_rx) is not None:   # else: zero
+            self.path_mon.idle()
+            out = self.velocity.step(vel_rx.vx_m_s, vel_rx.vy_m_s, vel_rx.omega_rad_s)
+            cmd[0], cmd[1], cmd[2], cmd[3] = out[0], out[1], out[2], out[3]
             self._stopped = False
         elif state == _STOPPING:
             self.path_mon.idle()

@@ -8,7 +8,7 @@ Start: the operator's assertion that the robot stands at the trajectory's start,
 a firmware without an absolute pose (``pose.source = "odometry"``) accepts. ``estop`` sends its
 frame twice by default, with consecutive counters, so that a counter collision with another
 sender cannot swallow it. ``hold`` (:mod:`omr_fw.commands._host_hold`) keeps a robot with a host
-deadman running.
+deadman running; ``drive`` (:mod:`omr_fw.commands._host_drive`) drives it in velocity mode.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import can
 
 from omr_fw.busio import BusSettings, open_settings, resolve_bus
 from omr_fw.commands._common import add_bus_args, add_config_args, check_seconds, config_from_args
+from omr_fw.commands._host_drive import add_drive_parser
 from omr_fw.commands._host_hold import add_hold_parser
 from omr_fw.errors import BusError, UsageError
 from omr_fw.protocol.codec import build_codecs
@@ -69,6 +70,7 @@ def add_subparser(subparsers: Any) -> None:
                                   "measured pose is still checked)")
         sub.set_defaults(func=_send, choice=choice)
     add_hold_parser(actions, _add_common)
+    add_drive_parser(actions, _add_common)
     watch = actions.add_parser("watch", help="print FwStatus and FwTelemetry, one line each")
     add_bus_args(watch)
     add_config_args(watch)

@@ -40,6 +40,9 @@ def sm_in(state: State) -> StateMachine:
     if state == State.STOPPING:
         sm.step(ready(command=Command.STOP, motors_enabled=True))
         return sm
+    if state == State.PAUSED:
+        sm.step(ready(command=Command.PAUSE, motors_enabled=True))
+        return sm
     if state == State.FINISHED:
         sm.step(ready(trajectory_done=True, motors_enabled=True))
         return sm

@@ -30,7 +30,7 @@ from omr_fw.files import TEXT_FILE_CAP_BYTES, read_regular_file
 #: The protocol version this firmware speaks (the DBC's ``OmrDbcVersion`` attribute).
 SUPPORTED_DBC_VERSION = 3
 #: SHA-256 of the shipped ``dbc/omr.dbc``: a protocol change updates it in the same commit.
-SHIPPED_DBC_SHA256 = "a9e143318cc48fcf8e86c157e6fb107bf7e4e43ef4e705a455ba671380366d72"
+SHIPPED_DBC_SHA256 = "0e4b1635daf208f3733adfeec119caef5fffdc13845530450ec57877bec51c18"
 _SHA256_HEX = re.compile(r"[0-9a-f]{64}")
 #: Attribute of a loaded database that carries its :class:`DbcIdentity`.
 _IDENTITY_ATTR = "omr_identity"

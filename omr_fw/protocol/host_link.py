@@ -20,15 +20,15 @@ counts +1 per frame. Two senders interleaving within the gap can collide on a co
 colliding frame is rejected as REPEATED, which is why ``omr-fw host estop`` sends its frame twice
 with consecutive counters by default.
 
-**Rate limit** (``monitor.host_command_interval_s``). A Start (either kind) or Reset closer than
-the interval to the previous Start or Reset that was let through is dropped and counted in
-:attr:`HostCommandReceiver.rate_limited`: a host script stuck in a loop must not restart a robot
-that keeps faulting, nor clear its faults faster than a person can look. Commands that only make
-the robot safer or carry nothing (Stop, EmergencyStop, Heartbeat) are never limited. A dropped
-command's frame was E2E-valid, so it is an accepted *frame* (the inbox counts it as such) whose
-*command* the policy refused. No host frame carries a wheel speed: HostCommand carries one of the
-DBC's command codes, and HostVelocity (:mod:`omr_fw.protocol.host_velocity`, only with
-``[drive] velocity_mode = true``) a body velocity that the firmware limits itself.
+**Rate limit** (``monitor.host_command_interval_s``). A Start (either kind), Resume or Reset
+closer than the interval to the previous one of them that was let through is dropped and counted
+in :attr:`HostCommandReceiver.rate_limited`: a host script stuck in a loop must not restart a
+robot that keeps faulting, nor clear its faults faster than a person can look. Commands that
+only make the robot safer or carry nothing (Stop, Pause, EmergencyStop, Heartbeat) are never
+limited. A dropped command's frame was E2E-valid, so it is an accepted *frame* (the inbox counts
+it as such) whose *command* the policy refused. No host frame carries a wheel speed: HostCommand
+carries one of the DBC's command codes, and HostVelocity (:mod:`omr_fw.protocol.host_velocity`,
+only with ``[drive] velocity_mode = true``) a body velocity that the firmware limits itself.
 """
 
 from __future__ import annotations
@@ -71,6 +71,8 @@ class HostCommandCodes:
     reset: int
     heartbeat: int
     start_at_start_pose: int
+    pause: int
+    resume: int
     names: dict[int, str]
 
     @classmethod
@@ -82,6 +84,8 @@ class HostCommandCodes:
                    reset=choice_code(codec, sig, "Reset"),
                    heartbeat=choice_code(codec, sig, "Heartbeat"),
                    start_at_start_pose=choice_code(codec, sig, "StartAtStartPose"),
+                   pause=choice_code(codec, sig, "Pause"),
+                   resume=choice_code(codec, sig, "Resume"),
                    names=dict(codec.choices[codec.index(sig)] or {}))
 
 
@@ -119,7 +123,7 @@ class HostCommandReceiver:
         self.min_interval_ticks = (math.ceil(min_interval_s / period_s - 1e-9)
                                    if min_interval_s > 0.0 else 0)
         self._limited = frozenset((self.codes.start, self.codes.start_at_start_pose,
-                                   self.codes.reset))
+                                   self.codes.resume, self.codes.reset))
         self._limited_tick = -1
         #: Start/Reset commands dropped by the rate limit.
         self.rate_limited = 0

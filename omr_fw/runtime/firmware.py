@@ -129,12 +129,12 @@ from omr_fw.tables import Tables
 # Enum members the tick compares against, as module globals (one global lookup instead of an
 # attribute lookup on the enum class; each alias is the member itself).
 _IDLE, _ARMED, _RUNNING, _STOPPING = State.IDLE, State.ARMED, State.RUNNING, State.STOPPING
-_ESTOP, _VELOCITY = State.EMERGENCY_STOP, State.VELOCITY
+_ESTOP, _VELOCITY, _PAUSED = State.EMERGENCY_STOP, State.VELOCITY, State.PAUSED
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
 _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
-_DRIVING_STATES = (State.RUNNING, State.STOPPING, State.VELOCITY)
-_CMD_NONE, _CMD_START, _CMD_RESET, _CMD_START_AT = (
-    Command.NONE, Command.START, Command.RESET, Command.START_AT_START_POSE)
+_DRIVING_STATES = (State.RUNNING, State.STOPPING, State.VELOCITY, State.PAUSED)
+_CMD_NONE, _CMD_START, _CMD_RESET, _CMD_START_AT, _CMD_RESUME = (
+    Command.NONE, Command.START, Command.RESET, Command.START_AT_START_POSE, Command.RESUME)
 _NO_FAULT = Fault.NONE
 _RX_UNHANDLED_ID = RxStatus.UNHANDLED_ID
 _RX_FD_FRAME = RxStatus.FD_FRAME
@@ -316,6 +316,11 @@ class Firmware:
         x0, y0, phi0 = tables.column("x_m")[0], tables.column("y_m")[0], tables.column(
             "phi_rad")[0]
         self._start_pose = (float(x0), float(y0), float(phi0))
+        self._ref_x_m = tables.column("x_m")
+        self._ref_y_m = tables.column("y_m")
+        self._ref_phi_rad = tables.column("phi_rad")
+        #: The row a Pause froze; Resume goes on from it.
+        self.paused_row = -1
         self._tol_m = cfg.start.position_tolerance_m
         self._tol_rad = math.radians(cfg.start.heading_tolerance_deg)
         self.blackbox_written: Path | None = None
@@ -509,6 +514,8 @@ class Firmware:
                                               or self._is_near_start(*est.last_sample))
         inputs.trajectory_done = before == _RUNNING and k - self._start_tick >= self.ctrl.n_rows
         inputs.stopped = self._stopped
+        inputs.near_resume = (command == _CMD_RESUME and before == _PAUSED
+                              and self._near_row(self.paused_row))
         vel_rx = self.vel_rx
         if vel_rx is not None:
             inputs.velocity_request = vel_rx.take(k)
@@ -521,6 +528,11 @@ class Firmware:
             self.ctrl.reset()
         if sm.entered_velocity:
             self.velocity.reset()
+        if sm.changed and state == _PAUSED:
+            self.paused_row = self.row
+        if sm.resumed:      # the same row goes on, from rest
+            self._start_tick = k - self.paused_row
+            self.ctrl.reset()
         if sm.changed and state == _ARMED:
             self._motion_since_tick = k
         if command == _CMD_RESET and state in _STARTABLE_STATES:
@@ -586,6 +598,16 @@ class Firmware:
         est = self.est
         return est.valid and self._is_near_start(est.x_m, est.y_m, est.phi_rad)
 
+    def _near_row(self, row: int) -> bool:
+        """The estimate within the start tolerances of row ``row``'s reference pose."""
+        est = self.est
+        if not (est.valid and 0 <= row < self.ctrl.n_rows):
+            return False
+        dphi = abs(wrap_angle_rad(float(self._ref_phi_rad[row]) - est.phi_rad))
+        return (math.hypot(est.x_m - float(self._ref_x_m[row]),
+                           est.y_m - float(self._ref_y_m[row])) <= self._tol_m
+                and dphi <= self._tol_rad)
+
     def _is_near_start(self, x_m: float, y_m: float, phi_rad: float) -> bool:
         x0, y0, phi0 = self._start_pose
         dphi = abs(wrap_angle_rad(phi0 - phi_rad))
@@ -611,7 +633,7 @@ class Firmware:
             out = self.velocity.step(vel_rx.vx_m_s, vel_rx.vy_m_s, vel_rx.omega_rad_s)
             cmd[0], cmd[1], cmd[2], cmd[3] = out[0], out[1], out[2], out[3]
             self._stopped = False
-        elif state == _STOPPING:
+        elif state in (_STOPPING, _PAUSED):
             self.path_mon.idle()
             self._ramp_down(cmd)
         else:
@@ -657,7 +679,7 @@ class Firmware:
         if k % self._telemetry_every == 0:
             ctrl = self.ctrl
             progress = 0.0
-            if self.sm.state == State.RUNNING:
+            if self.sm.state in (State.RUNNING, State.PAUSED):
                 progress = 100.0 * self.row / max(1, ctrl.n_rows - 1)
             elif self.sm.state == State.FINISHED:
                 progress = 100.0

@@ -39,6 +39,13 @@ Rules:
   Stop -> STOPPING (the same controlled ramp as a mission's Stop) -> IDLE; a stale command is
   no fault, and a fault or EmergencyStop is handled as in every motion state. A stale command
   while still arming for velocity -> IDLE at once (nothing was moving).
+* Mission control: Pause in RUNNING -> PAUSED: the wheels ramp to zero (the controlled stop)
+  and the robot holds with the motors enabled, the trajectory's row frozen. Resume in PAUSED
+  -> RUNNING from that same row, refused StillMoving (the ramp is not done), NoPose,
+  NoFeedback, or FarFromPath (``near_resume``: the pose not within the start tolerances of
+  the paused row's reference); Resume anywhere else is refused NotPaused. Stop in PAUSED
+  aborts the mission (STOPPING -> IDLE; the next Start begins at row 0). Faults, EmergencyStop
+  and the host deadman act in PAUSED as in RUNNING.
 """
 
 from __future__ import annotations
@@ -58,6 +65,7 @@ class State(IntEnum):
     FAULT = 5
     EMERGENCY_STOP = 6
     VELOCITY = 7
+    PAUSED = 8
 
 
 class Fault(IntEnum):
@@ -90,6 +98,9 @@ class Refusal(IntEnum):
     MOTORS_NOT_ENABLED = 6
     NEEDS_START_AT_START_POSE = 7
     TOO_SOON_AFTER_RESET = 8
+    NOT_PAUSED = 9
+    FAR_FROM_PATH = 10
+    STILL_MOVING = 11
 
 
 class Command(IntEnum):
@@ -102,9 +113,12 @@ class Command(IntEnum):
     RESET = 4
     HEARTBEAT = 5
     START_AT_START_POSE = 6
+    PAUSE = 7
+    RESUME = 8
 
 
-MOTION_STATES = frozenset({State.ARMED, State.RUNNING, State.STOPPING, State.VELOCITY})
+MOTION_STATES = frozenset({State.ARMED, State.RUNNING, State.STOPPING, State.VELOCITY,
+                           State.PAUSED})
 
 # Module-level aliases of the members the per-tick code compares against: one global lookup
 # each instead of an attribute lookup on the enum class. Each alias is the member itself, so
@@ -112,13 +126,14 @@ MOTION_STATES = frozenset({State.ARMED, State.RUNNING, State.STOPPING, State.VEL
 _IDLE, _ARMED, _RUNNING, _FINISHED, _STOPPING, _FAULT, _ESTOP = (
     State.IDLE, State.ARMED, State.RUNNING, State.FINISHED, State.STOPPING, State.FAULT,
     State.EMERGENCY_STOP)
-_VELOCITY = State.VELOCITY
+_VELOCITY, _PAUSED = State.VELOCITY, State.PAUSED
 _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
 _RESETTABLE_STATES = (State.FAULT, State.EMERGENCY_STOP, State.FINISHED)
 _CMD_START, _CMD_STOP, _CMD_ESTOP, _CMD_RESET, _CMD_START_AT = (
     Command.START, Command.STOP, Command.EMERGENCY_STOP, Command.RESET,
     Command.START_AT_START_POSE)
+_CMD_PAUSE, _CMD_RESUME = Command.PAUSE, Command.RESUME
 _NO_FAULT = Fault.NONE
 
 
@@ -144,6 +159,8 @@ class TickInputs:
     velocity_request: bool = False
     #: The last accepted HostVelocity frame is older than ``[drive] velocity_timeout_s``.
     velocity_stale: bool = False
+    #: With a Resume: the pose is within the start tolerances of the paused row's reference.
+    near_resume: bool = False
 
 
 class FaultEvidence:
@@ -233,6 +250,8 @@ class StateMachine:
         self.entered_velocity = False
         #: The ARMED state arms for velocity mode, not for the mission.
         self.arming_velocity = False
+        #: RUNNING was re-entered from PAUSED in this step (the same row goes on).
+        self.resumed = False
         self.changed = False
 
     def step(self, inp: TickInputs) -> State:
@@ -240,6 +259,7 @@ class StateMachine:
         before = state = self.state
         self.entered_running = False
         self.entered_velocity = False
+        self.resumed = False
         self._step += 1
         cmd = inp.command
         if cmd == _CMD_ESTOP:
@@ -263,8 +283,13 @@ class StateMachine:
         elif cmd == _CMD_STOP:
             if state == _ARMED:
                 self.state = _IDLE
-            elif state in (_RUNNING, _VELOCITY):
+            elif state in (_RUNNING, _VELOCITY, _PAUSED):
                 self.state = _STOPPING
+        elif cmd == _CMD_PAUSE:
+            if state == _RUNNING:
+                self.state = _PAUSED
+        elif cmd == _CMD_RESUME:
+            self._resume(inp)
         elif inp.velocity_request and state == _IDLE:
             self._start_velocity(inp)
         self._advance(inp)
@@ -291,6 +316,22 @@ class StateMachine:
         else:
             return False
         return True
+
+    def _resume(self, inp: TickInputs) -> None:
+        if self.state != _PAUSED:
+            self.refusal = Refusal.NOT_PAUSED
+        elif not inp.stopped:
+            self.refusal = Refusal.STILL_MOVING
+        elif not inp.pose_fresh:
+            self.refusal = Refusal.NO_POSE
+        elif not inp.feedback_fresh:
+            self.refusal = Refusal.NO_FEEDBACK
+        elif not inp.near_resume:
+            self.refusal = Refusal.FAR_FROM_PATH
+        else:
+            self.refusal = Refusal.NONE
+            self.state = _RUNNING
+            self.resumed = True
 
     def _start_velocity(self, inp: TickInputs) -> None:
         if not self._refused_entry(inp):

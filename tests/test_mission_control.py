@@ -214,3 +214,16 @@ def test_stop_while_paused_aborts_the_mission(mission: Mission) -> None:
     mission.run(5)
     assert mission.fw.sm.state == State.IDLE
     assert not mission.fw.enable_sent
+
+
+def test_resume_is_rate_limited_like_start_and_pause_is_not() -> None:
+    from omr_fw.protocol.host_link import HostCommandReceiver
+
+    rx = HostCommandReceiver(DB, period_s=0.01, min_interval_s=0.5)
+    tx = HostCommandTransmitter(DB)
+    for tick, code in ((0, tx.codes.start), (10, tx.codes.pause), (20, tx.codes.resume),
+                       (30, tx.codes.pause)):
+        fid, data = tx.command_frame(code)
+        assert rx.accept(fid, data, tick) == 0
+    assert rx.rate_limited == 1             # the Resume 0.2 s after the Start
+    assert rx.command == tx.codes.pause

@@ -1,4 +1,4 @@
-"""``omr-fw sim --record``: the run as an MCAP file, in simulated time.
+"""``omr-fw sim --record`` and ``--foxglove``: the run as an MCAP file or live, in simulated time.
 
 :class:`SimRecorder` plugs into :func:`hil.sil.run_sil` through its public hooks, and nothing in
 the firmware's tick changes: ``instrument(rig)`` adds one more node on the rig's virtual bus,
@@ -11,11 +11,17 @@ Beside the firmware's own topics (:class:`omr_fw.telemetry.recording.Recording`)
 emulator's ground-truth pose every tick, the tracking errors against the ground truth on the
 running ticks (the figures the report's maxima are taken over), and every raw frame with its
 sending node from the DBC.
+
+Live (``--foxglove``), the same topics go to the SDK's WebSocket server. With ``realtime`` the
+observer paces the run: tick k is written no earlier than k loop periods of wall time after
+tick 0, so a viewer sees the robot move at its own speed; the firmware's tick and the frames are
+those of an unpaced run (the pause falls between ticks, in simulated time nothing passes).
 """
 
 from __future__ import annotations
 
 import math
+import time
 from array import array
 from pathlib import Path
 from typing import Any
@@ -32,9 +38,12 @@ from omr_fw.telemetry.recording import Recording, reference_of
 class SimRecorder:
     """Records one SIL run to ``path`` (pass :meth:`instrument` and :meth:`observe`)."""
 
-    def __init__(self, path: str | Path, tables: Tables, period_ns: int) -> None:
-        self._rec = Recording(path, reference_of(tables), truth=True)
+    def __init__(self, path: str | Path | None, tables: Tables, period_ns: int, *,
+                 serve: tuple[str, int] | None = None, realtime: bool = False) -> None:
+        self._rec = Recording(path, reference_of(tables), truth=True, serve=serve)
         self._period_ns = period_ns
+        self._realtime = realtime
+        self._wall0_ns: int | None = None
         cols = {name: tables.column(name).astype(float).tolist()
                 for name in ("x_m", "y_m", "phi_rad", "speed_m_s", "omega_rad_s")}
         self._cols = cols
@@ -75,6 +84,22 @@ class SimRecorder:
                       abs(math.hypot(vx, vy) - cols["speed_m_s"][r]),
                       abs(omega - cols["omega_rad_s"][r]))
         rec.truth(t_ns, k, st.row, (x, y, phi), errors)
+        if self._realtime:
+            self._pace(t_ns)
+
+    @property
+    def url(self) -> str:
+        """The live view's ``ws://`` address ("" without ``serve``)."""
+        return self._rec.url
+
+    def _pace(self, t_ns: int) -> None:
+        """Wait until ``t_ns`` of simulated time has passed on the wall clock since tick 0."""
+        now_ns = time.monotonic_ns()
+        if self._wall0_ns is None:
+            self._wall0_ns = now_ns - t_ns
+        ahead_ns = self._wall0_ns + t_ns - now_ns
+        if ahead_ns > 0:
+            time.sleep(ahead_ns / 1e9)
 
     def close(self) -> None:
         """Finish the file and leave the bus."""

@@ -77,7 +77,7 @@ def test_the_firmwares_topics_one_period_apart_in_wall_time(cli: Any, tables_pat
         "/firmware/pose": "foxglove.PoseInFrame", "/reference/pose": "foxglove.PoseInFrame",
         "/reference/path": "foxglove.SceneUpdate", "/firmware/log": "foxglove.Log",
         "/firmware/wheels": "omr.Wheels", "/firmware/errors": "omr.ControllerErrors",
-        "/firmware/counters": "omr.Counters"}
+        "/firmware/counters": "omr.Counters", "/firmware/state": "omr.State"}
     times = [t for t, _ in msgs["/firmware/pose"]]
     assert len(times) == written
     assert all((b - a) > 0 and (b - a) % PERIOD_NS == 0 for a, b in itertools.pairwise(times))

@@ -56,13 +56,15 @@ def test_the_topics_have_foxglove_schemas(recorded: Any) -> None:
         "/truth/pose": "foxglove.PoseInFrame", "/reference/path": "foxglove.SceneUpdate",
         "/firmware/log": "foxglove.Log", "/firmware/wheels": "omr.Wheels",
         "/firmware/errors": "omr.ControllerErrors", "/firmware/counters": "omr.Counters",
+        "/firmware/state": "omr.State",
         "/truth/errors": "omr.TrackingErrors", "/can/frames": "omr.CanFrame"}
 
 
 def test_one_message_per_tick_one_period_apart(recorded: Any) -> None:
     report, path = recorded
     _, msgs = read(path)
-    for topic in ("/firmware/pose", "/truth/pose", "/firmware/wheels", "/firmware/counters"):
+    for topic in ("/firmware/pose", "/truth/pose", "/firmware/wheels", "/firmware/counters",
+                  "/firmware/state"):
         times = [t for t, _ in msgs[topic]]
         assert len(times) == report["ticks"], topic
         assert times == [k * PERIOD_NS for k in range(report["ticks"])], topic
@@ -70,6 +72,8 @@ def test_one_message_per_tick_one_period_apart(recorded: Any) -> None:
     assert len(running) == report["running_ticks"]
     assert all(b - a == PERIOD_NS for a, b in itertools.pairwise(running))
     assert len(msgs["/reference/path"]) == 1
+    states = [m["state"] for _, m in msgs["/firmware/state"]]
+    assert states.count("RUNNING") == report["running_ticks"]
 
 
 def test_the_recorded_errors_give_the_reports_figures(recorded: Any) -> None:

@@ -25,6 +25,7 @@ from hil.outcome import EXIT_CODE_HELP, EXIT_CODES
 from omr_fw.cli_options import add_config_args, check_seed, config_with_design_and_rate
 from omr_fw.config import DESIGNS, Config
 from omr_fw.errors import UsageError
+from omr_fw.telemetry.live import DEFAULT_ADDRESS, parse_address
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -53,6 +54,13 @@ def add_subparser(subparsers: Any) -> None:
                         help="record the run as MCAP in simulated time for Foxglove: raw CAN "
                              "frames, poses (estimate, reference, truth), the path, wheels, "
                              "errors, counters, state log (needs omr-fw[telemetry])")
+    parser.add_argument("--foxglove", nargs="?", const="", metavar="ADDR:PORT",
+                        help="serve the --record topics live over Foxglove's WebSocket "
+                             f"protocol (default {DEFAULT_ADDRESS}; port 0 picks a free one; "
+                             "needs omr-fw[telemetry])")
+    parser.add_argument("--realtime", action="store_true",
+                        help="with --foxglove: pace the run to real time (one loop period of "
+                             "wall time per tick), so the live view moves at the robot's speed")
     parser.add_argument("--plot", metavar="DIR", help="write PNG figures to DIR (matplotlib)")
     parser.add_argument("--json", action="store_true",
                         help="print the report as one JSON object on one line of stdout")
@@ -91,9 +99,9 @@ def _sim(args: argparse.Namespace) -> int:
     plant = load_plant(args.plant, list(args.overrides))
     _check_problems(cfg, plant, args)
     if args.compare:
-        if args.tables or args.plot or args.log or args.record or inject:
+        if args.tables or args.plot or args.log or args.record or args.foxglove or inject:
             raise UsageError("bakes and runs both designs itself: no --tables, --plot, --log, "
-                             "--record or --inject with it", "--compare")
+                             "--record, --foxglove or --inject with it", "--compare")
         from hil.compare import compare, format_compare
 
         both = compare(cfg, plant, seed=args.seed, plant_name=str(args.plant))
@@ -109,7 +117,7 @@ def _sim(args: argparse.Namespace) -> int:
     _print_bus_load(cfg)
     if args.plot:
         _check_matplotlib()
-    recorder = _recorder(args.record, tables, cfg)
+    recorder = _recorder(args, tables, cfg)
     logger = _logger(args.log)
     progress = _progress_bar() if sys.stderr.isatty() and not args.json else None
     from hil.sil import run_sil
@@ -125,7 +133,7 @@ def _sim(args: argparse.Namespace) -> int:
             logger.stop()
         if recorder is not None:
             recorder.close()
-    if recorder is not None:
+    if args.record is not None:
         print(f"recorded the run to {args.record}", file=sys.stderr)
     report = result.report
     if args.plot and result.series is not None:
@@ -234,13 +242,20 @@ def _check_matplotlib() -> None:
             from None
 
 
-def _recorder(path: str | None, tables: Any, cfg: Config) -> Any:
-    """The MCAP recorder of ``--record`` (:mod:`hil.record`), None without the flag."""
-    if path is None:
+def _recorder(args: argparse.Namespace, tables: Any, cfg: Config) -> Any:
+    """The recorder of ``--record`` and ``--foxglove`` (:mod:`hil.record`), None without them."""
+    if args.realtime and args.foxglove is None:
+        raise UsageError("only with --foxglove (it paces the live view)", "--realtime")
+    if args.record is None and args.foxglove is None:
         return None
+    serve = None if args.foxglove is None else parse_address(args.foxglove)
     from hil.record import SimRecorder
 
-    return SimRecorder(path, tables, round(1e9 / cfg.controller.rate_hz))
+    rec = SimRecorder(args.record, tables, round(1e9 / cfg.controller.rate_hz), serve=serve,
+                      realtime=args.realtime)
+    if rec.url:
+        print(f"serving Foxglove on {rec.url}", file=sys.stderr, flush=True)
+    return rec
 
 
 def _logger(path: str | None) -> Any:

@@ -86,6 +86,11 @@ def add_subparser(subparsers: Any) -> None:
                              "from a thread of its own (the loop never waits: ticks a stalled "
                              "writer cannot take are dropped and counted in the stop line; "
                              "needs omr-fw[telemetry])")
+    parser.add_argument("--foxglove", nargs="?", const="", metavar="ADDR:PORT",
+                        help="serve the --record topics live over Foxglove's WebSocket "
+                             "protocol (default 127.0.0.1:8765; only the address given is "
+                             "bound), from the same writer thread: the loop never waits for a "
+                             "viewer (needs omr-fw[telemetry])")
     parser.add_argument("--kernel-filter", action=argparse.BooleanOptionalAction, default=False,
                         help="receive only the frames the DBC addresses to the firmware (wheel "
                              "feedback, pose, host command): filtered in the kernel on "
@@ -146,10 +151,15 @@ def _run(args: argparse.Namespace) -> int:
     from omr_fw.tables import check_tables_dbc
 
     check_seconds(args.duration, "--duration", high_s=MAX_DURATION_S)
-    if args.record:
+    serve = None
+    if args.foxglove is not None:
+        from omr_fw.telemetry.live import parse_address
+
+        serve = parse_address(args.foxglove)
+    if args.record or serve is not None:
         from omr_fw.telemetry.recording import require_sdk
 
-        require_sdk("--record")
+        require_sdk("--record" if args.record else "--foxglove")
     cfg = config_from_args(args)
     if args.assume_at_start and not args.autostart:
         raise UsageError("only with --autostart (host start --at-start is its counterpart "
@@ -202,11 +212,13 @@ def _run(args: argparse.Namespace) -> int:
                                         mlockall=rt.mlockall):
             print(f"  {'ok' if res.applied else 'warning'}: {res.message}", file=sys.stderr)
         recorder = None
-        if args.record:
+        if args.record or serve is not None:
             from omr_fw.telemetry.background import open_recorder
 
             recorder = open_recorder(args.record, fw, period_ns=round(cfg.period_s * 1e9),
-                                     t0_ns=time.time_ns())
+                                     t0_ns=time.time_ns(), serve=serve)
+            if recorder.url:
+                print(f"  foxglove: serving on {recorder.url}", file=sys.stderr, flush=True)
         return _loop(fw, cfg, args, recorder)
     finally:
         if logger is not None:
@@ -284,7 +296,7 @@ def _loop(fw: Any, cfg: Config, args: argparse.Namespace, recorder: Any = None) 
         line = stop_line(fw, st.overruns)
         if recorder is not None:
             recorder.close()
-            line += f", {recorder.describe(args.record)}"
+            line += f", {recorder.describe(args.record or recorder.url)}"
         print(line, file=sys.stderr)
         if st.blackbox_error:
             print(f"warning: the black box was not written ({st.blackbox_error})",

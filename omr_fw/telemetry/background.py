@@ -1,4 +1,4 @@
-"""``omr-fw run --record``: the recording written by a thread of its own, never by the loop.
+"""``omr-fw run --record``/``--foxglove``: telemetry written by a thread of its own.
 
 The loop hands each tick over with :meth:`TickRecorder.submit`: a copy of the black-box row
 and the status it already took, appended to a bounded deque (an append never waits on a lock
@@ -47,6 +47,8 @@ class TickRecorder:
         self.dropped = 0
         self.written = 0
         self.error = ""
+        #: The live view's ``ws://`` address ("" when only recording to a file).
+        self.url = str(getattr(recording, "url", ""))
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._write_loop, name="omr-record",
                                         daemon=True)
@@ -87,7 +89,7 @@ class TickRecorder:
             self.error = self.error or f"{type(exc).__name__}: {exc}"
 
     def describe(self, path: str) -> str:
-        """The stop line's part: what was written and dropped."""
+        """The stop line's part: what was written (to the file or server ``path``) and dropped."""
         lost = self.submitted - self.written - self.dropped
         text = f"recorded {self.written} ticks to {path}, dropped {self.dropped}"
         if self.error:
@@ -95,9 +97,13 @@ class TickRecorder:
         return text
 
 
-def open_recorder(path: str, fw: Any, *, period_ns: int, t0_ns: int) -> TickRecorder:
-    """The recorder of ``run --record PATH`` (raises the one-line error without the extra)."""
-    recording = Recording(path, reference_of(fw.tables))
+def open_recorder(path: str | None, fw: Any, *, period_ns: int, t0_ns: int,
+                  serve: tuple[str, int] | None = None) -> TickRecorder:
+    """The recorder of ``run --record PATH`` and/or ``--foxglove`` (``serve``).
+
+    Raises the one-line error without the extra, or when the file or the address cannot be had.
+    """
+    recording = Recording(path, reference_of(fw.tables), serve=serve)
     capacity = round(QUEUE_S * 1e9 / period_ns)
     return TickRecorder(fw, recording, period_ns=period_ns, t0_ns=t0_ns, capacity=capacity)
 

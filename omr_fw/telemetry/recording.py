@@ -35,6 +35,7 @@ TOPIC_WHEELS = "/firmware/wheels"
 TOPIC_ERRORS = "/firmware/errors"
 TOPIC_COUNTERS = "/firmware/counters"
 TOPIC_LOG = "/firmware/log"
+TOPIC_STATE = "/firmware/state"
 #: Topics only the simulation has: the emulator's ground truth and the bus as a whole.
 TOPIC_TRUTH = "/truth/pose"
 TOPIC_TRUTH_ERRORS = "/truth/errors"
@@ -55,6 +56,8 @@ _COUNTERS_SCHEMA = _object(tick=_NUMBER, frames_tx=_NUMBER, frames_accepted=_NUM
                            frames_rejected=_NUMBER, send_errors=_NUMBER, overruns=_NUMBER,
                            rejected_by_reason={"type": "object",
                                                "additionalProperties": _NUMBER})
+_NAME = {"type": "string"}
+_STATE_SCHEMA = _object(tick=_NUMBER, row=_NUMBER, state=_NAME, fault=_NAME, refusal=_NAME)
 _TRUTH_ERRORS_SCHEMA = _object(tick=_NUMBER, row=_NUMBER, pos_err_m=_NUMBER,
                                heading_err_deg=_NUMBER, speed_err_m_s=_NUMBER,
                                yaw_rate_err_rad_s=_NUMBER)
@@ -90,25 +93,46 @@ def require_sdk(flag: str = "--record") -> None:
 
 
 class Recording:
-    """The channels of one MCAP file and the firmware-side messages of each tick.
+    """The channels of one run and the firmware-side messages of each tick.
 
-    ``columns``: the tables' reference columns ``x_m``, ``y_m``, ``phi_rad`` (the path is
-    written once, at the first tick; the reference pose of each running tick is read from it).
+    The channels go to an MCAP file (``path``), to a live WebSocket server (``serve``, an
+    address of :func:`omr_fw.telemetry.live.parse_address`), or to both: one SDK context
+    feeds every sink, so the file and the live view hold the same topics. ``columns``: the
+    tables' reference columns ``x_m``, ``y_m``, ``phi_rad`` (the path is written at the first
+    tick; the reference pose of each running tick is read from it).
     A fresh SDK context per recording keeps two recordings in one process apart.
     """
 
-    def __init__(self, path: str | Path, columns: dict[str, Sequence[float]], *,
-                 truth: bool = False, flag: str = "--record") -> None:
-        fg = _foxglove(flag)
+    def __init__(self, path: str | Path | None, columns: dict[str, Sequence[float]], *,
+                 truth: bool = False, flag: str = "--record",
+                 serve: tuple[str, int] | None = None) -> None:
+        fg = _foxglove(flag if path is not None else "--foxglove")
         ch = fg.channels
         m = fg.messages
 
         self._m = m
         self._ctx = ctx = fg.Context()
-        try:
-            self._writer = fg.open_mcap(str(path), allow_overwrite=True, context=ctx)
-        except Exception as exc:  # the SDK raises its own error types for I/O failures
-            raise UsageError(f"cannot record to this file ({exc})", f"{flag} {path}") from None
+        self._writer: Any = None
+        self._server: Any = None
+        #: The ``ws://`` address of the live view, "" without one.
+        self.url = ""
+        if path is not None:
+            try:
+                self._writer = fg.open_mcap(str(path), allow_overwrite=True, context=ctx)
+            except Exception as exc:  # the SDK raises its own error types for I/O failures
+                raise UsageError(f"cannot record to this file ({exc})", f"{flag} {path}") \
+                    from None
+        self._subscriptions: Any = None
+        if serve is not None:
+            from omr_fw.telemetry.live import Subscriptions, start_server, url_of  # noqa: PLC0415
+
+            self._subscriptions = Subscriptions((TOPIC_PATH,))
+            try:
+                self._server = start_server(fg, ctx, serve, self._subscriptions)
+            except UsageError:
+                self.close()
+                raise
+            self.url = url_of(self._server, serve)
         self._cols = columns
         self._pose = ch.PoseInFrameChannel(TOPIC_POSE, context=ctx)
         self._ref = ch.PoseInFrameChannel(TOPIC_REFERENCE, context=ctx)
@@ -117,6 +141,7 @@ class Recording:
         self._wheels = _json_channel(fg, TOPIC_WHEELS, "omr.Wheels", _WHEELS_SCHEMA, ctx)
         self._errors = _json_channel(fg, TOPIC_ERRORS, "omr.ControllerErrors", _ERRORS_SCHEMA, ctx)
         self._counters = _json_channel(fg, TOPIC_COUNTERS, "omr.Counters", _COUNTERS_SCHEMA, ctx)
+        self._state = _json_channel(fg, TOPIC_STATE, "omr.State", _STATE_SCHEMA, ctx)
         if truth:
             self._truth = ch.PoseInFrameChannel(TOPIC_TRUTH, context=ctx)
             self._truth_errors = _json_channel(fg, TOPIC_TRUTH_ERRORS, "omr.TrackingErrors",
@@ -156,9 +181,15 @@ class Recording:
         The black box holds what the firmware used (wheel feedback, the controller's errors);
         the status adds the counters. The reference pose is written on running ticks only
         (a table row is in use then); state, fault and start refusal go to the log when they
-        change; the counters when a rejection was added (and at the first tick).
+        change, and every tick to the state topic (a live client that joins mid-run sees the
+        state at once, and Foxglove's state-transitions panel draws it). The path goes out at
+        the first tick, and again after a live client subscribed to it (so with a file as
+        well, the file holds it once more per such client).
         """
-        if not self._path_written:
+        subs = self._subscriptions
+        if not self._path_written or (subs is not None and subs.due):
+            if subs is not None:
+                subs.due = False
             self._write_path(t_ns)
         k = int(row[bb.TICK])
         self._pose.log(self._pose_msg(t_ns, row[bb.X_M], row[bb.Y_M], row[bb.PHI_RAD]),
@@ -181,6 +212,8 @@ class Recording:
                             "frames_rejected": st.frames_rejected,
                             "send_errors": st.send_errors, "overruns": st.overruns,
                             "rejected_by_reason": st.rejected_by_reason}, log_time=t_ns)
+        self._state.log({"tick": k, "row": r, "state": st.state.name, "fault": st.fault.name,
+                         "refusal": st.refusal.name}, log_time=t_ns)
         now = (st.state, st.fault, st.refusal)
         if now != self._last:
             self._log_change(t_ns, k, now)
@@ -222,8 +255,14 @@ class Recording:
                        "data": data.hex(), "sender": sender}, log_time=t_ns)
 
     def close(self) -> None:
-        """Finish the file (its summary and index); safe to call twice."""
-        self._writer.close()
+        """Finish the file (its summary and index) and stop the server; safe to call twice."""
+        try:
+            if self._writer is not None:
+                self._writer.close()
+        finally:
+            if self._server is not None:
+                self._server.stop()
+                self._server = None
 
 
 def reference_of(tables: Any) -> dict[str, Sequence[float]]:

@@ -48,6 +48,7 @@ from bench import (  # noqa: E402
     realtime,
     sil,
     step,
+    telemetry,
     tick,
     tick_against,
 )
@@ -71,6 +72,8 @@ GOAL_BAKE_S = 0.5
 GOAL_NAIVE_X = 2.0
 #: The issue's bound on a slower tick: the working tree / the commit compared with.
 GOAL_TICK_RATIO = 1.05
+#: Issue 22: telemetry (``--record`` and ``--foxglove``) may cost the loop's tick at most 10 %.
+GOAL_TELEMETRY_RATIO = 1.10
 TICK_ROUNDS = 7
 TICK_ROUNDS_QUICK = 3
 MAX_TICK_ROUNDS = 100
@@ -222,6 +225,9 @@ def main(argv: list[str] | None = None) -> int:
 
     progress("firmware tick (replay)")
     res["tick"], rep = tick.bench_tick(cap100, passes=1 if q else 3)
+    progress("tick with telemetry off / on (paced replays, alternating blocks)")
+    res["telemetry"] = telemetry.bench_telemetry(cap100, rounds=1 if q else 3,
+                                                 ticks=400 if q else 2000)
 
     progress("codec vs cantools")
     res["codec_checked_frames"] = codec.check_all_messages(200 if q else 1000)
@@ -265,6 +271,13 @@ def main(argv: list[str] | None = None) -> int:
         Row("frames read / sent per tick", f"{tk['frames_in_per_tick']:.2f} / "
                                            f"{tk['frames_out_per_tick']:.2f}"),
         Row("largest transient allocation of a tick [B]", f"{tk['tick_alloc_peak_bytes']}"),
+        Row("telemetry_tick_ratio: loop tick with --record + --foxglove / without (median of "
+            f"{res['telemetry']['rounds']})", f"{res['telemetry']['ratio_median']:.3f}",
+            f"<= {GOAL_TELEMETRY_RATIO:g}",
+            verdict(res["telemetry"]["ratio_median"] <= GOAL_TELEMETRY_RATIO)),
+        Row("  loop tick p50 off / on [µs], ticks dropped",
+            f"{res['telemetry']['off']['p50']:.1f} / {res['telemetry']['on']['p50']:.1f}, "
+            f"{res['telemetry']['dropped']}"),
     ])
     ns = cd["ns_per_frame"]
     print_table(f"Codec vs cantools (SIL frames; bit-exact on them and on "
@@ -371,6 +384,7 @@ def main(argv: list[str] | None = None) -> int:
         "sil_floor_ratio_odrive": res["odrive"]["sil_floor_ratio"],
         "bake_s_100hz": bk["100"]["median_s"], "bake_s_1khz": bk["1000"]["median_s"],
         "naive_ratio": nv["naive_ratio"],
+        "telemetry_tick_ratio": res["telemetry"]["ratio_median"],
         "busload": {f"{c['rate_hz']:g}hz_{c['bitrate'] // 1000}k": c["fraction"]
                     for c in bl["cases"]},
         "quick": q,

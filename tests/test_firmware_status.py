@@ -93,3 +93,45 @@ def test_a_late_first_tick_counts_the_ticks_it_missed() -> None:
     with firmware() as (fw, _node):
         fw.tick(3)
         assert fw.status().overruns == 3
+
+
+def test_pose_and_body_velocity_frames_carry_the_estimate() -> None:
+    """FwPose and FwVelocity, as a CAN tool decodes them, say where the robot is."""
+    from hil.plant_config import load_plant
+    from hil.sil import run_sil
+
+    cfg, tables = paper_10hz()
+    pose_id = DB.get_message_by_name("FwPose").frame_id
+    vel_id = DB.get_message_by_name("FwVelocity").frame_id
+    every = max(1, round((cycle_time_s(DB, "FwPose") or 0.0) * cfg.controller.rate_hz))
+    listener: list[can.BusABC] = []
+    seen: list[tuple[int, dict[str, float], dict[str, float], tuple[float, ...]]] = []
+
+    def instrument(rig: object) -> None:
+        listener.append(can.Bus(interface="virtual", channel=rig.channel))  # type: ignore[attr-defined]
+
+    def observe(k: int, fw: Firmware, _emu: object) -> None:
+        frames: dict[int, dict[str, float]] = {}
+        while (msg := listener[0].recv(0.0)) is not None:
+            if msg.arbitration_id in (pose_id, vel_id):
+                frames[msg.arbitration_id] = DB.decode_message(msg.arbitration_id, msg.data)
+        st = fw.status()
+        if frames:
+            seen.append((k, frames[pose_id], frames[vel_id],
+                         (st.x_m, st.y_m, st.phi_rad, *fw.est.body)))
+
+    try:
+        run_sil(cfg, load_plant("ideal"), tables, observer=observe, instrument=instrument,
+                stop_after_s=20.0)
+    finally:
+        listener[0].shutdown()
+    assert [k for k, *_ in seen] == list(range(0, seen[-1][0] + 1, every))
+    for _k, pose, vel, (x, y, phi, vx, vy, om) in seen:
+        assert (pose["Fw_PoseX"], pose["Fw_PoseY"], pose["Fw_PosePhi"]) == pytest.approx(
+            (x, y, phi), abs=6e-4)
+        assert (vel["Fw_Vx"], vel["Fw_Vy"], vel["Fw_Omega"]) == pytest.approx(
+            (vx, vy, om), abs=6e-4)
+    xs = [p["Fw_PoseX"] for _, p, _, _ in seen]
+    ys = [p["Fw_PoseY"] for _, p, _, _ in seen]
+    assert max(xs) - min(xs) + max(ys) - min(ys) > 0.5     # the robot moved, the frames show it
+    assert max(abs(v["Fw_Vx"]) + abs(v["Fw_Vy"]) for _, _, v, _ in seen) > 0.05

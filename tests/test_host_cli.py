@@ -151,9 +151,11 @@ def test_watch_prints_one_line_per_frame(cli: Cli, channel: str) -> None:
         bad,
         fw_frame("FwStatus", 1, Fw_State=5, Fw_FaultCode=2, Fw_StartRefusal=3,
                  Fw_DbcVersion=2, Fw_Tick=1244),
+        fw_frame("FwPose", 0, Fw_PoseX=1.25, Fw_PoseY=-0.5, Fw_PosePhi=0.7854),
+        fw_frame("FwVelocity", 0, Fw_Vx=0.2, Fw_Vy=-0.05, Fw_Omega=0.3),
     ]
     thread = send_when_watched(channel, frames)
-    result = cli("host", "watch", "-i", "virtual", "-c", channel, "--count", "4",
+    result = cli("host", "watch", "-i", "virtual", "-c", channel, "--count", "6",
                  "--timeout", "5")
     thread.join(5)
     assert result.code == 0, result.err
@@ -162,6 +164,8 @@ def test_watch_prints_one_line_per_frame(cli: Cli, channel: str) -> None:
         "FwTelemetry pos_err=0.0123 m heading_err=-0.500 deg progress=45.5 % overruns=2",
         "FwStatus    rejected: bad_crc",
         "FwStatus    state=Fault fault=FeedbackTimeout refusal=NoPose tick=1244 dbc=2",
+        "FwPose      x=1.250 m y=-0.500 m phi=0.7854 rad",
+        "FwVelocity  vx=0.200 m/s vy=-0.050 m/s omega=0.300 rad/s",
     ]
 
 

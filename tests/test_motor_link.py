@@ -129,12 +129,13 @@ def test_config_check_refuses_an_unknown_motor_protocol(tmp_path: Path) -> None:
 
 
 def test_the_bus_load_counts_the_configured_backends_frames() -> None:
-    """The own frames (pose 2 x 100/s, FwStatus and FwTelemetry 10/s each) plus the motor side:
+    """The own frames (pose 2 x 100/s; FwStatus, FwTelemetry, FwPose and FwVelocity 10/s
+    each) plus the motor side:
     the own protocol's two setpoints per tick, MotorEnable 10/s and four WheelFb 100/s each; an
     ODrive's four Set_Input_Vel per tick, four encoder estimates 100/s and four heartbeats 10/s,
     and none of the own motor frames."""
     rate_hz, bitrate = 100.0, 250_000
-    own = 2 * 100 + 10 + 10
+    own = 2 * 100 + 4 * 10
     omr = bus_load(DB, rate_hz, bitrate, motor_traffic(load_config(None, []), DB))
     assert omr.frames_per_s == own + 2 * rate_hz + 10 + 4 * 100
     assert omr == bus_load(DB, rate_hz, bitrate)            # None: the own protocol's frames

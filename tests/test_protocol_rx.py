@@ -20,6 +20,7 @@ from omr_fw.protocol.codec import build_codecs
 from omr_fw.protocol.dbc import load_dbc
 from omr_fw.protocol.e2e import RxStatus
 from omr_fw.protocol.host_link import (
+    FirmwareStatusReceiver,
     HostCommandReceiver,
     HostCommandTransmitter,
     StatusTransmitter,
@@ -377,7 +378,8 @@ def test_session_gap_in_ticks() -> None:
 
 def test_status_and_telemetry_frames() -> None:
     tx = StatusTransmitter(DB, CODECS)
-    assert tx.tx_frame_ids == (fid("FwStatus"), fid("FwTelemetry"))
+    assert tx.tx_frame_ids == (fid("FwStatus"), fid("FwTelemetry"), fid("FwPose"),
+                               fid("FwVelocity"))
     frame_id, data = tx.status_frame(state=2, fault=0, refusal=3, tick=(1 << 24) + 5)
     assert frame_id == fid("FwStatus")
     d = decode("FwStatus", data)
@@ -392,6 +394,30 @@ def test_status_and_telemetry_frames() -> None:
     d = decode("FwTelemetry", tx.telemetry_frame(99.0, -400.0, 250.0, 1000)[1])
     assert (d["Fw_PosErr"], d["Fw_HeadingErr"], d["Fw_Progress"], d["Fw_Overruns"]) == \
         pytest.approx((6.5535, -32.768, 100.0, 255))
+
+
+def test_pose_and_body_velocity_frames() -> None:
+    """Where the robot is and how it moves, to the DBC's resolution; saturating, counting."""
+    tx = StatusTransmitter(DB, CODECS)
+    frame_id, data = tx.pose_frame(1.2345, -0.5, -3.14159)
+    assert frame_id == fid("FwPose")
+    d = decode("FwPose", data)
+    assert (d["Fw_PoseX"], d["Fw_PoseY"], d["Fw_PosePhi"]) == pytest.approx(
+        (1.2345, -0.5, -3.14159), abs=6e-4)
+    assert d["FwPose_Counter"] == 0
+    d = decode("FwPose", tx.pose_frame(100.0, -100.0, 3.14159)[1])
+    assert (d["Fw_PoseX"], d["Fw_PoseY"], d["Fw_PosePhi"], d["FwPose_Counter"]) == \
+        pytest.approx((32.767, -32.768, 3.1416, 1))
+    frame_id, data = tx.velocity_frame(0.25, -0.125, 0.5)
+    assert frame_id == fid("FwVelocity")
+    d = decode("FwVelocity", data)
+    assert (d["Fw_Vx"], d["Fw_Vy"], d["Fw_Omega"]) == pytest.approx((0.25, -0.125, 0.5))
+    rx = FirmwareStatusReceiver(DB, CODECS)
+    assert rx.accept(*tx.pose_frame(2.0, 1.0, 0.5), 0) == RxStatus.OK
+    assert rx.last_name == "FwPose"
+    assert (rx.pose["Fw_PoseX"], rx.pose["Fw_PoseY"]) == pytest.approx((2.0, 1.0))
+    assert rx.accept(*tx.velocity_frame(0.1, 0.2, 0.3), 1) == RxStatus.OK
+    assert rx.velocity["Fw_Omega"] == pytest.approx(0.3)
 
 
 # -- inbox ---------------------------------------------------------------------------------

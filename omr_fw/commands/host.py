@@ -69,7 +69,8 @@ def add_subparser(subparsers: Any) -> None:
                                   "measured pose is still checked)")
         sub.set_defaults(func=_send, choice=choice)
     add_hold_parser(actions, _add_common)
-    watch = actions.add_parser("watch", help="print FwStatus and FwTelemetry, one line each")
+    watch = actions.add_parser("watch", help="print FwStatus, FwTelemetry, FwPose and "
+                                             "FwVelocity, one line each")
     add_bus_args(watch)
     add_config_args(watch)
     watch.add_argument("--count", type=int, metavar="N", help="stop after N frames")
@@ -163,6 +164,14 @@ def _line(rx: FirmwareStatusReceiver, status: int, ours: int | None) -> str:
                 f"fault={rx.label('Fw_FaultCode', s['Fw_FaultCode'])} "
                 f"refusal={rx.label('Fw_StartRefusal', s['Fw_StartRefusal'])} "
                 f"tick={int(s['Fw_Tick'])} dbc={version}{mismatch}")
+    if rx.last_name == "FwPose":
+        p = rx.pose
+        return (f"{name} x={p['Fw_PoseX']:.3f} m y={p['Fw_PoseY']:.3f} m "
+                f"phi={p['Fw_PosePhi']:.4f} rad")
+    if rx.last_name == "FwVelocity":
+        v = rx.velocity
+        return (f"{name} vx={v['Fw_Vx']:.3f} m/s vy={v['Fw_Vy']:.3f} m/s "
+                f"omega={v['Fw_Omega']:.3f} rad/s")
     t = rx.telemetry
     return (f"{name} pos_err={t['Fw_PosErr']:.4f} m heading_err={t['Fw_HeadingErr']:.3f} deg "
             f"progress={t['Fw_Progress']:.1f} % overruns={int(t['Fw_Overruns'])}")

@@ -30,7 +30,7 @@ from omr_fw.files import TEXT_FILE_CAP_BYTES, read_regular_file
 #: The protocol version this firmware speaks (the DBC's ``OmrDbcVersion`` attribute).
 SUPPORTED_DBC_VERSION = 2
 #: SHA-256 of the shipped ``dbc/omr.dbc``: a protocol change updates it in the same commit.
-SHIPPED_DBC_SHA256 = "2acf4a094153f38af3085441069423d224c49f58215d1541cda6bdd10c641470"
+SHIPPED_DBC_SHA256 = "44c83648535c34196daf98da477d6131617cb5e4ebffb79c809edfa720c8bf3d"
 _SHA256_HEX = re.compile(r"[0-9a-f]{64}")
 #: Attribute of a loaded database that carries its :class:`DbcIdentity`.
 _IDENTITY_ATTR = "omr_identity"

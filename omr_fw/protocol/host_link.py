@@ -1,4 +1,6 @@
-"""The supervisor link: HostCommand in; FwStatus and FwTelemetry out (and their host sides).
+"""The supervisor link: HostCommand in; FwStatus, FwTelemetry, FwPose, FwVelocity out.
+
+The host sides of both directions are here too.
 
 Command codes and state/fault/refusal names come from the DBC's value tables; nothing here
 restates a number.
@@ -45,6 +47,10 @@ from omr_fw.protocol.frame_buffer import FrameBuffer
 COMMAND_MESSAGE = "HostCommand"
 STATUS_MESSAGE = "FwStatus"
 TELEMETRY_MESSAGE = "FwTelemetry"
+POSE_MESSAGE = "FwPose"
+VELOCITY_MESSAGE = "FwVelocity"
+#: Every message the firmware sends to the host, in the order of :class:`StatusTransmitter`.
+FIRMWARE_MESSAGES = (STATUS_MESSAGE, TELEMETRY_MESSAGE, POSE_MESSAGE, VELOCITY_MESSAGE)
 
 #: Default gap that separates two host sessions [s]: longer than a heartbeat period, shorter
 #: than starting a new ``omr-fw host`` process (which imports cantools and loads the DBC).
@@ -206,14 +212,17 @@ class HostCommandTransmitter:
 
 
 class StatusTransmitter:
-    """Firmware side: FwStatus and FwTelemetry frames, each with its own counter.
+    """Firmware side: FwStatus, FwTelemetry, FwPose and FwVelocity, each with its counter.
+
+    FwPose and FwVelocity say where the robot is and how it moves, so a host or any CAN
+    tool sees it without the black box.
 
     Frames are preallocated and rewritten by the next call of the same method: send before
     calling again. ``Fw_DbcVersion`` is the DBC's ``OmrDbcVersion`` attribute.
     """
 
     def __init__(self, db: Any, codecs: dict[str, MessageCodec] | None = None) -> None:
-        """Locate the signals of both frames by name."""
+        """Locate the signals of every frame by name."""
         codecs = codecs if codecs is not None else build_codecs(db)
         st = self._status = _codec(codecs, STATUS_MESSAGE)
         tm = self._telemetry = _codec(codecs, TELEMETRY_MESSAGE)
@@ -232,8 +241,12 @@ class StatusTransmitter:
         self._tm_frame = (tm.frame_id, FrameBuffer(tm.length))
         self._st_counter = 0
         self._tm_counter = 0
+        self._three = {name: _Triple(_codec(codecs, name), signals) for name, signals in (
+            (POSE_MESSAGE, ("Fw_PoseX", "Fw_PoseY", "Fw_PosePhi")),
+            (VELOCITY_MESSAGE, ("Fw_Vx", "Fw_Vy", "Fw_Omega")))}
         #: Arbitration IDs this transmitter sends.
-        self.tx_frame_ids: tuple[int, ...] = (st.frame_id, tm.frame_id)
+        self.tx_frame_ids: tuple[int, ...] = (st.frame_id, tm.frame_id, *(
+            t.frame[0] for t in self._three.values()))
 
     def status_frame(self, state: int, fault: int, refusal: int,
                      tick: int) -> tuple[int, bytearray]:
@@ -265,29 +278,62 @@ class StatusTransmitter:
         return frame
 
 
-class FirmwareStatusReceiver:
-    """Host side: the firmware's FwStatus and FwTelemetry, E2E-checked, with names.
+    def pose_frame(self, x_m: float, y_m: float, phi_rad: float) -> tuple[int, bytearray]:
+        """FwPose: the pose estimate, world frame [m, m, rad]; each saturates at its limit."""
+        return self._three[POSE_MESSAGE].frame_of(x_m, y_m, phi_rad)
 
-    After :meth:`accept` returns 0, :attr:`status` or :attr:`telemetry` (by :attr:`last_name`)
-    holds the frame's values by signal name; names of value-table signals via :meth:`label`.
-    A watcher joins mid-stream, so each message's first frame is accepted (CounterCheck).
+    def velocity_frame(self, vx_m_s: float, vy_m_s: float,
+                       omega_rad_s: float) -> tuple[int, bytearray]:
+        """FwVelocity: robot-frame velocity [m/s, m/s, rad/s]; each saturates."""
+        return self._three[VELOCITY_MESSAGE].frame_of(vx_m_s, vy_m_s, omega_rad_s)
+
+
+class _Triple:
+    """A frame of three physical signals with its own buffer and alive counter."""
+
+    def __init__(self, codec: MessageCodec, signals: tuple[str, str, str]) -> None:
+        self._codec = codec
+        self._values = codec.new_values()
+        self._idx = tuple(codec.index(name) for name in signals)
+        self.frame = (codec.frame_id, FrameBuffer(codec.length))
+        self._counter = 0
+
+    def frame_of(self, a: float, b: float, c: float) -> tuple[int, bytearray]:
+        v, (ia, ib, ic) = self._values, self._idx
+        v[ia], v[ib], v[ic] = a, b, c
+        self._codec.encode_into(v, self._counter, self.frame[1])
+        self._counter = (self._counter + 1) & 0x0F
+        return self.frame
+
+
+class FirmwareStatusReceiver:
+    """Host side: the firmware's frames to the host, E2E-checked, with names.
+
+    After :meth:`accept` returns 0, :attr:`values` of :attr:`last_name` (also :attr:`status`,
+    :attr:`telemetry`, :attr:`pose`, :attr:`velocity`) holds the frame's values by signal
+    name; names of value-table signals via :meth:`label`. A watcher joins mid-stream, so each
+    message's first frame is accepted (CounterCheck).
     """
 
     def __init__(self, db: Any, codecs: dict[str, MessageCodec] | None = None) -> None:
         """Checks per message."""
         codecs = codecs if codecs is not None else build_codecs(db)
-        self._codecs = {c.frame_id: c for c in (_codec(codecs, STATUS_MESSAGE),
-                                                _codec(codecs, TELEMETRY_MESSAGE))}
+        self._codecs = {c.frame_id: c for c in (_codec(codecs, name)
+                                                for name in FIRMWARE_MESSAGES)}
         self._checks = {fid: CounterCheck() for fid in self._codecs}
         self._scratch = {fid: c.new_values() for fid, c in self._codecs.items()}
         self.frame_ids: tuple[int, ...] = tuple(self._codecs)
-        self.status: dict[str, float] = {}
-        self.telemetry: dict[str, float] = {}
+        #: The last accepted values of each message, by message name.
+        self.values: dict[str, dict[str, float]] = {name: {} for name in FIRMWARE_MESSAGES}
+        self.status = self.values[STATUS_MESSAGE]
+        self.telemetry = self.values[TELEMETRY_MESSAGE]
+        self.pose = self.values[POSE_MESSAGE]
+        self.velocity = self.values[VELOCITY_MESSAGE]
         self.last_name = ""
         self.rx_tick = -1
 
     def accept(self, frame_id: int, data: bytes | bytearray | memoryview, tick: int) -> int:
-        """Take one FwStatus/FwTelemetry frame; returns an RxStatus (0 = accepted)."""
+        """Take one frame of the firmware's to the host; returns an RxStatus (0 = accepted)."""
         codec = self._codecs.get(frame_id)
         if codec is None:
             return RxStatus.UNKNOWN_ID
@@ -296,7 +342,7 @@ class FirmwareStatusReceiver:
         self.last_name = codec.name
         if status:
             return status
-        target = self.status if codec.name == STATUS_MESSAGE else self.telemetry
+        target = self.values[codec.name]
         target.clear()
         target.update(zip(codec.signals, values, strict=True))
         self.rx_tick = tick
@@ -308,4 +354,4 @@ class FirmwareStatusReceiver:
             if signal in codec.signals:
                 choices = codec.choices[codec.index(signal)] or {}
                 return choices.get(int(value), str(int(value)))
-        raise ProtocolError(f"no signal {signal!r} in FwStatus/FwTelemetry", "DBC")
+        raise ProtocolError(f"no signal {signal!r} in {'/'.join(FIRMWARE_MESSAGES)}", "DBC")

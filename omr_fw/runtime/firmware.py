@@ -635,6 +635,10 @@ class Firmware:
             ok &= self._send(*self.status_tx.telemetry_frame(
                 math.hypot(ctrl.e_xr_m, ctrl.e_yr_m), math.degrees(ctrl.e_phi_rad), progress,
                 self.ticks_skipped))
+            est = self.est
+            ok &= self._send(*self.status_tx.pose_frame(est.x_m, est.y_m, est.phi_rad))
+            body = est.body
+            ok &= self._send(*self.status_tx.velocity_frame(body[0], body[1], body[2]))
         self._send_fail_ticks = 0 if ok else self._send_fail_ticks + 1
         self.motor_mon.advance(self.cmd_rad_s, enabled=bool(self._enabled_sent))
 

@@ -65,6 +65,10 @@ def add_realtime_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--truth-log", metavar="FILE.csv",
                         help="write the ground truth every 10 ms of simulated time (one line "
                              "at a time, so it can be followed while running)")
+    parser.add_argument("--record", metavar="FILE.mcap",
+                        help="record the ground truth (pose, body velocity, wheel speeds) "
+                             "every 10 ms of simulated time as MCAP for Foxglove (needs "
+                             "omr-fw[telemetry])")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="stop after this many seconds (default: until SIGINT/SIGTERM)")
     parser.add_argument("--initial-pose", type=float, nargs=3, metavar=("X_M", "Y_M", "PHI_DEG"),
@@ -106,29 +110,44 @@ def run_until_stopped(args: argparse.Namespace, loaded: tuple[Config, PlantConfi
                       ) -> B:
     """Open the truth log, then the bus; :func:`serve` on it; print the final state.
 
-    The truth log first: a log that cannot be written is refused before a bus (or an adapter's
-    terminal) exists. ``announce(bus)`` runs once the bus is open, before the emulator starts.
-    Whatever ends the run, the bus is shut down and the log closed. Returns the bus, for
-    counters of its own.
+    The truth log and the recording first: a file that cannot be written is refused before a
+    bus (or an adapter's terminal) exists. ``announce(bus)`` runs once the bus is open, before
+    the emulator starts. Whatever ends the run, the bus is shut down and the files closed.
+    Returns the bus, for counters of its own.
     """
     log_file = open_truth_log(args.truth_log)
+    recording = None
     try:
+        recording = _open_recording(getattr(args, "record", None))
         bus = open_bus()
         try:
             if announce is not None:
                 announce(bus)
-            emulator = serve(args, loaded, bus, log_file)
+            emulator = serve(args, loaded, bus, log_file, recording)
         finally:
             bus.shutdown()
     finally:
         if log_file is not None:
             log_file.close()
+        if recording is not None:
+            recording.close()
+    if recording is not None:
+        print(f"recorded {recording.rows} truth samples to {args.record}", file=sys.stderr)
     print_final(emulator)
     return bus
 
 
+def _open_recording(path: str | None) -> Any:
+    """The ``--record`` MCAP file (:mod:`hil.truth_record`), None without the flag."""
+    if path is None:
+        return None
+    from hil.truth_record import TruthRecording  # noqa: PLC0415 (the optional extra, lazily)
+
+    return TruthRecording(path)
+
+
 def serve(args: argparse.Namespace, loaded: tuple[Config, PlantConfig, float], bus: Any,
-          log_file: TextIO | None) -> Emulator:
+          log_file: TextIO | None, recording: Any = None) -> Emulator:
     """Run the emulator on ``bus`` in real time until a signal or ``--duration``.
 
     After the last step the commands that arrived meanwhile are applied, so that the final
@@ -143,7 +162,11 @@ def serve(args: argparse.Namespace, loaded: tuple[Config, PlantConfig, float], b
           f"{'Ctrl-C' if args.duration is None else f'{args.duration:g} s'} to stop",
           file=sys.stderr)
     stop = threading.Event()
-    log = TruthLog(log_file) if log_file is not None else None
+    log: Any = TruthLog(log_file) if log_file is not None else None
+    if recording is not None:
+        from hil.truth_record import BothLogs  # noqa: PLC0415
+
+        log = BothLogs(log, recording)
     with _stop_on_signals(stop):
         result = run_realtime(emulator, duration_s=args.duration, stop=stop,
                               step_s=args.step, truth_log=log)

@@ -39,6 +39,8 @@ TOPIC_STATE = "/firmware/state"
 #: Topics only the simulation has: the emulator's ground truth and the bus as a whole.
 TOPIC_TRUTH = "/truth/pose"
 TOPIC_TRUTH_ERRORS = "/truth/errors"
+#: The emulator's body velocity and wheel speeds (``omr-hil emulate --record``).
+TOPIC_TRUTH_MOTION = "/truth/motion"
 TOPIC_CAN = "/can/frames"
 
 _NUMBER = {"type": "number"}
@@ -61,6 +63,8 @@ _STATE_SCHEMA = _object(tick=_NUMBER, row=_NUMBER, state=_NAME, fault=_NAME, ref
 _TRUTH_ERRORS_SCHEMA = _object(tick=_NUMBER, row=_NUMBER, pos_err_m=_NUMBER,
                                heading_err_deg=_NUMBER, speed_err_m_s=_NUMBER,
                                yaw_rate_err_rad_s=_NUMBER)
+_TRUTH_MOTION_SCHEMA = _object(vx_m_s=_NUMBER, vy_m_s=_NUMBER, omega_rad_s=_NUMBER,
+                               wheel_rad_s=_WHEELS)
 _CAN_SCHEMA = _object(id=_NUMBER, extended={"type": "boolean"}, dlc=_NUMBER,
                       data={"type": "string", "description": "payload, hex"},
                       sender={"type": "string", "description": "the DBC's sending node"})
@@ -100,12 +104,13 @@ class Recording:
     feeds every sink, so the file and the live view hold the same topics. ``columns``: the
     tables' reference columns ``x_m``, ``y_m``, ``phi_rad`` (the path is written at the first
     tick; the reference pose of each running tick is read from it).
-    A fresh SDK context per recording keeps two recordings in one process apart.
+    A fresh SDK context per recording keeps two recordings in one process apart. Without
+    ``firmware`` (the emulator's recording) only the ground truth is recorded.
     """
 
     def __init__(self, path: str | Path | None, columns: dict[str, Sequence[float]], *,
                  truth: bool = False, flag: str = "--record",
-                 serve: tuple[str, int] | None = None) -> None:
+                 serve: tuple[str, int] | None = None, firmware: bool = True) -> None:
         fg = _foxglove(flag if path is not None else "--foxglove")
         ch = fg.channels
         m = fg.messages
@@ -134,16 +139,23 @@ class Recording:
                 raise
             self.url = url_of(self._server, serve)
         self._cols = columns
-        self._pose = ch.PoseInFrameChannel(TOPIC_POSE, context=ctx)
-        self._ref = ch.PoseInFrameChannel(TOPIC_REFERENCE, context=ctx)
-        self._path = ch.SceneUpdateChannel(TOPIC_PATH, context=ctx)
-        self._log = ch.LogChannel(TOPIC_LOG, context=ctx)
-        self._wheels = _json_channel(fg, TOPIC_WHEELS, "omr.Wheels", _WHEELS_SCHEMA, ctx)
-        self._errors = _json_channel(fg, TOPIC_ERRORS, "omr.ControllerErrors", _ERRORS_SCHEMA, ctx)
-        self._counters = _json_channel(fg, TOPIC_COUNTERS, "omr.Counters", _COUNTERS_SCHEMA, ctx)
-        self._state = _json_channel(fg, TOPIC_STATE, "omr.State", _STATE_SCHEMA, ctx)
-        if truth:
+        if firmware:   # the emulator's own recording has none of the firmware's topics
+            self._pose = ch.PoseInFrameChannel(TOPIC_POSE, context=ctx)
+            self._ref = ch.PoseInFrameChannel(TOPIC_REFERENCE, context=ctx)
+            self._path = ch.SceneUpdateChannel(TOPIC_PATH, context=ctx)
+            self._log = ch.LogChannel(TOPIC_LOG, context=ctx)
+            self._wheels = _json_channel(fg, TOPIC_WHEELS, "omr.Wheels", _WHEELS_SCHEMA, ctx)
+            self._errors = _json_channel(fg, TOPIC_ERRORS, "omr.ControllerErrors",
+                                         _ERRORS_SCHEMA, ctx)
+            self._counters = _json_channel(fg, TOPIC_COUNTERS, "omr.Counters",
+                                           _COUNTERS_SCHEMA, ctx)
+            self._state = _json_channel(fg, TOPIC_STATE, "omr.State", _STATE_SCHEMA, ctx)
+        if truth or not firmware:
             self._truth = ch.PoseInFrameChannel(TOPIC_TRUTH, context=ctx)
+        if not firmware:
+            self._truth_motion = _json_channel(fg, TOPIC_TRUTH_MOTION, "omr.TruthMotion",
+                                               _TRUTH_MOTION_SCHEMA, ctx)
+        if truth:
             self._truth_errors = _json_channel(fg, TOPIC_TRUTH_ERRORS, "omr.TrackingErrors",
                                                _TRUTH_ERRORS_SCHEMA, ctx)
             self._can = _json_channel(fg, TOPIC_CAN, "omr.CanFrame", _CAN_SCHEMA, ctx)
@@ -247,6 +259,16 @@ class Recording:
             self._truth_errors.log({"tick": k, "row": row, "pos_err_m": pos,
                                     "heading_err_deg": head, "speed_err_m_s": speed,
                                     "yaw_rate_err_rad_s": yaw}, log_time=t_ns)
+
+    def truth_motion(self, t_ns: int, pose_m_rad: tuple[float, float, float],
+                     body: tuple[float, float, float],
+                     wheel_rad_s: tuple[float, float, float, float]) -> None:
+        """The emulator's pose, body velocity [m/s, m/s, rad/s] and wheel speeds [rad/s]."""
+        x, y, phi = pose_m_rad
+        self._truth.log(self._pose_msg(t_ns, x, y, phi), log_time=t_ns)
+        vx, vy, omega = body
+        self._truth_motion.log({"vx_m_s": vx, "vy_m_s": vy, "omega_rad_s": omega,
+                                "wheel_rad_s": list(wheel_rad_s)}, log_time=t_ns)
 
     def frame(self, t_ns: int, arbitration_id: int, extended: bool, data: bytes,
               sender: str) -> None:

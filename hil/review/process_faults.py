@@ -131,10 +131,10 @@ def _placement(rig: Rig, p: Placement, tmp: Path) -> Verdict:
     fault_bus.send = send  # type: ignore[method-assign]
     real_dump = fw.blackbox.dump
 
-    def dump(path: Any) -> Any:
+    def dump(path: Any, period_ns: int = 0) -> Any:
         if p.where == "blackbox":
             plan.fire(p.second)
-        return real_dump(path)
+        return real_dump(path, period_ns)
 
     fw.blackbox.dump = dump  # type: ignore[method-assign]
     if p.where == "tick-exception":

@@ -80,7 +80,8 @@ def add_subparser(subparsers: Any) -> None:
                         help="black-box exit dump (default: [runtime] blackbox_dir/"
                              "blackbox-<start time>.csv); each fault's dump goes beside it, "
                              "<stem>-fault-t<loop time>s-<fault>.csv; files are never "
-                             "overwritten or written through a symlink")
+                             "overwritten or written through a symlink; a name ending in .mcap "
+                             "writes MCAP for Foxglove instead (needs omr-fw[telemetry])")
     parser.add_argument("--record", metavar="FILE.mcap",
                         help="record the firmware's state as MCAP for Foxglove, in wall time, "
                              "from a thread of its own (the loop never waits: ticks a stalled "
@@ -156,10 +157,11 @@ def _run(args: argparse.Namespace) -> int:
         from omr_fw.telemetry.live import parse_address
 
         serve = parse_address(args.foxglove)
-    if args.record or serve is not None:
+    mcap_blackbox = bool(args.blackbox) and Path(args.blackbox).suffix == ".mcap"
+    if args.record or serve is not None or mcap_blackbox:
         from omr_fw.telemetry.recording import require_sdk
 
-        require_sdk("--record" if args.record else "--foxglove")
+        require_sdk("--record" if args.record else "--foxglove" if serve else "--blackbox")
     cfg = config_from_args(args)
     if args.assume_at_start and not args.autostart:
         raise UsageError("only with --autostart (host start --at-start is its counterpart "

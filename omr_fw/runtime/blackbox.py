@@ -6,7 +6,9 @@ A row is filled by name: each field has a slot index (:data:`SLOT`, and module c
 tick path) derived from :data:`FIELDS`, so the CSV header and the values under it cannot drift
 apart when a field is added or moved.
 
-The ring is written to CSV, oldest row first, on each fault and on exit, each to a file of its
+The ring is written to CSV (or to MCAP for Foxglove when the name ends in ``.mcap``:
+:mod:`omr_fw.telemetry.blackbox_mcap`, imported only then), oldest row first, on each fault and
+on exit, each to a file of its
 own (:class:`DumpNames`): a fault dump is never overwritten by a later fault or by the exit
 dump, so the seconds before an incident are kept whatever happened after. Files are created
 with ``O_CREAT | O_EXCL | O_NOFOLLOW``: an existing file or a planted symlink at the name is
@@ -122,16 +124,30 @@ class BlackBox:
         """The recorded ticks, oldest first, each as ``{field: value}``."""
         return [dict(zip(FIELDS, row, strict=True)) for row in self.rows()]
 
-    def dump(self, path: str | Path) -> Path:
+    def dump(self, path: str | Path, period_ns: int = 0) -> Path:
         """Write the ring as CSV (header row = :data:`FIELDS`) to a new file; returns its path.
 
-        ``path`` is created (``O_EXCL | O_NOFOLLOW``, mode 0644, missing parent directories
-        made); when that name exists (a file, a directory, a symlink), ``<stem>-1<suffix>``,
-        ``-2`` ... are tried instead. Nothing is ever written through a link or over a file.
-        An ``OSError`` when no name could be created.
+        A name ending in ``.mcap`` is written as MCAP instead, each row stamped with its tick
+        × ``period_ns`` (the loop period). ``path`` is created (``O_EXCL | O_NOFOLLOW``, mode
+        0644, missing parent directories made); when that name exists (a file, a directory, a
+        symlink), ``<stem>-1<suffix>``, ``-2`` ... are tried instead. Nothing is ever written
+        through a link or over a file. An ``OSError`` when no name could be created.
         """
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
+        if p.suffix == ".mcap":
+            from omr_fw.telemetry.blackbox_mcap import write_rows  # noqa: PLC0415 (the extra)
+
+            rows = self.rows()
+            fd, written = _create(p)
+            with os.fdopen(fd, "w+b") as fb:
+                try:
+                    write_rows(fb, rows, period_ns)
+                except OSError:
+                    raise
+                except Exception as exc:  # the SDK's own errors: a failed dump, as for the CSV
+                    raise OSError(f"cannot write MCAP ({exc})") from exc
+            return written
         text = ",".join(FIELDS) + "\n" + "".join(
             ",".join(_fmt(v) for v in row) + "\n" for row in self.rows())
         fd, written = _create(p)

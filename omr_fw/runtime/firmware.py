@@ -733,7 +733,7 @@ class Firmware:
         if self.blackbox.count == 0:
             return None
         try:
-            written = self.blackbox.dump(path)
+            written = self.blackbox.dump(path, round(self.period_s * 1e9))
         except OSError as exc:
             self.blackbox_error = f"{path}: {exc.strerror or exc}"
             return None

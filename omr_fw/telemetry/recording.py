@@ -51,9 +51,10 @@ def _object(**props: Any) -> dict[str, Any]:
     return {"type": "object", "properties": props, "required": list(props)}
 
 
-_WHEELS_SCHEMA = _object(tick=_NUMBER, setpoint_rad_s=_WHEELS, feedback_rad_s=_WHEELS)
-_ERRORS_SCHEMA = _object(tick=_NUMBER, row=_NUMBER, e_xr_m=_NUMBER, e_yr_m=_NUMBER,
-                         e_phi_rad=_NUMBER)
+#: The JSON schemas other writers of the same topics share.
+WHEELS_SCHEMA = _object(tick=_NUMBER, setpoint_rad_s=_WHEELS, feedback_rad_s=_WHEELS)
+ERRORS_SCHEMA = _object(tick=_NUMBER, row=_NUMBER, e_xr_m=_NUMBER, e_yr_m=_NUMBER,
+                        e_phi_rad=_NUMBER)
 _COUNTERS_SCHEMA = _object(tick=_NUMBER, frames_tx=_NUMBER, frames_accepted=_NUMBER,
                            frames_rejected=_NUMBER, send_errors=_NUMBER, overruns=_NUMBER,
                            rejected_by_reason={"type": "object",
@@ -80,6 +81,16 @@ def _json_channel(fg: Any, topic: str, name: str, schema: dict[str, Any], ctx: A
                       schema=fg.Schema(name=name, encoding="jsonschema", data=data))
 
 
+def foxglove_sdk(flag: str) -> Any:
+    """The SDK's modules, or the one-line error naming ``flag`` and the extra."""
+    return _foxglove(flag)
+
+
+def json_channel(fg: Any, topic: str, name: str, schema: dict[str, Any], ctx: Any) -> Any:
+    """A JSON channel with a named JSON schema (:func:`_json_channel`)."""
+    return _json_channel(fg, topic, name, schema, ctx)
+
+
 def _foxglove(flag: str) -> Any:
     try:
         # The extra may be absent: one error line then, not an ImportError at start-up.
@@ -94,6 +105,19 @@ def _foxglove(flag: str) -> Any:
 def require_sdk(flag: str = "--record") -> None:
     """Raise the one-line error now when the extra is absent (before a bus is opened)."""
     _foxglove(flag)
+
+
+def stamp(m: Any, t_ns: int) -> Any:
+    """``t_ns`` as a ``foxglove.Timestamp`` (``m``: the SDK's messages module)."""
+    return m.Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
+
+
+def pose_in_frame(m: Any, t_ns: int, x_m: float, y_m: float, phi_rad: float) -> Any:
+    """A planar pose in :data:`FRAME` as a ``foxglove.PoseInFrame`` (heading about z)."""
+    half = 0.5 * phi_rad
+    return m.PoseInFrame(timestamp=stamp(m, t_ns), frame_id=FRAME, pose=m.Pose(
+        position=m.Vector3(x=x_m, y=y_m, z=0.0),
+        orientation=m.Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half))))
 
 
 class Recording:
@@ -144,9 +168,9 @@ class Recording:
             self._ref = ch.PoseInFrameChannel(TOPIC_REFERENCE, context=ctx)
             self._path = ch.SceneUpdateChannel(TOPIC_PATH, context=ctx)
             self._log = ch.LogChannel(TOPIC_LOG, context=ctx)
-            self._wheels = _json_channel(fg, TOPIC_WHEELS, "omr.Wheels", _WHEELS_SCHEMA, ctx)
+            self._wheels = _json_channel(fg, TOPIC_WHEELS, "omr.Wheels", WHEELS_SCHEMA, ctx)
             self._errors = _json_channel(fg, TOPIC_ERRORS, "omr.ControllerErrors",
-                                         _ERRORS_SCHEMA, ctx)
+                                         ERRORS_SCHEMA, ctx)
             self._counters = _json_channel(fg, TOPIC_COUNTERS, "omr.Counters",
                                            _COUNTERS_SCHEMA, ctx)
             self._state = _json_channel(fg, TOPIC_STATE, "omr.State", _STATE_SCHEMA, ctx)
@@ -165,14 +189,10 @@ class Recording:
 
     # ------------------------------------------------------------------ messages
     def _stamp(self, t_ns: int) -> Any:
-        return self._m.Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
+        return stamp(self._m, t_ns)
 
     def _pose_msg(self, t_ns: int, x_m: float, y_m: float, phi_rad: float) -> Any:
-        m = self._m
-        half = 0.5 * phi_rad
-        return m.PoseInFrame(timestamp=self._stamp(t_ns), frame_id=FRAME, pose=m.Pose(
-            position=m.Vector3(x=x_m, y=y_m, z=0.0),
-            orientation=m.Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half))))
+        return pose_in_frame(self._m, t_ns, x_m, y_m, phi_rad)
 
     def _write_path(self, t_ns: int) -> None:
         m = self._m

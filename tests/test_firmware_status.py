@@ -135,3 +135,21 @@ def test_pose_and_body_velocity_frames_carry_the_estimate() -> None:
     ys = [p["Fw_PoseY"] for _, p, _, _ in seen]
     assert max(xs) - min(xs) + max(ys) - min(ys) > 0.5     # the robot moved, the frames show it
     assert max(abs(v["Fw_Vx"]) + abs(v["Fw_Vy"]) for _, _, v, _ in seen) > 0.05
+
+
+@pytest.mark.parametrize("name", ["FwPose", "FwVelocity"])
+def test_the_pose_frames_are_own_ids_another_node_cannot_send(name: str) -> None:
+    """An E2E-valid FwPose/FwVelocity from elsewhere is another node's frame, counted so."""
+    from tests.test_monitors import CODECS, rig_idle
+
+    rig = rig_idle()
+    try:
+        assert rig.bus_node is not None
+        codec = CODECS[name]
+        data = bytes(codec.encode([0.0] * len(codec.signals), 5))
+        rig.bus_node.send(can.Message(arbitration_id=codec.frame_id, data=data,
+                                      is_extended_id=False))
+        rig.step(30)
+        assert rig.fw.own_id_frames == 1
+    finally:
+        rig.shutdown()

@@ -35,9 +35,12 @@ TOPIC_WHEELS = "/firmware/wheels"
 TOPIC_ERRORS = "/firmware/errors"
 TOPIC_COUNTERS = "/firmware/counters"
 TOPIC_LOG = "/firmware/log"
+TOPIC_STATE = "/firmware/state"
 #: Topics only the simulation has: the emulator's ground truth and the bus as a whole.
 TOPIC_TRUTH = "/truth/pose"
 TOPIC_TRUTH_ERRORS = "/truth/errors"
+#: The emulator's body velocity and wheel speeds (``omr-hil emulate --record``).
+TOPIC_TRUTH_MOTION = "/truth/motion"
 TOPIC_CAN = "/can/frames"
 
 _NUMBER = {"type": "number"}
@@ -48,16 +51,21 @@ def _object(**props: Any) -> dict[str, Any]:
     return {"type": "object", "properties": props, "required": list(props)}
 
 
-_WHEELS_SCHEMA = _object(tick=_NUMBER, setpoint_rad_s=_WHEELS, feedback_rad_s=_WHEELS)
-_ERRORS_SCHEMA = _object(tick=_NUMBER, row=_NUMBER, e_xr_m=_NUMBER, e_yr_m=_NUMBER,
-                         e_phi_rad=_NUMBER)
+#: The JSON schemas other writers of the same topics share.
+WHEELS_SCHEMA = _object(tick=_NUMBER, setpoint_rad_s=_WHEELS, feedback_rad_s=_WHEELS)
+ERRORS_SCHEMA = _object(tick=_NUMBER, row=_NUMBER, e_xr_m=_NUMBER, e_yr_m=_NUMBER,
+                        e_phi_rad=_NUMBER)
 _COUNTERS_SCHEMA = _object(tick=_NUMBER, frames_tx=_NUMBER, frames_accepted=_NUMBER,
                            frames_rejected=_NUMBER, send_errors=_NUMBER, overruns=_NUMBER,
                            rejected_by_reason={"type": "object",
                                                "additionalProperties": _NUMBER})
+_NAME = {"type": "string"}
+_STATE_SCHEMA = _object(tick=_NUMBER, row=_NUMBER, state=_NAME, fault=_NAME, refusal=_NAME)
 _TRUTH_ERRORS_SCHEMA = _object(tick=_NUMBER, row=_NUMBER, pos_err_m=_NUMBER,
                                heading_err_deg=_NUMBER, speed_err_m_s=_NUMBER,
                                yaw_rate_err_rad_s=_NUMBER)
+_TRUTH_MOTION_SCHEMA = _object(vx_m_s=_NUMBER, vy_m_s=_NUMBER, omega_rad_s=_NUMBER,
+                               wheel_rad_s=_WHEELS)
 _CAN_SCHEMA = _object(id=_NUMBER, extended={"type": "boolean"}, dlc=_NUMBER,
                       data={"type": "string", "description": "payload, hex"},
                       sender={"type": "string", "description": "the DBC's sending node"})
@@ -71,6 +79,16 @@ def _json_channel(fg: Any, topic: str, name: str, schema: dict[str, Any], ctx: A
     data = json.dumps(schema, sort_keys=True).encode()
     return fg.Channel(topic, message_encoding="json", context=ctx,
                       schema=fg.Schema(name=name, encoding="jsonschema", data=data))
+
+
+def foxglove_sdk(flag: str) -> Any:
+    """The SDK's modules, or the one-line error naming ``flag`` and the extra."""
+    return _foxglove(flag)
+
+
+def json_channel(fg: Any, topic: str, name: str, schema: dict[str, Any], ctx: Any) -> Any:
+    """A JSON channel with a named JSON schema (:func:`_json_channel`)."""
+    return _json_channel(fg, topic, name, schema, ctx)
 
 
 def _foxglove(flag: str) -> Any:
@@ -89,36 +107,79 @@ def require_sdk(flag: str = "--record") -> None:
     _foxglove(flag)
 
 
-class Recording:
-    """The channels of one MCAP file and the firmware-side messages of each tick.
+def stamp(m: Any, t_ns: int) -> Any:
+    """``t_ns`` as a ``foxglove.Timestamp`` (``m``: the SDK's messages module)."""
+    return m.Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
 
-    ``columns``: the tables' reference columns ``x_m``, ``y_m``, ``phi_rad`` (the path is
-    written once, at the first tick; the reference pose of each running tick is read from it).
-    A fresh SDK context per recording keeps two recordings in one process apart.
+
+def pose_in_frame(m: Any, t_ns: int, x_m: float, y_m: float, phi_rad: float) -> Any:
+    """A planar pose in :data:`FRAME` as a ``foxglove.PoseInFrame`` (heading about z)."""
+    half = 0.5 * phi_rad
+    return m.PoseInFrame(timestamp=stamp(m, t_ns), frame_id=FRAME, pose=m.Pose(
+        position=m.Vector3(x=x_m, y=y_m, z=0.0),
+        orientation=m.Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half))))
+
+
+class Recording:
+    """The channels of one run and the firmware-side messages of each tick.
+
+    The channels go to an MCAP file (``path``), to a live WebSocket server (``serve``, an
+    address of :func:`omr_fw.telemetry.live.parse_address`), or to both: one SDK context
+    feeds every sink, so the file and the live view hold the same topics. ``columns``: the
+    tables' reference columns ``x_m``, ``y_m``, ``phi_rad`` (the path is written at the first
+    tick; the reference pose of each running tick is read from it).
+    A fresh SDK context per recording keeps two recordings in one process apart. Without
+    ``firmware`` (the emulator's recording) only the ground truth is recorded.
     """
 
-    def __init__(self, path: str | Path, columns: dict[str, Sequence[float]], *,
-                 truth: bool = False, flag: str = "--record") -> None:
-        fg = _foxglove(flag)
+    def __init__(self, path: str | Path | None, columns: dict[str, Sequence[float]], *,
+                 truth: bool = False, flag: str = "--record",
+                 serve: tuple[str, int] | None = None, firmware: bool = True) -> None:
+        fg = _foxglove(flag if path is not None else "--foxglove")
         ch = fg.channels
         m = fg.messages
 
         self._m = m
         self._ctx = ctx = fg.Context()
-        try:
-            self._writer = fg.open_mcap(str(path), allow_overwrite=True, context=ctx)
-        except Exception as exc:  # the SDK raises its own error types for I/O failures
-            raise UsageError(f"cannot record to this file ({exc})", f"{flag} {path}") from None
+        self._writer: Any = None
+        self._server: Any = None
+        #: The ``ws://`` address of the live view, "" without one.
+        self.url = ""
+        if path is not None:
+            try:
+                self._writer = fg.open_mcap(str(path), allow_overwrite=True, context=ctx)
+            except Exception as exc:  # the SDK raises its own error types for I/O failures
+                raise UsageError(f"cannot record to this file ({exc})", f"{flag} {path}") \
+                    from None
+        self._subscriptions: Any = None
+        if serve is not None:
+            from omr_fw.telemetry.live import Subscriptions, start_server, url_of  # noqa: PLC0415
+
+            self._subscriptions = Subscriptions((TOPIC_PATH,))
+            try:
+                self._server = start_server(fg, ctx, serve, self._subscriptions)
+            except UsageError:
+                self.close()
+                raise
+            self.url = url_of(self._server, serve)
         self._cols = columns
-        self._pose = ch.PoseInFrameChannel(TOPIC_POSE, context=ctx)
-        self._ref = ch.PoseInFrameChannel(TOPIC_REFERENCE, context=ctx)
-        self._path = ch.SceneUpdateChannel(TOPIC_PATH, context=ctx)
-        self._log = ch.LogChannel(TOPIC_LOG, context=ctx)
-        self._wheels = _json_channel(fg, TOPIC_WHEELS, "omr.Wheels", _WHEELS_SCHEMA, ctx)
-        self._errors = _json_channel(fg, TOPIC_ERRORS, "omr.ControllerErrors", _ERRORS_SCHEMA, ctx)
-        self._counters = _json_channel(fg, TOPIC_COUNTERS, "omr.Counters", _COUNTERS_SCHEMA, ctx)
-        if truth:
+        if firmware:   # the emulator's own recording has none of the firmware's topics
+            self._pose = ch.PoseInFrameChannel(TOPIC_POSE, context=ctx)
+            self._ref = ch.PoseInFrameChannel(TOPIC_REFERENCE, context=ctx)
+            self._path = ch.SceneUpdateChannel(TOPIC_PATH, context=ctx)
+            self._log = ch.LogChannel(TOPIC_LOG, context=ctx)
+            self._wheels = _json_channel(fg, TOPIC_WHEELS, "omr.Wheels", WHEELS_SCHEMA, ctx)
+            self._errors = _json_channel(fg, TOPIC_ERRORS, "omr.ControllerErrors",
+                                         ERRORS_SCHEMA, ctx)
+            self._counters = _json_channel(fg, TOPIC_COUNTERS, "omr.Counters",
+                                           _COUNTERS_SCHEMA, ctx)
+            self._state = _json_channel(fg, TOPIC_STATE, "omr.State", _STATE_SCHEMA, ctx)
+        if truth or not firmware:
             self._truth = ch.PoseInFrameChannel(TOPIC_TRUTH, context=ctx)
+        if not firmware:
+            self._truth_motion = _json_channel(fg, TOPIC_TRUTH_MOTION, "omr.TruthMotion",
+                                               _TRUTH_MOTION_SCHEMA, ctx)
+        if truth:
             self._truth_errors = _json_channel(fg, TOPIC_TRUTH_ERRORS, "omr.TrackingErrors",
                                                _TRUTH_ERRORS_SCHEMA, ctx)
             self._can = _json_channel(fg, TOPIC_CAN, "omr.CanFrame", _CAN_SCHEMA, ctx)
@@ -128,14 +189,10 @@ class Recording:
 
     # ------------------------------------------------------------------ messages
     def _stamp(self, t_ns: int) -> Any:
-        return self._m.Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
+        return stamp(self._m, t_ns)
 
     def _pose_msg(self, t_ns: int, x_m: float, y_m: float, phi_rad: float) -> Any:
-        m = self._m
-        half = 0.5 * phi_rad
-        return m.PoseInFrame(timestamp=self._stamp(t_ns), frame_id=FRAME, pose=m.Pose(
-            position=m.Vector3(x=x_m, y=y_m, z=0.0),
-            orientation=m.Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half))))
+        return pose_in_frame(self._m, t_ns, x_m, y_m, phi_rad)
 
     def _write_path(self, t_ns: int) -> None:
         m = self._m
@@ -156,9 +213,15 @@ class Recording:
         The black box holds what the firmware used (wheel feedback, the controller's errors);
         the status adds the counters. The reference pose is written on running ticks only
         (a table row is in use then); state, fault and start refusal go to the log when they
-        change; the counters when a rejection was added (and at the first tick).
+        change, and every tick to the state topic (a live client that joins mid-run sees the
+        state at once, and Foxglove's state-transitions panel draws it). The path goes out at
+        the first tick, and again after a live client subscribed to it (so with a file as
+        well, the file holds it once more per such client).
         """
-        if not self._path_written:
+        subs = self._subscriptions
+        if not self._path_written or (subs is not None and subs.due):
+            if subs is not None:
+                subs.due = False
             self._write_path(t_ns)
         k = int(row[bb.TICK])
         self._pose.log(self._pose_msg(t_ns, row[bb.X_M], row[bb.Y_M], row[bb.PHI_RAD]),
@@ -181,6 +244,8 @@ class Recording:
                             "frames_rejected": st.frames_rejected,
                             "send_errors": st.send_errors, "overruns": st.overruns,
                             "rejected_by_reason": st.rejected_by_reason}, log_time=t_ns)
+        self._state.log({"tick": k, "row": r, "state": st.state.name, "fault": st.fault.name,
+                         "refusal": st.refusal.name}, log_time=t_ns)
         now = (st.state, st.fault, st.refusal)
         if now != self._last:
             self._log_change(t_ns, k, now)
@@ -215,6 +280,16 @@ class Recording:
                                     "heading_err_deg": head, "speed_err_m_s": speed,
                                     "yaw_rate_err_rad_s": yaw}, log_time=t_ns)
 
+    def truth_motion(self, t_ns: int, pose_m_rad: tuple[float, float, float],
+                     body: tuple[float, float, float],
+                     wheel_rad_s: tuple[float, float, float, float]) -> None:
+        """The emulator's pose, body velocity [m/s, m/s, rad/s] and wheel speeds [rad/s]."""
+        x, y, phi = pose_m_rad
+        self._truth.log(self._pose_msg(t_ns, x, y, phi), log_time=t_ns)
+        vx, vy, omega = body
+        self._truth_motion.log({"vx_m_s": vx, "vy_m_s": vy, "omega_rad_s": omega,
+                                "wheel_rad_s": list(wheel_rad_s)}, log_time=t_ns)
+
     def frame(self, t_ns: int, arbitration_id: int, extended: bool, data: bytes,
               sender: str) -> None:
         """One raw CAN frame seen on the bus."""
@@ -222,8 +297,14 @@ class Recording:
                        "data": data.hex(), "sender": sender}, log_time=t_ns)
 
     def close(self) -> None:
-        """Finish the file (its summary and index); safe to call twice."""
-        self._writer.close()
+        """Finish the file (its summary and index) and stop the server; safe to call twice."""
+        try:
+            if self._writer is not None:
+                self._writer.close()
+        finally:
+            if self._server is not None:
+                self._server.stop()
+                self._server = None
 
 
 def reference_of(tables: Any) -> dict[str, Sequence[float]]:

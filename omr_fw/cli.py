@@ -27,13 +27,22 @@ from omr_fw import __version__, commands
 from omr_fw.errors import OmrError
 
 
+def one_line(text: str) -> str:
+    """``text`` with every character that would end or hide a terminal line escaped, as repr does.
+
+    An error line quotes what the user typed or a file held; a control character or a line
+    separator in it would split the one ``error:`` line or rewrite the terminal.
+    """
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)
+
+
 class ArgumentParser(argparse.ArgumentParser):
     """argparse with the project's error format: ``error: <what>, <command>`` and exit 2."""
 
     def error(self, message: str) -> NoReturn:
         """Print the usage, then one ``error:`` line naming the command, and exit 2."""
         self.print_usage(sys.stderr)
-        self.exit(2, f"error: {message}, {self.prog}\n")
+        self.exit(2, f"error: {one_line(message)}, {self.prog}\n")
 
 
 #: Entry-point group of the sub-commands other packages add: name = command, value = the module
@@ -131,7 +140,7 @@ def run_parser(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> i
             raise
         for note in getattr(exc, "__notes__", ()):
             print(note, file=sys.stderr)
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {one_line(str(exc))}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
         return 130
@@ -150,7 +159,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CommandUnavailableError as exc:
         if "--debug" in args:
             raise
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {one_line(str(exc))}", file=sys.stderr)
         return exc.exit_code
     return run_parser(parser, args)
 

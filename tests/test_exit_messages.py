@@ -125,3 +125,17 @@ def test_omr_hil_without_socketcan_suggests_what_works(
                         lambda _channel: OSError(errno.EAFNOSUPPORT, "no AF_CAN"))
     assert hil.cli.main(["emulate", "-i", "socketcan", "-c", "can0", "--duration", "0.1"]) == 5
     assert_suggests_what_works(capsys.readouterr().err)
+
+
+@pytest.mark.parametrize("argv", [
+    ["config", "check", "robot\x1e.toml"],        # a line separator in a file name
+    ["config", "check", "a\nb.toml"],
+    ["bake-tables", "--set", "controller.rate_hz=\x1b[2J"],   # an escape sequence
+    ["run", "--bogus=\u2028"],
+])
+def test_what_the_user_typed_is_quoted_on_one_error_line(cli: Any, argv: list[str]) -> None:
+    res = cli(*argv)
+    assert res.code != 0
+    lines = res.err.splitlines()      # str.splitlines splits at \x1e, \u2028 and the like too
+    assert lines[-1].startswith("error: "), res.err
+    assert lines[-1].isprintable(), lines[-1]

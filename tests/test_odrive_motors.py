@@ -282,7 +282,7 @@ def test_a_drive_error_while_running_is_a_motor_fault() -> None:
 def test_an_emergency_stop_sends_estop_then_velocity_zero_and_idle() -> None:
     fw, drives = run_loop({}, 120, estop_at=100)
     assert fw.sm.state.name == "EMERGENCY_STOP"
-    after = [f for f in drives.seen if f[0] & 31 in (ESTOP, SET_STATE)]
+    after = [f for f in drives.seen if f[0] >> 5 in NODES and f[0] & 31 in (ESTOP, SET_STATE)]
     first_estop = next(i for i, f in enumerate(after) if f[0] & 31 == ESTOP)
     assert after[first_estop:first_estop + 8] == (
         [(fid(n, ESTOP), b"") for n in NODES]

@@ -98,10 +98,10 @@ def test_second_signal_anywhere_in_shutdown(cli: Any, tables_path: Path, tmp_pat
 
     real_dump = BlackBox.dump
 
-    def dump(self: BlackBox, path: str | Path) -> Path:
+    def dump(self: BlackBox, path: str | Path, period_ns: int = 0) -> Path:
         if plan.where == "black box" and plan.shutdown_sent is not None:
             plan.fire()
-        return real_dump(self, path)
+        return real_dump(self, path, period_ns)
 
     monkeypatch.setattr(busio, "open_bus", open_bus)
     monkeypatch.setattr(Firmware, "shutdown", shutdown)

@@ -43,6 +43,7 @@ import can
 import numpy as np
 
 from hil.angles import wrap_angle_rad
+from hil.cia402.plant_side import Cia402Emulator
 from hil.emulator import Emulator
 from hil.faults import (
     FLAG,
@@ -166,9 +167,9 @@ class Rig:
         0 at tick 0), on the virtual :attr:`channel`; ``blackbox_path``: the firmware's black
         box (its exit dump; fault dumps beside it).
         """
-        if cfg.motors.protocol not in ("omr", "odrive"):
+        if cfg.motors.protocol not in ("omr", "odrive", "cia402"):
             raise ConfigError(f"the SIL has no plant for the {cfg.motors.protocol} motor "
-                              "protocol (omr and odrive only)", "motors.protocol")
+                              "protocol (omr, odrive and cia402 only)", "motors.protocol")
         refuse_inapplicable(inject, cfg.motors.protocol)
         self.cfg = cfg
         self.plant = plant
@@ -199,6 +200,9 @@ class Rig:
                 self.emu = OdriveEmulator(cfg, plant, self.bus_emu, initial_pose=self.start_pose,
                                           seed=seed, db=db, settings=odrive_settings(
                                               cfg, resolve_motor_timeout_s(plant, rate_hz, cfg)))
+            elif cfg.motors.protocol == "cia402":
+                self.emu = Cia402Emulator(cfg, plant, self.bus_emu, initial_pose=self.start_pose,
+                                          seed=seed, db=db)
             else:
                 self.emu = Emulator(cfg, plant, self.bus_emu, rate_hz=rate_hz,
                                     initial_pose=self.start_pose, seed=seed, db=db)
@@ -212,6 +216,13 @@ class Rig:
             self.runner.on_start = self._before_start
             #: Per injection starting now: the motors' evidence and watchdog trips before it.
             self.motors_before: dict[int, tuple[int, int]] = {}
+            #: Firmware frames read and left after the drives' start-up (cia402: SDO answers).
+            self.fw_start_up_drained = 0
+            #: cia402: per tick with new drive feedback, its age when the firmware used it [ns]
+            #: (SYNC sample time to the tick that read the TPDOs).
+            self.feedback_age_ns: list[int] = []
+            if isinstance(self.emu, Cia402Emulator):
+                self._start_up_drives(self.emu)
         except BaseException:
             self.shutdown()
             raise
@@ -219,6 +230,12 @@ class Rig:
         self.fw_ticks = 0
         robot = cfg.robot
         self._half_span_m = 0.5 * (robot.wheelbase_m + robot.track_width_m)
+
+    def _start_up_drives(self, emu: Cia402Emulator) -> None:
+        """The firmware's SDO configuration of the drives before the loop, as ``omr-fw run``."""
+        start_up = self.fw.motors.start_up  # type: ignore[attr-defined]
+        emu.start_up(lambda: start_up(self.bus_fw))
+        self.fw_start_up_drained = _drain(self.bus_fw)
 
     def _before_start(self, i: int) -> None:
         emu = self.emu
@@ -235,8 +252,12 @@ class Rig:
         started = self.runner.begin_tick(k, t_ns)
         self.emu.run_until(t_ns)
         if k >= self._skip_until:
+            emu = self.emu
+            sample_ns = emu.drives.sync_ns if isinstance(emu, Cia402Emulator) else -1
             self.fw.tick(k)
             self.fw_ticks += 1
+            if sample_ns >= 0 and k in self.fw.motors.rx_tick:
+                self.feedback_age_ns.append(t_ns - sample_ns)
             skip = self.runner.skip_ticks()
             if skip:
                 self._skip_until = k + 1 + skip   # the firmware counts them from its tick index
@@ -288,7 +309,7 @@ class Rig:
         emu_received = emu.frames_received
         to_fw = emu.stats.frames_sent + node_sent
         to_emu = fb.forwarded + node_sent
-        out = {
+        out: dict[str, Any] = {
             "firmware_sent": st.frames_tx,
             "firmware_send_raised": fb.send_raised,
             "fault_dropped_tx": fb.tx_dropped,
@@ -312,6 +333,10 @@ class Rig:
             and (self.node is None
                  or fb.forwarded + emu.stats.frames_sent == out["node_received"]))
         out["balanced"] = balanced
+        if isinstance(emu, Cia402Emulator):
+            sent, taken = emu.start_up_frames
+            out["start_up"] = {"drives_sent": sent, "drives_received": taken,
+                               "firmware_left_unread": self.fw_start_up_drained}
         return out
 
     def shutdown(self) -> None:
@@ -348,6 +373,20 @@ def _odrive_context(rig: Rig) -> dict[str, Any]:
     limit_ticks = getattr(rig.fw.motors, "heartbeat_limit_ticks", 0)
     return {"protocol": "odrive", "heartbeat_s": emu.settings.heartbeat_ms / 1000.0,
             "heartbeat_limit_s": limit_ticks * rig.cfg.period_s}
+
+
+def _feedback_age(ages_ns: list[int]) -> dict[str, Any]:
+    """The drive feedback's age when the firmware used it: SYNC (the TPDOs' sample) to tick.
+
+    The SIL's bus has no transmission time: on a real bus the TPDOs follow the SYNC by their
+    frame times, inside the same interval.
+    """
+    if not ages_ns:
+        return {"feedback_ticks": 0, "feedback_age_min_s": None, "feedback_age_p50_s": None,
+                "feedback_age_max_s": None}
+    s = sorted(ages_ns)
+    return {"feedback_ticks": len(s), "feedback_age_min_s": s[0] * 1e-9,
+            "feedback_age_p50_s": s[len(s) // 2] * 1e-9, "feedback_age_max_s": s[-1] * 1e-9}
 
 
 def _by_node(inj: Injection) -> bool:
@@ -624,6 +663,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
         report["faults"] = [t.entry() if t is not None else _never_started(inj)
                             for t, inj in zip(trackers, injections, strict=True)]
         report["frames"] = rig.frames()
+        if isinstance(emu, Cia402Emulator):
+            report["cia402"] = _feedback_age(rig.feedback_age_ns)
         report["finished"] = finished
         report["fault_at_s"] = None if fault_tick is None else round(fault_tick * period_s, 9)
         judged = judge(report, n_rows=tables.n_rows)

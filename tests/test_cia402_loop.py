@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import itertools
 import struct
-import subprocess
-import sys
 from collections.abc import Iterator
 from typing import Any
 
@@ -105,11 +103,3 @@ def test_a_lost_drive_heartbeat_while_running_is_a_motor_fault() -> None:
     assert "node 2: wheel 2 switch on disabled, heartbeat lost" in (
         fw.motors.describe_not_enabled())
 
-
-def test_the_sil_refuses_the_protocol_it_has_no_plant_for() -> None:
-    res = subprocess.run([sys.executable, "-m", "omr_fw.cli", "sim", "--set",
-                          "motors.protocol=cia402"], capture_output=True, text=True, check=False)
-    assert res.returncode == 2
-    assert res.stderr.strip().splitlines()[-1] == (
-        "error: the SIL has no plant for the cia402 motor protocol (omr and odrive only), "
-        "motors.protocol")

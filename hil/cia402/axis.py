@@ -37,6 +37,9 @@ class Axis:
     velocity: float = 0.0
     position: float = 0.0
     fault_code: int = 0
+    #: The velocity is the plant's (its wheel drive's speed loop, set by the owner), not this
+    #: axis's own ramp.
+    external: bool = False
     _cw: int = 0
 
     @property
@@ -109,6 +112,10 @@ class Axis:
         """Advance ``dt_s``: the ramp, the quick stop, the end of a fault reaction."""
         if self.state == FAULT_REACTION:
             self.state = FAULT
+            return
+        if self.external:
+            if self.state == QUICK_STOP and self.velocity == 0.0:
+                self.state = SWITCH_ON_DISABLED
             return
         goal = float(self.target) if self.state == ENABLED else 0.0
         if self.state in (ENABLED, QUICK_STOP):

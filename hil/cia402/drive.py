@@ -16,8 +16,9 @@ from typing import Any
 
 import canopen
 
-from hil.cia402.axis import EMCY_HEARTBEAT, Axis
+from hil.cia402.axis import EMCY_HEARTBEAT, ENABLED, Axis
 from hil.cia402.dictionary import build_dictionary
+from hil.motors import WheelDrive
 
 NMT_BYTE = {"INITIALISING": 0x00, "PRE-OPERATIONAL": 0x7F, "OPERATIONAL": 0x05, "STOPPED": 0x04}
 _SIGNED = {0x606C, 0x6064, 0x60FF, 0x6060, 0x6061, 0x6007}
@@ -39,6 +40,19 @@ class DriveSpec:
     accel_units_s: float = 1.0e6
 
 
+@dataclass(frozen=True)
+class Wheel:
+    """A plant wheel an axis drives (the SIL): the speed loop is the plant's wheel drive."""
+
+    drive: WheelDrive
+    #: Target velocity units per wheel rad/s (negative for a mirrored wheel).
+    units_per_rad_s: float
+    #: Position counts per wheel rad (same sign as :attr:`units_per_rad_s`).
+    counts_per_rad: float
+    #: The plant's own acceleration limit [rad/s²] (0: none), which a profile ramp only lowers.
+    plant_accel_rad_s2: float
+
+
 class EmulatedDrive:
     """A drive on ``network`` (a ``canopen.Network`` whose bus this emulator owns)."""
 
@@ -52,6 +66,8 @@ class EmulatedDrive:
         self.node._write_callbacks.remove(self.node.nmt.on_write)
         self.node.add_write_callback(self._on_write)  # type: ignore[no-untyped-call]
         self.axes = [Axis(spec.accel_units_s, spec.counts_per_unit_s) for _ in range(spec.axes)]
+        #: Per axis: the plant wheel it drives (None: the axis's own ramp, no plant).
+        self.wheels: list[Wheel | None] = [None] * spec.axes
         network.subscribe(0x000, self._on_nmt)
         network.subscribe(0x080, self._on_sync)
         self._rpdo_ids: dict[int, int] = {}
@@ -66,6 +82,28 @@ class EmulatedDrive:
         self.emcy_sent = 0
         self.rpdos_applied = 0
         self.tpdos_sent = 0
+
+    def bind(self, axis: int, wheel: Wheel) -> None:
+        """Axis ``axis`` (0-based) drives ``wheel``: its velocity and position are the wheel's."""
+        self.wheels[axis] = wheel
+        self.axes[axis].external = True
+
+    def _drive_wheels(self) -> None:
+        """Hand each bound axis's state and target to its wheel drive (no torque: it brakes)."""
+        for a, w in zip(self.axes, self.wheels, strict=True):
+            if w is None:
+                continue
+            if a.state == ENABLED:
+                w.drive.set_target(a.target / w.units_per_rad_s)
+            else:
+                w.drive.brake()
+
+    def _sample_wheels(self) -> None:
+        for a, w in zip(self.axes, self.wheels, strict=True):
+            if w is not None:
+                omega = w.drive.omega_rad_s
+                a.velocity = 0.0 if abs(omega) < 1e-9 else omega * w.units_per_rad_s
+                a.position = w.drive.angle_rad * w.counts_per_rad
 
     # -- dictionary --------------------------------------------------------------------
 
@@ -88,7 +126,13 @@ class EmulatedDrive:
         elif index == 0x60FF:
             self.axes[max(0, subindex - 1)].target = value
         elif index == 0x6083:
-            self.axes[max(0, subindex - 1)].accel_units_s = self._accel(value)
+            i = max(0, subindex - 1)
+            self.axes[i].accel_units_s = self._accel(value)
+            w = self.wheels[i]
+            if w is not None and value:
+                ramp = self.axes[i].accel_units_s / abs(w.units_per_rad_s)
+                plant = w.plant_accel_rad_s2
+                w.drive.accel_limit_rad_s2 = min(plant, ramp) if plant > 0.0 else ramp
         elif index == 0x1016 and subindex == 1:
             if self._master_id >= 0:
                 self.network.unsubscribe(0x700 + self._master_id, self._on_master_beat)
@@ -99,6 +143,7 @@ class EmulatedDrive:
                 self.network.subscribe(0x700 + self._master_id, self._on_master_beat)
         elif index == 0x1017:
             self._next_beat_ns = self.now_ns + value * NS_PER_MS if value else -1
+        self._drive_wheels()
 
     def _accel(self, value: int) -> float:
         """0x6083 as a ramp [target units/s]: generic units/s; ZLAC8015D ms per 1000 r/min.
@@ -123,6 +168,10 @@ class EmulatedDrive:
         self.node.nmt._state = 0
         for a in self.axes:
             a.boot()
+        for w in self.wheels:
+            if w is not None:
+                w.drive.accel_limit_rad_s2 = w.plant_accel_rad_s2
+        self._drive_wheels()
         self._rpdo_ids = {}
         self._next_beat_ns = -1
         self._master_seen_ns = -1
@@ -184,6 +233,7 @@ class EmulatedDrive:
         if self.nmt_state != "OPERATIONAL":
             return
         self._sync_count += 1
+        self._sample_wheels()
         for i in range(4):
             cob = self.get(0x1800 + i, 1)
             ttype = self.get(0x1800 + i, 2)
@@ -215,6 +265,7 @@ class EmulatedDrive:
     def inject_fault(self, axis: int, code: int) -> None:
         """A drive fault on ``axis`` (0-based): fault reaction, EMCY with ``code``."""
         self.axes[axis].fault(code)
+        self._drive_wheels()
         self.emcy(code, 0x01)
 
     def run_until(self, t_ns: int) -> None:
@@ -222,8 +273,10 @@ class EmulatedDrive:
         dt_s = (t_ns - self.now_ns) * 1e-9
         self.now_ns = t_ns
         if dt_s > 0.0:
+            self._sample_wheels()
             for a in self.axes:
                 a.step(dt_s)
+            self._drive_wheels()
         seen = self._master_seen_ns
         if seen >= 0 and t_ns - seen > self._master_timeout_ns:
             self._master_seen_ns = -1           # reacted; armed again by the next heartbeat
@@ -252,3 +305,4 @@ class EmulatedDrive:
             self.node.nmt.state = "PRE-OPERATIONAL"
         elif behaviour == 2:
             self.node.nmt.state = "STOPPED"
+        self._drive_wheels()

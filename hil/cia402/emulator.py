@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any
 
 import can
 import canopen
@@ -21,11 +20,45 @@ from hil.cia402.drive import DriveSpec, EmulatedDrive
 
 
 class _Dispatch(can.Listener):
-    def __init__(self, network: Any) -> None:
-        self.network = network
+    def __init__(self, drives: Cia402Drives) -> None:
+        self.drives = drives
 
     def on_message_received(self, msg: can.Message) -> None:
-        self.network.notify(msg.arbitration_id, msg.data, msg.timestamp)
+        self.drives.served += 1
+        self.drives.network.notify(msg.arbitration_id, msg.data, msg.timestamp)
+
+
+class _CountingNetwork(canopen.Network):
+    """A network whose sends are counted by ID (a send the bus refuses is counted, not raised).
+
+    The drives send on the simulated clock from the SIL's loop, which must not die on a bus
+    error any more than a real drive stops for one.
+    """
+
+    def __init__(self, bus: can.BusABC) -> None:
+        super().__init__(bus)
+        self.own_bus = bus
+        self.sent = 0
+        self.send_errors = 0
+        self.by_id: dict[int, int] = {}
+        self.stamp_s = 0.0
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        msg = can.Message(is_extended_id=can_id > 0x7FF, arbitration_id=can_id, data=data,
+                          is_remote_frame=remote, timestamp=self.stamp_s)
+        self.send_raw(msg)
+
+    def send_raw(self, msg: can.Message) -> None:
+        """Send ``msg`` as it is, counted."""
+        try:
+            with self.send_lock:
+                self.own_bus.send(msg)
+        except can.CanError:
+            self.send_errors += 1
+            return
+        self.sent += 1
+        fid = msg.arbitration_id
+        self.by_id[fid] = self.by_id.get(fid, 0) + 1
 
 
 class Cia402Drives:
@@ -33,11 +66,33 @@ class Cia402Drives:
 
     def __init__(self, bus: can.BusABC, specs: Sequence[DriveSpec]) -> None:
         self.bus = bus
-        self.network = canopen.Network(bus)
+        self.network = _CountingNetwork(bus)
         self.drives = tuple(EmulatedDrive(self.network, s) for s in specs)
         self.by_node = {d.spec.node_id: d for d in self.drives}
         self.now_ns = 0
         self.frames_received = 0
+        #: Frames taken on the listener thread (:meth:`serving`) and by :meth:`settle`.
+        self.served = 0
+        #: Simulated time [ns] of the last SYNC taken (-1: none): the TPDOs' sample time.
+        self.sync_ns = -1
+
+    @property
+    def frames_sent(self) -> int:
+        """Every frame the drives sent (SDO answers included)."""
+        return int(self.network.sent)
+
+    @property
+    def send_errors(self) -> int:
+        """Sends the bus refused."""
+        return int(self.network.send_errors)
+
+    def sent_by_id_name(self) -> dict[str, int]:
+        """Frames sent per COB-ID, named ``0x<id>``."""
+        return {f"0x{fid:03X}": n for fid, n in sorted(self.network.by_id.items())}
+
+    def send(self, msg: can.Message) -> None:
+        """Send another frame of this side of the bus (the SIL's pose source), counted."""
+        self.network.send_raw(msg)
 
     def boot(self) -> None:
         """Every drive powers on: boot-up message, pre-operational."""
@@ -47,6 +102,7 @@ class Cia402Drives:
     def run_until(self, t_ns: int) -> None:
         """Advance every drive to ``t_ns``."""
         self.now_ns = t_ns
+        self.network.stamp_s = t_ns * 1e-9
         for d in self.drives:
             d.run_until(t_ns)
 
@@ -57,12 +113,22 @@ class Cia402Drives:
             if msg is None:
                 return
             self.frames_received += 1
+            if msg.arbitration_id == 0x080:
+                self.sync_ns = self.now_ns
             self.network.notify(msg.arbitration_id, msg.data, self.now_ns * 1e-9)
+
+    def settle(self) -> int:
+        """Take what a master's start-up left on the bus after :meth:`serving`; how many."""
+        n = 0
+        while (msg := self.bus.recv(0.0)) is not None:
+            n += 1
+            self.network.notify(msg.arbitration_id, msg.data, self.now_ns * 1e-9)
+        return n
 
     @contextmanager
     def serving(self) -> Iterator[None]:
         """Answer frames on a listener thread while the block runs (a master's SDO start-up)."""
-        notifier = can.Notifier(self.bus, [_Dispatch(self.network)], 0.05)
+        notifier = can.Notifier(self.bus, [_Dispatch(self)], 0.05)
         try:
             yield
         finally:

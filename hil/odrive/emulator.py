@@ -22,6 +22,7 @@ from typing import Any
 
 import can
 
+from hil.cia402.plant_side import Cia402Emulator
 from hil.controllers import MotorStatus
 from hil.emulator import Emulator, EmulatorStats
 from hil.motors import WheelDrive
@@ -325,5 +326,5 @@ def odrive_settings(cfg: Config, watchdog_timeout_s: float) -> OdriveSettings:
                           watchdog_timeout_s=watchdog_timeout_s)
 
 
-#: Either plant side of the SIL: the own protocol's emulator or the ODrive one.
-AnyEmulator = Emulator | OdriveEmulator
+#: Any plant side of the SIL: the own protocol's emulator, the ODrive one or the CiA 402 one.
+AnyEmulator = Emulator | OdriveEmulator | Cia402Emulator

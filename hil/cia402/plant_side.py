@@ -1,0 +1,255 @@
+"""The CiA 402 plant on the other side of the SIL's bus: emulated drives on the robot's wheels.
+
+The lockstep contract is :mod:`hil.emulator`'s, as the ODrive plant's
+(:mod:`hil.odrive.emulator`): :meth:`Cia402Emulator.run_until` integrates the shared plant
+(:class:`hil.plant.Plant`) and publishes the pose frames due up to ``t_ns``, each at its due
+time, then advances the drives (state machine, heartbeat consumer and producer) to ``t_ns``;
+:meth:`Cia402Emulator.receive` drains the bus and acts on every frame now (RPDOs, SYNC, NMT,
+SDO). Each emulated axis drives one plant wheel (:class:`hil.cia402.drive.Wheel`): the speed
+loop is the plant's wheel drive (its lag, speed and acceleration limits), the velocity and
+position actual are that wheel's, sampled at the SYNC.
+
+The drives are set up as the firmware's configuration expects them (node IDs, profiles, units
+from ``[motors] cia402_*`` and the wheels' gear ratios and directions): a user configures a real
+drive's node ID and velocity unit once with its own tool. Everything else the firmware writes
+by SDO in :meth:`Cia402Emulator.start_up`, before the first tick, on a listener thread
+(:meth:`hil.cia402.emulator.Cia402Drives.serving`): those frames are counted apart
+(:attr:`Cia402Emulator.start_up_frames`) and not in the lockstep's accounting.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+from hil.cia402.axis import ENABLED, FAULT, FAULT_REACTION
+from hil.cia402.drive import DriveSpec, EmulatedDrive, Wheel
+from hil.cia402.emulator import Cia402Drives
+from hil.controllers import MotorStatus
+from hil.emulator import EmulatorStats
+from hil.motors import WheelDrive
+from hil.noise import streams
+from hil.plant import Plant, Truth
+from hil.plant_config import PlantConfig
+from hil.pose_source import PoseSource
+from hil.robot import offset_pose
+from omr_fw.config import Config
+from omr_fw.protocol.dbc import load_dbc
+
+#: Velocity units per motor r/min of the generic drives' named units (the drive's setting).
+_UNITS_PER_RPM = {"rpm": 1.0, "0.1rpm": 10.0}
+#: Encoder counts per motor turn of the emulated drives (position actual 0x6064).
+COUNTS_PER_REV = 4096
+_RAD_S_PER_RPM = 2.0 * math.pi / 60.0
+NS_PER_S = 1_000_000_000
+
+
+def drive_layout(cfg: Config) -> tuple[list[DriveSpec], list[tuple[int, int]]]:
+    """The drives ``cfg`` expects and, per wheel, its (node ID, axis index).
+
+    A two-axis (zlac8015d) node's first wheel listed is its left axis (sub-index 1).
+    """
+    m = cfg.motors
+    specs: list[DriveSpec] = []
+    where: list[tuple[int, int]] = []
+    for i, (n, profile) in enumerate(zip(m.cia402_node_ids, m.cia402_profiles, strict=True)):
+        where.append((n, m.cia402_node_ids[:i].count(n)))
+        if n in (s.node_id for s in specs):
+            continue
+        zlac = profile == "zlac8015d"
+        specs.append(DriveSpec(n, axes=2 if zlac else 1,
+                               actual_per_target=10.0 if zlac else 1.0,
+                               counts_per_unit_s=COUNTS_PER_REV / 60.0))
+    return specs, where
+
+
+def target_units_per_rpm(cfg: Config, wheel: int) -> float:
+    """Target velocity units per motor r/min of wheel ``wheel``'s drive (0-based)."""
+    m = cfg.motors
+    if m.cia402_profiles[wheel] == "zlac8015d":
+        return 1.0
+    unit = m.cia402_velocity_unit
+    return m.cia402_units_per_rpm if unit == "user" else _UNITS_PER_RPM[unit]
+
+
+class Cia402Emulator:
+    """CiA 402 drives on the four wheels and the robot in simulated time."""
+
+    def __init__(self, cfg: Config, plant: PlantConfig, bus: can.BusABC, *,
+                 initial_pose: tuple[float, float, float], seed: int = 0,
+                 db: Any = None) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.db = db if db is not None else load_dbc()
+        start = offset_pose(initial_pose, plant.start_offset_x_m, plant.start_offset_y_m,
+                            math.radians(plant.start_offset_deg))
+        self._plant = Plant(cfg, plant, start)
+        specs, where = drive_layout(cfg)
+        self.drives = Cia402Drives(bus, specs)
+        #: Per wheel: the emulated drive and the axis index on it.
+        self.wheel_axes: tuple[tuple[EmulatedDrive, int], ...] = tuple(
+            (self.drives.by_node[n], a) for n, a in where)
+        for i, ((drive, axis), wd, w) in enumerate(zip(self.wheel_axes, self._plant.drives,
+                                                       cfg.wheels.as_tuple(), strict=True)):
+            per_rad_s = target_units_per_rpm(cfg, i) / _RAD_S_PER_RPM * w.gear_ratio * \
+                w.direction
+            drive.bind(axis, Wheel(wd, per_rad_s,
+                                   COUNTS_PER_REV / (2.0 * math.pi) * w.gear_ratio * w.direction,
+                                   wd.accel_limit_rad_s2))
+        (pose_noise,) = streams(seed, 1)
+        self._pose = PoseSource(self.db, plant, pose_noise)
+        pose = self._pose
+        self._pose_msgs = (
+            can.Message(arbitration_id=pose.codec_a.frame_id, is_extended_id=False,
+                        data=pose.data_a),
+            can.Message(arbitration_id=pose.codec_b.frame_id, is_extended_id=False,
+                        data=pose.data_b))
+        self._pose_due_ns = 0
+        #: Frames sent and received during :meth:`start_up` (the SDO configuration).
+        self.start_up_frames = (0, 0)
+        self.drives.boot()
+
+    # -- start-up and lockstep --------------------------------------------------------------
+
+    def start_up(self, configure: Callable[[], None]) -> None:
+        """Run the master's blocking SDO start-up ``configure()`` against the drives.
+
+        What the drives sent until it returned (their boot-up messages included) and what they
+        took is :attr:`start_up_frames`.
+        """
+        with self.drives.serving():
+            configure()
+        got = self.drives.settle()
+        self.start_up_frames = (self.drives.frames_sent, self.drives.served + got)
+
+    @property
+    def t_ns(self) -> int:
+        """Simulated time [ns]."""
+        return self._plant.t_ns
+
+    def run_until(self, t_ns: int) -> None:
+        """Integrate to ``t_ns`` (pose frames at their due times), then advance the drives."""
+        plant = self._plant
+        if t_ns < plant.t_ns:
+            raise ValueError(f"time runs forward: {t_ns} ns is before {plant.t_ns} ns")
+        pose = self._pose
+        while True:
+            t_event = min(pose.next_sample_ns, self._pose_due_ns)
+            if t_event > t_ns:
+                break
+            plant.advance_to(t_event)
+            while pose.next_sample_ns <= t_event:
+                pose.take_sample(plant.x_m, plant.y_m, plant.phi_rad)
+            if self._pose_due_ns == t_event:
+                pose.update()
+                for msg in self._pose_msgs:
+                    msg.timestamp = t_event / NS_PER_S
+                    self.drives.send(msg)
+                self._pose_due_ns += pose.cycle_ns
+        plant.advance_to(t_ns)
+        self.drives.run_until(t_ns)
+
+    def receive(self) -> None:
+        """Drain the bus and act on every frame now."""
+        self.drives.receive()
+
+    # -- plant views and counters -------------------------------------------------------------
+
+    @property
+    def truth(self) -> Truth:
+        """Ground truth now: pose, body velocity, wheel speeds at the wheel."""
+        return self._plant.truth()
+
+    def pose_and_velocity(self) -> tuple[float, float, float, float, float, float]:
+        """Ground truth now as (x [m], y [m], φ [rad], vx [m/s], vy [m/s], Ω [rad/s])."""
+        p = self._plant
+        vx, vy, om = p.body_velocity()
+        return p.x_m, p.y_m, p.phi_rad, vx, vy, om
+
+    @property
+    def frames_received(self) -> int:
+        """Frames taken from the bus in the lockstep."""
+        return self.drives.frames_received
+
+    @property
+    def heartbeat_losses(self) -> int:
+        """The firmware's heartbeat lost, reacted to, summed over the drives."""
+        return sum(d.heartbeat_losses for d in self.drives.drives)
+
+    @property
+    def watchdog_trips(self) -> int:
+        """The drives' command timeout is their heartbeat consumer: its expiries."""
+        return self.heartbeat_losses
+
+    #: No two-frame sets and no length check counted apart: nothing rejected or dropped.
+    rejected_total = 0
+    halves_dropped = 0
+
+    @property
+    def stats(self) -> EmulatorStats:
+        """The counters in the own emulator's shape (the SIL report reads either)."""
+        drives = self.drives
+        ds = drives.drives
+        return EmulatorStats(
+            frames_sent=drives.frames_sent - self.start_up_frames[0],
+            frames_sent_by_message=dict(drives.sent_by_id_name()),
+            send_errors=drives.send_errors, cmd_frames_received=drives.frames_received,
+            cmd_frames_accepted=drives.frames_received, rejected={},
+            sets_applied=sum(d.rpdos_applied for d in ds), sets_ignored_disabled=0,
+            halves_dropped=0, timeouts=self.heartbeat_losses, enables=0, disables=0,
+            faults_cleared=0, other_frames=0, fd_frames=0)
+
+    @property
+    def enabled(self) -> bool:
+        """Whether every axis is in operation enabled."""
+        return all(d.axes[a].state == ENABLED for d, a in self.wheel_axes)
+
+    @property
+    def setpoints_rad_s(self) -> tuple[float, float, float, float]:
+        """The wheel speed targets in force [rad/s at the wheel] (after the speed limit)."""
+        d = self._plant.drives
+        return (d[0].target_rad_s, d[1].target_rad_s, d[2].target_rad_s, d[3].target_rad_s)
+
+    @property
+    def motor_status(self) -> tuple[MotorStatus, MotorStatus, MotorStatus, MotorStatus]:
+        """Each axis in the own protocol's words: a heartbeat-loss fault CmdTimeout."""
+        def status(d: EmulatedDrive, a: int) -> MotorStatus:
+            ax = d.axes[a]
+            if ax.state in (FAULT, FAULT_REACTION):
+                return MotorStatus.CMD_TIMEOUT if ax.fault_code == 0x8130 else MotorStatus.FAULT
+            return MotorStatus.ENABLED if ax.state == ENABLED else MotorStatus.DISABLED
+        s = [status(d, a) for d, a in self.wheel_axes]
+        return (s[0], s[1], s[2], s[3])
+
+    def _drive(self, wheel: int) -> WheelDrive:
+        if wheel not in (1, 2, 3, 4):
+            raise ValueError(f"wheels are 1..4, got {wheel}")
+        return self._plant.drives[wheel - 1]
+
+    def jam_wheel(self, wheel: int, jammed: bool) -> None:
+        """Wheel ``wheel`` (1..4) stands still at once whatever it is told (a jam), or is free."""
+        drive = self._drive(wheel)
+        if jammed:
+            drive.force(0.0, ignore_brake=True, instant=True)
+        else:
+            drive.release()
+
+    def run_away(self, wheel: int, speed_rad_s: float | None, *, obey_disable: bool) -> None:
+        """Wheel ``wheel``'s speed loop runs away toward ``speed_rad_s`` (None ends it)."""
+        drive = self._drive(wheel)
+        if speed_rad_s is None:
+            drive.release()
+        else:
+            drive.force(speed_rad_s, ignore_brake=not obey_disable)
+
+    def set_slip(self, wheel: int, slip: float) -> None:
+        """Extra slip of wheel ``wheel`` (0..1, fraction of its surface speed lost); 0 ends it."""
+        self._drive(wheel)
+        self._plant.set_extra_slip(wheel - 1, slip)
+
+    def place(self, pose: tuple[float, float, float]) -> None:
+        """Put the robot at ``pose`` (x [m], y [m], φ [rad]), as an operator would carry it."""
+        self._plant.place(pose)

@@ -1,0 +1,104 @@
+"""The SIL through the cia402 backend and the emulated CiA 402 drives on the plant's wheels.
+
+Both profiles (generic, one axis per node; zlac8015d, two axes per node) fly the paper's path
+on the default plant and track as the own protocol does; the firmware's SDO start-up runs
+against the emulated drives before the loop, as ``omr-fw run`` does.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from typing import Any
+
+import pytest
+
+pytest.importorskip("canopen")
+
+from bench.common import paper
+from hil.cia402.plant_side import Cia402Emulator
+from hil.plant_config import load_plant
+from hil.sil import run_sil
+from omr_fw.bake import bake
+from omr_fw.config import Config, load_config, replace
+from omr_fw.tables import Tables
+
+#: The zlac8015d drives on nodes 2 and 3 (node 1's RPDO2, 0x301, is the firmware's telemetry).
+ZLAC = {"cia402_node_ids": (2, 2, 3, 3), "cia402_profiles": ("zlac8015d",) * 4}
+PROFILES = {"generic": {}, "zlac8015d": ZLAC}
+_own: dict[str, dict[str, Any]] = {}
+
+
+def _design(design: str) -> tuple[Config, Tables]:
+    if design == "paper":
+        return paper(100.0)
+    cfg = load_config(None, ["controller.rate_hz=100", "controller.design=improved"])
+    return cfg, bake(cfg)
+
+
+def _own_report(design: str, cfg: Config, tables: Tables) -> dict[str, Any]:
+    if design not in _own:
+        _own[design] = run_sil(cfg, load_plant("default"), tables, stop_after_s=40.0).report
+    return _own[design]
+
+
+@pytest.mark.parametrize("profile", sorted(PROFILES))
+@pytest.mark.parametrize("design", ["paper", "improved"])
+def test_tracking_through_cia402_is_within_ten_percent_of_the_own_protocol(
+        design: str, profile: str) -> None:
+    cfg, tables = _design(design)
+    own = _own_report(design, cfg, tables)
+    c = replace(cfg, "motors", protocol="cia402", **PROFILES[profile])
+    seen: list[Any] = []
+    rep = run_sil(c, load_plant("default"), tables, stop_after_s=40.0,
+                  observer=lambda _k, _fw, emu: seen.append(emu) if not seen else None).report
+    assert isinstance(seen[0], Cia402Emulator)
+    assert rep["final_state"] == own["final_state"] == "running"
+    for key in ("rms_pos_err_m", "max_pos_err_m", "rms_heading_err_deg"):
+        assert rep[key] == pytest.approx(own[key], rel=0.10), key
+    assert rep["frames"]["balanced"]
+    assert rep["frames_sha256"] != own["frames_sha256"]
+
+
+@pytest.mark.parametrize("profile", sorted(PROFILES))
+def test_the_firmware_configures_the_drives_by_sdo_before_the_loop(profile: str) -> None:
+    cfg, tables = paper(100.0)
+    c = replace(cfg, "motors", protocol="cia402", **PROFILES[profile])
+    seen: list[Cia402Emulator] = []
+
+    def first(k: int, _fw: Any, emu: Any) -> None:
+        if k == 0:
+            seen.append(emu)
+    rep = run_sil(c, load_plant("default"), tables, stop_after_s=3.0, observer=first).report
+    emu = seen[0]
+    for d in emu.drives.drives:
+        assert d.get(0x6061) == 3                         # profile velocity, read back
+        assert d.get(0x1016, 1) == 127 << 16 | 300        # consumes the firmware's heartbeat
+        assert d.get(0x1017) == 100
+        assert d.nmt_state == "OPERATIONAL"
+    start_up = rep["frames"]["start_up"]
+    assert start_up["drives_received"] > 50
+    assert start_up["drives_sent"] > 50
+    assert rep["frames"]["balanced"]
+    assert rep["final_state"] == "running"
+
+
+def test_the_drive_feedback_the_loop_uses_is_one_tick_old() -> None:
+    """SYNC after the tick's RPDOs: the TPDOs it samples are read at the next tick."""
+    cfg, tables = paper(100.0)
+    rep = run_sil(replace(cfg, "motors", protocol="cia402"), load_plant("default"), tables,
+                  stop_after_s=3.0).report
+    age = rep["cia402"]
+    assert age["feedback_ticks"] > 250
+    assert age["feedback_age_min_s"] == age["feedback_age_max_s"] == pytest.approx(0.01)
+
+
+def test_the_sil_runs_the_cia402_backend_from_the_command_line() -> None:
+    """It takes the backend (a fault that does not apply to it is what stops this run)."""
+    res = subprocess.run([sys.executable, "-m", "omr_fw.cli", "sim", "--set",
+                          "motors.protocol=cia402", "--inject", "drive-error"],
+                         capture_output=True, text=True, check=False)
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines()[-1] == (
+        "error: fault drive-error applies to motors.protocol = odrive only, not cia402, "
+        "--inject drive-error")

@@ -41,6 +41,7 @@ elif str(_HERE.parent) not in sys.path:
     sys.path.insert(0, str(_HERE.parent))
 
 from bench import (  # noqa: E402
+    cia402,
     codec,
     naive,
     odrive,
@@ -153,6 +154,24 @@ def _odrive_table(od: dict[str, Any], own_tick_us: float, own_ratio: float) -> N
     ])
 
 
+def _backend_table(title: str, name: str, b: dict[str, Any], own_tick_us: float,
+                   own_ratio: float) -> None:
+    """Another backend's tick and SIL/floor ratio beside the own protocol's (same run)."""
+    tk = b["tick_running"]
+    print_table(title, [
+        Row(f"tick p50 running, {name} / own [µs] ({tk['n']} ticks)",
+            f"{tk['p50']:.1f} / {own_tick_us:.1f}", f"p50 <= {GOAL_TICK_US:g}",
+            verdict(tk["p50"] <= GOAL_TICK_US)),
+        Row("frames read / sent per tick", f"{b['frames_in_per_tick']:.2f} / "
+                                           f"{b['frames_out_per_tick']:.2f}"),
+        Row(f"SIL 100 Hz µs per tick / python-can floor ({b['runs']} pairs)",
+            f"{b['sil_us_per_tick']:.0f} / {b['floor_us_per_tick']:.0f}"),
+        Row(f"sil_floor_ratio 100 Hz, {name} / own", f"{b['sil_floor_ratio']:.2f} / "
+                                                    f"{own_ratio:.2f}",
+            f"<= {GOAL_FLOOR:g}", verdict(b["sil_floor_ratio"] <= GOAL_FLOOR)),
+    ])
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run every measurement, print the tables, then the JSON line."""
     p = argparse.ArgumentParser(
@@ -219,6 +238,9 @@ def main(argv: list[str] | None = None) -> int:
 
     progress("ODrive backend: tick (replay), SIL timed alternating with its floor")
     res["odrive"] = odrive.bench_odrive(runs=1 if q else 3, passes=1 if q else 3)
+
+    progress("CiA 402 backend: tick (replay), SIL timed alternating with its floor")
+    res["cia402"] = cia402.bench_cia402(runs=1 if q else 3, passes=1 if q else 3)
 
     progress("firmware tick (replay)")
     res["tick"], rep = tick.bench_tick(cap100, passes=1 if q else 3)
@@ -305,6 +327,9 @@ def main(argv: list[str] | None = None) -> int:
                         else ""))
     print_table("SIL (run_sil, paper trajectory, default plant)", rows)
     _odrive_table(res["odrive"], res["tick"]["running"]["p50"], floor100["sil_floor_ratio"])
+    _backend_table("CiA 402 backend (motors.protocol = cia402, generic drives, same trajectory, "
+                   "plant and method)", "cia402", res["cia402"], res["tick"]["running"]["p50"],
+                   floor100["sil_floor_ratio"])
     print_table("Bake (omr_fw.bake.bake, paper tables)", [
         Row(f"bake 100 Hz ({bk['100']['rows']} rows): median / first [s]",
             f"{bk['100']['median_s']:.3f} / {bk['100']['first_s']:.3f}"),
@@ -369,6 +394,8 @@ def main(argv: list[str] | None = None) -> int:
         "sil_floor_ratio_1khz": floor1k["sil_floor_ratio"] if floor1k else None,
         "tick_us_p50_odrive": res["odrive"]["tick_running"]["p50"],
         "sil_floor_ratio_odrive": res["odrive"]["sil_floor_ratio"],
+        "tick_us_p50_cia402": res["cia402"]["tick_running"]["p50"],
+        "sil_floor_ratio_cia402": res["cia402"]["sil_floor_ratio"],
         "bake_s_100hz": bk["100"]["median_s"], "bake_s_1khz": bk["1000"]["median_s"],
         "naive_ratio": nv["naive_ratio"],
         "busload": {f"{c['rate_hz']:g}hz_{c['bitrate'] // 1000}k": c["fraction"]

@@ -120,6 +120,23 @@ class _HashingBus(can.BusABC):
         super().shutdown()
 
 
+class _TappedBus(_HashingBus):
+    """A hashing bus that also keeps the frames it sends while :attr:`tap` is a list.
+
+    The cia402 rig taps its buses during the drives' start-up, which no firmware log sees, so
+    a benchmark can rebuild the SIL's hash from the start-up, its own capture and the tail.
+    """
+
+    def __init__(self, inner: can.BusABC, digest: Any) -> None:
+        super().__init__(inner, digest)
+        self.tap: list[tuple[int, bytes]] | None = None
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.tap is not None:
+            self.tap.append((msg.arbitration_id, bytes(msg.data)))
+        super().send(msg, timeout)
+
+
 @dataclass
 class Series:
     """Per-tick signals of the running phase, for plots (filled only when asked)."""
@@ -183,8 +200,13 @@ class Rig:
         #: Simulated time of the tick being run [s].
         self.now_s = 0.0
         self.digest = hashlib.sha256()
-        self.bus_fw = _HashingBus(can.Bus(interface="virtual", channel=channel), self.digest)
-        self.bus_emu = _HashingBus(can.Bus(interface="virtual", channel=channel), self.digest)
+        hashing = _TappedBus if cfg.motors.protocol == "cia402" else _HashingBus
+        self.bus_fw = hashing(can.Bus(interface="virtual", channel=channel), self.digest)
+        self.bus_emu = hashing(can.Bus(interface="virtual", channel=channel), self.digest)
+        #: cia402: every frame of the drives' start-up, in bus order, and the frames still
+        #: unread by the firmware when the run ended (what its log cannot show).
+        self.start_up_log: list[tuple[int, bytes]] = []
+        self.tail_log: list[tuple[int, bytes]] = []
         self.fault_bus = FaultBus(self.bus_fw)
         self.bus_node: _HashingBus | None = None
         self.node: InjectorNode | None = None
@@ -234,7 +256,16 @@ class Rig:
     def _start_up_drives(self, emu: Cia402Emulator) -> None:
         """The firmware's SDO configuration of the drives before the loop, as ``omr-fw run``."""
         start_up = self.fw.motors.start_up  # type: ignore[attr-defined]
-        emu.start_up(lambda: start_up(self.bus_fw))
+        buses = (self.bus_fw, self.bus_emu)
+        for bus in buses:
+            if isinstance(bus, _TappedBus):
+                bus.tap = self.start_up_log
+        try:
+            emu.start_up(lambda: start_up(self.bus_fw))
+        finally:
+            for bus in buses:
+                if isinstance(bus, _TappedBus):
+                    bus.tap = None
         self.fw_start_up_drained = _drain(self.bus_fw)
 
     def _before_start(self, i: int) -> None:
@@ -301,7 +332,7 @@ class Rig:
         fw = self.fw
         emu = self.emu
         node_sent = self.bus_node.sent if self.bus_node is not None else 0
-        fw_unread = _drain(self.bus_fw)
+        fw_unread = _drain(self.bus_fw, self.tail_log)
         emu_unread = _drain(self.bus_emu)
         node_unread = _drain(self.bus_node) if self.bus_node is not None else 0
         st = fw.status()
@@ -394,12 +425,14 @@ def _by_node(inj: Injection) -> bool:
     return inj.name == "garbage" or (inj.name == "cmd-replay" and int(inj.params["seen"]) == 1)
 
 
-def _drain(bus: can.BusABC) -> int:
-    """Frames still queued for ``bus`` (read and counted, not used)."""
+def _drain(bus: can.BusABC, keep: list[tuple[int, bytes]] | None = None) -> int:
+    """Frames still queued for ``bus`` (read and counted; ``keep`` given: appended to it)."""
     n = 0
     inner = getattr(bus, "_inner", bus)
-    while inner.recv(0.0) is not None:
+    while (msg := inner.recv(0.0)) is not None:
         n += 1
+        if keep is not None:
+            keep.append((msg.arbitration_id, bytes(msg.data)))
     return n
 
 

@@ -110,16 +110,16 @@ class Cia402Emulator:
         self._pose_due_ns = 0
         #: Frames sent and received during :meth:`start_up` (the SDO configuration).
         self.start_up_frames = (0, 0)
-        self.drives.boot()
 
     # -- start-up and lockstep --------------------------------------------------------------
 
     def start_up(self, configure: Callable[[], None]) -> None:
-        """Run the master's blocking SDO start-up ``configure()`` against the drives.
+        """Power the drives on, then run the master's blocking SDO start-up ``configure()``.
 
         What the drives sent until it returned (their boot-up messages included) and what they
         took is :attr:`start_up_frames`.
         """
+        self.drives.boot()
         with self.drives.serving():
             configure()
         got = self.drives.settle()

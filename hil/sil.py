@@ -308,10 +308,12 @@ class Rig:
         mon = cfg.monitor
         accel = self.plant.wheel_accel_limit_rad_s2 or cfg.limits.wheel_accel_limit_rad_s2
         cycles = source_cycles(self.db)
+        backend = {"motor_timeout_s": resolve_motor_timeout_s(self.plant, cfg.controller.rate_hz,
+                                                              cfg),
+                   **_odrive_context(self), **_cia402_context(self)}
         return Context(
             period_s=cfg.period_s, pose_needed=cfg.pose.source != "odometry",
             pose_timeout_s=fw.timeouts.pose_s, feedback_timeout_s=fw.timeouts.feedback_s,
-            motor_timeout_s=resolve_motor_timeout_s(self.plant, cfg.controller.rate_hz, cfg),
             motor_max_delta=self.plant.max_delta, send_error_ticks=mon.send_error_ticks,
             runaway_tolerance_rad_s=mon.runaway_tolerance_rad_s,
             runaway_time_s=mon.runaway_time_s, slip_time_s=mon.slip_time_s,
@@ -320,7 +322,7 @@ class Rig:
             accel_rad_s2=self.plant.wheel_accel_limit_rad_s2,
             source_cycle_s=max(cycles.pose_s, cycles.feedback_s),
             wheel_radius_m=cfg.robot.wheel_radius_m, arming_timeout_s=cfg.runtime.arming_timeout_s,
-            **_odrive_context(self))
+            **backend)
 
     def frames(self) -> dict[str, Any]:
         """Every frame accounted for (``balanced``).
@@ -404,6 +406,22 @@ def _odrive_context(rig: Rig) -> dict[str, Any]:
     limit_ticks = getattr(rig.fw.motors, "heartbeat_limit_ticks", 0)
     return {"protocol": "odrive", "heartbeat_s": emu.settings.heartbeat_ms / 1000.0,
             "heartbeat_limit_s": limit_ticks * rig.cfg.period_s}
+
+
+def _cia402_context(rig: Rig) -> dict[str, Any]:
+    """The CiA 402 drives' part of :class:`Context` (nothing on the other backends).
+
+    The drives' command timeout is their consumer of the firmware's heartbeat, as the
+    firmware's start-up wrote it (0x1016), not a plant knob.
+    """
+    emu = rig.emu
+    if not isinstance(emu, Cia402Emulator):
+        return {}
+    m = rig.cfg.motors
+    limit_ticks = getattr(rig.fw.motors, "heartbeat_limit_ticks", 0)
+    return {"protocol": "cia402", "heartbeat_s": m.cia402_heartbeat_ms / 1000.0,
+            "heartbeat_limit_s": limit_ticks * rig.cfg.period_s,
+            "motor_timeout_s": m.cia402_heartbeat_timeout_ms / 1000.0}
 
 
 def _feedback_age(ages_ns: list[int]) -> dict[str, Any]:

@@ -40,6 +40,9 @@ class Axis:
     #: The velocity is the plant's (its wheel drive's speed loop, set by the owner), not this
     #: axis's own ramp.
     external: bool = False
+    #: The axis stays in switch on disabled whatever it is told (a failed enable check: no
+    #: mains voltage, an STO input open); one past it goes on as it is.
+    refusing: bool = False
     _cw: int = 0
 
     @property
@@ -66,7 +69,7 @@ class Axis:
                 self.fault_code = 0
                 return True
             return False
-        if s in (NOT_READY, FAULT_REACTION):
+        if s in (NOT_READY, FAULT_REACTION) or (self.refusing and s == SWITCH_ON_DISABLED):
             return False
         voltage, quick_ok, on, op = cw & 2, cw & 4, cw & 1, cw & 8
         if not voltage:

@@ -66,6 +66,8 @@ class EmulatedDrive:
         self.node._write_callbacks.remove(self.node.nmt.on_write)
         self.node.add_write_callback(self._on_write)  # type: ignore[no-untyped-call]
         self.axes = [Axis(spec.accel_units_s, spec.counts_per_unit_s) for _ in range(spec.axes)]
+        #: The drive's heartbeat producer stays silent (a hung CAN task); its timing goes on.
+        self.heartbeat_muted = False
         #: Per axis: the plant wheel it drives (None: the axis's own ramp, no plant).
         self.wheels: list[Wheel | None] = [None] * spec.axes
         network.subscribe(0x000, self._on_nmt)
@@ -283,8 +285,9 @@ class EmulatedDrive:
             self._heartbeat_lost()
         period_ms = self.get(0x1017)
         while period_ms and 0 <= self._next_beat_ns <= t_ns:
-            self.network.send_message(0x700 + self.spec.node_id,
-                                      bytes([NMT_BYTE.get(self.nmt_state, 0x7F)]))
+            if not self.heartbeat_muted:
+                self.network.send_message(0x700 + self.spec.node_id,
+                                          bytes([NMT_BYTE.get(self.nmt_state, 0x7F)]))
             self._next_beat_ns += period_ms * NS_PER_MS
 
     def _heartbeat_lost(self) -> None:

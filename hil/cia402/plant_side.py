@@ -224,6 +224,29 @@ class Cia402Emulator:
         s = [status(d, a) for d, a in self.wheel_axes]
         return (s[0], s[1], s[2], s[3])
 
+    def _axis_of(self, wheel: int) -> tuple[EmulatedDrive, int]:
+        if wheel not in (1, 2, 3, 4):
+            raise ValueError(f"wheels are 1..4, got {wheel}")
+        return self.wheel_axes[wheel - 1]
+
+    def refuse_enable(self, wheel: int, refuse: bool) -> None:
+        """Wheel ``wheel``'s axis stays in switch on disabled from now on (or no longer)."""
+        drive, axis = self._axis_of(wheel)
+        drive.axes[axis].refusing = refuse
+
+    def drive_fault(self, wheel: int, code: int) -> None:
+        """Wheel ``wheel``'s axis faults now: fault reaction, EMCY with error ``code``."""
+        drive, axis = self._axis_of(wheel)
+        drive.inject_fault(axis, code)
+
+    def mute_heartbeat(self, wheel: int, muted: bool) -> None:
+        """Wheel ``wheel``'s drive stops (or resumes) sending its heartbeat."""
+        self._axis_of(wheel)[0].heartbeat_muted = muted
+
+    def reset_drive(self, wheel: int) -> None:
+        """Wheel ``wheel``'s drive resets now: boot-up message, pre-operational, defaults."""
+        self._axis_of(wheel)[0].boot()
+
     def _drive(self, wheel: int) -> WheelDrive:
         if wheel not in (1, 2, 3, 4):
             raise ValueError(f"wheels are 1..4, got {wheel}")

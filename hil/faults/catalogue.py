@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -22,9 +23,12 @@ from hil.faults.expect import (
     expect_cmd_loss,
     expect_cmd_reorder,
     expect_cmd_replay,
+    expect_drive_emcy,
     expect_drive_error,
+    expect_drive_reset,
     expect_garbage,
     expect_heartbeat_silent,
+    expect_master_heartbeat_lost,
     expect_motor_runaway,
     expect_motor_stuck,
     expect_overrun,
@@ -271,10 +275,52 @@ _ODRIVE_SPECS: tuple[FaultSpec, ...] = (
               expect_heartbeat_silent, protocols=_ODRIVE),
 )
 
+#: The faults of :data:`_SPECS` that act the same on CiA 402 drives: the pose's, the plant's
+#: and the loop's. The ones on the motor frames (their loss, delay, replay, corruption, order,
+#: garbage, send errors, a silent bus) need the CiA 402 reactions of their own and are refused.
+_ALSO_CIA402 = frozenset({"pose-loss", "pose-stuck", "pose-jump", "motor-stuck",
+                          "motor-runaway", "wheel-slip", "overrun"})
+_SPECS = tuple(dataclasses.replace(s, protocols=(*s.protocols, "cia402"))
+               if s.name in _ALSO_CIA402 else s for s in _SPECS)
+
+_CIA402 = ("cia402",)
+_CIA402_SPECS: tuple[FaultSpec, ...] = (
+    FaultSpec("drive-not-enabled", "a CiA 402 axis never leaves switch on disabled (a failed "
+              "enable check: no mains voltage, an open STO input), without a fault",
+              "at the Start: the firmware arms, steps the controlword, and refuses the Start "
+              "with MotorsNotEnabled after runtime.arming_timeout_s; the robot never moves. "
+              "While driving: the axis is enabled already, nothing happens", "plant", (_WHEEL,),
+              expect_refuse_closed_loop, default_for_s=3.0, protocols=_CIA402,
+              default_at_s=0.0),
+    FaultSpec("drive-fault", "a CiA 402 axis faults (fault reaction, then fault: no torque) and "
+              "its drive sends an EMCY with the error code", "MotorFault at the next tick (the "
+              "EMCY names the node and the code): zero and disable; the faulted wheel brakes "
+              "at once. The fault stays latched until a fault reset", "plant",
+              (_WHEEL, Param("code", 0x2310, "", "CiA 301 error code (0x2310: continuous "
+                             "over-current)", lo=1, hi=0xFFFF)),
+              expect_drive_emcy, default_for_s=0.0, protocols=_CIA402),
+    FaultSpec("fw-heartbeat-loss", "the firmware's heartbeat does not reach the CiA 402 drives "
+              "(its frames lost on the way; setpoints and SYNC go on)", "each drive's "
+              "heartbeat consumer times out after cia402_heartbeat_timeout_ms and the drive "
+              "faults by itself (0x6007 = 1): no torque, EMCY 0x8130, MotorFault", "tx", (),
+              expect_master_heartbeat_lost, protocols=_CIA402),
+    FaultSpec("drive-heartbeat-loss", "a CiA 402 drive stops sending its heartbeat (a hung CAN "
+              "task); its TPDOs go on", "MotorFault once that heartbeat lags the newest frame "
+              "by more than cia402_heartbeat_timeout_ms: zero and disable. The drive itself "
+              "would go on following its setpoints", "plant", (_WHEEL,),
+              expect_heartbeat_silent, protocols=_CIA402),
+    FaultSpec("drive-reset", "a CiA 402 drive resets while running (a brown-out, a watchdog): "
+              "boot-up message, pre-operational, its start-up configuration lost",
+              "MotorFault at the next tick (the boot-up message), latched until the firmware "
+              "restarts: zero and disable; the reset drive's wheels have no torque and brake",
+              "plant", (_WHEEL,), expect_drive_reset, default_for_s=0.0, protocols=_CIA402),
+)
+
 #: Every fault that applies to both motor backends, by name, in ``--list-faults`` order.
 REGISTRY: dict[str, FaultSpec] = {s.name: s for s in _SPECS}
 #: Every fault by name: :data:`REGISTRY` and the ones of one backend only.
-CATALOGUE: dict[str, FaultSpec] = {s.name: s for s in (*_SPECS, *_ODRIVE_SPECS)}
+CATALOGUE: dict[str, FaultSpec] = {s.name: s for s in (*_SPECS, *_ODRIVE_SPECS,
+                                                        *_CIA402_SPECS)}
 
 
 def applicable(protocol: str) -> dict[str, FaultSpec]:

@@ -11,6 +11,7 @@ import can
 import numpy as np
 
 from hil.angles import wrap_angle_rad
+from hil.cia402.plant_side import Cia402Emulator
 from hil.codec import FrameCodec
 from hil.emulator import NS_PER_S
 from hil.faults.bus import FaultBus, InjectorNode
@@ -392,6 +393,56 @@ class _HeartbeatSilent(_Odrive):
         self.odrive.mute_heartbeat(self.wheel, muted=False)
 
 
+class _Cia402(Effect):
+    """A fault of a CiA 402 drive itself: acts through the CiA 402 emulator's hooks."""
+
+    def __init__(self, inj: Injection, env: Env, index: int) -> None:
+        super().__init__(inj, env, index)
+        emu = env.emulator
+        if not isinstance(emu, Cia402Emulator):
+            raise TypeError(f"{inj.name} acts on CiA 402 drives only")
+        self.cia402 = emu
+        self.wheel = int(inj.params["wheel"])
+
+
+class _NotEnabled(_Cia402):
+    def start(self) -> None:
+        self.cia402.refuse_enable(self.wheel, refuse=True)
+
+    def stop(self) -> None:
+        self.cia402.refuse_enable(self.wheel, refuse=False)
+
+
+class _Cia402Fault(_Cia402):
+    def start(self) -> None:
+        self.cia402.drive_fault(self.wheel, int(self.inj.params["code"]))
+
+
+class _Cia402HeartbeatLoss(_Cia402):
+    def start(self) -> None:
+        self.cia402.mute_heartbeat(self.wheel, muted=True)
+
+    def stop(self) -> None:
+        self.cia402.mute_heartbeat(self.wheel, muted=False)
+
+
+class _Cia402Reset(_Cia402):
+    def start(self) -> None:
+        self.cia402.reset_drive(self.wheel)
+
+
+class _DropFirmwareHeartbeat(Effect):
+    """The firmware's CiA 402 heartbeat is lost on the way to the drives."""
+
+    tx = True
+
+    def on_tx(self, msg: can.Message) -> can.Message | None:
+        if msg.arbitration_id == self.env.roles.firmware_heartbeat_id and self.hit():
+            self.fb.tx_dropped += 1
+            return None
+        return msg
+
+
 def make_effect(inj: Injection, env: Env, index: int) -> Effect:
     """The run-time effect of one injection."""
     name = inj.name
@@ -408,5 +459,8 @@ def make_effect(inj: Injection, env: Env, index: int) -> Effect:
         "bus-silent": _BusSilent, "motor-stuck": _MotorStuck, "motor-runaway": _MotorRunaway,
         "wheel-slip": _WheelSlip, "overrun": _Overrun,
         "drive-refuses-closed-loop": _RefuseClosedLoop, "drive-error": _DriveError,
-        "drive-watchdog": _WatchdogExpiry, "heartbeat-silent": _HeartbeatSilent}
+        "drive-watchdog": _WatchdogExpiry, "heartbeat-silent": _HeartbeatSilent,
+        "drive-not-enabled": _NotEnabled, "drive-fault": _Cia402Fault,
+        "fw-heartbeat-loss": _DropFirmwareHeartbeat, "drive-heartbeat-loss": _Cia402HeartbeatLoss,
+        "drive-reset": _Cia402Reset}
     return simple[name](inj, env, index)

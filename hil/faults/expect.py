@@ -50,10 +50,10 @@ class Context:
     #: The commanded speed of each wheel when the fault starts [rad/s at the wheel]: a stuck or
     #: slipping wheel only shows while it is told to turn.
     wheel_rad_s: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-    #: The motor backend (``[motors] protocol``): ``"omr"`` or ``"odrive"``.
+    #: The motor backend (``[motors] protocol``): ``"omr"``, ``"odrive"`` or ``"cia402"``.
     protocol: str = "omr"
-    #: ODrive: the drives' heartbeat cycle [s] and how far a heartbeat may lag the newest frame
-    #: before the firmware stops counting the motors as enabled [s].
+    #: ODrive and CiA 402: the drives' heartbeat cycle [s] and how far a heartbeat may lag the
+    #: newest frame before the firmware stops counting the motors as enabled [s].
     heartbeat_s: float = 0.0
     heartbeat_limit_s: float = 0.0
     #: How long the firmware's Start waits for the motors to report enabled [s].
@@ -343,3 +343,37 @@ def expect_heartbeat_silent(p: Mapping[str, Any], for_s: float, ctx: Context) ->
     if not expected.stop:
         return expected
     return _drive_fault(ctx, limit)
+
+
+def expect_drive_emcy(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
+    """A CiA 402 axis faults and its drive sends an EMCY: the firmware reads it next tick."""
+    del p, for_s
+    if not ctx.started:
+        return _unjudged()      # latched before the Start: its arming decides
+    return _drive_fault(ctx, ctx.period_s)
+
+
+def expect_drive_reset(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
+    """A CiA 402 drive resets: its boot-up message is a fault at once (its set-up is lost)."""
+    del p, for_s
+    if not ctx.started:
+        return _unjudged()
+    return _drive_fault(ctx, ctx.period_s)
+
+
+def expect_master_heartbeat_lost(p: Mapping[str, Any], for_s: float, ctx: Context
+                                 ) -> Expectation:
+    """The firmware's heartbeat does not reach the CiA 402 drives.
+
+    Each drive's consumer times out (``motor_timeout_s``: 0x1016 as the firmware wrote it) and
+    faults by itself (0x6007 = 1): no torque, EMCY 0x8130, which the firmware reads at once. The
+    last heartbeat went up to one cycle before the fault: it may trip that much earlier.
+    """
+    del p
+    if not ctx.started:
+        return _unjudged()
+    expected = _after(for_s, ctx.motor_timeout_s, ctx, "motor_fault", ctx.motor_timeout_s,
+                      early_s=ctx.heartbeat_s)
+    if not expected.stop:
+        return expected
+    return _drive_fault(ctx, ctx.motor_timeout_s)

@@ -1,0 +1,90 @@
+"""Faults on the cia402 backend in the SIL: the drive-side ones of CiA 402 and the shared ones.
+
+Each injection must get the reaction its catalogue entry expects (``as_expected``), judged by
+the same tracker as the other backends' faults.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Any
+
+import pytest
+
+pytest.importorskip("canopen")
+
+from bench.common import paper
+from hil.faults import applicable, parse_injection
+from hil.faults.roles import roles_of
+from hil.plant_config import load_plant
+from hil.sil import Rig, run_sil
+from omr_fw.config import replace
+from omr_fw.errors import UsageError
+
+ZLAC = {"cia402_node_ids": (2, 2, 3, 3), "cia402_profiles": ("zlac8015d",) * 4}
+
+
+def _run(text: str, profile: dict[str, Any] | None = None, stop_s: float = 12.0
+         ) -> dict[str, Any]:
+    cfg, tables = paper(100.0)
+    c = replace(cfg, "motors", protocol="cia402", **(profile or {}))
+    return run_sil(c, load_plant("default"), tables, inject=[parse_injection(text)],
+                   stop_after_s=stop_s).report
+
+
+@pytest.mark.parametrize(("text", "fault"), [
+    ("drive-not-enabled", "motors_not_enabled"),
+    ("drive-fault:at=8,wheel=3", "motor_fault"),
+    ("fw-heartbeat-loss:at=8", "motor_fault"),
+    ("drive-heartbeat-loss:at=8,wheel=2", "motor_fault"),
+    ("drive-reset:at=8,wheel=4", "motor_fault"),
+])
+def test_a_cia402_drive_fault_gets_its_expected_reaction(text: str, fault: str) -> None:
+    rep = _run(text)
+    entry = rep["faults"][0]
+    assert entry["fault"] == entry["expected_fault"] == fault
+    assert entry["as_expected"] is True, entry["reaction"]
+    assert rep["frames"]["balanced"]
+
+
+def test_a_lost_firmware_heartbeat_stops_the_drives_by_themselves() -> None:
+    rep = _run("fw-heartbeat-loss:at=8")
+    entry = rep["faults"][0]
+    assert "motors: command timeout at 8.2" in entry["reaction"]      # the 300 ms consumer
+    assert entry["counts"]["dropped_tx"] >= 2
+
+
+def test_a_zlac_node_fault_stops_both_its_wheels() -> None:
+    rep = _run("drive-fault:at=8,wheel=2", ZLAC)
+    assert rep["faults"][0]["as_expected"] is True
+    assert rep["final_state"] == "fault"
+
+
+@pytest.mark.parametrize("text", ["pose-jump:at=8", "motor-stuck:at=8,wheel=1",
+                                  "overrun:at=8,late=0.1"])
+def test_the_shared_faults_act_on_cia402_as_on_the_other_backends(text: str) -> None:
+    assert _run(text)["faults"][0]["as_expected"] is True
+
+
+def test_the_motor_frame_faults_are_refused_on_cia402_by_name() -> None:
+    assert "cmd-loss" not in applicable("cia402")
+    assert "drive-fault" not in applicable("odrive")
+    cfg, tables = paper(100.0)
+    c = replace(cfg, "motors", protocol="cia402")
+    with pytest.raises(UsageError, match=re.escape("fault cmd-loss applies to motors.protocol "
+                                                   "= omr or odrive only, not cia402")):
+        Rig(c, load_plant("default"), tables, inject=[parse_injection("cmd-loss")])
+
+
+def test_the_roles_are_the_drives_cob_ids() -> None:
+    cfg, tables = paper(100.0)
+    rig = Rig(replace(cfg, "motors", protocol="cia402", **ZLAC), load_plant("default"), tables)
+    try:
+        roles = roles_of(rig.emu, rig.db)
+    finally:
+        rig.shutdown()
+    assert roles.protocol == "cia402"
+    assert roles.heartbeat_ids == (0x702, 0x702, 0x703, 0x703)
+    assert roles.firmware_heartbeat_id == 0x77F
+    assert {0x182, 0x282, 0x382, 0x082, 0x702} <= roles.feedback_ids[0]
+    assert {0x000, 0x080, 0x77F, 0x202, 0x302, 0x203} <= roles.command_ids

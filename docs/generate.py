@@ -165,6 +165,9 @@ def fault_catalogue() -> str:
         if len(spec.protocols) == 1:
             out.append(f"- applies to `[motors] protocol = \"{spec.protocols[0]}\"` only "
                        f"(default `at` = {spec.default_at_s:g} s)")
+        else:
+            names = ", ".join(f'`"{p}"`' for p in spec.protocols)
+            out.append(f"- applies to `[motors] protocol` = {names}")
         out.append("")
     return "\n".join(out)
 

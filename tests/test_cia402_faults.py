@@ -66,7 +66,14 @@ def test_the_shared_faults_act_on_cia402_as_on_the_other_backends(text: str) -> 
     assert _run(text)["faults"][0]["as_expected"] is True
 
 
+CIA402_ONLY = {"drive-not-enabled", "drive-fault", "fw-heartbeat-loss", "drive-heartbeat-loss",
+               "drive-reset"}
+SHARED = {"pose-loss", "pose-stuck", "pose-jump", "motor-stuck", "motor-runaway", "wheel-slip",
+          "overrun"}
+
+
 def test_the_motor_frame_faults_are_refused_on_cia402_by_name() -> None:
+    assert set(applicable("cia402")) == CIA402_ONLY | SHARED
     assert "cmd-loss" not in applicable("cia402")
     assert "drive-fault" not in applicable("odrive")
     cfg, tables = paper(100.0)

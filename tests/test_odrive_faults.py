@@ -55,7 +55,8 @@ def entry(r: dict[str, Any]) -> dict[str, Any]:
 def test_every_fault_but_none_of_the_own_protocols_applies_to_odrive() -> None:
     assert set(applicable("odrive")) == set(REGISTRY) | set(ODRIVE_ONLY)
     assert set(applicable("omr")) == set(REGISTRY)
-    assert set(CATALOGUE) == set(REGISTRY) | set(ODRIVE_ONLY)
+    cia402_only = {n for n, s in CATALOGUE.items() if s.protocols == ("cia402",)}
+    assert set(CATALOGUE) == set(REGISTRY) | set(ODRIVE_ONLY) | cia402_only
 
 
 @pytest.mark.parametrize("name", list(applicable("odrive")))

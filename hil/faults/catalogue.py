@@ -284,6 +284,8 @@ _SPECS = tuple(dataclasses.replace(s, protocols=(*s.protocols, "cia402"))
                if s.name in _ALSO_CIA402 else s for s in _SPECS)
 
 _CIA402 = ("cia402",)
+#: Every motor backend (``[motors] protocol``) a fault may apply to.
+BACKENDS = ("omr", "odrive", "cia402")
 _CIA402_SPECS: tuple[FaultSpec, ...] = (
     FaultSpec("drive-not-enabled", "a CiA 402 axis never leaves switch on disabled (a failed "
               "enable check: no mains voltage, an open STO input), without a fault",
@@ -342,7 +344,8 @@ def describe_faults() -> str:
         for p in spec.params:
             unit = f" {p.unit}" if p.unit else ""
             params.append(f"{p.name}={format_value(p.default)}{unit}")
-        only = f"  ({', '.join(spec.protocols)} only)" if len(spec.protocols) == 1 else ""
+        only = (f"  ({', '.join(spec.protocols)} only)" if len(spec.protocols) < len(BACKENDS)
+                else "")
         lines.append(f"{spec.name}  [{spec.where}]  {'  '.join(params)}{only}")
         lines.append(f"    what:     {spec.summary}")
         lines.extend(f"    {p.name + ':':<9} {p.doc}" for p in spec.params)

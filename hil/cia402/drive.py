@@ -73,6 +73,8 @@ class EmulatedDrive:
         network.subscribe(0x000, self._on_nmt)
         network.subscribe(0x080, self._on_sync)
         self._rpdo_ids: dict[int, int] = {}
+        self._tpdo_cache: list[tuple[int, int, list[tuple[int, int, int]]]] | None = None
+        self._rpdo_maps: dict[int, list[tuple[int, int, int]]] = {}
         self._sync_count = 0
         self._master_id = -1
         self._master_timeout_ns = 0
@@ -121,6 +123,9 @@ class EmulatedDrive:
     def _on_write(self, index: int, subindex: int, od: Any,  # noqa: ARG002 (canopen's keywords)
                   data: bytes) -> None:
         value = int.from_bytes(data, "little", signed=index in _SIGNED)
+        if 0x1400 <= index < 0x1C00:
+            self._tpdo_cache = None
+            self._rpdo_maps = {}
         if index == 0x6060:
             self._put(0x6061, 0, value, 1)
         elif index == 0x6040:
@@ -167,6 +172,8 @@ class EmulatedDrive:
     def boot(self) -> None:
         """Power-on or reset: defaults back, boot-up message, pre-operational."""
         self.node.data_store.clear()
+        self._tpdo_cache = None
+        self._rpdo_maps = {}
         self.node.nmt._state = 0
         for a in self.axes:
             a.boot()
@@ -195,6 +202,7 @@ class EmulatedDrive:
         for old in self._rpdo_ids:
             self.network.unsubscribe(old, self._on_rpdo)
         self._rpdo_ids = {}
+        self._rpdo_maps = {}
         for i in range(4):
             cob = self.get(0x1400 + i, 1)
             if not cob >> 31:
@@ -210,7 +218,9 @@ class EmulatedDrive:
     def _on_rpdo(self, can_id: int, data: bytearray, _timestamp: float) -> None:
         if self.nmt_state != "OPERATIONAL" or can_id not in self._rpdo_ids:
             return
-        mapping = self._mapping(0x1600 + self._rpdo_ids[can_id])
+        mapping = self._rpdo_maps.get(can_id)
+        if mapping is None:
+            mapping = self._rpdo_maps[can_id] = self._mapping(0x1600 + self._rpdo_ids[can_id])
         if sum(bits for _, _, bits in mapping) != 8 * len(data):
             return                      # a PDO of another length is ignored
         offset = 0
@@ -231,20 +241,33 @@ class EmulatedDrive:
             return round(axis.position)
         return self.get(index, sub)
 
+    def _tpdos(self) -> list[tuple[int, int, list[tuple[int, int, int]]]]:
+        """The TPDOs on SYNC as configured: (COB-ID, transmission type, mapping), cached.
+
+        The cache is dropped by every write to a PDO object (:meth:`_on_write`), so what a
+        drive sends is always what the dictionary says.
+        """
+        if self._tpdo_cache is None:
+            self._tpdo_cache = []
+            for i in range(4):
+                cob = self.get(0x1800 + i, 1)
+                ttype = self.get(0x1800 + i, 2)
+                if not cob >> 31 and 1 <= ttype <= 240:
+                    self._tpdo_cache.append((cob & 0x7FF, ttype, self._mapping(0x1A00 + i)))
+        return self._tpdo_cache
+
     def _on_sync(self, _can_id: int, _data: bytearray, _timestamp: float) -> None:
         if self.nmt_state != "OPERATIONAL":
             return
         self._sync_count += 1
         self._sample_wheels()
-        for i in range(4):
-            cob = self.get(0x1800 + i, 1)
-            ttype = self.get(0x1800 + i, 2)
-            if cob >> 31 or not 1 <= ttype <= 240 or self._sync_count % ttype:
+        for cob, ttype, mapping in self._tpdos():
+            if self._sync_count % ttype:
                 continue
             out = bytearray()
-            for index, sub, bits in self._mapping(0x1A00 + i):
+            for index, sub, bits in mapping:
                 out += (self._value(index, sub) & ((1 << bits) - 1)).to_bytes(bits // 8, "little")
-            self.network.send_message(cob & 0x7FF, bytes(out))
+            self.network.send_message(cob, bytes(out))
             self.tpdos_sent += 1
 
     # -- the drive ---------------------------------------------------------------------

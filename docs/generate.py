@@ -162,6 +162,8 @@ def fault_catalogue() -> str:
                     f"- expected reaction: {_cell(spec.reaction)}"])
         if spec.reaction_odrive:
             out.append(f"- on the ODrive backend: {_cell(spec.reaction_odrive)}")
+        if spec.reaction_cia402:
+            out.append(f"- on the CiA 402 backend: {_cell(spec.reaction_cia402)}")
         if len(spec.protocols) == 1:
             out.append(f"- applies to `[motors] protocol = \"{spec.protocols[0]}\"` only "
                        f"(default `at` = {spec.default_at_s:g} s)")

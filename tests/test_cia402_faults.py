@@ -61,26 +61,37 @@ def test_a_zlac_node_fault_stops_both_its_wheels() -> None:
 
 
 @pytest.mark.parametrize("text", ["pose-jump:at=8", "motor-stuck:at=8,wheel=1",
-                                  "overrun:at=8,late=0.1"])
+                                  "overrun:at=8,late=0.1", "wheel-feedback-loss:at=8,wheel=2",
+                                  "send-error:at=8", "bus-silent:at=8"])
 def test_the_shared_faults_act_on_cia402_as_on_the_other_backends(text: str) -> None:
     assert _run(text)["faults"][0]["as_expected"] is True
+
+
+@pytest.mark.parametrize("text", ["cmd-loss:at=8", "cmd-delay:at=8,delay=0.2"])
+def test_lost_or_late_commands_take_the_sync_with_them(text: str) -> None:
+    """No SYNC, no TPDO: the feedback goes stale before the drives' heartbeat consumer trips."""
+    entry = _run(text)["faults"][0]
+    assert entry["fault"] == entry["expected_fault"] == "feedback_timeout"
+    assert entry["as_expected"] is True, entry["reaction"]
 
 
 CIA402_ONLY = {"drive-not-enabled", "drive-fault", "fw-heartbeat-loss", "drive-heartbeat-loss",
                "drive-reset"}
 SHARED = {"pose-loss", "pose-stuck", "pose-jump", "motor-stuck", "motor-runaway", "wheel-slip",
-          "overrun"}
+          "overrun", "feedback-loss", "wheel-feedback-loss", "cmd-loss", "cmd-delay", "send-error",
+          "bus-silent"}
 
 
 def test_the_motor_frame_faults_are_refused_on_cia402_by_name() -> None:
     assert set(applicable("cia402")) == CIA402_ONLY | SHARED
-    assert "cmd-loss" not in applicable("cia402")
+    assert "cmd-corrupt" not in applicable("cia402")
     assert "drive-fault" not in applicable("odrive")
     cfg, tables = paper(100.0)
     c = replace(cfg, "motors", protocol="cia402")
-    with pytest.raises(UsageError, match=re.escape("fault cmd-loss applies to motors.protocol "
-                                                   "= omr or odrive only, not cia402")):
-        Rig(c, load_plant("default"), tables, inject=[parse_injection("cmd-loss")])
+    with pytest.raises(UsageError, match=re.escape("fault cmd-corrupt applies to "
+                                                   "motors.protocol = omr or odrive only, not "
+                                                   "cia402")):
+        Rig(c, load_plant("default"), tables, inject=[parse_injection("cmd-corrupt")])
 
 
 def test_the_roles_are_the_drives_cob_ids() -> None:

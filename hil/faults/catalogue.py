@@ -100,6 +100,8 @@ class FaultSpec:
     default_for_s: float = DEFAULT_FOR_S
     #: The reaction on the ODrive backend where it differs from :attr:`reaction` ("": same).
     reaction_odrive: str = ""
+    #: The reaction on the CiA 402 backend where it differs from :attr:`reaction` ("": same).
+    reaction_cia402: str = ""
     #: The motor backends (``[motors] protocol``) the fault applies to.
     protocols: tuple[str, ...] = ("omr", "odrive")
     default_at_s: float = DEFAULT_AT_S
@@ -275,12 +277,23 @@ _ODRIVE_SPECS: tuple[FaultSpec, ...] = (
               expect_heartbeat_silent, protocols=_ODRIVE),
 )
 
-#: The faults of :data:`_SPECS` that act the same on CiA 402 drives: the pose's, the plant's
-#: and the loop's. The ones on the motor frames (their loss, delay, replay, corruption, order,
-#: garbage, send errors, a silent bus) need the CiA 402 reactions of their own and are refused.
+#: The faults of :data:`_SPECS` that apply to CiA 402 drives: the pose's, the plant's, the
+#: loop's, and the loss or delay of the frames either way (the roles are the drives' COB-IDs).
+#: Replayed, corrupted and reordered commands and a garbage node are refused: on CANopen
+#: (no CRC, no counter, any node may send NMT) their outcome is chance, not yet judged.
 _ALSO_CIA402 = frozenset({"pose-loss", "pose-stuck", "pose-jump", "motor-stuck",
-                          "motor-runaway", "wheel-slip", "overrun"})
-_SPECS = tuple(dataclasses.replace(s, protocols=(*s.protocols, "cia402"))
+                          "motor-runaway", "wheel-slip", "overrun", "feedback-loss",
+                          "wheel-feedback-loss", "cmd-loss", "cmd-delay", "send-error",
+                          "bus-silent"})
+_ON_CIA402 = {
+    "cmd-loss": "the SYNC is lost with the RPDOs, so no TPDO comes: FeedbackTimeout one tick "
+                "after the feedback timeout; the disable is lost too, and each drive stops by "
+                "itself when its consumer of the firmware's heartbeat times out (EMCY 0x8130)",
+    "cmd-delay": "the SYNC waits with the RPDOs, so the TPDOs pause as long: FeedbackTimeout "
+                 "when the delay exceeds the feedback timeout",
+}
+_SPECS = tuple(dataclasses.replace(s, protocols=(*s.protocols, "cia402"),
+                                   reaction_cia402=_ON_CIA402.get(s.name, ""))
                if s.name in _ALSO_CIA402 else s for s in _SPECS)
 
 _CIA402 = ("cia402",)
@@ -352,5 +365,7 @@ def describe_faults() -> str:
         lines.append(f"    expected: {spec.reaction}")
         if spec.reaction_odrive:
             lines.append(f"    on odrive: {spec.reaction_odrive}")
+        if spec.reaction_cia402:
+            lines.append(f"    on cia402: {spec.reaction_cia402}")
         lines.append("")
     return "\n".join(lines)

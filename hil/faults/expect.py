@@ -146,17 +146,30 @@ def _motor_timeout_stop(ctx: Context) -> float:
     # ODrive's WATCHDOG_TIMER_EXPIRED in its next heartbeat).
     if ctx.protocol == "odrive":
         return ctx.motor_timeout_s + ctx.heartbeat_s + 2.0 * ctx.period_s
+    if ctx.protocol == "cia402":
+        # Each drive's heartbeat consumer: it faults by itself and its EMCY is read at once.
+        return ctx.motor_timeout_s + 2.0 * ctx.period_s
     return ctx.motor_timeout_s + 0.02
 
 
 def expect_cmd_loss(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
     if float(p["p"]) < 1.0:
         return _unjudged()
+    if ctx.protocol == "cia402":
+        # The SYNC is lost with the RPDOs: no TPDO comes, the feedback goes stale first.
+        return _after(for_s, ctx.feedback_timeout_s + ctx.period_s, ctx, "feedback_timeout",
+                      _motor_timeout_stop(ctx))
     return _after(for_s, ctx.motor_timeout_s, ctx, "motor_fault", _motor_timeout_stop(ctx))
 
 
 def expect_cmd_delay(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
     gap_s = min(float(p["delay"]), for_s) + ctx.period_s    # no set reaches the motors
+    if ctx.protocol == "cia402":
+        # The SYNC waits with the RPDOs: the TPDOs pause as long; the disable is as late, or
+        # the drives' heartbeat consumer stops them first.
+        stop_s = min(gap_s, _motor_timeout_stop(ctx)) + 2.0 * ctx.period_s
+        return _after(gap_s, ctx.feedback_timeout_s + ctx.period_s, ctx, "feedback_timeout",
+                      stop_s)
     return _after(gap_s, ctx.motor_timeout_s, ctx, "motor_fault", _motor_timeout_stop(ctx))
 
 

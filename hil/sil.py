@@ -43,6 +43,7 @@ import can
 import numpy as np
 
 from hil.angles import wrap_angle_rad
+from hil.cia402.plant_side import Cia402Emulator
 from hil.emulator import Emulator
 from hil.faults import (
     FLAG,
@@ -120,6 +121,23 @@ class _HashingBus(can.BusABC):
         super().shutdown()
 
 
+class _TappedBus(_HashingBus):
+    """A hashing bus that also keeps the frames it sends while :attr:`tap` is a list.
+
+    The cia402 rig taps its buses during the drives' start-up, which no firmware log sees, so
+    a benchmark can rebuild the SIL's hash from the start-up, its own capture and the tail.
+    """
+
+    def __init__(self, inner: can.BusABC, digest: Any) -> None:
+        super().__init__(inner, digest)
+        self.tap: list[tuple[int, bytes]] | None = None
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.tap is not None:
+            self.tap.append((msg.arbitration_id, bytes(msg.data)))
+        super().send(msg, timeout)
+
+
 @dataclass
 class Series:
     """Per-tick signals of the running phase, for plots (filled only when asked)."""
@@ -152,7 +170,7 @@ class SilResult:
 
 #: Motor protocols whose own emulator the SIL runs (the own one answers every other backend
 #: that speaks the DBC's motor frames).
-_EMULATED_PROTOCOLS = ("omr", "odrive")
+_EMULATED_PROTOCOLS = ("omr", "odrive", "cia402")
 
 class Rig:
     """Firmware, emulator, fault machinery and buses on one simulated clock, one tick a step.
@@ -176,7 +194,7 @@ class Rig:
             # A backend built from the configuration speaks frames of its own, which only its
             # own emulator answers; any other speaks the DBC's, which the own emulator answers.
             raise ConfigError(f"the SIL has no plant for the {cfg.motors.protocol} motor "
-                              f"protocol ({' and '.join(_EMULATED_PROTOCOLS)} only)",
+                              f"protocol ({', '.join(_EMULATED_PROTOCOLS)} only)",
                               "motors.protocol")
         refuse_inapplicable(inject, cfg.motors.protocol)
         self.cfg = cfg
@@ -191,8 +209,13 @@ class Rig:
         #: Simulated time of the tick being run [s].
         self.now_s = 0.0
         self.digest = hashlib.sha256()
-        self.bus_fw = _HashingBus(can.Bus(interface="virtual", channel=channel), self.digest)
-        self.bus_emu = _HashingBus(can.Bus(interface="virtual", channel=channel), self.digest)
+        hashing = _TappedBus if cfg.motors.protocol == "cia402" else _HashingBus
+        self.bus_fw = hashing(can.Bus(interface="virtual", channel=channel), self.digest)
+        self.bus_emu = hashing(can.Bus(interface="virtual", channel=channel), self.digest)
+        #: cia402: every frame of the drives' start-up, in bus order, and the frames still
+        #: unread by the firmware when the run ended (what its log cannot show).
+        self.start_up_log: list[tuple[int, bytes]] = []
+        self.tail_log: list[tuple[int, bytes]] = []
         self.fault_bus = FaultBus(self.bus_fw)
         self.bus_node: _HashingBus | None = None
         self.node: InjectorNode | None = None
@@ -208,6 +231,9 @@ class Rig:
                 self.emu = OdriveEmulator(cfg, plant, self.bus_emu, initial_pose=self.start_pose,
                                           seed=seed, db=db, settings=odrive_settings(
                                               cfg, resolve_motor_timeout_s(plant, rate_hz, cfg)))
+            elif cfg.motors.protocol == "cia402":
+                self.emu = Cia402Emulator(cfg, plant, self.bus_emu, initial_pose=self.start_pose,
+                                          seed=seed, db=db)
             else:
                 self.emu = Emulator(cfg, plant, self.bus_emu, rate_hz=rate_hz,
                                     initial_pose=self.start_pose, seed=seed, db=db)
@@ -221,6 +247,13 @@ class Rig:
             self.runner.on_start = self._before_start
             #: Per injection starting now: the motors' evidence and watchdog trips before it.
             self.motors_before: dict[int, tuple[int, int]] = {}
+            #: Firmware frames read and left after the drives' start-up (cia402: SDO answers).
+            self.fw_start_up_drained = 0
+            #: cia402: per tick with new drive feedback, its age when the firmware used it [ns]
+            #: (SYNC sample time to the tick that read the TPDOs).
+            self.feedback_age_ns: list[int] = []
+            if isinstance(self.emu, Cia402Emulator):
+                self._start_up_drives(self.emu)
         except BaseException:
             self.shutdown()
             raise
@@ -228,6 +261,21 @@ class Rig:
         self.fw_ticks = 0
         robot = cfg.robot
         self._half_span_m = 0.5 * (robot.wheelbase_m + robot.track_width_m)
+
+    def _start_up_drives(self, emu: Cia402Emulator) -> None:
+        """The firmware's SDO configuration of the drives before the loop, as ``omr-fw run``."""
+        start_up = self.fw.motors.start_up  # type: ignore[attr-defined]
+        buses = (self.bus_fw, self.bus_emu)
+        for bus in buses:
+            if isinstance(bus, _TappedBus):
+                bus.tap = self.start_up_log
+        try:
+            emu.start_up(lambda: start_up(self.bus_fw))
+        finally:
+            for bus in buses:
+                if isinstance(bus, _TappedBus):
+                    bus.tap = None
+        self.fw_start_up_drained = _drain(self.bus_fw)
 
     def _before_start(self, i: int) -> None:
         emu = self.emu
@@ -244,8 +292,12 @@ class Rig:
         started = self.runner.begin_tick(k, t_ns)
         self.emu.run_until(t_ns)
         if k >= self._skip_until:
+            emu = self.emu
+            sample_ns = emu.drives.sync_ns if isinstance(emu, Cia402Emulator) else -1
             self.fw.tick(k)
             self.fw_ticks += 1
+            if sample_ns >= 0 and k in self.fw.motors.rx_tick:
+                self.feedback_age_ns.append(t_ns - sample_ns)
             skip = self.runner.skip_ticks()
             if skip:
                 self._skip_until = k + 1 + skip   # the firmware counts them from its tick index
@@ -265,10 +317,12 @@ class Rig:
         mon = cfg.monitor
         accel = self.plant.wheel_accel_limit_rad_s2 or cfg.limits.wheel_accel_limit_rad_s2
         cycles = source_cycles(self.db)
+        backend = {"motor_timeout_s": resolve_motor_timeout_s(self.plant, cfg.controller.rate_hz,
+                                                              cfg),
+                   **_odrive_context(self), **_cia402_context(self)}
         return Context(
             period_s=cfg.period_s, pose_needed=cfg.pose.source != "odometry",
             pose_timeout_s=fw.timeouts.pose_s, feedback_timeout_s=fw.timeouts.feedback_s,
-            motor_timeout_s=resolve_motor_timeout_s(self.plant, cfg.controller.rate_hz, cfg),
             motor_max_delta=self.plant.max_delta, send_error_ticks=mon.send_error_ticks,
             runaway_tolerance_rad_s=mon.runaway_tolerance_rad_s,
             runaway_time_s=mon.runaway_time_s, slip_time_s=mon.slip_time_s,
@@ -277,7 +331,7 @@ class Rig:
             accel_rad_s2=self.plant.wheel_accel_limit_rad_s2,
             source_cycle_s=max(cycles.pose_s, cycles.feedback_s),
             wheel_radius_m=cfg.robot.wheel_radius_m, arming_timeout_s=cfg.runtime.arming_timeout_s,
-            **_odrive_context(self))
+            **backend)
 
     def frames(self) -> dict[str, Any]:
         """Every frame accounted for (``balanced``).
@@ -289,7 +343,7 @@ class Rig:
         fw = self.fw
         emu = self.emu
         node_sent = self.bus_node.sent if self.bus_node is not None else 0
-        fw_unread = _drain(self.bus_fw)
+        fw_unread = _drain(self.bus_fw, self.tail_log)
         emu_unread = _drain(self.bus_emu)
         node_unread = _drain(self.bus_node) if self.bus_node is not None else 0
         st = fw.status()
@@ -297,7 +351,7 @@ class Rig:
         emu_received = emu.frames_received
         to_fw = emu.stats.frames_sent + node_sent
         to_emu = fb.forwarded + node_sent
-        out = {
+        out: dict[str, Any] = {
             "firmware_sent": st.frames_tx,
             "firmware_send_raised": fb.send_raised,
             "fault_dropped_tx": fb.tx_dropped,
@@ -321,6 +375,10 @@ class Rig:
             and (self.node is None
                  or fb.forwarded + emu.stats.frames_sent == out["node_received"]))
         out["balanced"] = balanced
+        if isinstance(emu, Cia402Emulator):
+            sent, taken = emu.start_up_frames
+            out["start_up"] = {"drives_sent": sent, "drives_received": taken,
+                               "firmware_left_unread": self.fw_start_up_drained}
         return out
 
     def shutdown(self) -> None:
@@ -359,17 +417,49 @@ def _odrive_context(rig: Rig) -> dict[str, Any]:
             "heartbeat_limit_s": limit_ticks * rig.cfg.period_s}
 
 
+def _cia402_context(rig: Rig) -> dict[str, Any]:
+    """The CiA 402 drives' part of :class:`Context` (nothing on the other backends).
+
+    The drives' command timeout is their consumer of the firmware's heartbeat, as the
+    firmware's start-up wrote it (0x1016), not a plant knob.
+    """
+    emu = rig.emu
+    if not isinstance(emu, Cia402Emulator):
+        return {}
+    m = rig.cfg.motors
+    limit_ticks = getattr(rig.fw.motors, "heartbeat_limit_ticks", 0)
+    return {"protocol": "cia402", "heartbeat_s": m.cia402_heartbeat_ms / 1000.0,
+            "heartbeat_limit_s": limit_ticks * rig.cfg.period_s,
+            "motor_timeout_s": m.cia402_heartbeat_timeout_ms / 1000.0}
+
+
+def _feedback_age(ages_ns: list[int]) -> dict[str, Any]:
+    """The drive feedback's age when the firmware used it: SYNC (the TPDOs' sample) to tick.
+
+    The SIL's bus has no transmission time: on a real bus the TPDOs follow the SYNC by their
+    frame times, inside the same interval.
+    """
+    if not ages_ns:
+        return {"feedback_ticks": 0, "feedback_age_min_s": None, "feedback_age_p50_s": None,
+                "feedback_age_max_s": None}
+    s = sorted(ages_ns)
+    return {"feedback_ticks": len(s), "feedback_age_min_s": s[0] * 1e-9,
+            "feedback_age_p50_s": s[len(s) // 2] * 1e-9, "feedback_age_max_s": s[-1] * 1e-9}
+
+
 def _by_node(inj: Injection) -> bool:
     """Whether an injection needs the third node (garbage; a replay seen by everyone)."""
     return inj.name == "garbage" or (inj.name == "cmd-replay" and int(inj.params["seen"]) == 1)
 
 
-def _drain(bus: can.BusABC) -> int:
-    """Frames still queued for ``bus`` (read and counted, not used)."""
+def _drain(bus: can.BusABC, keep: list[tuple[int, bytes]] | None = None) -> int:
+    """Frames still queued for ``bus`` (read and counted; ``keep`` given: appended to it)."""
     n = 0
     inner = getattr(bus, "_inner", bus)
-    while inner.recv(0.0) is not None:
+    while (msg := inner.recv(0.0)) is not None:
         n += 1
+        if keep is not None:
+            keep.append((msg.arbitration_id, bytes(msg.data)))
     return n
 
 
@@ -633,6 +723,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
         report["faults"] = [t.entry() if t is not None else _never_started(inj)
                             for t, inj in zip(trackers, injections, strict=True)]
         report["frames"] = rig.frames()
+        if isinstance(emu, Cia402Emulator):
+            report["cia402"] = _feedback_age(rig.feedback_age_ns)
         report["finished"] = finished
         report["fault_at_s"] = None if fault_tick is None else round(fault_tick * period_s, 9)
         judged = judge(report, n_rows=tables.n_rows)

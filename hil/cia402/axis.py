@@ -37,6 +37,12 @@ class Axis:
     velocity: float = 0.0
     position: float = 0.0
     fault_code: int = 0
+    #: The velocity is the plant's (its wheel drive's speed loop, set by the owner), not this
+    #: axis's own ramp.
+    external: bool = False
+    #: The axis stays in switch on disabled whatever it is told (a failed enable check: no
+    #: mains voltage, an STO input open); one past it goes on as it is.
+    refusing: bool = False
     _cw: int = 0
 
     @property
@@ -63,7 +69,7 @@ class Axis:
                 self.fault_code = 0
                 return True
             return False
-        if s in (NOT_READY, FAULT_REACTION):
+        if s in (NOT_READY, FAULT_REACTION) or (self.refusing and s == SWITCH_ON_DISABLED):
             return False
         voltage, quick_ok, on, op = cw & 2, cw & 4, cw & 1, cw & 8
         if not voltage:
@@ -109,6 +115,10 @@ class Axis:
         """Advance ``dt_s``: the ramp, the quick stop, the end of a fault reaction."""
         if self.state == FAULT_REACTION:
             self.state = FAULT
+            return
+        if self.external:
+            if self.state == QUICK_STOP and self.velocity == 0.0:
+                self.state = SWITCH_ON_DISABLED
             return
         goal = float(self.target) if self.state == ENABLED else 0.0
         if self.state in (ENABLED, QUICK_STOP):

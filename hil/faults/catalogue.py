@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -22,9 +23,12 @@ from hil.faults.expect import (
     expect_cmd_loss,
     expect_cmd_reorder,
     expect_cmd_replay,
+    expect_drive_emcy,
     expect_drive_error,
+    expect_drive_reset,
     expect_garbage,
     expect_heartbeat_silent,
+    expect_master_heartbeat_lost,
     expect_motor_runaway,
     expect_motor_stuck,
     expect_overrun,
@@ -96,6 +100,8 @@ class FaultSpec:
     default_for_s: float = DEFAULT_FOR_S
     #: The reaction on the ODrive backend where it differs from :attr:`reaction` ("": same).
     reaction_odrive: str = ""
+    #: The reaction on the CiA 402 backend where it differs from :attr:`reaction` ("": same).
+    reaction_cia402: str = ""
     #: The motor backends (``[motors] protocol``) the fault applies to.
     protocols: tuple[str, ...] = ("omr", "odrive")
     default_at_s: float = DEFAULT_AT_S
@@ -271,10 +277,65 @@ _ODRIVE_SPECS: tuple[FaultSpec, ...] = (
               expect_heartbeat_silent, protocols=_ODRIVE),
 )
 
+#: The faults of :data:`_SPECS` that apply to CiA 402 drives: the pose's, the plant's, the
+#: loop's, and the loss or delay of the frames either way (the roles are the drives' COB-IDs).
+#: Replayed, corrupted and reordered commands and a garbage node are refused: on CANopen
+#: (no CRC, no counter, any node may send NMT) their outcome is chance, not yet judged.
+_ALSO_CIA402 = frozenset({"pose-loss", "pose-stuck", "pose-jump", "motor-stuck",
+                          "motor-runaway", "wheel-slip", "overrun", "feedback-loss",
+                          "wheel-feedback-loss", "cmd-loss", "cmd-delay", "send-error",
+                          "bus-silent"})
+_ON_CIA402 = {
+    "cmd-loss": "the SYNC is lost with the RPDOs, so no TPDO comes: FeedbackTimeout one tick "
+                "after the feedback timeout; the disable is lost too, and each drive stops by "
+                "itself when its consumer of the firmware's heartbeat times out (EMCY 0x8130)",
+    "cmd-delay": "the SYNC waits with the RPDOs, so the TPDOs pause as long: FeedbackTimeout "
+                 "when the delay exceeds the feedback timeout",
+}
+_SPECS = tuple(dataclasses.replace(s, protocols=(*s.protocols, "cia402"),
+                                   reaction_cia402=_ON_CIA402.get(s.name, ""))
+               if s.name in _ALSO_CIA402 else s for s in _SPECS)
+
+_CIA402 = ("cia402",)
+#: Every motor backend (``[motors] protocol``) a fault may apply to.
+BACKENDS = ("omr", "odrive", "cia402")
+_CIA402_SPECS: tuple[FaultSpec, ...] = (
+    FaultSpec("drive-not-enabled", "a CiA 402 axis never leaves switch on disabled (a failed "
+              "enable check: no mains voltage, an open STO input), without a fault",
+              "at the Start: the firmware arms, steps the controlword, and refuses the Start "
+              "with MotorsNotEnabled after runtime.arming_timeout_s; the robot never moves. "
+              "While driving: the axis is enabled already, nothing happens", "plant", (_WHEEL,),
+              expect_refuse_closed_loop, default_for_s=3.0, protocols=_CIA402,
+              default_at_s=0.0),
+    FaultSpec("drive-fault", "a CiA 402 axis faults (fault reaction, then fault: no torque) and "
+              "its drive sends an EMCY with the error code", "MotorFault at the next tick (the "
+              "EMCY names the node and the code): zero and disable; the faulted wheel brakes "
+              "at once. The fault stays latched until a fault reset", "plant",
+              (_WHEEL, Param("code", 0x2310, "", "CiA 301 error code (0x2310: continuous "
+                             "over-current)", lo=1, hi=0xFFFF)),
+              expect_drive_emcy, default_for_s=0.0, protocols=_CIA402),
+    FaultSpec("fw-heartbeat-loss", "the firmware's heartbeat does not reach the CiA 402 drives "
+              "(its frames lost on the way; setpoints and SYNC go on)", "each drive's "
+              "heartbeat consumer times out after cia402_heartbeat_timeout_ms and the drive "
+              "faults by itself (0x6007 = 1): no torque, EMCY 0x8130, MotorFault", "tx", (),
+              expect_master_heartbeat_lost, protocols=_CIA402),
+    FaultSpec("drive-heartbeat-loss", "a CiA 402 drive stops sending its heartbeat (a hung CAN "
+              "task); its TPDOs go on", "MotorFault once that heartbeat lags the newest frame "
+              "by more than cia402_heartbeat_timeout_ms: zero and disable. The drive itself "
+              "would go on following its setpoints", "plant", (_WHEEL,),
+              expect_heartbeat_silent, protocols=_CIA402),
+    FaultSpec("drive-reset", "a CiA 402 drive resets while running (a brown-out, a watchdog): "
+              "boot-up message, pre-operational, its start-up configuration lost",
+              "MotorFault at the next tick (the boot-up message), latched until the firmware "
+              "restarts: zero and disable; the reset drive's wheels have no torque and brake",
+              "plant", (_WHEEL,), expect_drive_reset, default_for_s=0.0, protocols=_CIA402),
+)
+
 #: Every fault that applies to both motor backends, by name, in ``--list-faults`` order.
 REGISTRY: dict[str, FaultSpec] = {s.name: s for s in _SPECS}
 #: Every fault by name: :data:`REGISTRY` and the ones of one backend only.
-CATALOGUE: dict[str, FaultSpec] = {s.name: s for s in (*_SPECS, *_ODRIVE_SPECS)}
+CATALOGUE: dict[str, FaultSpec] = {s.name: s for s in (*_SPECS, *_ODRIVE_SPECS,
+                                                        *_CIA402_SPECS)}
 
 
 def applicable(protocol: str) -> dict[str, FaultSpec]:
@@ -296,12 +357,15 @@ def describe_faults() -> str:
         for p in spec.params:
             unit = f" {p.unit}" if p.unit else ""
             params.append(f"{p.name}={format_value(p.default)}{unit}")
-        only = f"  ({', '.join(spec.protocols)} only)" if len(spec.protocols) == 1 else ""
+        only = (f"  ({', '.join(spec.protocols)} only)" if len(spec.protocols) < len(BACKENDS)
+                else "")
         lines.append(f"{spec.name}  [{spec.where}]  {'  '.join(params)}{only}")
         lines.append(f"    what:     {spec.summary}")
         lines.extend(f"    {p.name + ':':<9} {p.doc}" for p in spec.params)
         lines.append(f"    expected: {spec.reaction}")
         if spec.reaction_odrive:
             lines.append(f"    on odrive: {spec.reaction_odrive}")
+        if spec.reaction_cia402:
+            lines.append(f"    on cia402: {spec.reaction_cia402}")
         lines.append("")
     return "\n".join(lines)

@@ -50,10 +50,10 @@ class Context:
     #: The commanded speed of each wheel when the fault starts [rad/s at the wheel]: a stuck or
     #: slipping wheel only shows while it is told to turn.
     wheel_rad_s: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-    #: The motor backend (``[motors] protocol``): ``"omr"`` or ``"odrive"``.
+    #: The motor backend (``[motors] protocol``): ``"omr"``, ``"odrive"`` or ``"cia402"``.
     protocol: str = "omr"
-    #: ODrive: the drives' heartbeat cycle [s] and how far a heartbeat may lag the newest frame
-    #: before the firmware stops counting the motors as enabled [s].
+    #: ODrive and CiA 402: the drives' heartbeat cycle [s] and how far a heartbeat may lag the
+    #: newest frame before the firmware stops counting the motors as enabled [s].
     heartbeat_s: float = 0.0
     heartbeat_limit_s: float = 0.0
     #: How long the firmware's Start waits for the motors to report enabled [s].
@@ -146,17 +146,30 @@ def _motor_timeout_stop(ctx: Context) -> float:
     # ODrive's WATCHDOG_TIMER_EXPIRED in its next heartbeat).
     if ctx.protocol == "odrive":
         return ctx.motor_timeout_s + ctx.heartbeat_s + 2.0 * ctx.period_s
+    if ctx.protocol == "cia402":
+        # Each drive's heartbeat consumer: it faults by itself and its EMCY is read at once.
+        return ctx.motor_timeout_s + 2.0 * ctx.period_s
     return ctx.motor_timeout_s + 0.02
 
 
 def expect_cmd_loss(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
     if float(p["p"]) < 1.0:
         return _unjudged()
+    if ctx.protocol == "cia402":
+        # The SYNC is lost with the RPDOs: no TPDO comes, the feedback goes stale first.
+        return _after(for_s, ctx.feedback_timeout_s + ctx.period_s, ctx, "feedback_timeout",
+                      _motor_timeout_stop(ctx))
     return _after(for_s, ctx.motor_timeout_s, ctx, "motor_fault", _motor_timeout_stop(ctx))
 
 
 def expect_cmd_delay(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
     gap_s = min(float(p["delay"]), for_s) + ctx.period_s    # no set reaches the motors
+    if ctx.protocol == "cia402":
+        # The SYNC waits with the RPDOs: the TPDOs pause as long; the disable is as late, or
+        # the drives' heartbeat consumer stops them first.
+        stop_s = min(gap_s, _motor_timeout_stop(ctx)) + 2.0 * ctx.period_s
+        return _after(gap_s, ctx.feedback_timeout_s + ctx.period_s, ctx, "feedback_timeout",
+                      stop_s)
     return _after(gap_s, ctx.motor_timeout_s, ctx, "motor_fault", _motor_timeout_stop(ctx))
 
 
@@ -343,3 +356,37 @@ def expect_heartbeat_silent(p: Mapping[str, Any], for_s: float, ctx: Context) ->
     if not expected.stop:
         return expected
     return _drive_fault(ctx, limit)
+
+
+def expect_drive_emcy(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
+    """A CiA 402 axis faults and its drive sends an EMCY: the firmware reads it next tick."""
+    del p, for_s
+    if not ctx.started:
+        return _unjudged()      # latched before the Start: its arming decides
+    return _drive_fault(ctx, ctx.period_s)
+
+
+def expect_drive_reset(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
+    """A CiA 402 drive resets: its boot-up message is a fault at once (its set-up is lost)."""
+    del p, for_s
+    if not ctx.started:
+        return _unjudged()
+    return _drive_fault(ctx, ctx.period_s)
+
+
+def expect_master_heartbeat_lost(p: Mapping[str, Any], for_s: float, ctx: Context
+                                 ) -> Expectation:
+    """The firmware's heartbeat does not reach the CiA 402 drives.
+
+    Each drive's consumer times out (``motor_timeout_s``: 0x1016 as the firmware wrote it) and
+    faults by itself (0x6007 = 1): no torque, EMCY 0x8130, which the firmware reads at once. The
+    last heartbeat went up to one cycle before the fault: it may trip that much earlier.
+    """
+    del p
+    if not ctx.started:
+        return _unjudged()
+    expected = _after(for_s, ctx.motor_timeout_s, ctx, "motor_fault", ctx.motor_timeout_s,
+                      early_s=ctx.heartbeat_s)
+    if not expected.stop:
+        return expected
+    return _drive_fault(ctx, ctx.motor_timeout_s)

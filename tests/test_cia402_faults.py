@@ -21,7 +21,7 @@ from hil.sil import Rig, run_sil
 from omr_fw.config import replace
 from omr_fw.errors import UsageError
 
-ZLAC = {"cia402_node_ids": (2, 2, 3, 3), "cia402_profiles": ("zlac8015d",) * 4}
+ZLAC = {"cia402_node_ids": (4, 4, 5, 5), "cia402_profiles": ("zlac8015d",) * 4}
 
 
 def _run(text: str, profile: dict[str, Any] | None = None, stop_s: float = 12.0
@@ -102,7 +102,7 @@ def test_the_roles_are_the_drives_cob_ids() -> None:
     finally:
         rig.shutdown()
     assert roles.protocol == "cia402"
-    assert roles.heartbeat_ids == (0x702, 0x702, 0x703, 0x703)
+    assert roles.heartbeat_ids == (0x704, 0x704, 0x705, 0x705)
     assert roles.firmware_heartbeat_id == 0x77F
-    assert {0x182, 0x282, 0x382, 0x082, 0x702} <= roles.feedback_ids[0]
-    assert {0x000, 0x080, 0x77F, 0x202, 0x302, 0x203} <= roles.command_ids
+    assert {0x184, 0x284, 0x384, 0x084, 0x704} <= roles.feedback_ids[0]
+    assert {0x000, 0x080, 0x77F, 0x204, 0x304, 0x205} <= roles.command_ids

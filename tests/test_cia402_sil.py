@@ -23,8 +23,9 @@ from omr_fw.bake import bake
 from omr_fw.config import Config, load_config, replace
 from omr_fw.tables import Tables
 
-#: The zlac8015d drives on nodes 2 and 3 (node 1's RPDO2, 0x301, is the firmware's telemetry).
-ZLAC = {"cia402_node_ids": (2, 2, 3, 3), "cia402_profiles": ("zlac8015d",) * 4}
+#: The zlac8015d drives on nodes 4 and 5 (the RPDO2 of nodes 1-3, 0x301-0x303, are the
+#: firmware's FwTelemetry, FwPose and FwVelocity).
+ZLAC = {"cia402_node_ids": (4, 4, 5, 5), "cia402_profiles": ("zlac8015d",) * 4}
 PROFILES = {"generic": {}, "zlac8015d": ZLAC}
 _own: dict[str, dict[str, Any]] = {}
 

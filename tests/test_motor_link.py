@@ -147,3 +147,21 @@ def test_the_bus_load_counts_the_configured_backends_frames() -> None:
     fits = max_rate_hz(DB, bitrate, traffic=motor_traffic(odrive_cfg, DB))
     assert fits == pytest.approx((bitrate - (own + 440) * frame_bits_worst_case(8))
                                  / per_tick_bits)
+
+
+def test_a_backend_without_its_extra_is_a_named_error_and_the_sil_still_imports() -> None:
+    """Without canopen (the cia402 extra) the cia402 backend is unavailable by name, and the
+    emulator side (SIL, faults, ``omr-fw sim`` on the other backends) imports all the same."""
+    code = (
+        "import sys; sys.modules['canopen'] = None\n"
+        "import hil.sil, hil.faults, hil.fw_commands.sim\n"
+        "from omr_fw.protocol.motor_link import MotorProtocolError, motor_link_class\n"
+        "try:\n"
+        "    motor_link_class('cia402')\n"
+        "except MotorProtocolError as exc:\n"
+        "    print(exc)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=False)
+    assert res.returncode == 0, res.stderr
+    assert "motor protocol 'cia402' is not available" in res.stdout
+    assert "pip install 'omr-fw[cia402]'" in res.stdout

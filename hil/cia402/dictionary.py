@@ -11,26 +11,35 @@ from __future__ import annotations
 
 from typing import Any
 
-import canopen
-from canopen import objectdictionary as od
+#: CiA 301 data type codes (the object dictionary's DATATYPE entries).
+I8, I16, I32, U8, U16, U32 = 0x2, 0x3, 0x4, 0x5, 0x6, 0x7
 
-U8, U16, U32, I8, I16, I32 = (od.UNSIGNED8, od.UNSIGNED16, od.UNSIGNED32, od.INTEGER8,
-                              od.INTEGER16, od.INTEGER32)
+
+def _od() -> Any:
+    """``canopen``'s object dictionary module, imported when a drive is built.
+
+    ``canopen`` is the cia402 extra: the emulator's other modules (the SIL, the fault catalogue)
+    import this package's classes without it.
+    """
+    from canopen import objectdictionary  # noqa: PLC0415 (the optional extra)
+
+    return objectdictionary
 
 
 def _var(name: str, index: int, sub: int, data_type: int, *, default: int = 0,
          access: str = "rw") -> Any:
-    v = od.ODVariable(name, index, sub)
+    v = _od().ODVariable(name, index, sub)
     v.data_type = data_type
     v.access_type = access
     v.default = default
     return v
 
 
-def _array(name: str, index: int, data_type: int, count: int, *, kind: Any = od.ODArray,
+def _array(name: str, index: int, data_type: int, count: int, *, record: bool = False,
            sub0: int | None = None) -> Any:
     """Sub 0 the count (read-only; ``sub0`` given: that default, writable), subs 1..count."""
-    arr = kind(name, index)
+    od = _od()
+    arr = (od.ODRecord if record else od.ODArray)(name, index)
     arr.add_member(_var(f"{name} count", index, 0, U8, default=count if sub0 is None else sub0,
                         access="ro" if sub0 is None else "rw"))
     for i in range(1, count + 1):
@@ -40,7 +49,8 @@ def _array(name: str, index: int, data_type: int, count: int, *, kind: Any = od.
 
 def build_dictionary(node_id: int, axes: int) -> Any:
     """The dictionary of a drive at ``node_id`` with ``axes`` axes (1 or 2)."""
-    d = canopen.ObjectDictionary()  # type: ignore[no-untyped-call]
+    od = _od()
+    d = od.ObjectDictionary()
     d.add_object(_var("Device type", 0x1000, 0, U32, default=0x00020192, access="ro"))
     d.add_object(_var("Error register", 0x1001, 0, U8, default=0, access="ro"))
     d.add_object(_array("Consumer heartbeat time", 0x1016, U32, 1))
@@ -55,7 +65,7 @@ def build_dictionary(node_id: int, axes: int) -> Any:
             rec.add_member(_var("Transmission type", comm + i, 2, U8, default=ttype))
             d.add_object(rec)
             d.add_object(_array(f"PDO map {mapping + i:04X}", mapping + i, U32, 8,
-                                kind=od.ODRecord, sub0=0))
+                                record=True, sub0=0))
     d.add_object(_var("Abort connection option code", 0x6007, 0, I16, default=1))
     d.add_object(_var("Error code", 0x603F, 0, U16, default=0, access="ro"))
     d.add_object(_var("Controlword", 0x6040, 0, U16, default=0))

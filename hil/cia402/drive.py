@@ -14,8 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import canopen
-
 from hil.cia402.axis import EMCY_HEARTBEAT, ENABLED, Axis
 from hil.cia402.dictionary import build_dictionary
 from hil.motors import WheelDrive
@@ -59,6 +57,8 @@ class EmulatedDrive:
     def __init__(self, network: Any, spec: DriveSpec) -> None:
         self.spec = spec
         self.network = network
+        import canopen  # noqa: PLC0415 (the cia402 extra: only where a drive is built)
+
         n = spec.node_id
         self.node = canopen.LocalNode(n, build_dictionary(n, spec.axes))
         network.add_node(self.node)

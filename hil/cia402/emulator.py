@@ -10,11 +10,12 @@ blocking SDO start-up; the lockstep resumes when it ends.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from typing import Any
 
 import can
-import canopen
 
 from hil.cia402.drive import DriveSpec, EmulatedDrive
 
@@ -28,37 +29,47 @@ class _Dispatch(can.Listener):
         self.drives.network.notify(msg.arbitration_id, msg.data, msg.timestamp)
 
 
-class _CountingNetwork(canopen.Network):
-    """A network whose sends are counted by ID (a send the bus refuses is counted, not raised).
+@functools.cache
+def _counting_network() -> Any:
+    """The counting ``canopen.Network`` class, defined when the first drives are built.
 
-    The drives send on the simulated clock from the SIL's loop, which must not die on a bus
-    error any more than a real drive stops for one.
+    ``canopen`` is the cia402 extra: importing this module must not need it.
     """
+    import canopen  # noqa: PLC0415
 
-    def __init__(self, bus: can.BusABC) -> None:
-        super().__init__(bus)
-        self.own_bus = bus
-        self.sent = 0
-        self.send_errors = 0
-        self.by_id: dict[int, int] = {}
-        self.stamp_s = 0.0
+    class CountingNetwork(canopen.Network):
+        """A network whose sends are counted by ID (a send the bus refuses is counted, not raised).
 
-    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
-        msg = can.Message(is_extended_id=can_id > 0x7FF, arbitration_id=can_id, data=data,
-                          is_remote_frame=remote, timestamp=self.stamp_s)
-        self.send_raw(msg)
+        The drives send on the simulated clock from the SIL's loop, which must not die on a bus
+        error any more than a real drive stops for one.
+        """
 
-    def send_raw(self, msg: can.Message) -> None:
-        """Send ``msg`` as it is, counted."""
-        try:
-            with self.send_lock:
-                self.own_bus.send(msg)
-        except can.CanError:
-            self.send_errors += 1
-            return
-        self.sent += 1
-        fid = msg.arbitration_id
-        self.by_id[fid] = self.by_id.get(fid, 0) + 1
+        def __init__(self, bus: can.BusABC) -> None:
+            super().__init__(bus)
+            self.own_bus = bus
+            self.sent = 0
+            self.send_errors = 0
+            self.by_id: dict[int, int] = {}
+            self.stamp_s = 0.0
+
+        def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+            msg = can.Message(is_extended_id=can_id > 0x7FF, arbitration_id=can_id, data=data,
+                              is_remote_frame=remote, timestamp=self.stamp_s)
+            self.send_raw(msg)
+
+        def send_raw(self, msg: can.Message) -> None:
+            """Send ``msg`` as it is, counted."""
+            try:
+                with self.send_lock:
+                    self.own_bus.send(msg)
+            except can.CanError:
+                self.send_errors += 1
+                return
+            self.sent += 1
+            fid = msg.arbitration_id
+            self.by_id[fid] = self.by_id.get(fid, 0) + 1
+
+    return CountingNetwork
 
 
 class Cia402Drives:
@@ -66,7 +77,7 @@ class Cia402Drives:
 
     def __init__(self, bus: can.BusABC, specs: Sequence[DriveSpec]) -> None:
         self.bus = bus
-        self.network = _CountingNetwork(bus)
+        self.network = _counting_network()(bus)
         self.drives = tuple(EmulatedDrive(self.network, s) for s in specs)
         self.by_node = {d.spec.node_id: d for d in self.drives}
         self.now_ns = 0

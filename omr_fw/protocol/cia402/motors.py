@@ -37,6 +37,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+try:    # the cia402 extra: without it the backend is unavailable, by name (motor_link_class)
+    import canopen  # noqa: F401  (the drives' start-up configures them through it)
+except ImportError as exc:
+    raise ImportError(f"{exc}: pip install 'omr-fw[cia402]'") from None
+
 from omr_fw.errors import ConfigError
 from omr_fw.protocol.cia402 import cob
 from omr_fw.protocol.cia402.profiles import GENERIC, PROFILE_OF, Pdo, Profile

@@ -244,6 +244,9 @@ class Firmware:
         self._send_error_ticks = mon.send_error_ticks
         self._heartbeat_ticks = (math.ceil(mon.host_heartbeat_timeout_s / self.period_s - 1e-9)
                                  if mon.host_heartbeat_timeout_s > 0.0 else 0)
+        #: Whether the host deadman is on: fixed by the config, so judged once here and not
+        #: per tick (the tick reads only this flag while it is off).
+        self._host_deadman = self._heartbeat_ticks > 0
         self._needs_pose = cfg.pose.source != "odometry"
         #: A tick-index jump longer than this is an Overrun fault (see the module docstring).
         self.overrun_limit_ticks = (min(self.timeouts.pose_ticks, self.timeouts.feedback_ticks)
@@ -486,11 +489,17 @@ class Firmware:
         ev.motor_runaway = motor == MOTOR_RUNAWAY
         ev.motor_stuck = motor == MOTOR_STUCK
         ev.wheel_slip = self.slip_mon.tripped
-        alive = self.host_rx.alive_tick
-        if self.vel_rx is not None:
-            alive = max(alive, self.vel_rx.rx_tick)
-        ev.host_silent = bool(self._heartbeat_ticks) and state in MOTION_STATES and k - max(
-            alive, self._motion_since_tick) > self._heartbeat_ticks
+        # The deadman reads the receivers only while it is on and the robot is in motion
+        # (host_silent is False otherwise, whatever they hold).
+        if self._host_deadman and state in MOTION_STATES:
+            alive = self.host_rx.alive_tick
+            vel_rx = self.vel_rx
+            if vel_rx is not None and vel_rx.rx_tick > alive:
+                alive = vel_rx.rx_tick
+            since = self._motion_since_tick
+            ev.host_silent = k - (alive if alive > since else since) > self._heartbeat_ticks
+        else:
+            ev.host_silent = False
         return rank_faults(ev)
 
     def _decide(self, k: int, fault: Fault) -> State:

@@ -280,6 +280,13 @@ class Firmware:
         self.cmd_rad_s = [0.0, 0.0, 0.0, 0.0]
         self._zero = [0.0, 0.0, 0.0, 0.0]
         self._bb_row = self.blackbox.new_row()
+        #: The black box's slot indices in the order :meth:`_record` writes them, bound once:
+        #: the slots are fixed by :data:`~omr_fw.runtime.blackbox.FIELDS` at import, so one
+        #: tuple unpack per tick replaces a module attribute read per field.
+        self._bb_slots = (bb.TICK, bb.STATE, bb.FAULT, bb.ROW, bb.X_M, bb.Y_M, bb.PHI_RAD,
+                          bb.POSE_AGE_TICKS, bb.FB_W1, bb.FB_W2, bb.FB_W3, bb.FB_W4, bb.E_XR_M,
+                          bb.E_YR_M, bb.E_PHI_RAD, bb.CMD_W1, bb.CMD_W2, bb.CMD_W3, bb.CMD_W4,
+                          bb.ENABLED, bb.RX_REJECTED)
         self._inputs = TickInputs()
         self._sensed = SenseRecord()
         self._evidence = FaultEvidence()
@@ -731,28 +738,31 @@ class Firmware:
         ctrl = self.ctrl
         est = self.est
         sm = self.sm
-        r[bb.TICK] = k
-        r[bb.STATE] = sm.state
-        r[bb.FAULT] = sm.fault
-        r[bb.ROW] = self.row
-        r[bb.X_M] = est.x_m
-        r[bb.Y_M] = est.y_m
-        r[bb.PHI_RAD] = est.phi_rad
+        (s_tick, s_state, s_fault, s_row, s_x, s_y, s_phi, s_age, s_fb1, s_fb2, s_fb3, s_fb4,
+         s_exr, s_eyr, s_ephi, s_cmd1, s_cmd2, s_cmd3, s_cmd4, s_enabled,
+         s_rejected) = self._bb_slots
+        r[s_tick] = k
+        r[s_state] = sm.state
+        r[s_fault] = sm.fault
+        r[s_row] = self.row
+        r[s_x] = est.x_m
+        r[s_y] = est.y_m
+        r[s_phi] = est.phi_rad
         last = est.last_sample_tick
-        r[bb.POSE_AGE_TICKS] = k - last if last >= 0 else -1
-        r[bb.FB_W1] = sp[0]
-        r[bb.FB_W2] = sp[1]
-        r[bb.FB_W3] = sp[2]
-        r[bb.FB_W4] = sp[3]
-        r[bb.E_XR_M] = ctrl.e_xr_m
-        r[bb.E_YR_M] = ctrl.e_yr_m
-        r[bb.E_PHI_RAD] = ctrl.e_phi_rad
-        r[bb.CMD_W1] = c[0]
-        r[bb.CMD_W2] = c[1]
-        r[bb.CMD_W3] = c[2]
-        r[bb.CMD_W4] = c[3]
-        r[bb.ENABLED] = 1.0 if self._enabled_sent else 0.0
-        r[bb.RX_REJECTED] = self.inbox.rejected_total
+        r[s_age] = k - last if last >= 0 else -1
+        r[s_fb1] = sp[0]
+        r[s_fb2] = sp[1]
+        r[s_fb3] = sp[2]
+        r[s_fb4] = sp[3]
+        r[s_exr] = ctrl.e_xr_m
+        r[s_eyr] = ctrl.e_yr_m
+        r[s_ephi] = ctrl.e_phi_rad
+        r[s_cmd1] = c[0]
+        r[s_cmd2] = c[1]
+        r[s_cmd3] = c[2]
+        r[s_cmd4] = c[3]
+        r[s_enabled] = 1.0 if self._enabled_sent else 0.0
+        r[s_rejected] = self.inbox.rejected_total
         self.blackbox.record(r)
         if sm.changed and sm.state in _LATCHED_STATES:
             if sm.fault == Fault.MOTOR_FAULT:

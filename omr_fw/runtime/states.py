@@ -133,7 +133,7 @@ _RESETTABLE_STATES = (State.FAULT, State.EMERGENCY_STOP, State.FINISHED)
 _CMD_START, _CMD_STOP, _CMD_ESTOP, _CMD_RESET, _CMD_START_AT = (
     Command.START, Command.STOP, Command.EMERGENCY_STOP, Command.RESET,
     Command.START_AT_START_POSE)
-_CMD_PAUSE, _CMD_RESUME = Command.PAUSE, Command.RESUME
+_CMD_PAUSE, _CMD_RESUME, _CMD_NONE = Command.PAUSE, Command.RESUME, Command.NONE
 _NO_FAULT = Fault.NONE
 
 
@@ -269,6 +269,11 @@ class StateMachine:
             self.state = _FAULT
             self.fault = inp.fault
             self._latched_step = self._step
+        elif cmd == _CMD_NONE:
+            # Most ticks carry no command: of the branches below only the velocity request's
+            # can act then, so it is tested alone here instead of after every command test.
+            if inp.velocity_request and state == _IDLE:
+                self._start_velocity(inp)
         elif cmd == _CMD_RESET:
             if state in _LATCHED_STATES:
                 if self._step - self._latched_step < self.fault_hold_ticks:

@@ -543,20 +543,24 @@ class Firmware:
             inputs.velocity_request = vel_rx.take(k)
             inputs.velocity_stale = vel_rx.stale(k, self._velocity_timeout_ticks)
         state = sm.step(inputs)
-        if asserted and not needs_pose and sm.changed and state == _ARMED:
-            est.seed(*self._start_pose)     # the operator's word is the only pose there is
-        if sm.entered_running:
-            self._start_tick = k
-            self.ctrl.reset()
-        if sm.entered_velocity:
-            self.velocity.reset()
-        if sm.changed and state == _PAUSED:
-            self.paused_row = self.row
-        if sm.resumed:      # the same row goes on, from rest
-            self._start_tick = k - self.paused_row
-            self.ctrl.reset()
-        if sm.changed and state == _ARMED:
-            self._motion_since_tick = k
+        # Entering RUNNING, VELOCITY or resuming is a state change (the step sets those flags
+        # only on a transition into a state other than the one before), so every hook below
+        # is tested only on a tick whose state changed.
+        if sm.changed:
+            if asserted and not needs_pose and state == _ARMED:
+                est.seed(*self._start_pose)     # the operator's word is the only pose there is
+            if sm.entered_running:
+                self._start_tick = k
+                self.ctrl.reset()
+            if sm.entered_velocity:
+                self.velocity.reset()
+            if state == _PAUSED:
+                self.paused_row = self.row
+            if sm.resumed:      # the same row goes on, from rest
+                self._start_tick = k - self.paused_row
+                self.ctrl.reset()
+            if state == _ARMED:
+                self._motion_since_tick = k
         if command == _CMD_RESET and state in _STARTABLE_STATES:
             self._clear_motor_fault = True      # also clears the motors' latched CmdTimeout
             self.motor_mon.reset()

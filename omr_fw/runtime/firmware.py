@@ -131,6 +131,7 @@ from omr_fw.tables import Tables
 # attribute lookup on the enum class; each alias is the member itself).
 _IDLE, _ARMED, _RUNNING, _STOPPING = State.IDLE, State.ARMED, State.RUNNING, State.STOPPING
 _ESTOP, _VELOCITY, _PAUSED = State.EMERGENCY_STOP, State.VELOCITY, State.PAUSED
+_FINISHED = State.FINISHED
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
 _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
 _DRIVING_STATES = (State.RUNNING, State.STOPPING, State.VELOCITY, State.PAUSED)
@@ -703,19 +704,24 @@ class Firmware:
             ok &= self._send(*self.status_tx.status_frame(
                 int(self.sm.state), int(self.sm.fault), int(self.sm.refusal), k))
         if k % self._telemetry_every == 0:
+            # FwTelemetry, FwPose and FwVelocity share one cycle: one test, one state read and
+            # one lookup of the transmitter and the send for all three.
             ctrl = self.ctrl
+            state = self.sm.state
             progress = 0.0
-            if self.sm.state in (State.RUNNING, State.PAUSED):
+            if state in (_RUNNING, _PAUSED):
                 progress = 100.0 * self.row / max(1, ctrl.n_rows - 1)
-            elif self.sm.state == State.FINISHED:
+            elif state == _FINISHED:
                 progress = 100.0
-            ok &= self._send(*self.status_tx.telemetry_frame(
+            tx = self.status_tx
+            send = self._send
+            ok &= send(*tx.telemetry_frame(
                 math.hypot(ctrl.e_xr_m, ctrl.e_yr_m), math.degrees(ctrl.e_phi_rad), progress,
                 self.ticks_skipped))
             est = self.est
-            ok &= self._send(*self.status_tx.pose_frame(est.x_m, est.y_m, est.phi_rad))
+            ok &= send(*tx.pose_frame(est.x_m, est.y_m, est.phi_rad))
             body = est.body
-            ok &= self._send(*self.status_tx.velocity_frame(body[0], body[1], body[2]))
+            ok &= send(*tx.velocity_frame(body[0], body[1], body[2]))
         self._send_fail_ticks = 0 if ok else self._send_fail_ticks + 1
         self.motor_mon.advance(self.cmd_rad_s, enabled=bool(self._enabled_sent))
 

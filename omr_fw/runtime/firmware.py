@@ -131,6 +131,7 @@ from omr_fw.tables import Tables
 # attribute lookup on the enum class; each alias is the member itself).
 _IDLE, _ARMED, _RUNNING, _STOPPING = State.IDLE, State.ARMED, State.RUNNING, State.STOPPING
 _ESTOP, _VELOCITY, _PAUSED = State.EMERGENCY_STOP, State.VELOCITY, State.PAUSED
+_FINISHED = State.FINISHED
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
 _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
 _DRIVING_STATES = (State.RUNNING, State.STOPPING, State.VELOCITY, State.PAUSED)
@@ -244,6 +245,9 @@ class Firmware:
         self._send_error_ticks = mon.send_error_ticks
         self._heartbeat_ticks = (math.ceil(mon.host_heartbeat_timeout_s / self.period_s - 1e-9)
                                  if mon.host_heartbeat_timeout_s > 0.0 else 0)
+        #: Whether the host deadman is on: fixed by the config, so judged once here and not
+        #: per tick (the tick reads only this flag while it is off).
+        self._host_deadman = self._heartbeat_ticks > 0
         self._needs_pose = cfg.pose.source != "odometry"
         #: A tick-index jump longer than this is an Overrun fault (see the module docstring).
         self.overrun_limit_ticks = (min(self.timeouts.pose_ticks, self.timeouts.feedback_ticks)
@@ -277,6 +281,13 @@ class Firmware:
         self.cmd_rad_s = [0.0, 0.0, 0.0, 0.0]
         self._zero = [0.0, 0.0, 0.0, 0.0]
         self._bb_row = self.blackbox.new_row()
+        #: The black box's slot indices in the order :meth:`_record` writes them, bound once:
+        #: the slots are fixed by :data:`~omr_fw.runtime.blackbox.FIELDS` at import, so one
+        #: tuple unpack per tick replaces a module attribute read per field.
+        self._bb_slots = (bb.TICK, bb.STATE, bb.FAULT, bb.ROW, bb.X_M, bb.Y_M, bb.PHI_RAD,
+                          bb.POSE_AGE_TICKS, bb.FB_W1, bb.FB_W2, bb.FB_W3, bb.FB_W4, bb.E_XR_M,
+                          bb.E_YR_M, bb.E_PHI_RAD, bb.CMD_W1, bb.CMD_W2, bb.CMD_W3, bb.CMD_W4,
+                          bb.ENABLED, bb.RX_REJECTED)
         self._inputs = TickInputs()
         self._sensed = SenseRecord()
         self._evidence = FaultEvidence()
@@ -486,11 +497,17 @@ class Firmware:
         ev.motor_runaway = motor == MOTOR_RUNAWAY
         ev.motor_stuck = motor == MOTOR_STUCK
         ev.wheel_slip = self.slip_mon.tripped
-        alive = self.host_rx.alive_tick
-        if self.vel_rx is not None:
-            alive = max(alive, self.vel_rx.rx_tick)
-        ev.host_silent = bool(self._heartbeat_ticks) and state in MOTION_STATES and k - max(
-            alive, self._motion_since_tick) > self._heartbeat_ticks
+        # The deadman reads the receivers only while it is on and the robot is in motion
+        # (host_silent is False otherwise, whatever they hold).
+        if self._host_deadman and state in MOTION_STATES:
+            alive = self.host_rx.alive_tick
+            vel_rx = self.vel_rx
+            if vel_rx is not None and vel_rx.rx_tick > alive:
+                alive = vel_rx.rx_tick
+            since = self._motion_since_tick
+            ev.host_silent = k - (alive if alive > since else since) > self._heartbeat_ticks
+        else:
+            ev.host_silent = False
         return rank_faults(ev)
 
     def _decide(self, k: int, fault: Fault) -> State:
@@ -527,20 +544,24 @@ class Firmware:
             inputs.velocity_request = vel_rx.take(k)
             inputs.velocity_stale = vel_rx.stale(k, self._velocity_timeout_ticks)
         state = sm.step(inputs)
-        if asserted and not needs_pose and sm.changed and state == _ARMED:
-            est.seed(*self._start_pose)     # the operator's word is the only pose there is
-        if sm.entered_running:
-            self._start_tick = k
-            self.ctrl.reset()
-        if sm.entered_velocity:
-            self.velocity.reset()
-        if sm.changed and state == _PAUSED:
-            self.paused_row = self.row
-        if sm.resumed:      # the same row goes on, from rest
-            self._start_tick = k - self.paused_row
-            self.ctrl.reset()
-        if sm.changed and state == _ARMED:
-            self._motion_since_tick = k
+        # Entering RUNNING, VELOCITY or resuming is a state change (the step sets those flags
+        # only on a transition into a state other than the one before), so every hook below
+        # is tested only on a tick whose state changed.
+        if sm.changed:
+            if asserted and not needs_pose and state == _ARMED:
+                est.seed(*self._start_pose)     # the operator's word is the only pose there is
+            if sm.entered_running:
+                self._start_tick = k
+                self.ctrl.reset()
+            if sm.entered_velocity:
+                self.velocity.reset()
+            if state == _PAUSED:
+                self.paused_row = self.row
+            if sm.resumed:      # the same row goes on, from rest
+                self._start_tick = k - self.paused_row
+                self.ctrl.reset()
+            if state == _ARMED:
+                self._motion_since_tick = k
         if command == _CMD_RESET and state in _STARTABLE_STATES:
             self._clear_motor_fault = True      # also clears the motors' latched CmdTimeout
             self.motor_mon.reset()
@@ -683,19 +704,24 @@ class Firmware:
             ok &= self._send(*self.status_tx.status_frame(
                 int(self.sm.state), int(self.sm.fault), int(self.sm.refusal), k))
         if k % self._telemetry_every == 0:
+            # FwTelemetry, FwPose and FwVelocity share one cycle: one test, one state read and
+            # one lookup of the transmitter and the send for all three.
             ctrl = self.ctrl
+            state = self.sm.state
             progress = 0.0
-            if self.sm.state in (State.RUNNING, State.PAUSED):
+            if state in (_RUNNING, _PAUSED):
                 progress = 100.0 * self.row / max(1, ctrl.n_rows - 1)
-            elif self.sm.state == State.FINISHED:
+            elif state == _FINISHED:
                 progress = 100.0
-            ok &= self._send(*self.status_tx.telemetry_frame(
+            tx = self.status_tx
+            send = self._send
+            ok &= send(*tx.telemetry_frame(
                 math.hypot(ctrl.e_xr_m, ctrl.e_yr_m), math.degrees(ctrl.e_phi_rad), progress,
                 self.ticks_skipped))
             est = self.est
-            ok &= self._send(*self.status_tx.pose_frame(est.x_m, est.y_m, est.phi_rad))
+            ok &= send(*tx.pose_frame(est.x_m, est.y_m, est.phi_rad))
             body = est.body
-            ok &= self._send(*self.status_tx.velocity_frame(body[0], body[1], body[2]))
+            ok &= send(*tx.velocity_frame(body[0], body[1], body[2]))
         self._send_fail_ticks = 0 if ok else self._send_fail_ticks + 1
         self.motor_mon.advance(self.cmd_rad_s, enabled=bool(self._enabled_sent))
 
@@ -722,28 +748,31 @@ class Firmware:
         ctrl = self.ctrl
         est = self.est
         sm = self.sm
-        r[bb.TICK] = k
-        r[bb.STATE] = sm.state
-        r[bb.FAULT] = sm.fault
-        r[bb.ROW] = self.row
-        r[bb.X_M] = est.x_m
-        r[bb.Y_M] = est.y_m
-        r[bb.PHI_RAD] = est.phi_rad
+        (s_tick, s_state, s_fault, s_row, s_x, s_y, s_phi, s_age, s_fb1, s_fb2, s_fb3, s_fb4,
+         s_exr, s_eyr, s_ephi, s_cmd1, s_cmd2, s_cmd3, s_cmd4, s_enabled,
+         s_rejected) = self._bb_slots
+        r[s_tick] = k
+        r[s_state] = sm.state
+        r[s_fault] = sm.fault
+        r[s_row] = self.row
+        r[s_x] = est.x_m
+        r[s_y] = est.y_m
+        r[s_phi] = est.phi_rad
         last = est.last_sample_tick
-        r[bb.POSE_AGE_TICKS] = k - last if last >= 0 else -1
-        r[bb.FB_W1] = sp[0]
-        r[bb.FB_W2] = sp[1]
-        r[bb.FB_W3] = sp[2]
-        r[bb.FB_W4] = sp[3]
-        r[bb.E_XR_M] = ctrl.e_xr_m
-        r[bb.E_YR_M] = ctrl.e_yr_m
-        r[bb.E_PHI_RAD] = ctrl.e_phi_rad
-        r[bb.CMD_W1] = c[0]
-        r[bb.CMD_W2] = c[1]
-        r[bb.CMD_W3] = c[2]
-        r[bb.CMD_W4] = c[3]
-        r[bb.ENABLED] = 1.0 if self._enabled_sent else 0.0
-        r[bb.RX_REJECTED] = self.inbox.rejected_total
+        r[s_age] = k - last if last >= 0 else -1
+        r[s_fb1] = sp[0]
+        r[s_fb2] = sp[1]
+        r[s_fb3] = sp[2]
+        r[s_fb4] = sp[3]
+        r[s_exr] = ctrl.e_xr_m
+        r[s_eyr] = ctrl.e_yr_m
+        r[s_ephi] = ctrl.e_phi_rad
+        r[s_cmd1] = c[0]
+        r[s_cmd2] = c[1]
+        r[s_cmd3] = c[2]
+        r[s_cmd4] = c[3]
+        r[s_enabled] = 1.0 if self._enabled_sent else 0.0
+        r[s_rejected] = self.inbox.rejected_total
         self.blackbox.record(r)
         if sm.changed and sm.state in _LATCHED_STATES:
             if sm.fault == Fault.MOTOR_FAULT:

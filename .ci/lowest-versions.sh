@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Build .venv-min: the project on the lowest dependency versions it declares (see
-# .ci/lowest-versions.txt), for tests/test_lowest_versions.py.
+# .ci/lowest-versions.txt), for tests/repo/test_lowest_versions.py.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 rm -rf .venv-min

@@ -2,8 +2,8 @@
 
 usage: vm_figures.py FIGURES.json PYTEST_SECONDS
 
-FIGURES.json is what tests/test_socketcan_vm.py wrote (empty when the VM leg did not run: it was
-skipped, or vcan0 exists here). Line 1 is the pytest legs (host tests, VM leg); line 2 is the
+FIGURES.json is what tests/system/test_socketcan_vm.py wrote (empty when the VM leg did not run: it
+was skipped, or vcan0 exists here). Line 1 is the pytest legs (host tests, VM leg); line 2 is the
 VM's speed and headroom.
 """
 

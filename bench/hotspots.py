@@ -22,8 +22,8 @@
    Each gives the wall time it would save, measured. The SIL's frame hash is costed from its
    per-frame price (part 2's micro figures) times the frames.
 
-Only public names of the firmware and the emulator are used (``tests/test_layering.py``), so a
-refactor that keeps their surface keeps this script running (``tests/test_bench_hotspots.py``
+Only public names of the firmware and the emulator are used (``tests/repo/test_layering.py``), so a
+refactor that keeps their surface keeps this script running (``tests/bench/test_hotspots.py``
 runs it briefly). Why a separate script: a profiler run is not a benchmark (run.py's numbers are
 unprofiled).
 """

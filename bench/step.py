@@ -6,7 +6,7 @@ controller is built exactly as the firmware builds it (paper tables at 100 Hz, t
 wheel-speed and rate limits); poses are the reference rows plus a few centimetres and degrees of
 error, so the feedback terms and the heading rotation are exercised.
 
-The allocation figure uses the method of ``tests/test_controller.py::allocation_profile``
+The allocation figure uses the method of ``tests/firmware/test_controller.py::allocation_profile``
 (tracemalloc peak minus the traced size before each step, after a warm-up, first 10 calls after
 the snapshot ignored), repeated here so the bench does not import the test suite.
 """
@@ -86,7 +86,7 @@ def bench_step(n_steps: int) -> dict[str, Any]:
 def allocation_profile(ctrl: LtvController, n_steps: int) -> tuple[int, int]:
     """Largest transient allocation of one step [B], and net growth in omr_fw/ over n steps [B].
 
-    Same method as ``tests/test_controller.py::allocation_profile``.
+    Same method as ``tests/firmware/test_controller.py::allocation_profile``.
     """
     table_rows = ctrl.n_rows
     poses = [(0.01 * (i % 7), -0.02 * (i % 5), 0.001 * (i % 11)) for i in range(64)]

@@ -10,7 +10,7 @@ documentation drifts, so each such list sits in its page between two markers::
 
 and this script rewrites what lies between them. ``python docs/generate.py`` updates the pages;
 ``python docs/generate.py --check`` changes nothing and exits 1 naming every stale block, which is
-what ``tests/docs/test_generated_pages.py`` runs.
+what ``tests/repo/test_docs.py`` runs.
 """
 
 from __future__ import annotations

@@ -33,7 +33,7 @@ That is the ``lawicel`` dialect (Lawicel CANUSB, USBtin; CANable 2.0 answers CR 
 answer ``z``). The original CANable firmware (the most common adapter) answers nothing but the
 queries ``V``/``v``/``N``/``F``: that is the ``canable`` dialect, the default. The difference
 matters to a host: python-can's ``slcan`` ``recv(0)`` returns None at every answer line, so a
-loop that drains "until None" stops at each one (see ``tests/test_slcan.py``).
+loop that drains "until None" stops at each one (see ``tests/hil/test_slcan.py``).
 While the channel is open, frames on the bus go to the host as ``t``/``T``/``r``/``R`` lines
 without timestamps; error frames have no slcan form and are not forwarded.
 

@@ -42,4 +42,4 @@ def pytest_configure(config: pytest.Config) -> None:
     """Register the ``socketcan`` marker (the project's markers live in pyproject.toml)."""
     config.addinivalue_line(
         "markers", "socketcan: runs on SocketCAN vcan0; where the kernel has no CAN, "
-                   "tests/test_socketcan_vm.py runs these in a VM (pytest -m socketcan)")
+                   "tests/system/test_socketcan_vm.py runs these in a VM (pytest -m socketcan)")

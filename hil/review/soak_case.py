@@ -19,7 +19,7 @@ RATE_HZ = 100.0
 def run(minutes: float, seed: int, rate_hz: float = RATE_HZ) -> Verdict:
     """Soak for ``minutes`` of simulated time; failed when any of the soak's checks failed."""
     cfg = load_config(None, [f"controller.rate_hz={rate_hz:g}"])
-    # A short soak sees more faults with no mission-long pauses (as tests/test_soak.py does).
+    # A short soak sees more faults with no mission-long pauses (as tests/hil/test_soak.py does).
     result = run_soak(cfg, bake(cfg), duration_s=60.0 * minutes, seed=seed,
                       rss_every_s=10.0 if minutes < 5 else 60.0,
                       long_gap_share=0.0 if minutes < 5 else 0.3)

@@ -1,6 +1,6 @@
 #!/bin/sh
-# Runs inside the virtme-ng VM that tests/test_socketcan_vm.py boots: brings up vcan0, runs the
-# given command in the checkout with a VM-local scratch folder, then copies that folder to the
+# Runs inside the virtme-ng VM that tests/system/test_socketcan_vm.py boots: brings up vcan0, runs
+# the given command in the checkout with a VM-local scratch folder, then copies that folder to the
 # host-shared one. Any failure here fails the VM leg (set -e, and the harness requires every
 # SocketCAN test to have passed, so a broken vcan0 can never turn into skipped tests).
 #
@@ -18,7 +18,7 @@ ip link set up vcan0
 # Every socket's receive queue holds 8 MiB (some 10 s of the emulator's 600 frames/s, at about
 # 800 bytes of kernel memory a frame) instead of 208 KiB (a third of a second): a process of
 # the emulated CPU that stalls, or a burst of frames after the emulator's late steps, must not
-# make the kernel drop frames (see STALL_REASONS in tests/realbus.py), as it would not on a
+# make the kernel drop frames (see STALL_REASONS in tests/support/realbus.py), as it would not on a
 # target that keeps its deadlines.
 echo 8388608 > /proc/sys/net/core/rmem_max
 echo 8388608 > /proc/sys/net/core/rmem_default

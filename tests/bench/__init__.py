@@ -1,0 +1,1 @@
+"""Tests of bench/: each benchmark still runs (no speed is asserted)."""

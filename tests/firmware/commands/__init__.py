@@ -1,0 +1,1 @@
+"""Tests of omr_fw/commands/: one omr-fw sub-command each."""

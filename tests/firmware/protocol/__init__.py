@@ -1,0 +1,1 @@
+"""Tests of omr_fw/protocol/: the DBC, codecs, E2E, receivers, motor link."""

@@ -1,0 +1,1 @@
+"""Tests of omr_fw/protocol/odrive/: the ODrive CAN Simple backend."""

@@ -1,0 +1,1 @@
+"""Tests of omr_fw/runtime/: the tick and the parts it runs."""

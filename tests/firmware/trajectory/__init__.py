@@ -1,0 +1,1 @@
+"""Tests of omr_fw/trajectory/: path, heading, timing, reference."""

@@ -1,0 +1,1 @@
+"""Tests of hil/odrive/: the ODrive emulator."""

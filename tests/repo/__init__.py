@@ -1,0 +1,1 @@
+"""Checks of the repository itself: docs, deploy files, versions, lint, layering."""

@@ -1,0 +1,1 @@
+"""Code the tests share, and the tests of that code."""

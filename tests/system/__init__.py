@@ -1,0 +1,1 @@
+"""Firmware and emulator together: SIL runs, real buses and processes, both sides."""

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+pytest.importorskip("canopen")          # the cia402 extra (CI's dev install has it)
+
 from omr_fw.config import Config, load_config
 from omr_fw.errors import ConfigError
 from omr_fw.protocol.cia402.motors import Cia402MotorLink

@@ -15,20 +15,18 @@ floor: they are not per-tick work.
 from __future__ import annotations
 
 import functools
-import gc
 import hashlib
-import statistics
 from typing import Any
 
-from bench import sil, tick
-from bench.common import Capture, Frame, firmware_tx_ids, us_stats
+from bench import backend, sil
+from bench.common import Capture, Frame, firmware_tx_ids
 from bench.odrive import _Recorder
 from omr_fw.config import Config, load_config
 from omr_fw.protocol.cia402.motors import Cia402MotorLink
 from omr_fw.protocol.dbc import load_dbc
 from omr_fw.tables import Tables
 
-PLANT = "default"
+PLANT = backend.PLANT
 
 
 @functools.cache
@@ -82,10 +80,8 @@ def capture(rate_hz: float = 100.0) -> Capture:
 
 
 def replay_running_ns(cap: Capture, max_ticks: int | None = None) -> list[int]:
-    """Each running tick's ``Firmware.tick`` time [ns] on the captured frames, checked bit-exact."""
-    r = tick.replay(cap, max_ticks=max_ticks, setup=setup(cap.rate_hz),
-                    fw_ids=_fw_ids(cap.rate_hz))
-    return [dt for dt, running in zip(r.tick_ns, r.running, strict=True) if running]
+    """:func:`bench.backend.replay_running_ns` on this backend's configuration and IDs."""
+    return backend.replay_running_ns(cap, setup(cap.rate_hz), _fw_ids(cap.rate_hz), max_ticks)
 
 
 def floor_s(cap: Capture) -> float:
@@ -93,45 +89,9 @@ def floor_s(cap: Capture) -> float:
     return sil.floor_s(cap, _fw_ids(cap.rate_hz))
 
 
-def _sil_wall_s(cap: Capture) -> float:
-    """One timed SIL run (its report's ``wall_s``), checked to put the captured frames out."""
-    from hil.plant_config import load_plant  # noqa: PLC0415
-    from hil.sil import run_sil  # noqa: PLC0415
-
-    cfg, tables = setup(cap.rate_hz)
-    gc.collect()
-    report = run_sil(cfg, load_plant(PLANT), tables, plant_name=PLANT).report
-    assert report["frames_sha256"] == cap.report["frames_sha256"], \
-        "the timed SIL run put other frames on the bus than the captured one"
-    return float(report["wall_s"])
-
-
 def bench_cia402(*, runs: int, passes: int, rate_hz: float = 100.0) -> dict[str, Any]:
     """Tick over ``passes`` replays, and ``runs`` SIL runs each followed by a floor run."""
     cap = capture(rate_hz)
-    run_ns: list[int] = []
-    for _ in range(passes):
-        run_ns += replay_running_ns(cap)
-    walls: list[float] = []
-    floors: list[float] = []
-    for _ in range(runs):
-        walls.append(_sil_wall_s(cap))
-        floors.append(floor_s(cap))
-    ticks = int(cap.report["ticks"])
-    return {
-        "rate_hz": rate_hz,
-        "tick_running": us_stats(run_ns),
-        "passes": passes,
-        "frames_in_per_tick": sum(len(t.rx) for t in cap.ticks) / ticks,
-        "frames_out_per_tick": sum(len(t.tx) for t in cap.ticks) / ticks,
-        "sil_wall_s": statistics.median(walls),
-        "sil_wall_s_all": walls,
-        "sil_us_per_tick": 1e6 * statistics.median(walls) / ticks,
-        "floor_s_all": floors,
-        "floor_us_per_tick": 1e6 * statistics.median(floors) / ticks,
-        "sil_floor_ratio": statistics.median(w / f for w, f in zip(walls, floors, strict=True)),
-        "runs": runs,
-        "final_state": cap.report["final_state"],
-        "feedback_age_p50_s": cap.report["cia402"]["feedback_age_p50_s"],
-        "frames_sha256": cap.report["frames_sha256"],
-    }
+    out = backend.bench_backend(cap, setup(rate_hz), _fw_ids(rate_hz), runs=runs, passes=passes)
+    out["feedback_age_p50_s"] = cap.report["cia402"]["feedback_age_p50_s"]
+    return out

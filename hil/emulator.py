@@ -50,6 +50,7 @@ from hil.plant_config import (
     resolve_motor_timeout_s,
     validate_plant,
 )
+from hil.plant_hooks import PlantFaultHooks
 from hil.pose_source import PoseSource
 from hil.robot import offset_pose
 from hil.wheel_feedback import WheelFeedback
@@ -141,7 +142,7 @@ def _cycle_ns(db: Any, name: str) -> int:
     return int(ms) * 1_000_000
 
 
-class Emulator:
+class Emulator(PlantFaultHooks):
     """The plant on the other side of the bus, driven in simulated time.
 
     ``initial_pose`` is the nominal start (x [m], y [m], φ [rad]); the plant's start offsets
@@ -239,35 +240,6 @@ class Emulator:
 
     # -- fault hooks -------------------------------------------------------------------------
 
-    def jam_wheel(self, wheel: int, jammed: bool) -> None:
-        """Wheel ``wheel`` (1..4) stands still at once whatever it is told (a jam), or is free."""
-        drive = self._drive(wheel)
-        if jammed:
-            drive.force(0.0, ignore_brake=True, instant=True)
-        else:
-            drive.release()
-
-    def run_away(self, wheel: int, speed_rad_s: float | None, *, obey_disable: bool) -> None:
-        """Wheel ``wheel``'s speed loop runs away toward ``speed_rad_s`` [rad/s at the wheel].
-
-        ``obey_disable``: disabling (or the command timeout) still brakes it; False models a
-        drive whose enable input is broken too. ``None`` ends the runaway.
-        """
-        drive = self._drive(wheel)
-        if speed_rad_s is None:
-            drive.release()
-        else:
-            drive.force(speed_rad_s, ignore_brake=not obey_disable)
-
-    def set_slip(self, wheel: int, slip: float) -> None:
-        """Extra slip of wheel ``wheel`` (0..1, fraction of its surface speed lost); 0 ends it."""
-        self._drive(wheel)
-        self._plant.set_extra_slip(wheel - 1, slip)
-
-    def place(self, pose: tuple[float, float, float]) -> None:
-        """Put the robot at ``pose`` (x [m], y [m], φ [rad]), as an operator would carry it."""
-        self._plant.place(pose)
-
     @property
     def on_set_applied(self) -> Callable[[int, int, tuple[float, float, float, float]],
                                          None] | None:
@@ -298,11 +270,6 @@ class Emulator:
     def frames_received(self) -> int:
         """Every frame taken off the bus so far (commands and others)."""
         return self._controllers.stats.received + self._other_frames
-
-    def _drive(self, wheel: int) -> Any:
-        if wheel not in (1, 2, 3, 4):
-            raise ValueError(f"wheels are 1..4, got {wheel}")
-        return self._plant.drives[wheel - 1]
 
     @property
     def truth(self) -> Truth:

@@ -30,10 +30,10 @@ from hil.cia402.drive import DriveSpec, EmulatedDrive, Wheel
 from hil.cia402.emulator import Cia402Drives
 from hil.controllers import MotorStatus
 from hil.emulator import EmulatorStats
-from hil.motors import WheelDrive
 from hil.noise import streams
 from hil.plant import Plant, Truth
 from hil.plant_config import PlantConfig
+from hil.plant_hooks import PlantFaultHooks
 from hil.pose_source import PoseSource
 from hil.robot import offset_pose
 from omr_fw.config import Config
@@ -75,7 +75,7 @@ def target_units_per_rpm(cfg: Config, wheel: int) -> float:
     return m.cia402_units_per_rpm if unit == "user" else _UNITS_PER_RPM[unit]
 
 
-class Cia402Emulator:
+class Cia402Emulator(PlantFaultHooks):
     """CiA 402 drives on the four wheels and the robot in simulated time."""
 
     def __init__(self, cfg: Config, plant: PlantConfig, bus: can.BusABC, *,
@@ -246,33 +246,3 @@ class Cia402Emulator:
     def reset_drive(self, wheel: int) -> None:
         """Wheel ``wheel``'s drive resets now: boot-up message, pre-operational, defaults."""
         self._axis_of(wheel)[0].boot()
-
-    def _drive(self, wheel: int) -> WheelDrive:
-        if wheel not in (1, 2, 3, 4):
-            raise ValueError(f"wheels are 1..4, got {wheel}")
-        return self._plant.drives[wheel - 1]
-
-    def jam_wheel(self, wheel: int, jammed: bool) -> None:
-        """Wheel ``wheel`` (1..4) stands still at once whatever it is told (a jam), or is free."""
-        drive = self._drive(wheel)
-        if jammed:
-            drive.force(0.0, ignore_brake=True, instant=True)
-        else:
-            drive.release()
-
-    def run_away(self, wheel: int, speed_rad_s: float | None, *, obey_disable: bool) -> None:
-        """Wheel ``wheel``'s speed loop runs away toward ``speed_rad_s`` (None ends it)."""
-        drive = self._drive(wheel)
-        if speed_rad_s is None:
-            drive.release()
-        else:
-            drive.force(speed_rad_s, ignore_brake=not obey_disable)
-
-    def set_slip(self, wheel: int, slip: float) -> None:
-        """Extra slip of wheel ``wheel`` (0..1, fraction of its surface speed lost); 0 ends it."""
-        self._drive(wheel)
-        self._plant.set_extra_slip(wheel - 1, slip)
-
-    def place(self, pose: tuple[float, float, float]) -> None:
-        """Put the robot at ``pose`` (x [m], y [m], φ [rad]), as an operator would carry it."""
-        self._plant.place(pose)

@@ -31,12 +31,12 @@ import can
 from hil.cia402.plant_side import Cia402Emulator
 from hil.controllers import MotorStatus
 from hil.emulator import Emulator, EmulatorStats
-from hil.motors import WheelDrive
 from hil.noise import streams
 from hil.odrive import frames as f
 from hil.odrive.axes import NS_PER_S, OdriveAxes, OdriveAxis, OdriveSettings
 from hil.plant import Plant, Truth
 from hil.plant_config import PlantConfig
+from hil.plant_hooks import PlantFaultHooks
 from hil.pose_source import PoseSource
 from hil.robot import offset_pose
 from omr_fw.busio import echoes_own_frames
@@ -65,7 +65,7 @@ class _Cyclic:
         return rounds - self.skipped.get(i, 0)
 
 
-class OdriveEmulator:
+class OdriveEmulator(PlantFaultHooks):
     """Four ODrive axes and the robot in simulated time; ``settings`` are the drives' own."""
 
     def __init__(self, cfg: Config, plant: PlantConfig, bus: can.BusABC, *,
@@ -242,27 +242,6 @@ class OdriveEmulator:
         a = self.axes.axes
         return (status(a[0]), status(a[1]), status(a[2]), status(a[3]))
 
-    def jam_wheel(self, wheel: int, jammed: bool) -> None:
-        """Wheel ``wheel`` (1..4) stands still at once whatever it is told (a jam), or is free."""
-        drive = self._drive(wheel)
-        if jammed:
-            drive.force(0.0, ignore_brake=True, instant=True)
-        else:
-            drive.release()
-
-    def run_away(self, wheel: int, speed_rad_s: float | None, *, obey_disable: bool) -> None:
-        """Wheel ``wheel``'s speed loop runs away toward ``speed_rad_s`` (None ends it)."""
-        drive = self._drive(wheel)
-        if speed_rad_s is None:
-            drive.release()
-        else:
-            drive.force(speed_rad_s, ignore_brake=not obey_disable)
-
-    def set_slip(self, wheel: int, slip: float) -> None:
-        """Extra slip of wheel ``wheel`` (0..1, fraction of its surface speed lost); 0 ends it."""
-        self._drive(wheel)
-        self._plant.set_extra_slip(wheel - 1, slip)
-
     def refuse_closed_loop(self, wheel: int, refuse: bool) -> None:
         """Wheel ``wheel``'s axis fails (or passes again) its closed-loop entry from now on."""
         node = self._axis(wheel).node_id
@@ -291,15 +270,6 @@ class OdriveEmulator:
         if wheel not in (1, 2, 3, 4):
             raise ValueError(f"wheels are 1..4, got {wheel}")
         return self.axes.axes[wheel - 1]
-
-    def _drive(self, wheel: int) -> WheelDrive:
-        if wheel not in (1, 2, 3, 4):
-            raise ValueError(f"wheels are 1..4, got {wheel}")
-        return self._plant.drives[wheel - 1]
-
-    def place(self, pose: tuple[float, float, float]) -> None:
-        """Put the robot at ``pose`` (x [m], y [m], φ [rad]), as an operator would carry it."""
-        self._plant.place(pose)
 
     # -- internals ------------------------------------------------------------------------
 

@@ -21,10 +21,8 @@ from collections.abc import Callable
 from types import FrameType
 from typing import Any
 
-import can
-
-from omr_fw.commands._host_hold import _signals_deferred
-from omr_fw.errors import BusError, UsageError
+from omr_fw.commands._host_hold import _signals_deferred, send_frame
+from omr_fw.errors import UsageError
 from omr_fw.protocol.dbc import cycle_time_s
 from omr_fw.protocol.host_link import HostCommandTransmitter
 from omr_fw.protocol.host_velocity import VELOCITY_MESSAGE, HostVelocityTransmitter
@@ -35,7 +33,6 @@ Send = Callable[[Frame, str], None]
 MAX_DRIVE_S = 3600.0
 #: Largest ``--interval`` [s]: above the firmware's largest deadman every frame would be late.
 MAX_INTERVAL_S = 0.5
-SEND_TIMEOUT_S = 1.0
 
 
 def drive_loop(velocity_tx: HostVelocityTransmitter, command_tx: HostCommandTransmitter,
@@ -117,12 +114,7 @@ def _drive(args: argparse.Namespace) -> int:
     bus = open_settings(settings)
 
     def send(frame: Frame, what: str) -> None:
-        frame_id, data = frame
-        try:
-            bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False),
-                     timeout=SEND_TIMEOUT_S)
-        except can.CanError as exc:
-            raise BusError(f"cannot send {what} ({exc})", settings.where) from exc
+        send_frame(bus, frame, what, settings.where)
 
     def on_term(_sig: int, _frame: FrameType | None) -> None:
         raise KeyboardInterrupt

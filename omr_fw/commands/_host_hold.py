@@ -46,6 +46,16 @@ START_GRACE_PERIODS = 3.0
 MAX_DURATION_S = 86400.0
 SEND_TIMEOUT_S = 1.0
 
+
+def send_frame(bus: can.BusABC, frame: tuple[int, Any], what: str, where: str) -> None:
+    """Send one ``(id, data)`` frame; a send the bus refuses is a BusError naming ``what``."""
+    frame_id, data = frame
+    try:
+        bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False),
+                 timeout=SEND_TIMEOUT_S)
+    except can.CanError as exc:
+        raise BusError(f"cannot send {what} ({exc})", where) from exc
+
 Frame = tuple[int, bytearray]
 #: ``wait(timeout_s)``: the next received message, or None after at most ``timeout_s``.
 Wait = Callable[[float], "can.Message | None"]
@@ -226,12 +236,7 @@ def _hold(args: argparse.Namespace) -> int:
     bus = open_settings(settings)
 
     def send(frame: Frame, what: str) -> None:
-        frame_id, data = frame
-        try:
-            bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False),
-                     timeout=SEND_TIMEOUT_S)
-        except can.CanError as exc:
-            raise BusError(f"cannot send HostCommand {what} ({exc})", settings.where) from exc
+        send_frame(bus, frame, f"HostCommand {what}", settings.where)
         if what != "Heartbeat":
             print(f"sent HostCommand {what} on {settings}", flush=True)
 

@@ -43,7 +43,7 @@ from hil.codec import FrameCodec
 from hil.controllers import CommandStats, MotorControllers, MotorStatus
 from hil.mecanum import shaft_factors
 from hil.noise import streams
-from hil.plant import Plant, Truth
+from hil.plant import Plant
 from hil.plant_config import (
     PlantConfig,
     resolve_encoder,
@@ -270,20 +270,6 @@ class Emulator(PlantFaultHooks):
     def frames_received(self) -> int:
         """Every frame taken off the bus so far (commands and others)."""
         return self._controllers.stats.received + self._other_frames
-
-    @property
-    def truth(self) -> Truth:
-        """Ground truth now: pose, body velocity, wheel speeds at the wheel."""
-        return self._plant.truth()
-
-    def pose_and_velocity(self) -> tuple[float, float, float, float, float, float]:
-        """Ground truth now as (x [m], y [m], φ [rad], vx [m/s], vy [m/s], Ω [rad/s]).
-
-        The :attr:`truth` the SIL measures every tick, without building the record.
-        """
-        p = self._plant
-        vx, vy, om = p.body_velocity()
-        return p.x_m, p.y_m, p.phi_rad, vx, vy, om
 
     @property
     def motor_status(self) -> tuple[MotorStatus, MotorStatus, MotorStatus, MotorStatus]:

@@ -1,8 +1,9 @@
-"""The plant-side fault hooks every emulator offers, whatever protocol its motor side speaks.
+"""What every emulator offers of its plant, whatever protocol its motor side speaks.
 
-The fault effects (:mod:`hil.faults.effects`) jam, run away, slip or carry the robot through
-these; they act on the plant (:class:`hil.plant.Plant`), which every emulator owns as
-``_plant``, so the protocol never enters into them.
+The SIL reads the ground truth through these, and the fault effects (:mod:`hil.faults.effects`)
+jam, run away, slip or carry the robot through them; they act on the plant
+(:class:`hil.plant.Plant`), which every emulator owns as ``_plant``, so the protocol never
+enters into them.
 """
 
 from __future__ import annotations
@@ -11,13 +12,27 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from hil.motors import WheelDrive
-    from hil.plant import Plant
+    from hil.plant import Plant, Truth
 
 
 class PlantFaultHooks:
-    """Jam, runaway, slip and placement of the emulated robot, for the fault effects."""
+    """The ground truth, and jam, runaway, slip and placement of the emulated robot."""
 
     _plant: Plant
+
+    @property
+    def truth(self) -> Truth:
+        """Ground truth now: pose, body velocity, wheel speeds at the wheel."""
+        return self._plant.truth()
+
+    def pose_and_velocity(self) -> tuple[float, float, float, float, float, float]:
+        """Ground truth now as (x [m], y [m], φ [rad], vx [m/s], vy [m/s], Ω [rad/s]).
+
+        The :attr:`truth` the SIL measures every tick, without building the record.
+        """
+        p = self._plant
+        vx, vy, om = p.body_velocity()
+        return p.x_m, p.y_m, p.phi_rad, vx, vy, om
 
     def _drive(self, wheel: int) -> WheelDrive:
         if wheel not in (1, 2, 3, 4):

@@ -31,7 +31,7 @@ from hil.cia402.emulator import Cia402Drives
 from hil.controllers import MotorStatus
 from hil.emulator import EmulatorStats
 from hil.noise import streams
-from hil.plant import Plant, Truth
+from hil.plant import Plant
 from hil.plant_config import PlantConfig
 from hil.plant_hooks import PlantFaultHooks
 from hil.pose_source import PoseSource
@@ -157,17 +157,6 @@ class Cia402Emulator(PlantFaultHooks):
         self.drives.receive()
 
     # -- plant views and counters -------------------------------------------------------------
-
-    @property
-    def truth(self) -> Truth:
-        """Ground truth now: pose, body velocity, wheel speeds at the wheel."""
-        return self._plant.truth()
-
-    def pose_and_velocity(self) -> tuple[float, float, float, float, float, float]:
-        """Ground truth now as (x [m], y [m], φ [rad], vx [m/s], vy [m/s], Ω [rad/s])."""
-        p = self._plant
-        vx, vy, om = p.body_velocity()
-        return p.x_m, p.y_m, p.phi_rad, vx, vy, om
 
     @property
     def frames_received(self) -> int:

@@ -34,7 +34,7 @@ from hil.emulator import Emulator, EmulatorStats
 from hil.noise import streams
 from hil.odrive import frames as f
 from hil.odrive.axes import NS_PER_S, OdriveAxes, OdriveAxis, OdriveSettings
-from hil.plant import Plant, Truth
+from hil.plant import Plant
 from hil.plant_config import PlantConfig
 from hil.plant_hooks import PlantFaultHooks
 from hil.pose_source import PoseSource
@@ -163,17 +163,6 @@ class OdriveEmulator(PlantFaultHooks):
                                        data=answer[1], timestamp=now_ns / NS_PER_S))
 
     # -- plant views ----------------------------------------------------------------------
-
-    @property
-    def truth(self) -> Truth:
-        """Ground truth now: pose, body velocity, wheel speeds at the wheel."""
-        return self._plant.truth()
-
-    def pose_and_velocity(self) -> tuple[float, float, float, float, float, float]:
-        """Ground truth now as (x [m], y [m], φ [rad], vx [m/s], vy [m/s], Ω [rad/s])."""
-        p = self._plant
-        vx, vy, om = p.body_velocity()
-        return p.x_m, p.y_m, p.phi_rad, vx, vy, om
 
     @property
     def watchdog_trips(self) -> int:

@@ -43,7 +43,6 @@ elif str(_HERE.parent) not in sys.path:
 
 from bench import (  # noqa: E402
     campaign,
-    cia402,
     codec,
     naive,
     odrive,
@@ -51,7 +50,6 @@ from bench import (  # noqa: E402
     realtime,
     sil,
     step,
-    telemetry,
     tick,
     tick_against,
 )
@@ -221,6 +219,12 @@ def main(argv: list[str] | None = None) -> int:
         except tick_against.TickAgainstError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
+    try:    # the backends and the telemetry measured need the dev extras; --tick-against not
+        from bench import cia402, telemetry  # noqa: PLC0415
+    except ImportError as exc:
+        print(f"error: the full benchmark needs the dev install ({exc}): pip install -e "
+              "'.[dev]'; --tick-against REV needs only the core", file=sys.stderr)
+        return 2
     wall0 = time.perf_counter()
     load_start = os.getloadavg()
     cpu_start = cpu_snapshot()

@@ -212,6 +212,20 @@ def _start_pose(args: argparse.Namespace, cfg: Config) -> tuple[float, float, fl
     return nominal_start_pose(cfg)
 
 
+def stop_handler(stop: threading.Event) -> Callable[[int, Any], None]:
+    """A signal handler that sets ``stop`` from another thread, never from itself.
+
+    The handler runs in the main thread between two bytecodes, possibly while that thread is
+    inside ``stop.wait()`` holding the event's (non-reentrant) lock: setting the event there
+    would wait for that lock for ever. A short-lived thread takes the lock once the main
+    thread lets it go.
+    """
+    def handler(_signum: int, _frame: Any) -> None:
+        threading.Thread(target=stop.set, name="omr-hil stop", daemon=True).start()
+
+    return handler
+
+
 @contextmanager
 def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
     """SIGINT and SIGTERM set ``stop`` (only the main thread may install handlers)."""
@@ -219,9 +233,7 @@ def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
         yield
         return
 
-    def handler(_signum: int, _frame: Any) -> None:
-        stop.set()
-
+    handler = stop_handler(stop)
     previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield

@@ -3,9 +3,10 @@
 ``udp_multicast`` has no option to choose the network interface and otherwise follows the
 default route off the machine, so these tests run only inside a network namespace that has
 nothing but loopback: :func:`test_udp_multicast_in_a_loopback_only_namespace` re-executes this
-file under ``unshare -n`` (root), where ``ip link set lo up`` and ``ip route add 224.0.0.0/4 dev
-lo`` give the IPv4 group a route onto loopback. Every other test here skips itself unless the
-process sees only ``lo`` (so none of them ever sends onto a real network).
+file under ``unshare`` (:mod:`tests.support.loopback_ns`), where ``ip link set lo up`` and
+``ip route add 224.0.0.0/4 dev lo`` give the IPv4 group a route onto loopback.
+Every other test here skips itself unless the process sees only ``lo`` (so none of them ever sends
+onto a real network).
 
 On udp_multicast every process receives its own datagrams too, marked as received
 (``is_rx = True``; python-can has no ``receive_own_messages=False`` for it): the firmware must
@@ -14,12 +15,7 @@ tell its own echoes (:mod:`omr_fw.protocol.own_echo`) from another node's frames
 
 from __future__ import annotations
 
-import importlib.util
-import os
-import shutil
-import socket
 import subprocess
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -28,6 +24,7 @@ from typing import Any
 import can
 import pytest
 
+from tests.support.loopback_ns import needs_namespace, rerun_in_loopback_namespace
 from tests.support.realbus import (
     MOVE_LIMIT_S,
     START_LIMIT_S,
@@ -56,39 +53,9 @@ DRIVE_M = 0.5
 _HERE = Path(__file__).resolve()
 
 
-def _loopback_only() -> bool:
-    return [name for _, name in socket.if_nameindex()] == ["lo"]
-
-
-needs_namespace = pytest.mark.skipif(
-    not _loopback_only(), reason="udp_multicast runs only in a network namespace with nothing "
-    "but loopback (test_udp_multicast_in_a_loopback_only_namespace starts one)")
-
-
 def test_udp_multicast_in_a_loopback_only_namespace(capsys: pytest.CaptureFixture[str]) -> None:
     """This file again, under ``unshare -n``: every test in it must pass there, none skip."""
-    if _loopback_only():
-        pytest.skip("already inside the namespace")
-    if importlib.util.find_spec("msgpack") is None:
-        pytest.skip("python-can's udp_multicast needs msgpack (pip install msgpack)")
-    if os.geteuid() != 0 or shutil.which("unshare") is None or shutil.which("ip") is None:
-        pytest.skip("needs root, unshare(1) and ip(8) for a loopback-only network namespace")
-    probe = subprocess.run(["unshare", "-n", "true"], check=False, capture_output=True,
-                           text=True)
-    if probe.returncode != 0:
-        pytest.skip(f"unshare -n is refused here: {probe.stderr.strip()}")
-    inner = (f"ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec {sys.executable} "
-             f"-m pytest -q -p no:cacheprovider -rs {_HERE} -k 'not in_a_loopback_only'")
-    res = subprocess.run(["unshare", "-n", "sh", "-c", inner], check=False, capture_output=True,
-                         text=True, cwd=_HERE.parents[2], timeout=600)
-    summary = res.stdout.strip().splitlines()[-1] if res.stdout.strip() else ""
-    assert res.returncode == 0, res.stdout + res.stderr
-    assert "passed" in summary, res.stdout + res.stderr
-    assert "skipped" not in summary, res.stdout + res.stderr
-    for line in res.stdout.splitlines():
-        at = line.find(f"udp_multicast {GROUP}")
-        if at >= 0:
-            report(capsys, line[at:].strip())
+    rerun_in_loopback_namespace(_HERE, capsys, passed=None, report_marker=f"udp_multicast {GROUP}")
 
 
 def _tick_until(fw: Any, k: int, done: Callable[[], bool], limit_s: float = 10.0) -> int:

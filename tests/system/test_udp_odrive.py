@@ -4,22 +4,19 @@ The firmware (``omr-fw run``) drives the emulated ODrive robot along the path, a
 motors scan`` finds the four drives, each a separate process on one bus. As in
 :mod:`tests.system.test_udp_multicast`, udp_multicast only ever runs inside a network namespace that
 has nothing but loopback: :func:`test_odrive_udp_in_a_loopback_only_namespace` re-executes this file
-under ``unshare -rn`` (a user namespace too, so no root is needed), and every other test skips
-itself unless the process sees only ``lo``.
+under ``unshare`` (:mod:`tests.support.loopback_ns`), and every other test skips itself unless the
+process sees only ``lo``.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import re
-import shutil
-import socket
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from tests.support.loopback_ns import needs_namespace, rerun_in_loopback_namespace
 from tests.support.realbus import (
     EMULATOR_STEP_S,
     MOVE_LIMIT_S,
@@ -49,39 +46,9 @@ BUS = ("-i", "udp_multicast", "-c", GROUP)
 _HERE = Path(__file__).resolve()
 
 
-def _loopback_only() -> bool:
-    return [name for _, name in socket.if_nameindex()] == ["lo"]
-
-
-needs_namespace = pytest.mark.skipif(
-    not _loopback_only(), reason="udp_multicast runs only in a network namespace with nothing "
-    "but loopback (test_odrive_udp_in_a_loopback_only_namespace starts one)")
-
-
 def test_odrive_udp_in_a_loopback_only_namespace(capsys: pytest.CaptureFixture[str]) -> None:
-    """This file again, under ``unshare -rn``: every test in it must pass there, none skip."""
-    if _loopback_only():
-        pytest.skip("already inside the namespace")
-    if importlib.util.find_spec("msgpack") is None:
-        pytest.skip("python-can's udp_multicast needs msgpack (pip install msgpack)")
-    if shutil.which("unshare") is None or shutil.which("ip") is None:
-        pytest.skip("needs unshare(1) and ip(8) for a loopback-only network namespace")
-    probe = subprocess.run(["unshare", "-rn", "true"], check=False, capture_output=True,
-                           text=True)
-    if probe.returncode != 0:
-        pytest.skip(f"unshare -rn is refused here: {probe.stderr.strip()}")
-    inner = (f"ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec {sys.executable} "
-             f"-m pytest -q -p no:cacheprovider -rs {_HERE} -k 'not in_a_loopback_only'")
-    res = subprocess.run(["unshare", "-rn", "sh", "-c", inner], check=False,
-                         capture_output=True, text=True, cwd=_HERE.parents[2], timeout=600)
-    summary = res.stdout.strip().splitlines()[-1] if res.stdout.strip() else ""
-    assert res.returncode == 0, res.stdout + res.stderr
-    assert "4 passed" in summary, res.stdout + res.stderr
-    assert "skipped" not in summary, res.stdout + res.stderr
-    for line in res.stdout.splitlines():
-        at = line.find("odrive on udp_multicast")
-        if at >= 0:
-            report(capsys, line[at:].strip())
+    """This file again, under ``unshare``: every test in it must pass there, none skip."""
+    rerun_in_loopback_namespace(_HERE, capsys, passed=4, report_marker="odrive on udp_multicast")
 
 
 @needs_namespace

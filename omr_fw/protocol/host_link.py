@@ -100,7 +100,35 @@ def session_gap_ticks_for(period_s: float, gap_s: float = DEFAULT_SESSION_GAP_S)
     return max(1, math.ceil(gap_s / period_s - 1e-9))
 
 
-class HostCommandReceiver:
+class SessionCheckedReceiver:
+    """The host counter rule's receive steps, shared by the receivers of host frames.
+
+    A subclass sets ``_codec``, ``check`` (its CounterCheck), ``session_gap_ticks`` and
+    ``_last_valid_tick = -1``; :meth:`_decode_in_session` then checks the ID and the CRC, starts a
+    new sender session after the gap (rule 2 of the module docstring) and decodes with the counter
+    check, so every host stream applies one rule.
+    """
+
+    _codec: MessageCodec
+    check: CounterCheck
+    session_gap_ticks: int
+    _last_valid_tick: int
+
+    def _decode_in_session(self, frame_id: int, data: bytes | bytearray | memoryview, tick: int,
+                           values: Any) -> int:
+        """Decode one frame into ``values``; an RxStatus (0 = E2E-valid and in sequence)."""
+        codec = self._codec
+        if frame_id != codec.frame_id:
+            return RxStatus.UNKNOWN_ID
+        if not codec.crc_ok(data):
+            return RxStatus.BAD_LENGTH if len(data) != codec.length else RxStatus.BAD_CRC
+        if self._last_valid_tick < 0 or tick - self._last_valid_tick > self.session_gap_ticks:
+            self.check.reset()  # a new sender session: its first counter is accepted
+        self._last_valid_tick = tick
+        return codec.decode_checked_into(data, self.check, values)
+
+
+class HostCommandReceiver(SessionCheckedReceiver):
     """Host commands for the loop: :meth:`take` once per tick, or read the latest.
 
     :attr:`command` / :attr:`command_tick` are the latest accepted command (0 / -1 = none yet)
@@ -151,15 +179,7 @@ class HostCommandReceiver:
 
     def accept(self, frame_id: int, data: bytes | bytearray | memoryview, tick: int) -> int:
         """Take one HostCommand frame; returns an RxStatus (0 = command accepted)."""
-        codec = self._codec
-        if frame_id != codec.frame_id:
-            return RxStatus.UNKNOWN_ID
-        if not codec.crc_ok(data):
-            return RxStatus.BAD_LENGTH if len(data) != codec.length else RxStatus.BAD_CRC
-        if self._last_valid_tick < 0 or tick - self._last_valid_tick > self.session_gap_ticks:
-            self.check.reset()  # a new sender session: its first counter is accepted
-        self._last_valid_tick = tick
-        status = codec.decode_checked_into(data, self.check, self._scratch)
+        status = self._decode_in_session(frame_id, data, tick, self._scratch)
         if status:
             return status
         code = int(self._scratch[self._idx])

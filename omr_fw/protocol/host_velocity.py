@@ -19,7 +19,11 @@ from typing import Any
 from omr_fw.errors import ProtocolError
 from omr_fw.protocol.codec import MessageCodec, build_codecs
 from omr_fw.protocol.e2e import COUNTER_MODULUS, CounterCheck, RxStatus
-from omr_fw.protocol.host_link import DEFAULT_SESSION_GAP_S, session_gap_ticks_for
+from omr_fw.protocol.host_link import (
+    DEFAULT_SESSION_GAP_S,
+    SessionCheckedReceiver,
+    session_gap_ticks_for,
+)
 
 VELOCITY_MESSAGE = "HostVelocity"
 #: Largest counter step within a session: one lost frame of the stream.
@@ -35,7 +39,7 @@ def _codec(codecs: dict[str, MessageCodec]) -> MessageCodec:
         raise ProtocolError(f"DBC has no message {VELOCITY_MESSAGE!r}", "DBC") from None
 
 
-class HostVelocityReceiver:
+class HostVelocityReceiver(SessionCheckedReceiver):
     """The newest accepted body velocity and its receive tick; :meth:`take` once per tick."""
 
     def __init__(self, db: Any, codecs: dict[str, MessageCodec] | None = None, *,
@@ -65,16 +69,8 @@ class HostVelocityReceiver:
 
     def accept(self, frame_id: int, data: bytes | bytearray | memoryview, tick: int) -> int:
         """Take one HostVelocity frame; returns an RxStatus (0 = accepted)."""
-        codec = self._codec
-        if frame_id != codec.frame_id:
-            return RxStatus.UNKNOWN_ID
-        if not codec.crc_ok(data):
-            return RxStatus.BAD_LENGTH if len(data) != codec.length else RxStatus.BAD_CRC
-        if self._last_valid_tick < 0 or tick - self._last_valid_tick > self.session_gap_ticks:
-            self.check.reset()
-        self._last_valid_tick = tick
         values = self._scratch
-        status = codec.decode_checked_into(data, self.check, values)
+        status = self._decode_in_session(frame_id, data, tick, values)
         if status:
             return status
         self.vx_m_s = values[self._i_vx]

@@ -21,6 +21,8 @@ import math
 import os
 import select
 import signal
+import sys
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
@@ -290,11 +292,8 @@ def help_lines(session: KeyboardSession) -> str:
 
 def run_keyboard(args: argparse.Namespace, interval_s: float | None) -> int:
     """The command: check stdin is a terminal, read the limits, open the bus, drive."""
-    import sys
-    import time
-
     from omr_fw.busio import open_settings, resolve_bus
-    from omr_fw.commands._common import config_from_args
+    from omr_fw.commands._common import config_from_args, describe_config
     from omr_fw.commands._host_hold import send_frame
     from omr_fw.commands._terminal import tty_fd_of
     from omr_fw.errors import UsageError
@@ -329,8 +328,11 @@ def run_keyboard(args: argparse.Namespace, interval_s: float | None) -> int:
     def send(frame: Frame, what: str) -> None:
         send_frame(bus, frame, what, settings.where)
 
+    note = "" if cfg.drive.velocity_mode else (
+        f"note: drive.velocity_mode is false in {describe_config(args)}: a firmware with this "
+        "configuration ignores HostVelocity\n")
     try:
-        out.write(f"keyboard drive on {settings}\n" + help_lines(session))
+        out.write(f"keyboard drive on {settings}\n{note}" + help_lines(session))
         reason = drive_terminal(session, bus, in_fd=in_fd, out=out, send=send,
                                 clock=time.monotonic)
     finally:

@@ -397,9 +397,11 @@ def test_the_command_in_a_terminal_quits_on_q_and_exits_on_a_hangup(finish: str)
     """The real ``omr-fw host drive`` as a child on its own controlling terminal."""
     pid, master = pty.fork()
     if pid == 0:            # the child: its stdin/stdout are the pty, its controlling tty
-        os.execv(OMR_FW, [OMR_FW, "host", "drive", "-i", "virtual", "-c", "kbd-child"])
+        os.execv(OMR_FW, [OMR_FW, "host", "drive", "-i", "virtual", "-c", "kbd-child",
+                          "--set", "drive.velocity_mode=false"])
     out = bytearray()
     pump(master, out, b"cmd +0.00")
+    assert b"note: drive.velocity_mode is false in " in out
     os.write(master, b"w")
     pump(master, out, b"cmd +0.09 +0.00 +0.00")
     if finish == "q":

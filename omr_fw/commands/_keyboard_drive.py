@@ -16,10 +16,7 @@ be caught: then the firmware's deadman (``[drive] velocity_timeout_s``) stops th
 from __future__ import annotations
 
 import argparse
-import errno
 import math
-import os
-import select
 import signal
 import sys
 import time
@@ -31,6 +28,7 @@ import can
 
 from omr_fw.commands._keys import KeyDecoder
 from omr_fw.commands._teleop import LEVELS, Teleop
+from omr_fw.commands._terminal import TerminalOut, keys_mode, terminal_read
 from omr_fw.protocol.host_link import FirmwareStatusReceiver, HostCommandTransmitter
 from omr_fw.protocol.host_velocity import HostVelocityTransmitter
 
@@ -217,61 +215,12 @@ def _signals_interrupt() -> Iterator[None]:
             signal.signal(s, handler)
 
 
-class TerminalOut:
-    """Writes to the terminal; a terminal that went away (EIO, EPIPE) silences it, no error."""
-
-    def __init__(self, fd: int) -> None:
-        """``fd``: where the status line goes (the terminal)."""
-        self.fd = fd
-        self.gone = False
-        self._shown = ""
-
-    def write(self, text: str) -> None:
-        """Write ``text`` as it is."""
-        if self.gone:
-            return
-        try:
-            os.write(self.fd, text.encode())
-        except OSError:
-            self.gone = True
-
-    def show(self, line: str) -> None:
-        """Redraw the status line in place when it changed (cut to the terminal's width)."""
-        if line == self._shown:
-            return
-        self._shown = line
-        try:
-            width = os.get_terminal_size(self.fd).columns
-        except OSError:
-            width = 0
-        if width > 1:       # 0: a terminal that does not say
-            line = line[:width - 1]
-        self.write("\r" + line + "\x1b[K")
-
-
-def terminal_read(fd: int) -> Read:
-    """``read`` over a terminal fd: a hung-up terminal (EIO) reads as the end of input."""
-    def read(timeout_s: float) -> bytes | None:
-        ready, _, _ = select.select([fd], [], [], timeout_s)
-        if not ready:
-            return None
-        try:
-            return os.read(fd, 1024)
-        except OSError as exc:
-            if exc.errno == errno.EIO:
-                return b""
-            raise
-    return read
-
-
 def drive_terminal(session: KeyboardSession, bus: can.BusABC, *, in_fd: int, out: TerminalOut,
                    send: Send, clock: Callable[[], float]) -> str:
     """Run :func:`keyboard_loop` on the terminal ``in_fd`` in key mode; returns why it ended.
 
     The mode is restored on every way out; SIGTERM and SIGHUP end the drive like Ctrl-C.
     """
-    from omr_fw.commands._terminal import keys_mode
-
     with _signals_interrupt(), keys_mode(in_fd):
         return keyboard_loop(session, read=terminal_read(in_fd),
                              recv=lambda: bus.recv(timeout=0.0), send=send, show=out.show,

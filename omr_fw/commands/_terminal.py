@@ -4,14 +4,18 @@ POSIX termios only (Linux, a Raspberry Pi, macOS); there is no Windows console s
 keeps output processing (``\n`` still starts a line) and turns off line buffering, echo, signal
 keys (ISIG: Ctrl-C and Ctrl-Z come in as bytes and quit, so the drive always ends through its
 stop) and flow control (IXON: Ctrl-S would freeze the status line). Keys typed before the drive
-starts are discarded, so type-ahead cannot move the robot.
+starts are discarded, so type-ahead cannot move the robot. Output goes straight to the file
+descriptor (no Python buffer), so a terminal that went away loses the status line and nothing
+else: no buffered text fails again at exit.
 """
 
 from __future__ import annotations
 
+import errno
 import os
+import select
 import termios
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
 from typing import IO, Any
 
@@ -50,3 +54,51 @@ def keys_mode(fd: int) -> Iterator[None]:
     finally:
         with suppress(termios.error, OSError):
             termios.tcsetattr(fd, termios.TCSANOW, saved)
+
+
+class TerminalOut:
+    """Writes to the terminal; a terminal that went away (EIO, EPIPE) silences it, no error."""
+
+    def __init__(self, fd: int) -> None:
+        """``fd``: where the status line goes (the terminal)."""
+        self.fd = fd
+        self.gone = False
+        self._shown = ""
+
+    def write(self, text: str) -> None:
+        """Write ``text`` as it is."""
+        if self.gone:
+            return
+        try:
+            os.write(self.fd, text.encode())
+        except OSError:
+            self.gone = True
+
+    def show(self, line: str) -> None:
+        """Redraw the status line in place when it changed (cut to the terminal's width)."""
+        if line == self._shown:
+            return
+        self._shown = line
+        try:
+            width = os.get_terminal_size(self.fd).columns
+        except OSError:
+            width = 0
+        if width > 1:       # 0: a terminal that does not say
+            line = line[:width - 1]
+        self.write("\r" + line + "\x1b[K")
+
+
+def terminal_read(fd: int) -> Callable[[float], bytes | None]:
+    """``read`` over a terminal fd: a hung-up terminal (EIO) reads as the end of input."""
+    def read(timeout_s: float) -> bytes | None:
+        """Bytes, None when none came within ``timeout_s``, b"" at the end of input."""
+        ready, _, _ = select.select([fd], [], [], timeout_s)
+        if not ready:
+            return None
+        try:
+            return os.read(fd, 1024)
+        except OSError as exc:
+            if exc.errno == errno.EIO:
+                return b""
+            raise
+    return read

@@ -28,12 +28,11 @@ from omr_fw.commands._keyboard_drive import (
     INTERRUPTED,
     QUIT,
     KeyboardSession,
-    TerminalOut,
     drive_terminal,
     keyboard_loop,
-    terminal_read,
 )
 from omr_fw.commands._teleop import FIRST_HOLD_S, LEVELS, REPEAT_HOLD_S, START_LEVEL, Teleop
+from omr_fw.commands._terminal import TerminalOut, terminal_read
 from omr_fw.protocol.codec import build_codecs
 from omr_fw.protocol.dbc import load_dbc
 from omr_fw.protocol.host_link import (
@@ -305,16 +304,25 @@ def run_in_terminal(term: Pty, channel: str, actions: Callable[[Listener], None]
     return reason, decoded
 
 
+def hold_until(master: int, key: bytes, condition: Callable[[], bool],
+               timeout_s: float = 10.0) -> None:
+    """Type ``key`` every 0.1 s, as a held key repeats, until ``condition`` (a loaded machine
+    that stalls the drive longer than a hold only delays this)."""
+    end = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < end, "timed out"
+        os.write(master, key)
+        time.sleep(0.1)
+
+
 def type_and_see_motion(term: Pty, listener: Listener) -> None:
     wait_until(lambda: len(listener.take()) >= 2)           # zeros before any key
     assert set(listener.take()) == {(0.0, 0.0, 0.0)}
     mode = termios.tcgetattr(term.slave)
     assert not mode[3] & (termios.ICANON | termios.ECHO | termios.ISIG)
-    os.write(term.master, b"\x1b[A")
-    wait_until(lambda: (STEP_V, 0.0, 0.0) in listener.take())
-    os.write(term.master, b",")
-    wait_until(lambda: (0.0, 0.0, 0.3) in listener.take() or (STEP_V, 0.0, 0.3)
-               in listener.take())
+    hold_until(term.master, b"\x1b[A", lambda: (STEP_V, 0.0, 0.0) in listener.take())
+    hold_until(term.master, b",", lambda: {(0.0, 0.0, 0.3), (STEP_V, 0.0, 0.3)} & set(
+        listener.take()) != set())
 
 
 def test_keys_in_a_terminal_move_the_commands_and_q_ends_with_zeros_and_the_mode_back(
@@ -379,12 +387,15 @@ def test_a_read_error_eio_is_the_end_of_input_and_other_errors_propagate(
         os.close(w)
 
 
-def pump(master: int, out: bytearray, needle: bytes | None) -> None:
-    """Read the child's output into ``out`` until ``needle`` shows (None: to its end)."""
+def pump(master: int, out: bytearray, needle: bytes | None, key: bytes = b"") -> None:
+    """Read the child's output into ``out`` until ``needle`` shows (None: to its end), typing
+    ``key`` every 0.1 s meanwhile (a held key)."""
     end = time.monotonic() + 30.0
     while needle is None or needle not in out:
         assert time.monotonic() < end, f"timed out; output {bytes(out)!r}"
-        ready, _, _ = select.select([master], [], [], 0.05)
+        if key:
+            os.write(master, key)
+        ready, _, _ = select.select([master], [], [], 0.1)
         if ready:
             try:
                 out += os.read(master, 4096)
@@ -402,8 +413,7 @@ def test_the_command_in_a_terminal_quits_on_q_and_exits_on_a_hangup(finish: str)
     out = bytearray()
     pump(master, out, b"cmd +0.00")
     assert b"note: drive.velocity_mode is false in " in out
-    os.write(master, b"w")
-    pump(master, out, b"cmd +0.09 +0.00 +0.00")
+    pump(master, out, b"cmd +0.09 +0.00 +0.00", key=b"w")
     if finish == "q":
         os.write(master, b"q")
         pump(master, out, None)

@@ -28,7 +28,7 @@ import can
 
 from omr_fw.commands._keys import KeyDecoder
 from omr_fw.commands._teleop import LEVELS, Teleop
-from omr_fw.commands._terminal import TerminalOut, keys_mode, terminal_read
+from omr_fw.commands._terminal import TerminalOut, keys_mode, terminal_read, tty_fd_of
 from omr_fw.protocol.host_link import FirmwareStatusReceiver, HostCommandTransmitter
 from omr_fw.protocol.host_velocity import HostVelocityTransmitter
 
@@ -244,7 +244,6 @@ def run_keyboard(args: argparse.Namespace, interval_s: float | None) -> int:
     from omr_fw.busio import open_settings, resolve_bus
     from omr_fw.commands._common import config_from_args, describe_config
     from omr_fw.commands._host_hold import send_frame
-    from omr_fw.commands._terminal import tty_fd_of
     from omr_fw.errors import UsageError
     from omr_fw.protocol.codec import build_codecs
     from omr_fw.protocol.dbc import cycle_time_s, load_dbc_for

@@ -33,14 +33,17 @@ from omr_fw.runtime.firmware import Firmware
 from omr_fw.runtime.states import State
 from omr_fw.tables import Tables
 from omr_fw.telemetry.recording import Recording, reference_of
+from omr_fw.telemetry.scene import Footprint, scene_every
 
 
 class SimRecorder:
     """Records one SIL run to ``path`` (pass :meth:`instrument` and :meth:`observe`)."""
 
     def __init__(self, path: str | Path | None, tables: Tables, period_ns: int, *,
-                 serve: tuple[str, int] | None = None, realtime: bool = False) -> None:
-        self._rec = Recording(path, reference_of(tables), truth=True, serve=serve)
+                 footprint: Footprint, serve: tuple[str, int] | None = None,
+                 realtime: bool = False) -> None:
+        self._rec = Recording(path, reference_of(tables), truth=True, serve=serve,
+                              footprint=footprint, scene_every=scene_every(1e9 / period_ns))
         self._period_ns = period_ns
         self._realtime = realtime
         self._wall0_ns: int | None = None

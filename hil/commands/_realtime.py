@@ -29,6 +29,7 @@ from omr_fw.cli_options import check_seed
 from omr_fw.config import Config
 from omr_fw.errors import UsageError
 from omr_fw.protocol.dbc import load_dbc_for
+from omr_fw.telemetry.live import DEFAULT_ADDRESS, DEFAULT_HOST, EMULATOR_PORT
 
 #: The bus a sub-command opens (a python-can bus, or the emulated adapter with its counters).
 B = TypeVar("B", bound=can.BusABC)
@@ -70,6 +71,12 @@ def add_realtime_args(parser: argparse.ArgumentParser) -> None:
                         help="record the ground truth (pose, body velocity, wheel speeds) "
                              "every 10 ms of simulated time as MCAP for Foxglove (needs "
                              "omr-fw[telemetry])")
+    parser.add_argument("--foxglove", nargs="?", const="", metavar="ADDR:PORT",
+                        help="serve the ground truth (pose, body velocity, wheel speeds, the "
+                             "robot drawn at its pose) live over Foxglove's WebSocket "
+                             f"protocol (default {DEFAULT_ADDRESS}; beside a firmware's "
+                             f"--foxglove on the same machine give another port, e.g. "
+                             f"{DEFAULT_HOST}:{EMULATOR_PORT}; needs omr-fw[telemetry])")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="stop after this many seconds (default: until SIGINT/SIGTERM)")
     parser.add_argument("--initial-pose", type=float, nargs=3, metavar=("X_M", "Y_M", "PHI_DEG"),
@@ -119,7 +126,8 @@ def run_until_stopped(args: argparse.Namespace, loaded: tuple[Config, PlantConfi
     log_file = open_truth_log(args.truth_log)
     recording = None
     try:
-        recording = _open_recording(getattr(args, "record", None))
+        recording = _open_recording(getattr(args, "record", None),
+                                    getattr(args, "foxglove", None), loaded[0])
         bus = open_bus()
         try:
             if announce is not None:
@@ -133,7 +141,8 @@ def run_until_stopped(args: argparse.Namespace, loaded: tuple[Config, PlantConfi
         if recording is not None:
             recording.close()
     if recording is not None:
-        print(f"recorded {recording.rows} truth samples to {args.record}", file=sys.stderr)
+        where = args.record if args.record is not None else recording.url
+        print(f"recorded {recording.rows} truth samples to {where}", file=sys.stderr)
     print_final(emulator)
     return bus
 
@@ -157,13 +166,24 @@ def build_emulator(args: argparse.Namespace, loaded: tuple[Config, PlantConfig, 
     return emulator, emulator.motor_timeout_s
 
 
-def _open_recording(path: str | None) -> Any:
-    """The ``--record`` MCAP file (:mod:`hil.truth_record`), None without the flag."""
-    if path is None:
-        return None
-    from hil.truth_record import TruthRecording  # noqa: PLC0415 (the optional extra, lazily)
+def _open_recording(path: str | None, foxglove: str | None, cfg: Config) -> Any:
+    """The ``--record`` file and ``--foxglove`` server (:mod:`hil.truth_record`), or None.
 
-    return TruthRecording(path)
+    The address is announced as soon as the server listens (``serving Foxglove on ws://...``),
+    before the bus is opened.
+    """
+    if path is None and foxglove is None:
+        return None
+    from omr_fw.telemetry.live import parse_address  # noqa: PLC0415
+
+    serve = None if foxglove is None else parse_address(foxglove)
+    from hil.truth_record import TruthRecording  # noqa: PLC0415 (the optional extra, lazily)
+    from omr_fw.telemetry.scene import Footprint  # noqa: PLC0415
+
+    recording = TruthRecording(path, Footprint.of(cfg), serve=serve)
+    if recording.url:
+        print(f"serving Foxglove on {recording.url}", file=sys.stderr, flush=True)
+    return recording
 
 
 def serve(args: argparse.Namespace, loaded: tuple[Config, PlantConfig, float], bus: Any,
@@ -174,7 +194,14 @@ def serve(args: argparse.Namespace, loaded: tuple[Config, PlantConfig, float], b
     state printed (enabled or not, setpoints in force) includes a disable sent just before
     the stop.
     """
-    emulator, timeout_s = build_emulator(args, loaded, bus)
+    tap = None
+    if recording is not None:   # the recording's /can/frames: every frame through the emulator
+        from hil.frame_tap import FrameTap  # noqa: PLC0415
+
+        tap = FrameTap(bus, recording.frame)
+    emulator, timeout_s = build_emulator(args, loaded, bus if tap is None else tap)
+    if tap is not None:
+        tap.attach(emulator)
     what = "ODrive drives, " if isinstance(emulator, OdriveEmulator) else ""
     print(f"omr-hil: emulating on {bus.channel_info} ({what}plant {args.plant}, seed "
           f"{args.seed}, motor timeout {timeout_s:g} s); "

@@ -250,9 +250,10 @@ def _recorder(args: argparse.Namespace, tables: Any, cfg: Config) -> Any:
         return None
     serve = None if args.foxglove is None else parse_address(args.foxglove)
     from hil.record import SimRecorder
+    from omr_fw.telemetry.scene import Footprint
 
     rec = SimRecorder(args.record, tables, round(1e9 / cfg.controller.rate_hz), serve=serve,
-                      realtime=args.realtime)
+                      realtime=args.realtime, footprint=Footprint.of(cfg))
     if rec.url:
         print(f"serving Foxglove on {rec.url}", file=sys.stderr, flush=True)
     return rec

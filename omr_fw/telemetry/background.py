@@ -22,6 +22,7 @@ from typing import Any
 
 from omr_fw.runtime.status import FirmwareStatus
 from omr_fw.telemetry.recording import Recording, reference_of
+from omr_fw.telemetry.scene import Footprint, scene_every
 
 #: Ticks the queue holds before it drops [s of loop time]: a writer stalled this long loses
 #: ticks, the loop nothing.
@@ -103,7 +104,9 @@ def open_recorder(path: str | None, fw: Any, *, period_ns: int, t0_ns: int,
 
     Raises the one-line error without the extra, or when the file or the address cannot be had.
     """
-    recording = Recording(path, reference_of(fw.tables), serve=serve)
+    recording = Recording(path, reference_of(fw.tables), serve=serve,
+                          footprint=Footprint.of(fw.cfg),
+                          scene_every=scene_every(1e9 / period_ns))
     capacity = round(QUEUE_S * 1e9 / period_ns)
     return TickRecorder(fw, recording, period_ns=period_ns, t0_ns=t0_ns, capacity=capacity)
 

@@ -18,6 +18,8 @@ from omr_fw.errors import UsageError
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 DEFAULT_ADDRESS = f"{DEFAULT_HOST}:{DEFAULT_PORT}"
+#: The port the documentation gives ``omr-hil emulate --foxglove`` beside a firmware's 8765.
+EMULATOR_PORT = 8766
 
 
 def parse_address(text: str, flag: str = "--foxglove") -> tuple[str, int]:
@@ -59,8 +61,14 @@ def start_server(fg: Any, ctx: Any, address: tuple[str, int], listener: Any = No
         return fg.start_server(name="omr-fw", host=host, port=port, context=ctx,
                                server_listener=listener)
     except Exception as exc:  # the SDK raises its own error type for a port in use
-        raise UsageError(f"cannot serve Foxglove there ({exc})", f"{flag} {host}:{port}") \
-            from None
+        where = f"{flag} {host}:{port}"
+        if "in use" in str(exc):
+            other = EMULATOR_PORT if port != EMULATOR_PORT else EMULATOR_PORT + 1
+            raise UsageError(f"port {port} is in use (another omr-fw or omr-hil serving "
+                             f"Foxglove? a firmware and an emulator on one machine need two "
+                             f"ports, e.g. omr-hil emulate --foxglove {host}:{other})",
+                             where) from None
+        raise UsageError(f"cannot serve Foxglove there ({exc})", where) from None
 
 
 def url_of(server: Any, address: tuple[str, int]) -> str:

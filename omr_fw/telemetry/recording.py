@@ -23,6 +23,7 @@ from typing import Any
 from omr_fw.errors import UsageError
 from omr_fw.runtime import blackbox as bb
 from omr_fw.runtime.status import FirmwareStatus
+from omr_fw.telemetry.scene import ESTIMATE, GHOST, TRUTH, Footprint, RobotDrawing
 
 #: The frame every pose and the path are given in.
 FRAME = "world"
@@ -36,11 +37,21 @@ TOPIC_ERRORS = "/firmware/errors"
 TOPIC_COUNTERS = "/firmware/counters"
 TOPIC_LOG = "/firmware/log"
 TOPIC_STATE = "/firmware/state"
+#: The robot drawn at its estimated pose and the reference robot as a ghost (entities
+#: :data:`ENTITY_ROBOT`, :data:`ENTITY_REFERENCE`), at the scene rate.
+TOPIC_SCENE = "/robot/scene"
+#: The LTV gains K1, K2, K3 of the table row in use, at the scene rate.
+TOPIC_GAINS = "/controller/gains"
+ENTITY_ROBOT = "robot"
+ENTITY_REFERENCE = "reference"
 #: Topics only the simulation has: the emulator's ground truth and the bus as a whole.
 TOPIC_TRUTH = "/truth/pose"
 TOPIC_TRUTH_ERRORS = "/truth/errors"
 #: The emulator's body velocity and wheel speeds (``omr-hil emulate --record``).
 TOPIC_TRUTH_MOTION = "/truth/motion"
+#: The robot drawn at the ground-truth pose (entity :data:`ENTITY_TRUTH`), at the scene rate.
+TOPIC_TRUTH_SCENE = "/truth/scene"
+ENTITY_TRUTH = "truth"
 TOPIC_CAN = "/can/frames"
 
 _NUMBER = {"type": "number"}
@@ -64,6 +75,9 @@ _STATE_SCHEMA = _object(tick=_NUMBER, row=_NUMBER, state=_NAME, fault=_NAME, ref
 _TRUTH_ERRORS_SCHEMA = _object(tick=_NUMBER, row=_NUMBER, pos_err_m=_NUMBER,
                                heading_err_deg=_NUMBER, speed_err_m_s=_NUMBER,
                                yaw_rate_err_rad_s=_NUMBER)
+#: K = diag(K1, K2, K3) of eq. 19 on the robot-frame errors (e_xr, e_yr, e_phi).
+GAINS_SCHEMA = _object(tick=_NUMBER, row=_NUMBER, k1_1_s=_NUMBER, k2_1_s=_NUMBER,
+                       k3_1_s=_NUMBER)
 _TRUTH_MOTION_SCHEMA = _object(vx_m_s=_NUMBER, vy_m_s=_NUMBER, omega_rad_s=_NUMBER,
                                wheel_rad_s=_WHEELS)
 _CAN_SCHEMA = _object(id=_NUMBER, extended={"type": "boolean"}, dlc=_NUMBER,
@@ -130,11 +144,17 @@ class Recording:
     tick; the reference pose of each running tick is read from it).
     A fresh SDK context per recording keeps two recordings in one process apart. Without
     ``firmware`` (the emulator's recording) only the ground truth is recorded.
+
+    With a ``footprint`` the robot is drawn as a scene (:mod:`omr_fw.telemetry.scene`), and
+    the gains of the row in use go out with it (``columns`` then has ``k1_1_s``, ``k2_1_s``,
+    ``k3_1_s``): every ``scene_every`` ticks (:func:`~omr_fw.telemetry.scene.scene_every`),
+    or ground-truth samples in the emulator's recording.
     """
 
     def __init__(self, path: str | Path | None, columns: dict[str, Sequence[float]], *,
                  truth: bool = False, flag: str = "--record",
-                 serve: tuple[str, int] | None = None, firmware: bool = True) -> None:
+                 serve: tuple[str, int] | None = None, firmware: bool = True,
+                 footprint: Footprint | None = None, scene_every: int = 1) -> None:
         fg = _foxglove(flag if path is not None else "--foxglove")
         ch = fg.channels
         m = fg.messages
@@ -176,13 +196,24 @@ class Recording:
             self._state = _json_channel(fg, TOPIC_STATE, "omr.State", _STATE_SCHEMA, ctx)
         if truth or not firmware:
             self._truth = ch.PoseInFrameChannel(TOPIC_TRUTH, context=ctx)
+        self._drawing: RobotDrawing | None = None
+        self._every = max(1, scene_every)
+        self._truth_samples = 0
+        if footprint is not None:
+            self._drawing = RobotDrawing(m, footprint, FRAME)
+            if firmware:
+                self._scene = ch.SceneUpdateChannel(TOPIC_SCENE, context=ctx)
+                self._gains = _json_channel(fg, TOPIC_GAINS, "omr.Gains", GAINS_SCHEMA, ctx)
+            if truth or not firmware:
+                self._truth_scene = ch.SceneUpdateChannel(TOPIC_TRUTH_SCENE, context=ctx)
         if not firmware:
             self._truth_motion = _json_channel(fg, TOPIC_TRUTH_MOTION, "omr.TruthMotion",
                                                _TRUTH_MOTION_SCHEMA, ctx)
+        if truth or not firmware:
+            self._can = _json_channel(fg, TOPIC_CAN, "omr.CanFrame", _CAN_SCHEMA, ctx)
         if truth:
             self._truth_errors = _json_channel(fg, TOPIC_TRUTH_ERRORS, "omr.TrackingErrors",
                                                _TRUTH_ERRORS_SCHEMA, ctx)
-            self._can = _json_channel(fg, TOPIC_CAN, "omr.CanFrame", _CAN_SCHEMA, ctx)
         self._path_written = False
         self._last: tuple[Any, Any, Any] | None = None
         self._last_rejected = -1
@@ -250,6 +281,36 @@ class Recording:
         if now != self._last:
             self._log_change(t_ns, k, now)
             self._last = now
+        if self._drawing is not None and k % self._every == 0:
+            self._draw(t_ns, k, r, row)
+
+    def _draw(self, t_ns: int, k: int, r: int, row: Sequence[float]) -> None:
+        """The scene of tick ``k`` (estimate, and the ghost on row ``r``) and the gains."""
+        drawing = self._drawing
+        assert drawing is not None
+        stamp_ = self._stamp(t_ns)
+        entities = [drawing.entity(stamp_, ENTITY_ROBOT,
+                                   (row[bb.X_M], row[bb.Y_M], row[bb.PHI_RAD]), ESTIMATE)]
+        if r >= 0:
+            cols = self._cols
+            entities.append(drawing.entity(
+                stamp_, ENTITY_REFERENCE,
+                (float(cols["x_m"][r]), float(cols["y_m"][r]), float(cols["phi_rad"][r])),
+                GHOST))
+            self._gains.log({"tick": k, "row": r, "k1_1_s": float(cols["k1_1_s"][r]),
+                             "k2_1_s": float(cols["k2_1_s"][r]),
+                             "k3_1_s": float(cols["k3_1_s"][r])}, log_time=t_ns)
+        self._scene.log(self._m.SceneUpdate(entities=entities), log_time=t_ns)
+
+    def _draw_truth(self, t_ns: int, x_m: float, y_m: float, phi_rad: float) -> None:
+        drawing = self._drawing
+        if drawing is None:
+            return
+        self._truth_samples += 1
+        if (self._truth_samples - 1) % self._every:
+            return
+        entity = drawing.entity(self._stamp(t_ns), ENTITY_TRUTH, (x_m, y_m, phi_rad), TRUTH)
+        self._truth_scene.log(self._m.SceneUpdate(entities=[entity]), log_time=t_ns)
 
     def _log_change(self, t_ns: int, k: int, now: tuple[Any, Any, Any]) -> None:
         m = self._m
@@ -274,6 +335,7 @@ class Recording:
         """
         x, y, phi = pose_m_rad
         self._truth.log(self._pose_msg(t_ns, x, y, phi), log_time=t_ns)
+        self._draw_truth(t_ns, x, y, phi)
         if errors is not None:
             pos, head, speed, yaw = errors
             self._truth_errors.log({"tick": k, "row": row, "pos_err_m": pos,
@@ -286,6 +348,7 @@ class Recording:
         """The emulator's pose, body velocity [m/s, m/s, rad/s] and wheel speeds [rad/s]."""
         x, y, phi = pose_m_rad
         self._truth.log(self._pose_msg(t_ns, x, y, phi), log_time=t_ns)
+        self._draw_truth(t_ns, x, y, phi)
         vx, vy, omega = body
         self._truth_motion.log({"vx_m_s": vx, "vy_m_s": vy, "omega_rad_s": omega,
                                 "wheel_rad_s": list(wheel_rad_s)}, log_time=t_ns)
@@ -308,6 +371,6 @@ class Recording:
 
 
 def reference_of(tables: Any) -> dict[str, Sequence[float]]:
-    """The reference columns a :class:`Recording` needs, as lists of Python floats."""
+    """The reference and gain columns a :class:`Recording` needs, as lists of Python floats."""
     return {name: tables.column(name).astype(float).tolist()
-            for name in ("x_m", "y_m", "phi_rad")}
+            for name in ("x_m", "y_m", "phi_rad", "k1_1_s", "k2_1_s", "k3_1_s")}

@@ -31,7 +31,8 @@ TOPICS = {
     "/firmware/log": "foxglove.Log", "/firmware/wheels": "omr.Wheels",
     "/firmware/errors": "omr.ControllerErrors", "/firmware/counters": "omr.Counters",
     "/firmware/state": "omr.State", "/truth/errors": "omr.TrackingErrors",
-    "/can/frames": "omr.CanFrame"}
+    "/can/frames": "omr.CanFrame", "/robot/scene": "foxglove.SceneUpdate",
+    "/truth/scene": "foxglove.SceneUpdate", "/controller/gains": "omr.Gains"}
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 
 

@@ -57,7 +57,9 @@ def test_the_topics_have_foxglove_schemas(recorded: Any) -> None:
         "/firmware/log": "foxglove.Log", "/firmware/wheels": "omr.Wheels",
         "/firmware/errors": "omr.ControllerErrors", "/firmware/counters": "omr.Counters",
         "/firmware/state": "omr.State",
-        "/truth/errors": "omr.TrackingErrors", "/can/frames": "omr.CanFrame"}
+        "/truth/errors": "omr.TrackingErrors", "/can/frames": "omr.CanFrame",
+        "/robot/scene": "foxglove.SceneUpdate", "/truth/scene": "foxglove.SceneUpdate",
+        "/controller/gains": "omr.Gains"}
 
 
 def test_one_message_per_tick_one_period_apart(recorded: Any) -> None:
@@ -198,3 +200,84 @@ def test_an_unwritable_file_is_one_error_line(cli: Any, tmp_path: Path) -> None:
     assert len(errors) == 1, res.err
     assert errors[0].startswith("error: cannot record to this file (")
     assert errors[0].endswith(f"), --record {where}")
+
+
+def test_the_robot_is_drawn_at_its_pose_with_the_reference_as_a_ghost(recorded: Any) -> None:
+    """At 10 Hz every tick has a scene: the estimate, the ghost on running ticks, the truth."""
+    from omr_fw.config import Config
+    from tests.support.foxglove_pb import pose_in_frame, scene_entities
+
+    report, path = recorded
+    _, msgs = read(path)
+    scenes = msgs["/robot/scene"]
+    assert [t for t, _ in scenes] == [k * PERIOD_NS for k in range(report["ticks"])]
+    rows = {t: m["row"] for t, m in msgs["/firmware/errors"]}
+    poses = dict(msgs["/firmware/pose"])
+    refs = dict(msgs["/reference/pose"])
+    truths = dict(msgs["/truth/pose"])
+    robot = Config().robot
+    ghosts = 0
+    for t, data in scenes[:: max(1, len(scenes) // 25)] + scenes[-1:]:
+        entities = scene_entities(bytes(data))
+        assert set(entities) == ({"robot", "reference"} if rows[t] >= 0 else {"robot"}), t
+        me = entities["robot"]
+        assert (me.frame_id, me.stamp_ns) == ("world", t)
+        assert len(me.cubes) == 5                               # body, four wheels
+        assert len(me.arrows) == 1                              # the heading
+        (pose, size) = me.cubes[0]
+        assert size[:2] == (robot.wheelbase_m, robot.track_width_m)
+        assert pose == pytest.approx(pose_in_frame(bytes(poses[t])), abs=1e-12)
+        assert me.arrows[0] == pytest.approx(pose, abs=1e-12)
+        if "reference" in entities:
+            ghosts += 1
+            ghost = entities["reference"]
+            assert ghost.cubes[0][0] == pytest.approx(pose_in_frame(bytes(refs[t])), abs=1e-12)
+            assert max(ghost.cube_alphas) < 0.5 < min(me.cube_alphas)   # translucent
+    assert ghosts > 10
+    truth_scenes = msgs["/truth/scene"]
+    assert len(truth_scenes) == report["ticks"]
+    for t, data in truth_scenes[:: max(1, len(truth_scenes) // 10)]:
+        entities = scene_entities(bytes(data))
+        assert set(entities) == {"truth"}
+        assert entities["truth"].cubes[0][0] == pytest.approx(
+            pose_in_frame(bytes(truths[t])), abs=1e-12)
+
+
+def test_the_wheels_sit_at_the_corners_of_the_footprint(recorded: Any) -> None:
+    from omr_fw.config import Config
+    from tests.support.foxglove_pb import scene_entities
+
+    _, path = recorded
+    _, msgs = read(path)
+    robot = Config().robot
+    _, data = msgs["/robot/scene"][len(msgs["/robot/scene"]) // 3]
+    (x, y, phi), _ = scene_entities(bytes(data))["robot"].cubes[0]
+    corners = []
+    for (wx, wy, wphi), size in scene_entities(bytes(data))["robot"].cubes[1:]:
+        assert wphi == pytest.approx(phi, abs=1e-12)
+        assert size[0] == pytest.approx(2 * robot.wheel_radius_m)
+        c, s = math.cos(phi), math.sin(phi)
+        corners.append((round(c * (wx - x) + s * (wy - y), 9),
+                        round(-s * (wx - x) + c * (wy - y), 9)))
+    half_l, half_d = robot.wheelbase_m / 2, robot.track_width_m / 2
+    assert sorted(corners) == sorted((round(sx * half_l, 9), round(sy * half_d, 9))
+                                     for sx in (1, -1) for sy in (1, -1))
+
+
+def test_the_gains_are_the_tables_row(recorded: Any) -> None:
+    from omr_fw.bake import bake
+    from omr_fw.config import Config, replace
+
+    report, path = recorded
+    _, msgs = read(path)
+    tables = bake(replace(Config(), "controller", rate_hz=10.0))
+    rows = {t: m["row"] for t, m in msgs["/firmware/errors"]}
+    gains = msgs["/controller/gains"]
+    assert [t for t, _ in gains] == [t for t, r in sorted(rows.items()) if r >= 0]
+    assert len(gains) >= report["running_ticks"]
+    for t, g in gains:
+        r = rows[t]
+        assert (g["tick"], g["row"]) == (t // PERIOD_NS, r)
+        assert [g["k1_1_s"], g["k2_1_s"], g["k3_1_s"]] == [
+            float(tables.column(name)[r]) for name in ("k1_1_s", "k2_1_s", "k3_1_s")]
+    assert len({g["k1_1_s"] for _, g in gains}) > 10          # K(t) varies along the path

@@ -77,7 +77,8 @@ def test_the_firmwares_topics_one_period_apart_in_wall_time(cli: Any, tables_pat
         "/firmware/pose": "foxglove.PoseInFrame", "/reference/pose": "foxglove.PoseInFrame",
         "/reference/path": "foxglove.SceneUpdate", "/firmware/log": "foxglove.Log",
         "/firmware/wheels": "omr.Wheels", "/firmware/errors": "omr.ControllerErrors",
-        "/firmware/counters": "omr.Counters", "/firmware/state": "omr.State"}
+        "/firmware/counters": "omr.Counters", "/firmware/state": "omr.State",
+        "/robot/scene": "foxglove.SceneUpdate", "/controller/gains": "omr.Gains"}
     times = [t for t, _ in msgs["/firmware/pose"]]
     assert len(times) == written
     assert all((b - a) > 0 and (b - a) % PERIOD_NS == 0 for a, b in itertools.pairwise(times))
@@ -90,6 +91,23 @@ def test_the_firmwares_topics_one_period_apart_in_wall_time(cli: Any, tables_pat
     assert any(b"state RUNNING" in bytes(m) for _, m in msgs["/firmware/log"])
     rejected = int(re.search(r"received frames rejected (\d+)", stop)[1])  # type: ignore[index]
     assert msgs["/firmware/counters"][-1][1]["frames_rejected"] == rejected
+    # the scene and the gains at 25 Hz: every 4th tick of the 100 Hz loop, the same poses
+    from tests.support.foxglove_pb import pose_in_frame, scene_entities
+    tick_at = {t: m["tick"] for t, m in msgs["/firmware/wheels"]}
+    pose_at = dict(msgs["/firmware/pose"])
+    scene_ticks = [tick_at[t] for t, _ in msgs["/robot/scene"]]
+    assert scene_ticks == [k for k in ticks_recorded if k % 4 == 0]
+    for t, data in msgs["/robot/scene"]:
+        assert scene_entities(bytes(data))["robot"].cubes[0][0] == pytest.approx(
+            pose_in_frame(bytes(pose_at[t])), abs=1e-12)
+    gains = msgs["/controller/gains"]
+    assert gains
+    assert all(g["tick"] % 4 == 0 and g["row"] >= 0 for _, g in gains)
+    from omr_fw.tables import read_tables
+    table = read_tables(tables_path)
+    for _, g in gains:
+        assert [g["k1_1_s"], g["k2_1_s"], g["k3_1_s"]] == [
+            float(table.column(name)[g["row"]]) for name in ("k1_1_s", "k2_1_s", "k3_1_s")]
 
 
 class _Blocked:

@@ -10,6 +10,7 @@ import itertools
 import json
 import threading
 import uuid
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -19,6 +20,7 @@ from mcap.reader import make_reader
 
 from hil.cli import main
 from tests.hil.test_cli import _drive
+from tests.support.foxglove_pb import pose_in_frame, scene_entities
 
 
 def test_emulate_records_the_truth_as_the_truth_log_has_it(
@@ -45,7 +47,8 @@ def test_emulate_records_the_truth_as_the_truth_log_has_it(
             assert schema is not None
             schemas[ch.topic] = schema.name
             got.setdefault(ch.topic, []).append((message.log_time, message.data))
-    assert schemas == {"/truth/pose": "foxglove.PoseInFrame", "/truth/motion": "omr.TruthMotion"}
+    assert schemas == {"/truth/pose": "foxglove.PoseInFrame", "/truth/motion": "omr.TruthMotion",
+                       "/truth/scene": "foxglove.SceneUpdate", "/can/frames": "omr.CanFrame"}
     times = [t for t, _ in got["/truth/motion"]]
     assert times == [round(r[0] * 1e9) for r in rows]
     assert [t for t, _ in got["/truth/pose"]] == times
@@ -55,6 +58,25 @@ def test_emulate_records_the_truth_as_the_truth_log_has_it(
         assert [m["vx_m_s"], m["vy_m_s"], m["omega_rad_s"], *m["wheel_rad_s"]] == \
             pytest.approx(r[4:], rel=1e-8, abs=1e-12)
     assert max(json.loads(d)["wheel_rad_s"][0] for _, d in got["/truth/motion"]) > 1.0
+    # every frame through the emulator: the driver's commands and its own feedback
+    frames = [json.loads(d) for _, d in got["/can/frames"]]
+    senders = Counter(f["sender"] for f in frames)
+    stats = dict(line.split(": ", 1) for line in out.out.splitlines() if ": " in line)
+    assert senders["Firmware"] == int(stats["cmd_frames_received"]) > 0
+    assert sum(senders.values()) - senders["Firmware"] == int(stats["frames_sent"]) > 0
+    assert all(set(f) == {"id", "extended", "dlc", "data", "sender"} for f in frames)
+    stamps = [t for t, _ in got["/can/frames"]]
+    assert stamps == sorted(stamps)
+    assert stamps[-1] <= times[-1] + 10_000_000
+    # the robot drawn at the true pose, every 4th sample (25 Hz)
+    poses = dict(got["/truth/pose"])
+    scenes = got["/truth/scene"]
+    assert [t for t, _ in scenes] == times[::4]
+    for t, data in scenes:
+        entities = scene_entities(data)
+        assert set(entities) == {"truth"}
+        assert entities["truth"].cubes[0][0] == pytest.approx(pose_in_frame(poses[t]),
+                                                              abs=1e-12)
 
 
 def test_record_without_the_extra_is_one_error_line(

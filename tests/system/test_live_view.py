@@ -232,6 +232,11 @@ def test_the_layout_reads_only_topics_and_fields_that_are_sent(live: Any) -> Non
     shown = set(layout["configById"]["3D!path"]["topics"])
     shown.add(layout["configById"]["Log!log"]["topicToRender"])
     assert shown <= set(TOPICS)
+    assert {"/robot/scene", "/truth/scene"} <= shown          # the robot drawn, and the truth
+    assert {TOPICS[t] for t in shown if t.endswith("/scene")} == {"foxglove.SceneUpdate"}
+    assert all(got[t] for t in layout["configById"]["3D!path"]["topics"])
+    gains = [s["value"] for s in layout["configById"]["Plot!gains"]["paths"]]
+    assert gains == [f"/controller/gains.k{i}_1_s" for i in (1, 2, 3)]
     assert len(paths) > 10
     for path in paths:
         topic, _, field = path.partition(".")

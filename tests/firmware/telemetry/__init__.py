@@ -1,0 +1,1 @@
+"""Tests of omr_fw/telemetry/: recordings, the live view, the scene."""

@@ -109,3 +109,13 @@ def test_foxglove_without_the_extra_is_one_error_line(
     assert code != 0
     assert [line for line in err.splitlines() if line.startswith("error:")] == [
         "error: recording needs the Foxglove SDK: pip install 'omr-fw[telemetry]', --foxglove"]
+
+
+def test_a_bad_address_is_one_error_line(capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["emulate", "-i", "virtual", "--bus", f"x-{uuid.uuid4().hex}", "--duration",
+                 "0.1", "--foxglove", "localhost"])
+    err = capsys.readouterr().err
+    assert code != 0
+    assert [line for line in err.splitlines() if line.startswith("error:")] == [
+        "error: not ADDR:PORT (for example 127.0.0.1:8765), --foxglove localhost"]
+    assert "omr-hil: emulating" not in err

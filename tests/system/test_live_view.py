@@ -31,7 +31,8 @@ TOPICS = {
     "/firmware/log": "foxglove.Log", "/firmware/wheels": "omr.Wheels",
     "/firmware/errors": "omr.ControllerErrors", "/firmware/counters": "omr.Counters",
     "/firmware/state": "omr.State", "/truth/errors": "omr.TrackingErrors",
-    "/can/frames": "omr.CanFrame"}
+    "/can/frames": "omr.CanFrame", "/robot/scene": "foxglove.SceneUpdate",
+    "/truth/scene": "foxglove.SceneUpdate", "/controller/gains": "omr.Gains"}
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 
 
@@ -231,6 +232,11 @@ def test_the_layout_reads_only_topics_and_fields_that_are_sent(live: Any) -> Non
     shown = set(layout["configById"]["3D!path"]["topics"])
     shown.add(layout["configById"]["Log!log"]["topicToRender"])
     assert shown <= set(TOPICS)
+    assert {"/robot/scene", "/truth/scene"} <= shown          # the robot drawn, and the truth
+    assert {TOPICS[t] for t in shown if t.endswith("/scene")} == {"foxglove.SceneUpdate"}
+    assert all(got[t] for t in layout["configById"]["3D!path"]["topics"])
+    gains = [s["value"] for s in layout["configById"]["Plot!gains"]["paths"]]
+    assert gains == [f"/controller/gains.k{i}_1_s" for i in (1, 2, 3)]
     assert len(paths) > 10
     for path in paths:
         topic, _, field = path.partition(".")

@@ -202,9 +202,12 @@ def _show(args: argparse.Namespace) -> int:
     print("\n".join(out))
     if args.plot:
         from omr_fw.path_plot import plot_path
+        from omr_fw.revision import figure_title
 
+        title = figure_title(design=cfg.controller.design, plant=None,
+                             rate_hz=cfg.controller.rate_hz)
         try:
-            plot_path(args.plot, path, arc, bends, tables)
+            plot_path(args.plot, path, arc, bends, tables, title=title)
         except OSError as exc:
             raise UsageError(f"cannot write the plot ({exc.strerror})", args.plot) from None
         print(f"wrote {args.plot}")

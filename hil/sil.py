@@ -62,8 +62,9 @@ from omr_fw.config import Config
 from omr_fw.errors import ConfigError, UsageError
 from omr_fw.protocol.dbc import dbc_sha256_of, load_dbc_for, source_cycles
 from omr_fw.protocol.motor_link import motor_link_class
+from omr_fw.runtime import blackbox as bb
 from omr_fw.runtime.firmware import Firmware
-from omr_fw.runtime.states import Refusal, State
+from omr_fw.runtime.states import Fault, Refusal, State
 from omr_fw.runtime.status import FirmwareStatus
 from omr_fw.tables import Tables
 
@@ -138,9 +139,30 @@ class _TappedBus(_HashingBus):
         super().send(msg, timeout)
 
 
+@dataclass(frozen=True)
+class PoseMark:
+    """A moment of a run for the path figure: where the robot truly was, and what happened.
+
+    ``t_s`` is simulated time from tick 0 (the time base of the report's ``fault_at_s`` and
+    ``injected_at_s``), not the mission time of :attr:`Series.t_s`.
+    """
+
+    t_s: float
+    x_m: float
+    y_m: float
+    label: str
+
+
 @dataclass
 class Series:
-    """Per-tick signals of the running phase, for plots (filled only when asked)."""
+    """Per-tick signals of the running phase, for plots (filled only when asked).
+
+    Wheel speeds are at the wheel [rad/s], whatever the gear: ``wheel_cmd_rad_s`` as the
+    controller commands them, ``wheel_fb_rad_s`` as the firmware's motor link reports the
+    feedback (converted from the motor's units), ``wheel_rad_s`` the plant's truth. The marks
+    cover the whole run: each fault the firmware latched (entering Fault or EmergencyStop,
+    labelled with the fault's name) and each injection's start (labelled with its name).
+    """
 
     t_s: list[float] = field(default_factory=list)
     x_m: list[float] = field(default_factory=list)
@@ -156,8 +178,11 @@ class Series:
     pos_err_m: list[float] = field(default_factory=list)
     heading_err_deg: list[float] = field(default_factory=list)
     wheel_cmd_rad_s: list[tuple[float, float, float, float]] = field(default_factory=list)
+    wheel_fb_rad_s: list[tuple[float, float, float, float]] = field(default_factory=list)
     wheel_rad_s: list[tuple[float, float, float, float]] = field(default_factory=list)
     k_1_s: list[tuple[float, float, float]] = field(default_factory=list)
+    fault_marks: list[PoseMark] = field(default_factory=list)
+    injection_marks: list[PoseMark] = field(default_factory=list)
 
 
 @dataclass
@@ -664,6 +689,7 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
         injections = rig.runner.injections
         trackers: list[FaultTracker | None] = [None] * len(injections)
         series = Series() if record_series else None
+        bb_row = fw.blackbox.new_row()
         if instrument is not None:
             instrument(rig)
         wall0 = time.perf_counter()
@@ -686,6 +712,9 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             for i in rig.step(k):
                 trackers[i] = FaultTracker(rig, injections[i], k, ctx, before=before,
                                            index=i)
+                if series is not None:
+                    series.injection_marks.append(_mark(emu, k * period_s, injections[i].name))
+            was_stopped = before.state in (State.FAULT, State.EMERGENCY_STOP)
             st = before = fw.status()
             for tracker in trackers:
                 if tracker is not None:
@@ -695,14 +724,21 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             state = st.state
             if state == State.FINISHED:
                 finished = True
-            elif fault_tick is None and state in (State.FAULT, State.EMERGENCY_STOP):
-                fault_tick = k
+            elif state in (State.FAULT, State.EMERGENCY_STOP):
+                if fault_tick is None:
+                    fault_tick = k
+                if series is not None and not was_stopped:
+                    series.fault_marks.append(_mark(
+                        emu, k * period_s, st.fault.name.lower() if st.fault != Fault.NONE
+                        else state.name.lower()))
             if state == State.RUNNING:
                 if not was_running:
                     stats.start_tick = k
                 was_running = True
                 left_tick = None
                 _measure(stats, series, st, emu, rig.cols, period_s=period_s)
+                if series is not None:
+                    series.wheel_fb_rad_s.append(_feedback_rad_s(fw, bb_row))
             elif was_running:
                 if left_tick is None:
                     left_tick = k
@@ -835,6 +871,19 @@ def _measure(st: _Stats, series: Series | None, fw: FirmwareStatus, emu: AnyEmul
         series.wheel_cmd_rad_s.append((c[0], c[1], c[2], c[3]))
         series.wheel_rad_s.append(emu.truth.wheel_rad_s)
         series.k_1_s.append((cols["k1_1_s"][row], cols["k2_1_s"][row], cols["k3_1_s"][row]))
+
+
+def _mark(emu: AnyEmulator, t_s: float, label: str) -> PoseMark:
+    """The robot's true position now, marked with ``label``."""
+    x, y, _phi, _vx, _vy, _omega = emu.pose_and_velocity()
+    return PoseMark(t_s=round(t_s, 9), x_m=x, y_m=y, label=label)
+
+
+def _feedback_rad_s(fw: Firmware, row: Any) -> tuple[float, float, float, float]:
+    """The wheel feedback the firmware used in its last tick (its black-box row) [rad/s]."""
+    if not fw.blackbox.latest_into(row):
+        return (math.nan, math.nan, math.nan, math.nan)
+    return (row[bb.FB_W1], row[bb.FB_W2], row[bb.FB_W3], row[bb.FB_W4])
 
 
 def _stop_speed(emu: AnyEmulator) -> float:

@@ -137,9 +137,10 @@ def _sim(args: argparse.Namespace) -> int:
         print(f"recorded the run to {args.record}", file=sys.stderr)
     report = result.report
     if args.plot and result.series is not None:
-        from hil.plots import write_plots
+        from hil.plots import run_context, write_plots
 
-        written = write_plots(result.series, args.plot)
+        written = write_plots(result.series, args.plot,
+                              run_context(cfg, tables, str(args.plant)))
         print(f"wrote {len(written)} figures to {args.plot}", file=sys.stderr)
     if args.json:
         print(json.dumps(report, sort_keys=True))

@@ -27,10 +27,13 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from omr_fw.config import Config, effective, replace
 from omr_fw.errors import OmrError, UsageError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 #: Criterion name -> SIL report key (all minimised).
 CRITERIA: dict[str, str] = {
@@ -238,17 +241,32 @@ def _fmt_opt(v: float | None) -> str:
     return "the design's" if v is None else f"{v:g}"
 
 
-def write_plot(result: dict[str, Any], path: str | Path) -> Path:
-    """One PNG: the criterion against each sweep's parameter (matplotlib, imported here)."""
-    import matplotlib as mpl  # noqa: PLC0415 (optional extra, lazily)
+#: Axis label of each swept parameter, with its unit.
+PARAMETER_LABELS = {"zeta": "damping ratio ζ [1]", "g": "gain g [1/m²]",
+                    "omega_n_floor_1_s": "ωn floor [1/s]"}
+#: Axis label of each criterion's report key and the scale from the key's unit to the label's.
+CRITERION_LABELS: dict[str, tuple[str, float]] = {
+    "max_pos_err_m": ("max position error [cm]", 100.0),
+    "rms_pos_err_m": ("RMS position error [cm]", 100.0),
+    "max_heading_err_deg": ("max heading error [deg]", 1.0),
+    "rms_heading_err_deg": ("RMS heading error [deg]", 1.0),
+}
 
-    mpl.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+def tune_figure(result: dict[str, Any]) -> Figure:
+    """The criterion against each sweep's parameter, one panel a sweep (matplotlib).
+
+    Each axis names the unit it shows; the title names design, plant, rate and revision.
+    """
+    from matplotlib.figure import Figure  # noqa: PLC0415 (optional extra, lazily)
+
+    from omr_fw.revision import figure_title  # noqa: PLC0415
 
     sweeps = result["sweeps"]
     key = result["criterion_key"]
-    scale, unit = (100.0, "cm") if key.endswith("_m") else (1.0, "deg")
-    fig, axes = plt.subplots(1, len(sweeps), figsize=(4.5 * len(sweeps), 3.6), squeeze=False)
+    ylabel, scale = CRITERION_LABELS[key]
+    fig = Figure(figsize=(4.5 * len(sweeps), 3.9))
+    axes = fig.subplots(1, len(sweeps), squeeze=False)
     for ax, s in zip(axes[0], sweeps, strict=True):
         rows = [r for r in s["points"] if r.get(key) is not None]
         xs = [r[s["parameter"]] for r in rows]
@@ -257,17 +275,21 @@ def write_plot(result: dict[str, Any], path: str | Path) -> Path:
         if paper is not None:
             ax.axvline(paper, color="tab:red", ls="--", lw=1, label="paper's choice")
             ax.legend()
-        ax.set(xlabel=s["parameter"], ylabel=f"{key} [{unit}]",
+        ax.set(xlabel=PARAMETER_LABELS[s["parameter"]], ylabel=ylabel,
                title=f"{s['name']} sweep")
         ax.grid(visible=True, alpha=0.3)
-    fig.suptitle(f"plant {result['plant']}, {result['rate_hz']:g} Hz, "
-                 f"{result['design']} design")
+    fig.suptitle(figure_title(design=result["design"], plant=result["plant"],
+                              rate_hz=result["rate_hz"]), fontsize=9)
     fig.tight_layout()
+    return fig
+
+
+def write_plot(result: dict[str, Any], path: str | Path) -> Path:
+    """One PNG of :func:`tune_figure`; returns its path."""
     out = Path(path)
     if out.parent and not out.parent.exists():
         out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    tune_figure(result).savefig(out, dpi=110)
     return out
 
 

@@ -11,11 +11,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from hil import tuning
 from hil.plant_config import IDEAL
 from omr_fw.config import load_config
+from tests.support.figures import suptitle
 
 COARSE = ("tune", "--plant", "ideal", "--rate", "10", "--zetas", "0.01,0.19,0.99",
           "--gs", "1e-5,3e-5", "--workers", "1")
@@ -78,6 +80,24 @@ def test_plot_writes_a_png(coarse, tmp_path: Path) -> None:
     pytest.importorskip("matplotlib")
     out = tuning.write_plot(coarse, tmp_path / "tune.png")
     assert out.stat().st_size > 10_000
+
+
+def test_plot_axes_name_their_units_and_the_title_the_run(coarse) -> None:
+    pytest.importorskip("matplotlib")
+    from omr_fw.revision import revision
+
+    fig = tuning.tune_figure(coarse)
+    assert suptitle(fig) == f"paper design, plant ideal, 10 Hz, {revision()}"
+    zeta, g = fig.axes
+    assert (zeta.get_xlabel(), g.get_xlabel()) == ("damping ratio ζ [1]", "gain g [1/m²]")
+    assert zeta.get_ylabel() == g.get_ylabel() == "max position error [cm]"
+    # The points are drawn in the unit the label names: centimetres, not the report's metres.
+    (line, *_) = zeta.get_lines()
+    np.testing.assert_allclose(np.asarray(line.get_xdata(), float), [0.01, 0.19, 0.99])
+    np.testing.assert_allclose(np.asarray(line.get_ydata(), float),
+                               [100 * p["max_pos_err_m"] for p in coarse["sweeps"][0]["points"]])
+    heading = tuning.tune_figure({**coarse, "criterion_key": "rms_heading_err_deg"})
+    assert heading.axes[0].get_ylabel() == "RMS heading error [deg]"
 
 
 def test_plot_without_matplotlib_says_how_to_install(cli, monkeypatch) -> None:

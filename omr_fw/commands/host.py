@@ -23,6 +23,7 @@ from omr_fw.busio import BusSettings, open_settings, resolve_bus
 from omr_fw.commands._common import add_bus_args, add_config_args, check_seconds, config_from_args
 from omr_fw.commands._host_drive import add_drive_parser
 from omr_fw.commands._host_hold import add_hold_parser
+from omr_fw.commands._host_watch_plot import add_plot_args, open_watch_plot
 from omr_fw.errors import BusError, UsageError
 from omr_fw.protocol.codec import build_codecs
 from omr_fw.protocol.dbc import dbc_version, load_dbc_for
@@ -78,6 +79,7 @@ def add_subparser(subparsers: Any) -> None:
     watch.add_argument("--count", type=int, metavar="N", help="stop after N frames")
     watch.add_argument("--timeout", type=float, metavar="S",
                        help="fail when no FwStatus/FwTelemetry frame arrives for S seconds")
+    add_plot_args(watch)
     watch.set_defaults(func=_watch)
 
 
@@ -131,11 +133,14 @@ def _watch(args: argparse.Namespace) -> int:
     settings, db = bus_and_dbc_of(args)
     rx = FirmwareStatusReceiver(db, build_codecs(db))
     ours = dbc_version(db)
+    plot = open_watch_plot(args, time.monotonic)
     bus = open_settings(settings)
     try:
         lines = 0
         last_rx = time.monotonic()
         while args.count is None or lines < args.count:
+            if plot is not None and not plot.redraw_if_due():
+                break
             msg = bus.recv(timeout=RECV_POLL_S)
             now = time.monotonic()
             if msg is None or msg.arbitration_id not in rx.frame_ids or msg.is_extended_id \
@@ -147,9 +152,13 @@ def _watch(args: argparse.Namespace) -> int:
             last_rx = now
             status = rx.accept(msg.arbitration_id, msg.data, lines)
             print(_line(rx, status, ours), flush=True)
+            if plot is not None and not status:
+                plot.frame(rx.last_name, rx.values[rx.last_name], rx.label)
             lines += 1
     finally:
         bus.shutdown()
+        if plot is not None:
+            plot.close()
     return 0
 
 

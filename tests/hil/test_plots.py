@@ -126,18 +126,34 @@ def test_every_figure_is_titled_with_design_plant_rate_and_revision(faulted,
 
 def test_sim_plot_titles_its_figures_from_the_command_line(cli, tmp_path: Path,
                                                            monkeypatch) -> None:
-    seen: list[str] = []
+    seen: list[tuple[Any, Any]] = []
     real = plots.write_plots
 
     def keep(series, directory, ctx):
-        seen.append(ctx.title)
+        seen.append((series, ctx))
         return real(series, directory, ctx)
 
     monkeypatch.setattr(plots, "write_plots", keep)
     res = cli("sim", "--plant", "ideal", "--rate", "10", "--design", "paper", "--plot",
               str(tmp_path))
     assert res.code == 0, res.err
-    assert seen == [f"paper design, plant ideal, 10 Hz, {revision()}"]
+    ((series, ctx),) = seen
+    assert ctx.title == f"paper design, plant ideal, 10 Hz, {revision()}"
+    # A finished mission: the robot's heading arrows stand at the rows the reference's do.
+    ax = plots.path_figure(series, ctx).axes[0]
+    (ref_arrows,) = by_gid(ax, "heading")
+    (act_arrows,) = by_gid(ax, "heading-actual")
+    assert len(series.t_s) == len(ctx.reference)
+    assert len(ref_arrows.X) == len(act_arrows.X) == 24
+    x_m, y_m = np.asarray(series.x_m), np.asarray(series.y_m)
+    for i in range(24):
+        # The row of the i-th actual arrow (the pose it stands on; the path may be closed, so
+        # the rows are found from the actual poses, which never repeat exactly) ...
+        (rows,) = np.nonzero(np.hypot(x_m - act_arrows.X[i], y_m - act_arrows.Y[i]) < 1e-9)
+        assert len(rows) >= 1
+        # ... is the row the i-th reference arrow stands on.
+        assert any(np.hypot(*(ctx.reference[k, :2] - (ref_arrows.X[i], ref_arrows.Y[i])))
+                   < 1e-9 for k in rows), i
 
 
 def test_wheels_are_in_rad_s_at_the_wheel_whatever_the_gear() -> None:

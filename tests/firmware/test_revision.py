@@ -28,9 +28,14 @@ def fresh_cache() -> Iterator[None]:
     revision._revision.cache_clear()
 
 
+#: A committer and no signing, whatever the machine's git configuration says.
+IDENTITY = ("-c", "user.name=t", "-c", "user.email=t@example.invalid", "-c",
+            "commit.gpgsign=false", "-c", "tag.gpgsign=false")
+
+
 def git(root: Path, *args: str) -> str:
-    return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True,
-                          check=True).stdout.strip()
+    return subprocess.run(["git", "-C", str(root), *IDENTITY, *args], capture_output=True,
+                          text=True, check=True).stdout.strip()
 
 
 @pytest.fixture
@@ -40,8 +45,7 @@ def checkout(tmp_path: Path) -> Path:
     git(root, "init", "-q")
     (root / "a.txt").write_text("a\n")
     git(root, "add", "a.txt")
-    git(root, "-c", "user.name=t", "-c", "user.email=t@example.invalid", "commit", "-q",
-        "-m", "one")
+    git(root, "commit", "-q", "-m", "one")
     return root
 
 
@@ -56,8 +60,7 @@ def test_a_checkout_names_its_commit_and_whether_it_is_dirty(checkout: Path) -> 
 
 @needs_git
 def test_a_tag_is_described(checkout: Path) -> None:
-    git(checkout, "-c", "user.name=t", "-c", "user.email=t@example.invalid", "tag", "-a",
-        "v9.9", "-m", "release")
+    git(checkout, "tag", "-a", "v9.9", "-m", "release")
     assert revision.revision(checkout) == "v9.9"
 
 

@@ -191,6 +191,8 @@ class _Drawing:
     """The matplotlib side: one axes, artists updated in place from a :class:`WatchTrack`."""
 
     def __init__(self, track: WatchTrack, *, window: bool) -> None:
+        from omr_fw.revision import revision
+
         self.track = track
         self._shown = False
         if window:
@@ -206,8 +208,6 @@ class _Drawing:
         ax = self.ax = self.fig.add_subplot()
         ax.set(xlabel="x [m]", ylabel="y [m]", aspect="equal")
         ax.grid(visible=True, alpha=0.3)
-        from omr_fw.revision import revision
-
         known = f"{track.configured}, " if track.configured else ""
         self.fig.suptitle(f"omr-fw host watch: pose track (FwPose), {known}{revision()}",
                           fontsize=9)

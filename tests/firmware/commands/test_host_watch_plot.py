@@ -235,6 +235,20 @@ def test_the_plot_tells_the_schedule_how_long_it_drew(monkeypatch: pytest.Monkey
     np.testing.assert_allclose(gaps, 2.0, atol=0.002)
 
 
+@pytest.mark.filterwarnings("ignore:FigureCanvasAgg is non-interactive")
+def test_closing_the_window_ends_the_watch() -> None:
+    # The window form's bookkeeping through pyplot, on Agg (no display here): a window the
+    # user closed makes the next redraw say so, and the watch loop ends on it.
+    plt = pytest.importorskip("matplotlib.pyplot")
+    plot = watch_plot.WatchPlot(WatchTrack(), None, 0.2, lambda: 0.0)
+    plot.track.add_pose(1.0, 2.0, 0.5)
+    assert plot.redraw() is True
+    assert plt.fignum_exists(plot._drawing.fig.number)
+    plt.close(plot._drawing.fig)
+    assert plot.redraw() is False
+    plot.close()
+
+
 def test_the_track_keeps_the_last_hour_of_poses() -> None:
     track = WatchTrack()
     for k in range(watch_plot.MAX_TRACK_POSES + 10):

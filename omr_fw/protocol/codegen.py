@@ -361,13 +361,20 @@ def _signal_lines(layout: MessageLayout, ind: str, what: str) -> list[str]:
         sign = "signed" if doc.signed else "unsigned"
         allowed = dec[9]
         span = f"[{_num(enc[4])}, {_num(enc[5])}]"
-        if allowed is not None:
-            span += f", value table {{{', '.join(str(a) for a in sorted(allowed))}}}"
+        table = ("" if allowed is None else
+                 f"value table {{{', '.join(str(a) for a in sorted(allowed))}}}")
         bits = f"{doc.start}|{doc.length} {order} {sign}"
         head = f"{ind}- ``{what}[{enc[0]}]`` {_doc_text(doc.name)}{unit}: {bits},"
         tail = f"scale {_num(enc[8])}, offset {_num(enc[7])}, {span}"
+        if table:
+            tail += f", {table}"
         one = f"{head} {tail}"
-        lines += [one] if len(one) <= _LINE_LIMIT else [head, f"{ind}  {tail}"]
+        if len(one) <= _LINE_LIMIT:
+            lines.append(one)
+        elif len(f"{ind}  {tail}") <= _LINE_LIMIT or not table:
+            lines += [head, f"{ind}  {tail}"]
+        else:   # a long value table gets a line of its own
+            lines += [head, f"{ind}  {tail[:-len(table) - 2]},", f"{ind}  {table}"]
     return lines
 
 

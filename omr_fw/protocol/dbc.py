@@ -28,9 +28,9 @@ from omr_fw.errors import ConfigError, ProtocolError
 from omr_fw.files import TEXT_FILE_CAP_BYTES, read_regular_file
 
 #: The protocol version this firmware speaks (the DBC's ``OmrDbcVersion`` attribute).
-SUPPORTED_DBC_VERSION = 3
+SUPPORTED_DBC_VERSION = 4
 #: SHA-256 of the shipped ``dbc/omr.dbc``: a protocol change updates it in the same commit.
-SHIPPED_DBC_SHA256 = "2a990cb13c08678a68001416a5639a8fda4c6b9f8e3b1d22d47c83be21e052e1"
+SHIPPED_DBC_SHA256 = "3c6697a3219294710c77b767d5de15fbd40842e523b25d7a74c71247ed3cd2cd"
 _SHA256_HEX = re.compile(r"[0-9a-f]{64}")
 #: Attribute of a loaded database that carries its :class:`DbcIdentity`.
 _IDENTITY_ATTR = "omr_identity"

@@ -46,6 +46,21 @@ Rules:
   the paused row's reference); Resume anywhere else is refused NotPaused. Stop in PAUSED
   aborts the mission (STOPPING -> IDLE; the next Start begins at row 0). Faults, EmergencyStop
   and the host deadman act in PAUSED as in RUNNING.
+* A stop that waits for the host (a waypoint ``[x, y, "host"]``): RUNNING reaching that row
+  (``at_host_stop``) -> WAITING_AT_STOP, which holds like PAUSED (wheels ramped to zero, motors
+  enabled, the row frozen) for as long as it takes. Its own state rather than PAUSED, so a host
+  watching FwStatus can tell a mission that waits for it by design from one an operator paused;
+  the same Resume goes on from the row (refused as from PAUSED), Stop aborts, and faults,
+  EmergencyStop and the host deadman act as in RUNNING (a heartbeat timeout faults it with the
+  wheels already at zero: it never moves it).
+* Go to start (``[go_to_start] enabled``): GoToStart is judged in IDLE and FINISHED: refused
+  GoToStartOff when it is not enabled, NeedsAbsolutePose without a pose source (odometry cannot
+  know where the start is from where it stands), then as a Start (FaultLatched, NotIdle,
+  TooSoonAfterReset, NoPose, NoFeedback), and StartTooFar when the start is farther than
+  ``[go_to_start] max_distance_m`` (``start_too_far``). ARMED then leads to GOING_TO_START,
+  which drives to the start pose (:mod:`omr_fw.runtime.go_to_start`); once there
+  (``arrived``) -> STOPPING -> IDLE, ready for a Start. Stop and Pause interrupt it (STOPPING
+  -> IDLE); faults, EmergencyStop and the host deadman act as in every motion state.
 """
 
 from __future__ import annotations
@@ -66,6 +81,8 @@ class State(IntEnum):
     EMERGENCY_STOP = 6
     VELOCITY = 7
     PAUSED = 8
+    GOING_TO_START = 9
+    WAITING_AT_STOP = 10
 
 
 class Fault(IntEnum):
@@ -101,6 +118,9 @@ class Refusal(IntEnum):
     NOT_PAUSED = 9
     FAR_FROM_PATH = 10
     STILL_MOVING = 11
+    START_TOO_FAR = 12
+    GO_TO_START_OFF = 13
+    NEEDS_ABSOLUTE_POSE = 14
 
 
 class Command(IntEnum):
@@ -115,10 +135,11 @@ class Command(IntEnum):
     START_AT_START_POSE = 6
     PAUSE = 7
     RESUME = 8
+    GO_TO_START = 9
 
 
 MOTION_STATES = frozenset({State.ARMED, State.RUNNING, State.STOPPING, State.VELOCITY,
-                           State.PAUSED})
+                           State.PAUSED, State.GOING_TO_START, State.WAITING_AT_STOP})
 
 # Module-level aliases of the members the per-tick code compares against: one global lookup
 # each instead of an attribute lookup on the enum class. Each alias is the member itself, so
@@ -127,6 +148,8 @@ _IDLE, _ARMED, _RUNNING, _FINISHED, _STOPPING, _FAULT, _ESTOP = (
     State.IDLE, State.ARMED, State.RUNNING, State.FINISHED, State.STOPPING, State.FAULT,
     State.EMERGENCY_STOP)
 _VELOCITY, _PAUSED = State.VELOCITY, State.PAUSED
+_GOING, _WAITING = State.GOING_TO_START, State.WAITING_AT_STOP
+_HOLDING_STATES = (State.PAUSED, State.WAITING_AT_STOP)
 _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
 _RESETTABLE_STATES = (State.FAULT, State.EMERGENCY_STOP, State.FINISHED)
@@ -134,6 +157,7 @@ _CMD_START, _CMD_STOP, _CMD_ESTOP, _CMD_RESET, _CMD_START_AT = (
     Command.START, Command.STOP, Command.EMERGENCY_STOP, Command.RESET,
     Command.START_AT_START_POSE)
 _CMD_PAUSE, _CMD_RESUME, _CMD_NONE = Command.PAUSE, Command.RESUME, Command.NONE
+_CMD_GO_TO_START = Command.GO_TO_START
 _NO_FAULT = Fault.NONE
 
 
@@ -161,6 +185,13 @@ class TickInputs:
     velocity_stale: bool = False
     #: With a Resume: the pose is within the start tolerances of the paused row's reference.
     near_resume: bool = False
+    #: RUNNING reached a row where the mission waits for the host.
+    at_host_stop: bool = False
+    #: With a GoToStart: the pose is farther from the start than ``[go_to_start]
+    #: max_distance_m``.
+    start_too_far: bool = False
+    #: In GOING_TO_START: the robot stands at the start pose (the go-to-start law's verdict).
+    arrived: bool = False
 
 
 class FaultEvidence:
@@ -226,13 +257,17 @@ class StateMachine:
     """Transitions of :class:`State` (see the module docstring); ``step`` once per tick."""
 
     def __init__(self, arming_timeout_ticks: int, *, fault_hold_ticks: int = 0,
-                 start_after_reset_ticks: int = 0) -> None:
+                 start_after_reset_ticks: int = 0, go_to_start: bool = False,
+                 absolute_pose: bool = True) -> None:
         """``arming_timeout_ticks``: how long ARMED waits for the motors to report Enabled.
 
         ``fault_hold_ticks`` / ``start_after_reset_ticks``: the person-in-the-loop delays of
         the module docstring, in steps (one step per executed tick: a tick the loop skipped
-        makes them longer in time, never shorter).
+        makes them longer in time, never shorter). ``go_to_start``: ``[go_to_start] enabled``;
+        ``absolute_pose``: the pose source is not odometry (both fixed by the configuration).
         """
+        self.go_to_start = go_to_start
+        self.absolute_pose = absolute_pose
         self.state = State.IDLE
         self.fault = Fault.NONE
         self.refusal = Refusal.NONE
@@ -250,6 +285,10 @@ class StateMachine:
         self.entered_velocity = False
         #: The ARMED state arms for velocity mode, not for the mission.
         self.arming_velocity = False
+        #: The ARMED state arms for go-to-start.
+        self.arming_go_to_start = False
+        #: GOING_TO_START was entered in this step.
+        self.entered_going = False
         #: RUNNING was re-entered from PAUSED in this step (the same row goes on).
         self.resumed = False
         self.changed = False
@@ -259,6 +298,7 @@ class StateMachine:
         before = state = self.state
         self.entered_running = False
         self.entered_velocity = False
+        self.entered_going = False
         self.resumed = False
         self._step += 1
         cmd = inp.command
@@ -288,13 +328,17 @@ class StateMachine:
         elif cmd == _CMD_STOP:
             if state == _ARMED:
                 self.state = _IDLE
-            elif state in (_RUNNING, _VELOCITY, _PAUSED):
+            elif state in (_RUNNING, _VELOCITY, _PAUSED, _GOING, _WAITING):
                 self.state = _STOPPING
         elif cmd == _CMD_PAUSE:
             if state == _RUNNING:
                 self.state = _PAUSED
+            elif state == _GOING:
+                self.state = _STOPPING
         elif cmd == _CMD_RESUME:
             self._resume(inp)
+        elif cmd == _CMD_GO_TO_START:
+            self._go_to_start(inp)
         elif inp.velocity_request and state == _IDLE:
             self._start_velocity(inp)
         self._advance(inp)
@@ -323,7 +367,7 @@ class StateMachine:
         return True
 
     def _resume(self, inp: TickInputs) -> None:
-        if self.state != _PAUSED:
+        if self.state not in _HOLDING_STATES:
             self.refusal = Refusal.NOT_PAUSED
         elif not inp.stopped:
             self.refusal = Refusal.STILL_MOVING
@@ -340,10 +384,26 @@ class StateMachine:
 
     def _start_velocity(self, inp: TickInputs) -> None:
         if not self._refused_entry(inp):
-            self.refusal = Refusal.NONE
-            self.state = _ARMED
-            self.arming_velocity = True
-            self._armed_ticks = 0
+            self._arm(velocity=True)
+
+    def _go_to_start(self, inp: TickInputs) -> None:
+        if not self.go_to_start:
+            self.refusal = Refusal.GO_TO_START_OFF
+        elif not self.absolute_pose:
+            self.refusal = Refusal.NEEDS_ABSOLUTE_POSE
+        elif self._refused_entry(inp):
+            return
+        elif inp.start_too_far:
+            self.refusal = Refusal.START_TOO_FAR
+        else:
+            self._arm(going=True)
+
+    def _arm(self, *, velocity: bool = False, going: bool = False) -> None:
+        self.refusal = Refusal.NONE
+        self.state = _ARMED
+        self.arming_velocity = velocity
+        self.arming_go_to_start = going
+        self._armed_ticks = 0
 
     def _start(self, inp: TickInputs) -> None:
         if self._refused_entry(inp):
@@ -353,10 +413,7 @@ class StateMachine:
         elif not inp.near_start:
             self.refusal = Refusal.FAR_FROM_START
         else:
-            self.refusal = Refusal.NONE
-            self.state = _ARMED
-            self.arming_velocity = False
-            self._armed_ticks = 0
+            self._arm()
 
     def _advance(self, inp: TickInputs) -> None:
         """Transitions that need no command: arming done, trajectory done, stop done."""
@@ -364,6 +421,11 @@ class StateMachine:
         if state == _RUNNING:
             if inp.trajectory_done:
                 self.state = _FINISHED
+            elif inp.at_host_stop:
+                self.state = _WAITING
+        elif state == _GOING:
+            if inp.arrived:
+                self.state = _STOPPING
         elif state == _VELOCITY:
             if inp.velocity_stale:
                 self.state = _STOPPING
@@ -374,6 +436,9 @@ class StateMachine:
                 if self.arming_velocity:
                     self.state = _VELOCITY
                     self.entered_velocity = True
+                elif self.arming_go_to_start:
+                    self.state = _GOING
+                    self.entered_going = True
                 else:
                     self.state = _RUNNING
                     self.entered_running = True

@@ -540,15 +540,15 @@ def test_throttling_is_skipped_off_a_pi_or_without_access(tmp_path: Path) -> Non
 # -- DBC, tables, bus load, config ---------------------------------------------------------------
 
 def test_dbc_of_another_protocol_version_fails(tmp_path: Path) -> None:
-    other = tmp_path / "v4.dbc"
-    other.write_text(default_dbc_path().read_text().replace('BA_ "OmrDbcVersion" 3;',
-                                                            'BA_ "OmrDbcVersion" 4;'))
+    other = tmp_path / "v5.dbc"
+    other.write_text(default_dbc_path().read_text().replace('BA_ "OmrDbcVersion" 4;',
+                                                            'BA_ "OmrDbcVersion" 5;'))
     r = d.check_dbc(machine(tmp_path), target(tmp_path, dbc_path=str(other)))
     assert r.status == d.FAIL
-    assert "OmrDbcVersion 4" in r.finding
+    assert "OmrDbcVersion 5" in r.finding
     r = d.check_dbc(machine(tmp_path), target(tmp_path))
     assert r.status == d.OK
-    assert "OmrDbcVersion 3" in r.finding
+    assert "OmrDbcVersion 4" in r.finding
 
 
 def test_missing_tables_say_how_to_bake_and_copy(tmp_path: Path) -> None:

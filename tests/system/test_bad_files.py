@@ -141,11 +141,11 @@ def test_a_dbc_without_a_required_message_is_refused(tmp_path: Path, frame_id: i
 
 
 def test_a_dbc_of_another_version_is_refused_with_both_versions(tmp_path: Path) -> None:
-    text = dbc_text().replace('BA_ "OmrDbcVersion" 3;', 'BA_ "OmrDbcVersion" 4;')
-    path = write(tmp_path, "v4.dbc", text.encode())
+    text = dbc_text().replace('BA_ "OmrDbcVersion" 4;', 'BA_ "OmrDbcVersion" 5;')
+    path = write(tmp_path, "v5.dbc", text.encode())
     with pytest.raises(ProtocolError) as exc:
         load_dbc(str(path))
-    assert exc.value.what == "DBC has OmrDbcVersion 4, this firmware speaks 3"
+    assert exc.value.what == "DBC has OmrDbcVersion 5, this firmware speaks 4"
     assert exc.value.where == str(path)
 
 

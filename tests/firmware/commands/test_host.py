@@ -144,13 +144,13 @@ def test_watch_prints_one_line_per_frame(cli: Cli, channel: str) -> None:
     bad.data[4] ^= 0xFF
     frames = [
         fw_frame("FwStatus", 0, Fw_State=2, Fw_FaultCode=0, Fw_StartRefusal=0,
-                 Fw_DbcVersion=3, Fw_Tick=1234),
+                 Fw_DbcVersion=4, Fw_Tick=1234),
         can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False),  # not ours
         fw_frame("FwTelemetry", 0, Fw_PosErr=0.0123, Fw_HeadingErr=-0.5, Fw_Progress=45.5,
                  Fw_Overruns=2),
         bad,
-        fw_frame("FwStatus", 1, Fw_State=5, Fw_FaultCode=2, Fw_StartRefusal=3,
-                 Fw_DbcVersion=3, Fw_Tick=1244),
+        fw_frame("FwStatus", 1, Fw_State=9, Fw_FaultCode=0, Fw_StartRefusal=12,
+                 Fw_DbcVersion=4, Fw_Tick=1244),
         fw_frame("FwPose", 0, Fw_PoseX=1.25, Fw_PoseY=-0.5, Fw_PosePhi=0.7854),
         fw_frame("FwVelocity", 0, Fw_Vx=0.2, Fw_Vy=-0.05, Fw_Omega=0.3),
     ]
@@ -160,10 +160,10 @@ def test_watch_prints_one_line_per_frame(cli: Cli, channel: str) -> None:
     thread.join(5)
     assert result.code == 0, result.err
     assert result.out.splitlines() == [
-        "FwStatus    state=Running fault=None refusal=None tick=1234 dbc=3",
+        "FwStatus    state=Running fault=None refusal=None tick=1234 dbc=4",
         "FwTelemetry pos_err=0.0123 m heading_err=-0.500 deg progress=45.5 % overruns=2",
         "FwStatus    rejected: bad_crc",
-        "FwStatus    state=Fault fault=FeedbackTimeout refusal=NoPose tick=1244 dbc=3",
+        "FwStatus    state=GoingToStart fault=None refusal=StartTooFar tick=1244 dbc=4",
         "FwPose      x=1.250 m y=-0.500 m phi=0.7854 rad",
         "FwVelocity  vx=0.200 m/s vy=-0.050 m/s omega=0.300 rad/s",
     ]

@@ -128,7 +128,7 @@ def test_host_command_choices() -> None:
     sig = DB.get_message_by_name("HostCommand").get_signal_by_name("Host_Command")
     assert {str(v): k for k, v in sig.choices.items()} == {
         "Start": 1, "Stop": 2, "EmergencyStop": 3, "Reset": 4, "Heartbeat": 5,
-        "StartAtStartPose": 6, "Pause": 7, "Resume": 8}
+        "StartAtStartPose": 6, "Pause": 7, "Resume": 8, "GoToStart": 9}
 
 
 @pytest.mark.skipif(cantools.__version__ != GOLDEN_CANTOOLS,

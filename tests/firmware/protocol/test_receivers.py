@@ -351,7 +351,7 @@ def test_bad_host_frames_are_rejected() -> None:
     bad[0] ^= 0xFF
     assert rx.accept(H, bad, 0) == RxStatus.BAD_CRC
     assert rx.accept(H, host(0, 1)[:3], 0) == RxStatus.BAD_LENGTH
-    assert rx.accept(H, host(1, 9), 0) == RxStatus.OUT_OF_RANGE
+    assert rx.accept(H, host(1, 10), 0) == RxStatus.OUT_OF_RANGE
     assert rx.accept(A, host(2, 1), 0) == RxStatus.UNKNOWN_ID
     assert rx.command == 0
 

@@ -295,7 +295,8 @@ def test_no_host_frame_moves_an_idle_robot_but_start() -> None:
                 k += 1
                 assert rig.fw.cmd_rad_s == [0.0, 0.0, 0.0, 0.0]
                 assert not rig.fw.enable_sent
-        assert rig.fw.inbox.counters["out_of_range"] == 248      # 0 and 9..255: no such code
+        # 0 and 10..255: no such code; 9 (GoToStart) is refused GoToStartOff by default.
+        assert rig.fw.inbox.counters["out_of_range"] == 247
         # The EmergencyStop (3) among them latched; the Reset after it came within the hold.
         assert rig.fw.sm.state == State.EMERGENCY_STOP
         for code, ticks in ((4, 210), (1, 110)):       # past the hold, past the start delay

@@ -19,8 +19,12 @@ def ready(**kw: Any) -> TickInputs:
 
 def sm_in(state: State) -> StateMachine:
     """A machine driven into ``state`` through legal transitions."""
-    sm = StateMachine(arming_timeout_ticks=5)
+    sm = StateMachine(arming_timeout_ticks=5, go_to_start=True)
     if state == State.IDLE:
+        return sm
+    if state == State.GOING_TO_START:
+        sm.step(ready(command=Command.GO_TO_START))
+        sm.step(ready(motors_enabled=True))
         return sm
     if state in (State.FAULT, State.EMERGENCY_STOP) and state == State.EMERGENCY_STOP:
         sm.step(TickInputs(command=Command.EMERGENCY_STOP))
@@ -42,6 +46,9 @@ def sm_in(state: State) -> StateMachine:
         return sm
     if state == State.PAUSED:
         sm.step(ready(command=Command.PAUSE, motors_enabled=True))
+        return sm
+    if state == State.WAITING_AT_STOP:
+        sm.step(ready(at_host_stop=True, motors_enabled=True))
         return sm
     if state == State.FINISHED:
         sm.step(ready(trajectory_done=True, motors_enabled=True))

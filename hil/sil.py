@@ -55,6 +55,7 @@ from hil.faults import (
     Injection,
     InjectorNode,
 )
+from hil.go_to_start_host import GoToStartHost
 from hil.odrive.emulator import AnyEmulator, OdriveEmulator, odrive_settings
 from hil.outcome import judge
 from hil.plant_config import PlantConfig, resolve_motor_timeout_s, validate_plant
@@ -639,7 +640,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             observer: Callable[[int, Firmware, Any], None] | None = None,
             stop_after_s: float | None = None,
             blackbox_path: str | Path | None = None,
-            instrument: Callable[[Rig], None] | None = None) -> SilResult:
+            instrument: Callable[[Rig], None] | None = None,
+            go_to_start: bool = False) -> SilResult:
     """Run the whole mission through firmware and emulator; returns the report.
 
     The firmware starts itself (``--autostart``, with the start-pose assertion an honest
@@ -653,13 +655,17 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
     ``Firmware.shutdown``). ``instrument(rig)`` is called once, when the rig is built and
     before the first tick: a benchmark wraps the parts it times on those instances
     (``rig.step``, ``rig.emu.run_until``, ``rig.fw.tick``, ``rig.emu.receive``), which the loop
-    looks up every tick; None, the default, adds nothing to the loop.
+    looks up every tick; None, the default, adds nothing to the loop. ``go_to_start``: no
+    autostart; a host on the third node sends GoToStart, then Start once the robot is there
+    (:class:`hil.go_to_start_host.GoToStartHost`; the report's ``go_to_start`` says how it went).
     """
     rig = Rig(cfg, plant, tables, seed=seed, logger=logger, inject=inject,
-              blackbox_path=blackbox_path)
+              blackbox_path=blackbox_path, with_node=go_to_start)
     try:
         fw, emu = rig.fw, rig.emu
-        fw.request_autostart(at_start=honest_at_start(cfg, plant))
+        host = GoToStartHost(rig) if go_to_start else None
+        if host is None:
+            fw.request_autostart(at_start=honest_at_start(cfg, plant))
         ctx = rig.context()
         injections = rig.runner.injections
         trackers: list[FaultTracker | None] = [None] * len(injections)
@@ -670,7 +676,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
         stats = _Stats()
         period_s = cfg.period_s
         tail_ticks = round(TAIL_S / period_s)
-        arming_ticks = round((cfg.runtime.arming_timeout_s + 1.0) / period_s)
+        start_wait_ticks = round((cfg.runtime.arming_timeout_s + 1.0) / period_s)
+        arming_ticks = start_wait_ticks + (0 if host is None else host.allowance_ticks)
         inject_end_tick = math.ceil(rig.runner.end_ns / rig.period_ns) + tail_ticks \
             if inject else 0
         max_ticks = max(arming_ticks + tables.n_rows + tail_ticks, inject_end_tick) + tail_ticks
@@ -693,6 +700,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
             if observer is not None:
                 observer(k, fw, emu)
             state = st.state
+            if host is not None:
+                host.step(k, state, st.refusal)
             if state == State.FINISHED:
                 finished = True
             elif fault_tick is None and state in (State.FAULT, State.EMERGENCY_STOP):
@@ -711,6 +720,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
                     break
             elif k > arming_ticks and k >= inject_end_tick:
                 break
+            elif host is not None and not host.busy and k - host.ended_tick > start_wait_ticks:
+                break       # refused, interrupted, or the Start after it was not taken
             if progress is not None and k % 500 == 0:
                 progress(min(1.0, k / max_ticks))
         wall_s = time.perf_counter() - wall0
@@ -720,6 +731,8 @@ def run_sil(cfg: Config, plant: PlantConfig, tables: Tables, *, seed: int = 0,
         report = _report(cfg, st, emu, stats, plant_name=plant_name, seed=seed, ticks=k + 1,
                          wall_s=wall_s, buses=(rig.bus_fw, rig.bus_emu),
                          frames_sha256=rig.digest.hexdigest(), dbc_sha256=dbc_sha256_of(fw.db))
+        if host is not None:
+            report["go_to_start"] = host.entry()
         report["faults"] = [t.entry() if t is not None else _never_started(inj)
                             for t, inj in zip(trackers, injections, strict=True)]
         report["frames"] = rig.frames()

@@ -570,6 +570,35 @@ class DriveConfig:
 
 
 @dataclass(frozen=True)
+class GoToStartConfig:
+    """Go to start: a GoToStart host command drives the robot to the mission's start pose.
+
+    Off by default, like velocity mode: with it a host frame moves the robot. It moves only
+    from IDLE or FINISHED, with a pose source (not odometry: that cannot know where the start
+    is from where it stands), at most ``max_distance_m`` from the start, at these low limits
+    and through the mission's joint wheel saturation (:mod:`omr_fw.runtime.go_to_start`).
+    """
+
+    enabled: bool = spec(default=False, unit="",
+                         doc="accept GoToStart (a host may move the robot to the start)")
+    max_distance_m: float = spec(2.0, "m", "refuse GoToStart (StartTooFar) when the start is "
+                                 "farther than this", gt=0.0, le=20.0)
+    speed_m_s: float = spec(0.1, "m/s", "largest translational speed on the way", gt=0.0,
+                            le=1.0)
+    omega_rad_s: float = spec(0.3, "rad/s", "largest yaw rate on the way", gt=0.0, le=3.0)
+    accel_m_s2: float = spec(0.2, "m/s^2", "translational acceleration and deceleration",
+                             gt=0.0, le=5.0)
+    alpha_rad_s2: float = spec(0.5, "rad/s^2", "yaw acceleration and deceleration", gt=0.0,
+                               le=20.0)
+    gain_1_s: float = spec(1.0, "1/s", "proportional gain on the position and heading errors",
+                           gt=0.0, le=10.0)
+    arrive_tolerance_m: float = spec(0.002, "m", "arrived: this close to the start point "
+                                     "(at most start.position_tolerance_m)", gt=0.0, le=1.0)
+    arrive_tolerance_deg: float = spec(0.1, "deg", "arrived: this close to the start heading "
+                                       "(at most start.heading_tolerance_deg)", gt=0.0, le=45.0)
+
+
+@dataclass(frozen=True)
 class UnsafeConfig:
     """Safety bounds lifted by name: the one place a configuration goes beyond them.
 
@@ -600,6 +629,7 @@ class Config:
     monitor: MonitorConfig = MonitorConfig()
     runtime: RuntimeConfig = RuntimeConfig()
     drive: DriveConfig = DriveConfig()
+    go_to_start: GoToStartConfig = GoToStartConfig()
     unsafe: UnsafeConfig = UnsafeConfig()
 
     @property

@@ -121,6 +121,7 @@ def refuse(found: Sequence[Problem], where: Callable[[str], str]) -> list[str]:
 def cross_check(cfg: Config, cycles: SourceCycles) -> list[Problem]:
     """Contradictions between keys that each look fine alone, given the DBC's cycle times."""
     found = safety_problems(cfg, cycles)
+    found += go_to_start_problems(cfg)
     ts = cfg.period_s
     t = cfg.timeouts
     if t.pose_timeout_s is not None and t.pose_timeout_s < 2 * cycles.pose_s:
@@ -146,6 +147,37 @@ def cross_check(cfg: Config, cycles: SourceCycles) -> list[Problem]:
         found.append(Problem("timeouts.motor_cmd_timeout_s",
                              f"{t.motor_cmd_timeout_s} s is shorter than two loop periods "
                              f"({2 * ts:g} s at {cfg.controller.rate_hz:g} Hz)"))
+    return found
+
+
+def go_to_start_problems(cfg: Config) -> list[Problem]:
+    """``[go_to_start]`` against the start tolerances, the loop rate and the wheels."""
+    found: list[Problem] = []
+    g = cfg.go_to_start
+    if g.max_distance_m < cfg.start.position_tolerance_m:
+        found.append(Problem("go_to_start.max_distance_m",
+                             f"{g.max_distance_m:g} m is shorter than start.position_tolerance_m "
+                             f"({cfg.start.position_tolerance_m:g} m): every robot that needs "
+                             f"the way to the start would be refused"))
+    if g.arrive_tolerance_m > cfg.start.position_tolerance_m:
+        found.append(Problem("go_to_start.arrive_tolerance_m",
+                             f"{g.arrive_tolerance_m:g} m is looser than "
+                             f"start.position_tolerance_m ({cfg.start.position_tolerance_m:g} "
+                             f"m): the robot could arrive where Start refuses it"))
+    if g.arrive_tolerance_deg > cfg.start.heading_tolerance_deg:
+        found.append(Problem("go_to_start.arrive_tolerance_deg",
+                             f"{g.arrive_tolerance_deg:g} deg is looser than "
+                             f"start.heading_tolerance_deg ({cfg.start.heading_tolerance_deg:g} "
+                             f"deg): the robot could arrive where Start refuses it"))
+    if g.gain_1_s * cfg.period_s > 0.5:
+        found.append(Problem("go_to_start.gain_1_s",
+                             f"{g.gain_1_s:g} 1/s closes more than half the error per loop "
+                             f"period ({cfg.period_s:g} s): the discrete law would overshoot"))
+    top_m_s = cfg.robot.wheel_radius_m * cfg.limits.wheel_speed_limit_rad_s
+    if g.speed_m_s > top_m_s:
+        found.append(Problem("go_to_start.speed_m_s",
+                             f"{g.speed_m_s:g} m/s is faster than the wheel speed limit allows "
+                             f"({top_m_s:.3g} m/s straight ahead)"))
     return found
 
 

@@ -76,6 +76,10 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--compare", action="store_true",
                         help="run the paper's and the improved design on the same plant and "
                              "print them side by side with the paper's reported figures")
+    parser.add_argument("--go-to-start", action="store_true",
+                        help="no autostart: a host sends GoToStart, then Start once the robot "
+                             "is there (set [go_to_start] enabled = true and put the robot "
+                             "off its start with --set plant.start_offset_x_m=...)")
     parser.add_argument("--list-faults", action="store_true",
                         help="list every fault with its parameters and expected reaction, and "
                              "exit")
@@ -99,9 +103,11 @@ def _sim(args: argparse.Namespace) -> int:
     plant = load_plant(args.plant, list(args.overrides))
     _check_problems(cfg, plant, args)
     if args.compare:
-        if args.tables or args.plot or args.log or args.record or args.foxglove or inject:
+        if args.tables or args.plot or args.log or args.record or args.foxglove or inject \
+                or args.go_to_start:
             raise UsageError("bakes and runs both designs itself: no --tables, --plot, --log, "
-                             "--record, --foxglove or --inject with it", "--compare")
+                             "--record, --foxglove, --inject or --go-to-start with it",
+                             "--compare")
         from hil.compare import compare, format_compare
 
         both = compare(cfg, plant, seed=args.seed, plant_name=str(args.plant))
@@ -127,7 +133,8 @@ def _sim(args: argparse.Namespace) -> int:
                          logger=logger, record_series=bool(args.plot), progress=progress,
                          inject=inject,
                          observer=None if recorder is None else recorder.observe,
-                         instrument=None if recorder is None else recorder.instrument)
+                         instrument=None if recorder is None else recorder.instrument,
+                         go_to_start=args.go_to_start)
     finally:
         if logger is not None:
             logger.stop()
@@ -326,6 +333,10 @@ def format_report(r: dict[str, Any], *, papers_mission: bool = True) -> str:
         (f"simulated {r['sim_time_s']:.2f} s in {r['wall_s']:.2f} s of wall time "
         f"(real-time factor {r['realtime_factor']:.1f})"),
     ]
+    if "go_to_start" in r:
+        from hil.go_to_start_host import describe
+
+        lines.append(describe(r["go_to_start"]))
     for f in r.get("faults", []):
         verdict = {True: "as expected", False: "NOT AS EXPECTED", None: "not judged"}[
             f["as_expected"]]

@@ -31,7 +31,8 @@ from omr_fw.protocol.host_link import FirmwareStatusReceiver, HostCommandTransmi
 
 #: CLI action -> Host_Command value-table name in the DBC.
 ACTIONS = {"start": "Start", "stop": "Stop", "estop": "EmergencyStop", "reset": "Reset",
-           "heartbeat": "Heartbeat", "pause": "Pause", "resume": "Resume"}
+           "heartbeat": "Heartbeat", "pause": "Pause", "resume": "Resume",
+           "go-to-start": "GoToStart"}
 #: Frames sent per run when --repeat is not given.
 DEFAULT_REPEAT = {"estop": 2}
 SEND_TIMEOUT_S = 1.0

@@ -79,6 +79,7 @@ class HostCommandCodes:
     start_at_start_pose: int
     pause: int
     resume: int
+    go_to_start: int
     names: dict[int, str]
 
     @classmethod
@@ -92,6 +93,7 @@ class HostCommandCodes:
                    start_at_start_pose=choice_code(codec, sig, "StartAtStartPose"),
                    pause=choice_code(codec, sig, "Pause"),
                    resume=choice_code(codec, sig, "Resume"),
+                   go_to_start=choice_code(codec, sig, "GoToStart"),
                    names=dict(codec.choices[codec.index(sig)] or {}))
 
 
@@ -157,7 +159,8 @@ class HostCommandReceiver(SessionCheckedReceiver):
         self.min_interval_ticks = (math.ceil(min_interval_s / period_s - 1e-9)
                                    if min_interval_s > 0.0 else 0)
         self._limited = frozenset((self.codes.start, self.codes.start_at_start_pose,
-                                   self.codes.resume, self.codes.reset))
+                                   self.codes.resume, self.codes.reset,
+                                   self.codes.go_to_start))
         self._limited_tick = -1
         #: Start/Reset commands dropped by the rate limit.
         self.rate_limited = 0

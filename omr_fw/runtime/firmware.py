@@ -104,6 +104,7 @@ from omr_fw.protocol.pose_rx import PoseReceiver
 from omr_fw.runtime import blackbox as bb
 from omr_fw.runtime.blackbox import BlackBox, DumpNames
 from omr_fw.runtime.estimator import PoseEstimator
+from omr_fw.runtime.go_to_start import GoToStartLaw
 from omr_fw.runtime.monitors import (
     MOTOR_RUNAWAY,
     MOTOR_STUCK,
@@ -132,11 +133,15 @@ from omr_fw.tables import Tables
 _IDLE, _ARMED, _RUNNING, _STOPPING = State.IDLE, State.ARMED, State.RUNNING, State.STOPPING
 _ESTOP, _VELOCITY, _PAUSED = State.EMERGENCY_STOP, State.VELOCITY, State.PAUSED
 _FINISHED = State.FINISHED
+_GOING, _WAITING = State.GOING_TO_START, State.WAITING_AT_STOP
+_HOLDING_STATES = (State.PAUSED, State.WAITING_AT_STOP)
 _STARTABLE_STATES = (State.IDLE, State.FINISHED)
 _LATCHED_STATES = (State.FAULT, State.EMERGENCY_STOP)
-_DRIVING_STATES = (State.RUNNING, State.STOPPING, State.VELOCITY, State.PAUSED)
+_DRIVING_STATES = (State.RUNNING, State.STOPPING, State.VELOCITY, State.PAUSED,
+                   State.GOING_TO_START, State.WAITING_AT_STOP)
 _CMD_NONE, _CMD_START, _CMD_RESET, _CMD_START_AT, _CMD_RESUME = (
     Command.NONE, Command.START, Command.RESET, Command.START_AT_START_POSE, Command.RESUME)
+_CMD_GO_TO_START = Command.GO_TO_START
 _NO_FAULT = Fault.NONE
 _RX_UNHANDLED_ID = RxStatus.UNHANDLED_ID
 _RX_FD_FRAME = RxStatus.FD_FRAME
@@ -229,7 +234,8 @@ class Firmware:
         self.sm = StateMachine(
             arming_timeout_ticks=max(1, round(cfg.runtime.arming_timeout_s / self.period_s)),
             fault_hold_ticks=math.ceil(mon.fault_hold_s / self.period_s - 1e-9),
-            start_after_reset_ticks=math.ceil(mon.start_after_reset_s / self.period_s - 1e-9))
+            start_after_reset_ticks=math.ceil(mon.start_after_reset_s / self.period_s - 1e-9),
+            go_to_start=cfg.go_to_start.enabled, absolute_pose=cfg.pose.source != "odometry")
         self.motor_mon = MotorMonitor(
             self.period_s, wheel_accel_limit_rad_s2=cfg.limits.wheel_accel_limit_rad_s2,
             tolerance_rad_s=mon.runaway_tolerance_rad_s, time_s=mon.runaway_time_s,
@@ -336,6 +342,22 @@ class Firmware:
         self.paused_row = -1
         self._tol_m = cfg.start.position_tolerance_m
         self._tol_rad = math.radians(cfg.start.heading_tolerance_deg)
+        gts = cfg.go_to_start
+        #: Go to start's law (:mod:`omr_fw.runtime.go_to_start`), toward row 0's pose.
+        self.go_law = GoToStartLaw(
+            self.kin, self.period_s, self._start_pose, gain_1_s=gts.gain_1_s,
+            speed_m_s=gts.speed_m_s, omega_rad_s=gts.omega_rad_s, accel_m_s2=gts.accel_m_s2,
+            alpha_rad_s2=gts.alpha_rad_s2,
+            wheel_speed_limit_rad_s=cfg.limits.wheel_speed_limit_rad_s,
+            wheel_accel_limit_rad_s2=cfg.limits.wheel_accel_limit_rad_s2,
+            arrive_m=gts.arrive_tolerance_m,
+            arrive_rad=math.radians(gts.arrive_tolerance_deg))
+        self._go_max_distance_m = gts.max_distance_m
+        #: The rows where the mission waits for the host (the bake's ``host_stop_rows``),
+        #: ascending, then a row past the end: the next one is always at ``_host_stops[i]``.
+        self._host_stops = (*sorted(int(r) for r in tables.header.get("host_stop_rows", ())),
+                            self.ctrl.n_rows)
+        self._next_host_stop = 0
         self.blackbox_written: Path | None = None
         #: Which controllers reported what when the last MotorFault latched (the motor link's
         #: words, taken once on that transition; "" before any).
@@ -537,8 +559,14 @@ class Firmware:
                                               or self._is_near_start(*est.last_sample))
         inputs.trajectory_done = before == _RUNNING and k - self._start_tick >= self.ctrl.n_rows
         inputs.stopped = self._stopped
-        inputs.near_resume = (command == _CMD_RESUME and before == _PAUSED
+        inputs.near_resume = (command == _CMD_RESUME and before in _HOLDING_STATES
                               and self._near_row(self.paused_row))
+        inputs.at_host_stop = (before == _RUNNING
+                               and k - self._start_tick >= self._host_stops[self._next_host_stop])
+        inputs.start_too_far = command == _CMD_GO_TO_START and not (
+            est.valid and self.go_law.distance_to_goal_m(est.x_m, est.y_m)
+            <= self._go_max_distance_m)
+        inputs.arrived = before == _GOING and self.go_law.arrived
         vel_rx = self.vel_rx
         if vel_rx is not None:
             inputs.velocity_request = vel_rx.take(k)
@@ -552,7 +580,13 @@ class Firmware:
                 est.seed(*self._start_pose)     # the operator's word is the only pose there is
             if sm.entered_running:
                 self._start_tick = k
+                self._next_host_stop = 0
                 self.ctrl.reset()
+            if sm.entered_going:
+                self.go_law.reset()
+            if state == _WAITING:
+                self.paused_row = self._host_stops[self._next_host_stop]
+                self._next_host_stop += 1
             if sm.entered_velocity:
                 self.velocity.reset()
             if state == _PAUSED:
@@ -660,7 +694,13 @@ class Firmware:
             out = self.velocity.step(vel_rx.vx_m_s, vel_rx.vy_m_s, vel_rx.omega_rad_s)
             cmd[0], cmd[1], cmd[2], cmd[3] = out[0], out[1], out[2], out[3]
             self._stopped = False
-        elif state in (_STOPPING, _PAUSED):
+        elif state == _GOING:
+            self.path_mon.idle()
+            est = self.est
+            out = self.go_law.step(est.x_m, est.y_m, est.phi_rad)
+            cmd[0], cmd[1], cmd[2], cmd[3] = out[0], out[1], out[2], out[3]
+            self._stopped = False
+        elif state in (_STOPPING, _PAUSED, _WAITING):
             self.path_mon.idle()
             self._ramp_down(cmd)
         else:
@@ -709,7 +749,7 @@ class Firmware:
             ctrl = self.ctrl
             state = self.sm.state
             progress = 0.0
-            if state in (_RUNNING, _PAUSED):
+            if state in (_RUNNING, _PAUSED, _WAITING):
                 progress = 100.0 * self.row / max(1, ctrl.n_rows - 1)
             elif state == _FINISHED:
                 progress = 100.0

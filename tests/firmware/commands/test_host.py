@@ -63,7 +63,8 @@ def received(bus: can.BusABC) -> list[can.Message]:
 
 
 @pytest.mark.parametrize(("action", "code"), [("start", 1), ("stop", 2), ("estop", 3),
-                                              ("reset", 4), ("heartbeat", 5)])
+                                              ("reset", 4), ("heartbeat", 5),
+                                              ("pause", 7), ("resume", 8), ("go-to-start", 9)])
 def test_host_sends_a_protected_command(cli: Cli, listener: can.BusABC, channel: str,
                                         action: str, code: int) -> None:
     result = cli("host", action, "-i", "virtual", "-c", channel)

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from omr_fw import __version__
-from omr_fw.config import Config, Effective, effective
+from omr_fw.config import HOST_WAIT, HOST_WAIT_WORD, Config, Effective, effective
 from omr_fw.errors import DesignError
 from omr_fw.gains import check_design, ltv_gains
 from omr_fw.kinematics import MecanumKinematics
@@ -324,7 +324,13 @@ def bake(cfg: Config, key_where: KeyWhere = _default_where) -> Tables:
         "max_motor_speed_rad_s": max_motor_speed_rad_s(cfg, ff_wheels),
         "wheel_speed_limit_rad_s": limit,
         **({"joins": [j.as_json() for j in path.joins]} if path.joins else {}),
-        **({"stops": [{"u": u, "wait_s": w} for u, w in path.stops]} if path.stops else {}),
+        **({"stops": [{"u": u, "wait_s": HOST_WAIT_WORD if w == HOST_WAIT else w}
+                      for u, w in path.stops]} if path.stops else {}),
+        # The rows where the loop holds until the host sends Resume (the profile is at rest
+        # there): the firmware reads them from here.
+        **({"host_stop_rows": host_rows} if (host_rows := [
+            min(n_rows - 1, round(t_s * rate))
+            for t_s in getattr(timing, "host_stops_t_s", ())]) else {}),
         "design": bake_params(cfg),
         "config_hash": bake_hash(cfg),
         # The DBC the configuration was checked against; run refuses tables of another one.

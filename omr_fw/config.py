@@ -123,6 +123,12 @@ MAX_HEADING_KNOTS = 1000
 MAX_SEGMENTS = 500
 #: Most ``trajectory.waypoints`` (a spline of one cubic segment per pair of neighbours).
 MAX_WAYPOINTS = 500
+#: A stop's wait in ``trajectory.waypoints`` that is "host": the loop holds at the stop until
+#: the host sends Resume. The file says ``"host"`` (:func:`config_from_dict` turns it into this
+#: number, and refuses any other negative wait); in memory it is this one negative value.
+HOST_WAIT = -1.0
+#: The word a waypoint's wait (TOML row, CSV ``wait_s`` cell) gives for :data:`HOST_WAIT`.
+HOST_WAIT_WORD = "host"
 
 
 @dataclass(frozen=True)
@@ -138,10 +144,11 @@ class TrajectoryConfig:
     waypoints: tuple[tuple[float, ...], ...] = spec(
         (), "m", "a path through points instead of control_points_m: [[x, y], ...] fitted by a "
         "C2 cubic spline; a row [x, y, wait_s] is a stop: the robot comes to rest there and "
-        "waits wait_s (0 = none); first = last point closes the loop (docs/paths.md)")
+        "waits wait_s (0 = none), or with [x, y, \"host\"] until the host sends Resume; "
+        "first = last point closes the loop (docs/paths.md)")
     waypoints_file: str = spec("", "", "a CSV file of waypoints (columns x_m, y_m and "
-                               "optionally stop, wait_s), relative to the configuration file; "
-                               "read when the configuration loads")
+                               "optionally stop, wait_s: seconds or host), relative to the "
+                               "configuration file; read when the configuration loads")
     waypoint_headings_deg: tuple[tuple[float, float], ...] = spec(
         (), "", "[[waypoint number, heading deg], ...]: the robot's heading at these waypoints "
         "(numbered from 1, increasing), blended between them as heading_schedule is; needs "
@@ -222,9 +229,9 @@ class TrajectoryConfig:
             if len(row) not in (2, 3):
                 raise ConfigError(f"waypoint {i + 1}: expected [x, y] or [x, y, wait_s], got "
                                   f"{len(row)} numbers")
-            if len(row) == 3 and not row[2] >= 0.0:
-                raise ConfigError(f"waypoint {i + 1}: the wait must be at least 0 s, got "
-                                  f"{row[2]:g}")
+            if len(row) == 3 and not (row[2] >= 0.0 or row[2] == HOST_WAIT):
+                raise ConfigError(f"waypoint {i + 1}: the wait must be at least 0 s or "
+                                  f"\"{HOST_WAIT_WORD}\", got {row[2]:g}")
         self._check_waypoint_headings()
 
     def _check_waypoint_headings(self) -> None:
@@ -771,7 +778,34 @@ def config_from_dict(raw: dict[str, Any], source: str) -> Config:
             table = raw.get(section, {})
             if isinstance(table, dict):
                 raw[section] = {**keys, **table}
+    raw = _host_waits(raw, source)
     return build_section(Config, raw, source, unsafe=unsafe_keys(raw, source))
+
+
+def _host_waits(raw: dict[str, Any], source: str) -> dict[str, Any]:
+    """``trajectory.waypoints`` rows ``[x, y, "host"]`` with :data:`HOST_WAIT` in place.
+
+    A negative wait written as a number is refused here: only the word says "wait for the
+    host".
+    """
+    table = raw.get("trajectory")
+    if not isinstance(table, dict) or not isinstance(table.get("waypoints"), list):
+        return raw      # absent, or not a list: build_section names the key and the type
+    out: list[Any] = []
+    for i, row in enumerate(table["waypoints"]):
+        wait = row[2] if isinstance(row, list) and len(row) == 3 else None
+        if isinstance(wait, str):
+            if wait != HOST_WAIT_WORD:
+                raise ConfigError(f"the wait must be a number of seconds or "
+                                  f"\"{HOST_WAIT_WORD}\", got {wait!r}",
+                                  f"{source}: trajectory.waypoints[{i}]")
+            out.append([row[0], row[1], HOST_WAIT])
+            continue
+        if isinstance(wait, (int, float)) and not isinstance(wait, bool) and wait < 0:
+            raise ConfigError(f"the wait must be at least 0 s or \"{HOST_WAIT_WORD}\", got "
+                              f"{wait:g}", f"{source}: trajectory.waypoints[{i}]")
+        out.append(row)
+    return {**raw, "trajectory": {**table, "waypoints": out}}
 
 
 def unsafe_keys(raw: dict[str, Any], source: str) -> frozenset[str]:

@@ -1,7 +1,8 @@
 """Waypoints from a CSV file (``trajectory.waypoints_file``): ``trajectory.waypoints`` rows.
 
 The file has a header naming its columns: ``x_m`` and ``y_m`` [m], and optionally ``stop``
-(1/0, true/false, yes/no or empty), ``wait_s`` [s] (empty = 0; only on a stop) and
+(1/0, true/false, yes/no or empty), ``wait_s`` [s] (empty = 0, ``host`` = until the host sends
+Resume; only on a stop) and
 ``heading_deg`` (the robot's heading there, empty = none; ``trajectory.waypoint_headings_deg``).
 Lines that are empty or start with ``#`` are skipped. Every bad row is refused with its line
 number, so a file measured by hand or exported from a survey tool is fixed where it is wrong.
@@ -17,6 +18,7 @@ import io
 import math
 from pathlib import Path
 
+from omr_fw.config import HOST_WAIT, HOST_WAIT_WORD
 from omr_fw.errors import ConfigError
 from omr_fw.files import TEXT_FILE_CAP_BYTES, read_regular_file
 
@@ -32,7 +34,8 @@ Headings = tuple[tuple[float, float], ...]
 def read_waypoints(path: str | Path) -> tuple[Rows, Headings]:
     """The waypoints of the CSV file ``path`` and their headings.
 
-    Waypoints are (x, y) or, for a stop, (x, y, wait_s); headings (waypoint number from 1,
+    Waypoints are (x, y) or, for a stop, (x, y, wait_s) (:data:`~omr_fw.config.HOST_WAIT`
+    for one that waits for the host); headings (waypoint number from 1,
     heading [deg]) for the rows that give one.
     """
     data = read_regular_file(path, TEXT_FILE_CAP_BYTES, ConfigError, "a CSV file")
@@ -83,10 +86,14 @@ def parse_waypoints(text: str, source: str) -> tuple[Rows, Headings]:
             raise ConfigError(f"stop: expected 1/0, true/false, yes/no or empty, got "
                               f"{row['stop']!r}", where)
         wait_text = row.get("wait_s", "")
-        wait = _number(wait_text, "wait_s", where) if wait_text else 0.0
-        if wait < 0.0:
-            raise ConfigError(f"wait_s: must be at least 0, got {wait_text}", where)
-        if wait > 0.0 and flag not in _TRUE:
+        if wait_text.lower() == HOST_WAIT_WORD:
+            wait = HOST_WAIT
+        else:
+            wait = _number(wait_text, "wait_s", where) if wait_text else 0.0
+            if wait < 0.0:
+                raise ConfigError(f"wait_s: must be at least 0 or {HOST_WAIT_WORD}, got "
+                                  f"{wait_text}", where)
+        if wait != 0.0 and flag not in _TRUE:
             raise ConfigError("wait_s is given but the row is not a stop (stop = 1)", where)
         out.append((x, y, wait) if flag in _TRUE else (x, y))
         heading_text = row.get("heading_deg", "")

@@ -29,8 +29,10 @@ at t_k must be used at tick k):
    makes every state change.
 4. **act** (:meth:`~Firmware._act`): step the controller on table row ``tick − start tick``
    while running; a non-finite result or a path beyond its tolerance is latched as a fault by
-   the state machine and zero goes out in the same tick; the controlled ramp to zero while
-   stopping; zero otherwise.
+   the state machine and zero goes out in the same tick; the go-to-start law
+   (:mod:`omr_fw.runtime.go_to_start`) while going to the start; velocity mode's commander in
+   VELOCITY; the controlled ramp to zero while stopping, paused or waiting at a stop for the
+   host (a row of the tables' ``host_stop_rows`` reached); zero otherwise.
 5. **publish** (:meth:`~Firmware._publish`): the motor link's setpoint frames every tick, its
    arm/disarm frames on change and at their cycle, status and telemetry at their cycles and on
    every state change; the motor monitor learns what was sent.
@@ -147,6 +149,17 @@ _RX_UNHANDLED_ID = RxStatus.UNHANDLED_ID
 _RX_FD_FRAME = RxStatus.FD_FRAME
 #: Command member by code (the DBC's Host_Command values are 0..n-1).
 _COMMAND_OF: tuple[Command, ...] = tuple(Command(i) for i in range(len(Command)))
+
+
+def host_stop_rows(tables: Tables) -> tuple[int, ...]:
+    """The tables' ``host_stop_rows`` (ascending rows inside the table), or TablesError."""
+    rows = tables.header.get("host_stop_rows", [])
+    if not (isinstance(rows, list) and all(
+            type(r) is int and 0 < r < tables.n_rows for r in rows)
+            and rows == sorted(set(rows))):
+        raise TablesError(f"host_stop_rows: expected ascending row numbers from 1 to "
+                          f"{tables.n_rows - 1}, got {str(rows)[:80]}", "tables")
+    return tuple(rows)
 
 
 class SenseRecord:
@@ -355,8 +368,7 @@ class Firmware:
         self._go_max_distance_m = gts.max_distance_m
         #: The rows where the mission waits for the host (the bake's ``host_stop_rows``),
         #: ascending, then a row past the end: the next one is always at ``_host_stops[i]``.
-        self._host_stops = (*sorted(int(r) for r in tables.header.get("host_stop_rows", ())),
-                            self.ctrl.n_rows)
+        self._host_stops = (*host_stop_rows(tables), self.ctrl.n_rows)
         self._next_host_stop = 0
         self.blackbox_written: Path | None = None
         #: Which controllers reported what when the last MotorFault latched (the motor link's

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from omr_fw.config import HOST_WAIT
 from omr_fw.errors import DesignError
 from omr_fw.trajectory.arclength import ArcLength
 from omr_fw.trajectory.bezier import Curve, FloatArray
@@ -80,7 +81,8 @@ class ProfileTiming:
     1/stretch and accelerations by 1/stretch², so every limit still holds.
     """
 
-    __slots__ = ("_a", "_arc", "_d1", "_s", "_t", "_v", "duration_s", "stretch")
+    __slots__ = ("_a", "_arc", "_d1", "_s", "_t", "_v", "duration_s", "host_stops_t_s",
+                 "stretch")
 
     def __init__(self, arc: ArcLength, curve: Curve, *, s_m: FloatArray,
                  v_m_s: FloatArray, t_s: FloatArray, stretch: float = 1.0) -> None:
@@ -96,6 +98,8 @@ class ProfileTiming:
         self.stretch = stretch
         #: Time to run the whole path [s].
         self.duration_s = float(t_s[-1]) * stretch
+        #: When the profile comes to rest at each stop that waits for the host [s], ascending.
+        self.host_stops_t_s: tuple[float, ...] = ()
 
     def on_grid(self, rate_hz: float) -> ProfileTiming:
         """The same profile slowed to a whole number of periods at ``rate_hz``.
@@ -111,6 +115,7 @@ class ProfileTiming:
         out._s, out._v, out._t, out._a = self._s, self._v, self._t, self._a
         out.stretch = periods / rate_hz / base
         out.duration_s = periods / rate_hz
+        out.host_stops_t_s = tuple(t * out.stretch / self.stretch for t in self.host_stops_t_s)
         return out
 
     def distance_m(self, t_s: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -153,7 +158,9 @@ def speed_profile(curve: Curve, arc: ArcLength, heading: Heading, *,
     speed steps by ``wheel_rows[:, 2] Δκ`` there, so the speed at the join is capped to make
     that step at most ``wheel_accel_rad_s2 · period_s``. ``stops`` are (u, wait [s]): the
     profile comes to rest (V = 0) at the grid point nearest to u (within half of
-    :data:`GRID_SPACING_M` along the path) and stays there for the wait.
+    :data:`GRID_SPACING_M` along the path) and stays there for the wait; a wait of
+    :data:`~omr_fw.config.HOST_WAIT` is none in time (the loop holds there until the host says
+    go on), and its time of rest is in :attr:`ProfileTiming.host_stops_t_s`.
     """
     length = arc.length_m
     if not length > 0.0:
@@ -216,12 +223,16 @@ def speed_profile(curve: Curve, arc: ArcLength, heading: Heading, *,
                           f"{length:.3f} m; the limits allow no motion there", where)
     t = np.concatenate(([0.0], np.cumsum(dt)))
     # A wait is a piece of zero length and the wait's duration, at rest.
+    host_t = sorted(float(t[k]) for k, wait_s in stop_at if wait_s == HOST_WAIT)
     for k, wait_s in sorted(stop_at, reverse=True):
         if wait_s > 0.0 and 0 < k < n:
             t = np.concatenate((t[:k + 1], t[k:] + wait_s))
             s = np.concatenate((s[:k + 1], s[k:]))
             v = np.concatenate((v[:k + 1], v[k:]))
-    return ProfileTiming(arc, curve, s_m=s, v_m_s=v, t_s=t)
+            host_t = [h + wait_s if h > float(t[k]) else h for h in host_t]
+    timing = ProfileTiming(arc, curve, s_m=s, v_m_s=v, t_s=t)
+    timing.host_stops_t_s = tuple(host_t)
+    return timing
 
 
 def _cap_at(cap2: FloatArray, s_m: float, ds: float, value: float) -> None:

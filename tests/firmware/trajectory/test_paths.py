@@ -5,13 +5,14 @@ The tracking runs of the example paths are in tests/system/test_sil_paths.py.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from omr_fw.bake import bake, configured_path, time_scaling
-from omr_fw.config import PAPER_CONTROL_POINTS_M, Config, load_config, replace
+from omr_fw.config import HOST_WAIT, PAPER_CONTROL_POINTS_M, Config, load_config, replace
 from omr_fw.errors import ConfigError, DesignError
 from omr_fw.trajectory.arclength import ArcLength
 from omr_fw.trajectory.bezier import BezierCurve
@@ -205,6 +206,7 @@ def test_a_bad_csv_row_is_named_by_its_line(tmp_path: Path) -> None:
     ("x_m,y_m,stop\n0,0,maybe\n1,1,\n", 2, "stop: expected"),
     ("x_m,y_m,stop,wait_s\n0,0,0,3\n1,1,,\n", 2, "not a stop"),
     ("x_m,y_m,wait_s\n0,0,-1\n1,1,\n", 2, "at least 0"),
+    ("x_m,y_m,stop,wait_s\n0,0,0,host\n1,1,,\n", 2, "not a stop"),
     ("x_m,z\n0,0\n", 1, "header must name"),
     ("x_m,y_m\n0,nan\n1,1\n", 2, "finite"),
     ("x_m,y_m,heading_deg\n0,0,90\n1,1,north\n", 3, "heading_deg: expected a number"),
@@ -270,3 +272,48 @@ def test_waypoint_headings_are_the_schedule_at_the_waypoints(tmp_path: Path) -> 
         load_config(None, ["trajectory.waypoints=[[0, 0], [1, 1]]",
                            "trajectory.heading_mode=scheduled",
                            "trajectory.waypoint_headings_deg=[[1, 0], [3, 90]]"])
+
+
+HOST_STOP_PTS = ((0.0, 0.0), (2.0, 0.5), (4.0, 0.0), (6.0, 1.5), (4.0, 3.0), (1.0, 3.0))
+
+
+def test_a_stop_that_waits_for_the_host_is_a_row_at_rest_in_the_header() -> None:
+    host = tuple((*p, HOST_WAIT) if i == 3 else p for i, p in enumerate(HOST_STOP_PTS))
+    timed = tuple((*p, 2.0) if i in (1, 3) else p for i, p in enumerate(HOST_STOP_PTS))
+    both = tuple((*p, 2.0) if i == 1 else (*p, HOST_WAIT) if i == 3 else p
+                 for i, p in enumerate(HOST_STOP_PTS))
+    halting = bake(_improved(waypoints=tuple(
+        (*p, 0.0) if i == 3 else p for i, p in enumerate(HOST_STOP_PTS))))
+    tables, timed_t, both_t = (bake(_improved(waypoints=w)) for w in (host, timed, both))
+    for t in (tables, both_t):
+        (row,) = t.header["host_stop_rows"]
+        x, y, speed = (_column(t, n) for n in ("x_m", "y_m", "speed_m_s"))
+        assert math.hypot(x[row] - 6.0, y[row] - 1.5) < 0.001
+        assert speed[row] < 0.005                             # at rest there, within a tick
+        assert t.header["stops"][-1]["wait_s"] == "host"
+    # No time is baked for the host's wait: the loop holds there.
+    assert tables.header["duration_s"] == pytest.approx(halting.header["duration_s"], abs=0.011)
+    # A timed wait before it moves its row by the wait (against a stop there without one).
+    halt_first = bake(_improved(waypoints=tuple(
+        (*p, 0.0) if i == 1 else (*p, HOST_WAIT) if i == 3 else p
+        for i, p in enumerate(HOST_STOP_PTS))))
+    assert both_t.header["host_stop_rows"][0] - halt_first.header["host_stop_rows"][0] == \
+        pytest.approx(200, abs=2)
+    assert "host_stop_rows" not in timed_t.header
+
+
+def test_host_waits_in_toml_and_csv(tmp_path: Path) -> None:
+    cfg = load_config(None, ['trajectory.waypoints=[[0, 0], [1, 0.5, "host"], [2, 0, 1.5]]'])
+    assert cfg.trajectory.waypoints == ((0.0, 0.0), (1.0, 0.5, HOST_WAIT), (2.0, 0.0, 1.5))
+    rows, _ = parse_waypoints("x_m,y_m,stop,wait_s\n0,0,,\n1,0.5,1,host\n2,0,1,HOST\n", "w.csv")
+    assert rows == ((0.0, 0.0), (1.0, 0.5, HOST_WAIT), (2.0, 0.0, HOST_WAIT))
+
+
+@pytest.mark.parametrize(("wait", "what"), [
+    ('"later"', "a number of seconds or \"host\", got 'later'"),
+    ("-1", "at least 0 s or \"host\", got -1")])
+def test_a_bad_wait_in_toml_is_named(wait: str, what: str) -> None:
+    with pytest.raises(ConfigError) as exc:
+        load_config(None, [f"trajectory.waypoints=[[0, 0], [1, 0.5, {wait}], [2, 0]]"])
+    assert what in exc.value.what
+    assert str(exc.value.where).endswith("trajectory.waypoints[1]")

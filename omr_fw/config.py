@@ -882,7 +882,14 @@ def render(cfg: Config, cycles: SourceCycles | None = None) -> str:
                                    f"{cfg.pose.source}",
         "controller.hold_compensation": f"{'on' if eff.hold_compensation else 'off'}, {by}",
     })
-    return to_toml(cfg, resolved)
+    return to_toml(cfg, resolved, {"trajectory.waypoints": _waypoints_toml})
+
+
+def _waypoints_toml(rows: tuple[tuple[float, ...], ...]) -> str:
+    """``trajectory.waypoints`` as the file says it: a wait for the host as ``"host"``."""
+    return "[" + ", ".join(
+        "[" + ", ".join(f'"{HOST_WAIT_WORD}"' if i == 2 and v == HOST_WAIT else repr(v)
+                        for i, v in enumerate(row)) + "]" for row in rows) + "]"
 
 
 def replace(cfg: Config, section: str, **changes: Any) -> Config:

@@ -21,7 +21,7 @@ import math
 import tomllib
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any, TypeVar
 
 from omr_fw.errors import ConfigError
@@ -291,14 +291,16 @@ def parse_toml(text: str, where: str) -> dict[str, Any]:
                           "4300)", where) from None
 
 
-def to_toml(obj: Any, resolved: Mapping[str, str] | None = None) -> str:
+def to_toml(obj: Any, resolved: Mapping[str, str] | None = None,
+            shown: Mapping[str, Callable[[Any], str]] | None = None) -> str:
     """Render a config dataclass tree as commented TOML (``# [unit] meaning`` after each key).
 
     ``resolved`` maps dotted keys left at automatic (``None``) to a text describing the value
-    actually in force, so ``config show`` prints what the firmware will use.
+    actually in force, so ``config show`` prints what the firmware will use; ``shown`` maps
+    dotted keys whose file form differs from their value in memory to the TOML they print.
     """
     lines: list[str] = []
-    _emit(obj, "", lines, resolved or {})
+    _emit(obj, "", lines, resolved or {}, shown or {})
     return "\n".join(lines).strip() + "\n"
 
 
@@ -314,7 +316,8 @@ def _fmt_value(value: Any) -> str:
     return str(value)
 
 
-def _emit(obj: Any, prefix: str, lines: list[str], resolved: Mapping[str, str]) -> None:
+def _emit(obj: Any, prefix: str, lines: list[str], resolved: Mapping[str, str],
+          shown_as: Mapping[str, Callable[[Any], str]]) -> None:
     scalars: list[str] = []
     tables: list[tuple[str, Any]] = []
     for f in dataclasses.fields(obj):
@@ -334,11 +337,11 @@ def _emit(obj: Any, prefix: str, lines: list[str], resolved: Mapping[str, str]) 
             scalars.append(f"# {f.name} = (automatic: {shown})" + (f"  # {comment}" if comment
                                                                      else ""))
         else:
-            scalars.append(f"{f.name} = {_fmt_value(value)}" + (f"  # {comment}" if comment
-                                                               else ""))
+            text = shown_as[key](value) if key in shown_as else _fmt_value(value)
+            scalars.append(f"{f.name} = {text}" + (f"  # {comment}" if comment else ""))
     if scalars:
         if prefix:
             lines.append(f"\n[{prefix}]")
         lines.extend(scalars)
     for name, value in tables:
-        _emit(value, f"{prefix}.{name}" if prefix else name, lines, resolved)
+        _emit(value, f"{prefix}.{name}" if prefix else name, lines, resolved, shown_as)

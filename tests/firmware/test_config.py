@@ -49,6 +49,16 @@ def test_rendered_config_loads_back_identically(tmp_path: Path) -> None:
     assert load_config(path) == cfg
 
 
+def test_a_stop_that_waits_for_the_host_renders_as_the_word(tmp_path: Path) -> None:
+    cfg = load_config(None, ['trajectory.waypoints=[[0, 0], [1, 0.5, "host"], [2, 0, 1.5]]',
+                             "go_to_start.enabled=true"])
+    text = render(cfg, CYCLES)
+    assert 'waypoints = [[0.0, 0.0], [1.0, 0.5, "host"], [2.0, 0.0, 1.5]]' in text
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    assert load_config(path) == cfg
+
+
 @pytest.mark.parametrize(("rate", "pose_s", "fb_s", "motor_s"), [
     (10.0, 0.5, 0.5, 1.0),        # 5 loop periods dominate at a slow loop
     (100.0, 0.08, 0.05, 0.1),     # 3 cycles + age, 3 cycles, the 100 ms floor

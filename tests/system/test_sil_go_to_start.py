@@ -152,16 +152,18 @@ def test_stop_interrupts_go_to_start() -> None:
         f.close()
 
 
-def test_pose_loss_during_go_to_start_faults() -> None:
-    f = Field(-0.8, 0.0, 0.0, inject=[parse_injection("pose-loss:at=3,for=2")])
+@pytest.mark.parametrize(("loss", "fault"), [("pose-loss", Fault.POSE_TIMEOUT),
+                                             ("feedback-loss", Fault.FEEDBACK_TIMEOUT)])
+def test_a_source_lost_during_go_to_start_faults(loss: str, fault: Fault) -> None:
+    f = Field(-0.8, 0.0, 0.0, inject=[parse_injection(f"{loss}:at=3,for=2")])
     try:
         f.run(100)
         f.send(f.tx.codes.go_to_start)
         f.run(150)                                  # 2.5 s: under way
         assert f.rig.fw.sm.state == State.GOING_TO_START
-        f.run(100)                                  # the pose is lost from 3 s
+        f.run(100)                                  # the source is lost from 3 s
         assert f.rig.fw.sm.state == State.FAULT
-        assert f.rig.fw.sm.fault == Fault.POSE_TIMEOUT
+        assert f.rig.fw.sm.fault == fault
         assert not f.rig.fw.enable_sent
     finally:
         f.close()

@@ -483,8 +483,9 @@ class MonitorConfig:
     send_error_ticks: int = spec(3, "ticks", "consecutive ticks with a failed send before a "
                                  "SendError fault (and at most 2 s of them at the loop rate)",
                                  gt=0, le=1_000_000, safe_le=100)
-    host_command_interval_s: float = spec(0.1, "s", "a Start or Reset closer than this to the "
-                                          "previous one is dropped (Stop, EmergencyStop and "
+    host_command_interval_s: float = spec(0.1, "s", "a Start, StartAtStartPose, Resume, "
+                                          "GoToStart or Reset closer than this to the previous "
+                                          "one is dropped (Stop, EmergencyStop, Pause and "
                                           "Heartbeat never are)", ge=0.0, le=60.0)
     host_heartbeat_timeout_s: float = spec(0.0, "s", "while arming, running or stopping, no "
                                            "valid host frame for this long is a HostTimeout "

@@ -139,3 +139,18 @@ def test_pause_while_waiting_changes_nothing() -> None:
     sm.step(ready(at_host_stop=True))
     sm.step(ready(command=Command.PAUSE))
     assert sm.state == State.WAITING_AT_STOP
+
+
+def test_go_to_start_is_rate_limited_like_start() -> None:
+    from omr_fw.protocol.dbc import load_dbc
+    from omr_fw.protocol.host_link import HostCommandReceiver, HostCommandTransmitter
+
+    db = load_dbc()
+    rx = HostCommandReceiver(db, period_s=0.01, min_interval_s=0.5)
+    tx = HostCommandTransmitter(db)
+    for tick, code in ((0, tx.codes.go_to_start), (20, tx.codes.go_to_start),
+                       (30, tx.codes.start), (80, tx.codes.go_to_start)):
+        fid, data = tx.command_frame(code)
+        assert rx.accept(fid, data, tick) == 0
+    assert rx.rate_limited == 2             # the GoToStart 0.2 s after one, the Start after it
+    assert rx.command == tx.codes.go_to_start

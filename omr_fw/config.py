@@ -123,6 +123,12 @@ MAX_HEADING_KNOTS = 1000
 MAX_SEGMENTS = 500
 #: Most ``trajectory.waypoints`` (a spline of one cubic segment per pair of neighbours).
 MAX_WAYPOINTS = 500
+#: A stop's wait in ``trajectory.waypoints`` that is "host": the loop holds at the stop until
+#: the host sends Resume. The file says ``"host"`` (:func:`config_from_dict` turns it into this
+#: number, and refuses any other negative wait); in memory it is this one negative value.
+HOST_WAIT = -1.0
+#: The word a waypoint's wait (TOML row, CSV ``wait_s`` cell) gives for :data:`HOST_WAIT`.
+HOST_WAIT_WORD = "host"
 
 
 @dataclass(frozen=True)
@@ -138,10 +144,11 @@ class TrajectoryConfig:
     waypoints: tuple[tuple[float, ...], ...] = spec(
         (), "m", "a path through points instead of control_points_m: [[x, y], ...] fitted by a "
         "C2 cubic spline; a row [x, y, wait_s] is a stop: the robot comes to rest there and "
-        "waits wait_s (0 = none); first = last point closes the loop (docs/paths.md)")
+        "waits wait_s (0 = none), or with [x, y, \"host\"] until the host sends Resume; "
+        "first = last point closes the loop (docs/paths.md)")
     waypoints_file: str = spec("", "", "a CSV file of waypoints (columns x_m, y_m and "
-                               "optionally stop, wait_s), relative to the configuration file; "
-                               "read when the configuration loads")
+                               "optionally stop, wait_s: seconds or host), relative to the "
+                               "configuration file; read when the configuration loads")
     waypoint_headings_deg: tuple[tuple[float, float], ...] = spec(
         (), "", "[[waypoint number, heading deg], ...]: the robot's heading at these waypoints "
         "(numbered from 1, increasing), blended between them as heading_schedule is; needs "
@@ -222,9 +229,9 @@ class TrajectoryConfig:
             if len(row) not in (2, 3):
                 raise ConfigError(f"waypoint {i + 1}: expected [x, y] or [x, y, wait_s], got "
                                   f"{len(row)} numbers")
-            if len(row) == 3 and not row[2] >= 0.0:
-                raise ConfigError(f"waypoint {i + 1}: the wait must be at least 0 s, got "
-                                  f"{row[2]:g}")
+            if len(row) == 3 and not (row[2] >= 0.0 or row[2] == HOST_WAIT):
+                raise ConfigError(f"waypoint {i + 1}: the wait must be at least 0 s or "
+                                  f"\"{HOST_WAIT_WORD}\", got {row[2]:g}")
         self._check_waypoint_headings()
 
     def _check_waypoint_headings(self) -> None:
@@ -476,8 +483,9 @@ class MonitorConfig:
     send_error_ticks: int = spec(3, "ticks", "consecutive ticks with a failed send before a "
                                  "SendError fault (and at most 2 s of them at the loop rate)",
                                  gt=0, le=1_000_000, safe_le=100)
-    host_command_interval_s: float = spec(0.1, "s", "a Start or Reset closer than this to the "
-                                          "previous one is dropped (Stop, EmergencyStop and "
+    host_command_interval_s: float = spec(0.1, "s", "a Start, StartAtStartPose, Resume, "
+                                          "GoToStart or Reset closer than this to the previous "
+                                          "one is dropped (Stop, EmergencyStop, Pause and "
                                           "Heartbeat never are)", ge=0.0, le=60.0)
     host_heartbeat_timeout_s: float = spec(0.0, "s", "while arming, running or stopping, no "
                                            "valid host frame for this long is a HostTimeout "
@@ -570,6 +578,35 @@ class DriveConfig:
 
 
 @dataclass(frozen=True)
+class GoToStartConfig:
+    """Go to start: a GoToStart host command drives the robot to the mission's start pose.
+
+    Off by default, like velocity mode: with it a host frame moves the robot. It moves only
+    from IDLE or FINISHED, with a pose source (not odometry: that cannot know where the start
+    is from where it stands), at most ``max_distance_m`` from the start, at these low limits
+    and through the mission's joint wheel saturation (:mod:`omr_fw.runtime.go_to_start`).
+    """
+
+    enabled: bool = spec(default=False, unit="",
+                         doc="accept GoToStart (a host may move the robot to the start)")
+    max_distance_m: float = spec(2.0, "m", "refuse GoToStart (StartTooFar) when the start is "
+                                 "farther than this", gt=0.0, le=20.0)
+    speed_m_s: float = spec(0.1, "m/s", "largest translational speed on the way", gt=0.0,
+                            le=1.0)
+    omega_rad_s: float = spec(0.3, "rad/s", "largest yaw rate on the way", gt=0.0, le=3.0)
+    accel_m_s2: float = spec(0.2, "m/s^2", "translational acceleration and deceleration",
+                             gt=0.0, le=5.0)
+    alpha_rad_s2: float = spec(0.5, "rad/s^2", "yaw acceleration and deceleration", gt=0.0,
+                               le=20.0)
+    gain_1_s: float = spec(1.0, "1/s", "proportional gain on the position and heading errors",
+                           gt=0.0, le=10.0)
+    arrive_tolerance_m: float = spec(0.002, "m", "arrived: this close to the start point "
+                                     "(at most start.position_tolerance_m)", gt=0.0, le=1.0)
+    arrive_tolerance_deg: float = spec(0.1, "deg", "arrived: this close to the start heading "
+                                       "(at most start.heading_tolerance_deg)", gt=0.0, le=45.0)
+
+
+@dataclass(frozen=True)
 class UnsafeConfig:
     """Safety bounds lifted by name: the one place a configuration goes beyond them.
 
@@ -600,6 +637,7 @@ class Config:
     monitor: MonitorConfig = MonitorConfig()
     runtime: RuntimeConfig = RuntimeConfig()
     drive: DriveConfig = DriveConfig()
+    go_to_start: GoToStartConfig = GoToStartConfig()
     unsafe: UnsafeConfig = UnsafeConfig()
 
     @property
@@ -741,7 +779,34 @@ def config_from_dict(raw: dict[str, Any], source: str) -> Config:
             table = raw.get(section, {})
             if isinstance(table, dict):
                 raw[section] = {**keys, **table}
+    raw = _host_waits(raw, source)
     return build_section(Config, raw, source, unsafe=unsafe_keys(raw, source))
+
+
+def _host_waits(raw: dict[str, Any], source: str) -> dict[str, Any]:
+    """``trajectory.waypoints`` rows ``[x, y, "host"]`` with :data:`HOST_WAIT` in place.
+
+    A negative wait written as a number is refused here: only the word says "wait for the
+    host".
+    """
+    table = raw.get("trajectory")
+    if not isinstance(table, dict) or not isinstance(table.get("waypoints"), list):
+        return raw      # absent, or not a list: build_section names the key and the type
+    out: list[Any] = []
+    for i, row in enumerate(table["waypoints"]):
+        wait = row[2] if isinstance(row, list) and len(row) == 3 else None
+        if isinstance(wait, str):
+            if wait != HOST_WAIT_WORD:
+                raise ConfigError(f"the wait must be a number of seconds or "
+                                  f"\"{HOST_WAIT_WORD}\", got {wait!r}",
+                                  f"{source}: trajectory.waypoints[{i}]")
+            out.append([row[0], row[1], HOST_WAIT])
+            continue
+        if isinstance(wait, (int, float)) and not isinstance(wait, bool) and wait < 0:
+            raise ConfigError(f"the wait must be at least 0 s or \"{HOST_WAIT_WORD}\", got "
+                              f"{wait:g}", f"{source}: trajectory.waypoints[{i}]")
+        out.append(row)
+    return {**raw, "trajectory": {**table, "waypoints": out}}
 
 
 def unsafe_keys(raw: dict[str, Any], source: str) -> frozenset[str]:
@@ -818,7 +883,14 @@ def render(cfg: Config, cycles: SourceCycles | None = None) -> str:
                                    f"{cfg.pose.source}",
         "controller.hold_compensation": f"{'on' if eff.hold_compensation else 'off'}, {by}",
     })
-    return to_toml(cfg, resolved)
+    return to_toml(cfg, resolved, {"trajectory.waypoints": _waypoints_toml})
+
+
+def _waypoints_toml(rows: tuple[tuple[float, ...], ...]) -> str:
+    """``trajectory.waypoints`` as the file says it: a wait for the host as ``"host"``."""
+    return "[" + ", ".join(
+        "[" + ", ".join(f'"{HOST_WAIT_WORD}"' if i == 2 and v == HOST_WAIT else repr(v)
+                        for i, v in enumerate(row)) + "]" for row in rows) + "]"
 
 
 def replace(cfg: Config, section: str, **changes: Any) -> Config:

@@ -8,7 +8,9 @@ a link); ``run --blackbox X.mcap`` writes its exit dump so.
 from __future__ import annotations
 
 import csv
+import itertools
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -90,7 +92,12 @@ def test_run_writes_its_exit_dump_as_mcap(cli: Any, tmp_path: Path) -> None:
     assert res.code == 0, res.err
     _, got = read(tmp_path / "exit.mcap")
     ticks = [int(m["tick"]) for _, m in got["/blackbox/row"]]
-    assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))
+    # Rows in tick order; a tick the loop skipped as an overrun (a loaded machine's real clock)
+    # leaves a gap, and only the overruns the stop line counts may.
+    overruns = int(re.search(r"overruns (\d+)", res.err)[1])  # type: ignore[index]
+    steps = [b - a for a, b in itertools.pairwise(ticks)]
+    assert all(step >= 1 for step in steps), ticks
+    assert sum(step - 1 for step in steps) <= overruns, (ticks, res.err)
     assert "RUNNING" in {m["state"] for _, m in got["/firmware/state"]}
 
 

@@ -26,41 +26,10 @@ from hil.campaign.sampling import run_spec
 from hil.campaign.spec import load_campaign
 from omr_fw.errors import ConfigError
 
-#: A short mission (about 3 s) with every kind of draw and a fault half of the runs get.
-CAMPAIGN = """\
-[campaign]
-runs = 6
-seed = 7
-designs = ["paper", "improved"]
-set = ["trajectory.control_points_m=[[0,0],[0.5,0],[1,0.5],[1,1]]"]
-
-[knobs.motor_lag_s]
-dist = "uniform"
-low = 0.025
-high = 0.075
-
-[knobs.wheel_slip]
-dist = "uniform"
-low = 0.0
-high = 0.05
-per_wheel = true
-
-[knobs.pose_delay_s]
-dist = "normal"
-mean = 0.01
-sigma = 0.005
-low = 0.0
-
-[knobs.start_offset_deg]
-dist = "choice"
-values = [0.0, 0.5]
-
-[[faults]]
-name = "feedback-loss"
-probability = 0.5
-at_s = {dist = "uniform", low = 2.0, high = 3.0}
-for_s = {dist = "uniform", low = 0.1, high = 0.3}
-"""
+#: A short mission (about 3 s) with every kind of draw and a fault half of the runs get: the
+#: file the benchmark runs too.
+SHORT = Path(__file__).resolve().parents[3] / "docs" / "campaigns" / "short.toml"
+CAMPAIGN = SHORT.read_text(encoding="utf-8")
 
 
 def comparable(path: Path) -> dict[str, dict[str, str]]:
@@ -355,3 +324,4 @@ def _write(directory: Path, name: str, text: str) -> Path:
     path = directory / name
     path.write_text(text)
     return path
+

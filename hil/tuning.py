@@ -13,24 +13,27 @@ Sweeps (each point is one bake and one whole mission on the plant):
 * ``g``: g over a list at ζ = 0.19 (the paper's);
 * ``floor``: the improved design's floor on ωn over a list, at the configured ζ and g.
 
-Points run in worker processes (the SIL is pure Python: one core each); ``omr-fw tune``
-(:mod:`hil.fw_commands.tune`) is the command line.
+Each point is one ``omr-fw sim`` command line (:func:`point_argv`: the tune's own flags and the
+point's ``--set controller.*``), run by a campaign executor (:mod:`hil.campaign.executor`): in
+this process, on a local Dask cluster or at a scheduler, with the same rows wherever it ran.
+``omr-fw tune`` (:mod:`hil.fw_commands.tune`) is the command line.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import multiprocessing
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from omr_fw.config import Config, effective, replace
-from omr_fw.errors import OmrError, UsageError
+from omr_fw.errors import UsageError
+
+if TYPE_CHECKING:
+    from hil.campaign.executor import Executor
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -123,70 +126,68 @@ def config_for(cfg: Config, point: Point) -> Config:
                    omega_n_floor_1_s=point.omega_n_floor_1_s)
 
 
-def evaluate(cfg: Config, plant: Any, point: Point, seed: int = 0,
-             plant_name: str = "custom") -> dict[str, Any]:
-    """Bake and run one point; a refused design is a result (``error``), not an exception."""
-    from hil.sil import run_sil  # noqa: PLC0415 (the harness, in the worker only)
-    from omr_fw.bake import bake  # noqa: PLC0415
+def point_argv(base: Sequence[str], point: Point) -> tuple[str, ...]:
+    """The ``omr-fw sim`` arguments of one point: ``base`` (the tune's own flags), then its gains.
 
-    start = time.perf_counter()
-    here = config_for(cfg, point)
+    The point's ``--set`` come last, so they win over the same keys in ``base``; floats by
+    ``repr``, which TOML reads back as the same number. A floor of None is the design's.
+    """
+    sets = [f"controller.zeta={float(point.zeta)!r}", f"controller.g={float(point.g)!r}"]
+    if point.omega_n_floor_1_s is not None:
+        sets.append(f"controller.omega_n_floor_1_s={float(point.omega_n_floor_1_s)!r}")
+    return (*base, *(item for text in sets for item in ("--set", text)))
+
+
+def point_row(cfg: Config, point: Point, run: dict[str, Any] | None,
+              error: str | None) -> dict[str, Any]:
+    """A point's row: its gains, the run's :data:`METRICS`, or the error that refused it."""
     row: dict[str, Any] = {"zeta": point.zeta, "g": point.g,
-                           "omega_n_floor_1_s": effective(here).omega_n_floor_1_s}
-    try:
-        tables = bake(here)
-        report = run_sil(here, plant, tables, seed=seed, plant_name=plant_name).report
-    except OmrError as exc:
-        row.update(dict.fromkeys(METRICS), error=str(exc))
+                           "omega_n_floor_1_s": effective(config_for(cfg, point)).omega_n_floor_1_s}
+    if run is None:
+        row.update(dict.fromkeys(METRICS), error=error, wall_s=0.0)
     else:
-        row.update({k: _plain(report[k]) for k in METRICS}, error=None)
-    row["wall_s"] = time.perf_counter() - start
+        row.update({k: _plain(run[k]) for k in METRICS}, error=None, wall_s=run["run_wall_s"])
     return row
 
 
 def _plain(v: Any) -> Any:
-    """Python numbers for numpy scalars (the report is JSON)."""
+    """Python numbers for numpy scalars (the result is JSON)."""
     return float(v) if isinstance(v, float) else v
 
 
-def _evaluate_job(job: tuple[Config, Any, Point, int, str]) -> dict[str, Any]:
-    return evaluate(*job)
-
-
-def run(cfg: Config, plant: Any, sweeps: Sequence[Sweep], *, criterion: str = "max_pos",
-        workers: int = 2, seed: int = 0, plant_name: str = "custom",
+def run(cfg: Config, sweeps: Sequence[Sweep], base_argv: Sequence[str], executor: Executor, *,
+        criterion: str = "max_pos", seed: int = 0, plant_name: str = "custom",
+        where: str = "in this process",
         progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """Run every point (``workers`` processes; 1 = in this process) and pick each sweep's best.
+    """Run every point on ``executor`` and pick each sweep's best.
 
+    ``base_argv`` is the ``omr-fw sim`` command line every point shares (the configuration,
+    plant, design, rate and seed that ``cfg`` was built from); ``where`` (where the executor runs
+    the points) is only reported.
     Returns the JSON-ready result: the plant, rate, design, criterion and, per sweep, its
     points with their figures and the index of the best one by ``criterion`` among the points
-    whose mission finished (None when none did).
+    whose mission finished (None when none did). The rows do not depend on the executor: each
+    lands at its point's place, whatever order the runs finish in.
     """
+    from hil.campaign.sampling import RunSpec  # noqa: PLC0415 (the executors' run type)
+
     if criterion not in CRITERIA:
         raise UsageError(f"unknown criterion {criterion!r} (known: {', '.join(CRITERIA)})",
                          "--criterion")
-    jobs = [(cfg, plant, p, seed, plant_name) for s in sweeps for p in s.points]
-    results: list[dict[str, Any] | None] = [None] * len(jobs)
+    points = [p for s in sweeps for p in s.points]
+    specs = [RunSpec(i, {}, point_argv(base_argv, p)) for i, p in enumerate(points)]
+    results: list[dict[str, Any] | None] = [None] * len(points)
     start = time.perf_counter()
-    done = 0
     if progress is not None:
-        progress(0, len(jobs))
-    if workers <= 1 or len(jobs) <= 1:
-        for i, job in enumerate(jobs):
-            results[i] = _evaluate_job(job)
-            done += 1
-            if progress is not None:
-                progress(done, len(jobs))
-    else:
-        # spawn: a clean interpreter per worker, whatever threads the caller has.
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = {pool.submit(_evaluate_job, job): i for i, job in enumerate(jobs)}
-            for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                done += 1
-                if progress is not None:
-                    progress(done, len(jobs))
+        progress(0, len(points))
+
+    def land(index: int, row: dict[str, Any]) -> None:
+        results[index] = row
+        if progress is not None:
+            progress(sum(r is not None for r in results), len(points))
+
+    executor.run(specs, lambda r: land(r["index"], point_row(cfg, points[r["index"]], r, None)),
+                 lambda i, message: land(i, point_row(cfg, points[i], None, message)))
     key = CRITERIA[criterion]
     out_sweeps: list[dict[str, Any]] = []
     i = 0
@@ -202,8 +203,8 @@ def run(cfg: Config, plant: Any, sweeps: Sequence[Sweep], *, criterion: str = "m
     return {
         "plant": plant_name, "rate_hz": cfg.controller.rate_hz,
         "design": cfg.controller.design, "pose_source": cfg.pose.source,
-        "criterion": criterion, "criterion_key": key, "seed": seed, "workers": workers,
-        "points": len(jobs), "wall_s": time.perf_counter() - start, "sweeps": out_sweeps,
+        "criterion": criterion, "criterion_key": key, "seed": seed, "executor": where,
+        "points": len(points), "wall_s": time.perf_counter() - start, "sweeps": out_sweeps,
     }
 
 
@@ -232,8 +233,7 @@ def format_result(result: dict[str, Any]) -> str:
                 f"{'never' if settle is None else f'{settle:.2f}':>7}"
                 + ("" if r.get("outcome") == "finished" else
                    f"  ({r.get('outcome')}: {r.get('outcome_reason')})"))
-    lines += ["", (f"{result['points']} points in {result['wall_s']:.1f} s with "
-                   f"{result['workers']} worker(s)")]
+    lines += ["", f"{result['points']} points in {result['wall_s']:.1f} s {result['executor']}"]
     return "\n".join(lines)
 
 

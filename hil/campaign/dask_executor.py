@@ -1,10 +1,13 @@
 """Campaign runs as Dask ``distributed`` tasks: a local cluster, or one at a scheduler address.
 
 The tables of each distinct configuration are baked in one task whose result every run of that
-configuration depends on (Dask moves the bytes to the workers that need them). When the worker
-running a task dies, the scheduler runs the task again elsewhere; only after
-``allowed_failures`` such deaths is the run reported lost (``KilledWorker``), never silently
-dropped. A local cluster binds 127.0.0.1 only and opens no dashboard.
+configuration depends on (Dask moves the bytes to the workers that need them); the executor
+holds that result while it lives, so a second batch of runs of the same configuration does not
+bake again. When the worker running a task dies, the scheduler runs the task again elsewhere;
+only after ``allowed_failures`` such deaths is the run reported lost (``KilledWorker``), never
+silently dropped. A run's own error (:class:`~omr_fw.errors.OmrError`) is reported by its
+message, as the in-process loop reports it. A local cluster binds 127.0.0.1 only and opens no
+dashboard.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from distributed import Client, LocalCluster, as_completed
 from hil.campaign import worker
 from hil.campaign.executor import OnError, OnRow, RunFn
 from hil.campaign.sampling import RunSpec
+from omr_fw.errors import OmrError
 
 #: The scheduler's HTTP server (health and metrics routes, always started) on a free loopback
 #: port, without the dashboard: a fixed port would collide with another campaign's cluster.
@@ -43,13 +47,19 @@ class DaskExecutor:
             self.client = Client(self.cluster)
         else:
             self.client = Client(scheduler)
+        self._bakes: dict[str, Any] = {}
+        self._keys: dict[tuple[str, ...], str] = {}
 
     def run(self, specs: Iterable[RunSpec], on_row: OnRow, on_error: OnError) -> None:
         """Submit every run, then collect them as they finish."""
-        bakes: dict[str, Any] = {}
+        bakes = self._bakes
         futures = {}
         for spec in specs:
-            key = worker.bake_key(spec.argv)
+            try:
+                key = worker.bake_key(spec.argv, self._keys)
+            except OmrError as exc:          # as the loop reports it
+                on_error(spec.index, str(exc))
+                continue
             if key not in bakes:
                 bakes[key] = self.client.submit(worker.bake_bytes, spec.argv,
                                                 key=f"omr-bake-{key}")
@@ -61,11 +71,14 @@ class DaskExecutor:
             index = futures[fut]
             try:
                 on_row(fut.result())
+            except OmrError as exc:          # the run's own error (a refused design): as the loop
+                on_error(index, str(exc))
             except Exception as exc:  # a run's error or KilledWorker: reported, not fatal
                 on_error(index, f"{type(exc).__name__}: {exc}")
 
     def close(self) -> None:
         """Close the client and the local cluster (if this executor started it)."""
+        self._bakes.clear()
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()

@@ -32,6 +32,10 @@ from omr_fw.tables import Tables, bake_hash, tables_from_bytes, tables_to_bytes
 #: command, every other column must not.
 WALL_KEYS = ("wall_s", "realtime_factor", "run_wall_s")
 
+#: ``omr-fw sim`` flags whose value never reaches the configuration (the plant, its noise, the
+#: faults): the runs of a campaign differ in these, and the bake key need not parse them.
+NOT_CONFIG_FLAGS = ("--plant", "--seed", "--inject")
+
 _decoded: dict[str, Tables] = {}
 
 
@@ -50,9 +54,41 @@ def build(argv: tuple[str, ...]) -> tuple[argparse.Namespace, Config, PlantConfi
     return args, config_with_design_and_rate(args), load_plant(args.plant, list(args.overrides))
 
 
-def bake_key(argv: tuple[str, ...]) -> str:
-    """What the tables of this run depend on (:func:`~omr_fw.tables.bake_hash`)."""
-    return bake_hash(build(argv)[1])
+def config_argv(argv: tuple[str, ...]) -> tuple[str, ...]:
+    """``argv`` without what cannot change the configuration.
+
+    That is :data:`NOT_CONFIG_FLAGS` and the ``--set plant.*`` overrides, each flag and its
+    value as two items, as the campaign and the tune write them; any other spelling is kept,
+    which costs a parse, never a wrong key.
+    """
+    out: list[str] = []
+    items = iter(argv)
+    for item in items:
+        if item in NOT_CONFIG_FLAGS:
+            next(items, None)
+        elif item == "--set":
+            value = next(items, "")
+            if not value.startswith("plant."):
+                out += [item, value]
+        else:
+            out.append(item)
+    return tuple(out)
+
+
+def bake_key(argv: tuple[str, ...], memo: dict[tuple[str, ...], str] | None = None) -> str:
+    """What the tables of this run depend on (:func:`~omr_fw.tables.bake_hash`).
+
+    With ``memo``, remembered by :func:`config_argv`: the runs of a campaign share a few
+    configurations, and an executor asks for the key of every run in the process that submits
+    them. Each executor keeps its own ``memo`` for its life (one campaign, one tune): a
+    configuration file or ``$OMR_FW_CONFIG`` changed between two campaigns is read again.
+    """
+    if memo is None:
+        return bake_hash(build(argv)[1])
+    given = config_argv(argv)
+    if given not in memo:
+        memo[given] = bake_hash(build(argv)[1])
+    return memo[given]
 
 
 def bake_bytes(argv: tuple[str, ...]) -> bytes:

@@ -22,7 +22,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from omr_fw.errors import ConfigError, OmrError, UsageError
+from hil.campaign.flags import add_executor_args, check_workers, make_executor
+from omr_fw.errors import ConfigError, OmrError
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -33,11 +34,7 @@ def add_subparser(subparsers: Any) -> None:
                     "run them as omr-fw sim runs on a Dask cluster and report the failure "
                     "rate and the worst runs with the commands that replay them.")
     parser.add_argument("campaign", metavar="CAMPAIGN.toml", help="the campaign file")
-    parser.add_argument("--workers", type=int, default=2, metavar="N",
-                        help="worker processes of the local Dask cluster (default 2); 0 runs "
-                             "every run in this process, without Dask")
-    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
-                        help="use this running Dask scheduler instead of a local cluster")
+    add_executor_args(parser, "run")
     parser.add_argument("--results", metavar="FILE",
                         help="the results table (CSV; default: CAMPAIGN.results.csv beside "
                              "the campaign file); an existing one is resumed")
@@ -52,8 +49,7 @@ def _campaign(args: argparse.Namespace) -> int:
     from hil.campaign.sampling import run_spec
     from hil.campaign.spec import load_campaign
 
-    if args.workers < 0 or args.workers > 256:
-        raise UsageError(f"expected 0 to 256 workers, got {args.workers}", "--workers")
+    check_workers(args.workers)
     camp = load_campaign(args.campaign)
     path = args.results or str(Path(args.campaign).with_suffix(".results.csv"))
     table = ResultsTable(path, camp.sha256)
@@ -76,7 +72,7 @@ def _campaign(args: argparse.Namespace) -> int:
         progress.add(failed=False, lost=True)
 
     if specs:
-        executor = _executor(args)
+        executor = make_executor(args.workers, args.scheduler)
         try:
             executor.run(specs, on_row, on_error)
         finally:
@@ -93,23 +89,6 @@ def _campaign(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 1
     return 0
-
-
-def _executor(args: argparse.Namespace) -> Any:
-    if args.scheduler is None and args.workers == 0:
-        from hil.campaign.executor import LoopExecutor
-
-        return LoopExecutor()
-    try:
-        from hil.campaign.dask_executor import DaskExecutor
-    except ImportError as exc:
-        raise UsageError(f"Dask is not installed ({exc}): pip install 'omr-fw[campaign]', or "
-                         f"--workers 0 to run in this process", "--workers") from None
-    try:
-        return DaskExecutor(workers=args.workers, scheduler=args.scheduler)
-    except OSError as exc:
-        raise UsageError(f"cannot reach the Dask scheduler ({exc})",
-                         f"--scheduler {args.scheduler}") from None
 
 
 def _check_runs(specs: list[Any], where: str) -> None:

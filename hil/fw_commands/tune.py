@@ -3,7 +3,9 @@
 By default (paper design) it sweeps ζ over [0.01, 0.99] with g at the eq. 20 bound for the
 smallest ζ, and g over [1e-5, 3e-5] at ζ = 0.19, as the paper does; the improved design sweeps
 its floor on ωn instead. Any plant (``--plant``, ``--set plant.KEY=VALUE``) and any criterion.
-Points run on two worker processes by default (both cores of a Raspberry Pi-class machine).
+Each point is one ``omr-fw sim`` run on the campaign executors (``--workers``, ``--scheduler``
+as ``omr-fw campaign``): two local Dask worker processes by default, in this process with
+``--workers 0``; the table does not depend on where the points ran.
 Like ``sim`` it reaches ``omr-fw`` through the ``omr_fw.commands`` entry points; the SIL
 harness and matplotlib load only when the command runs (:mod:`hil.tuning`).
 """
@@ -14,8 +16,10 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
+from hil.campaign.flags import add_executor_args, check_workers, make_executor
 from hil.outcome import EXIT_CODES
 from omr_fw.cli_options import add_config_args, check_seed, config_with_design_and_rate
 from omr_fw.config import DESIGNS
@@ -23,10 +27,6 @@ from omr_fw.errors import UsageError
 
 #: Exit code when a sweep has no point whose mission finished (as omr-fw sim's "faulted").
 NO_FINISHED_POINT = EXIT_CODES["faulted"]
-
-#: Most worker processes of a sweep (each runs whole missions).
-MAX_WORKERS = 64
-
 
 def add_subparser(subparsers: Any) -> None:
     """Register ``tune``."""
@@ -64,8 +64,7 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--criterion", default="max_pos",
                         choices=("max_pos", "rms_pos", "max_heading", "rms_heading"),
                         help="what 'best' minimises (default max_pos: the max position error)")
-    parser.add_argument("--workers", type=int, default=2, metavar="N",
-                        help="worker processes (default 2; 1 = run in this process)")
+    add_executor_args(parser, "point")
     parser.add_argument("--seed", type=int, default=0, metavar="N",
                         help="seed of the plant's noise (default 0)")
     parser.add_argument("--json", action="store_true",
@@ -103,10 +102,7 @@ def _tune(args: argparse.Namespace) -> int:
     from hil import tuning
     from hil.plant_config import load_plant, validate_plant
 
-    if args.workers < 1:
-        raise UsageError(f"must be at least 1, got {args.workers}", "--workers")
-    if args.workers > MAX_WORKERS:
-        raise UsageError(f"must be at most {MAX_WORKERS}, got {args.workers}", "--workers")
+    check_workers(args.workers)
     check_seed(args.seed)
     cfg = config_with_design_and_rate(args)
     plant = load_plant(args.plant, list(args.overrides))
@@ -127,8 +123,13 @@ def _tune(args: argparse.Namespace) -> int:
         g_at=_one(args.g_at, "--g-at"),
         zeta_at=_one(args.zeta_at, "--zeta-at") or tuning.PAPER_ZETA)
     progress = _progress_bar() if sys.stderr.isatty() and not args.json else None
-    result = tuning.run(cfg, plant, sweeps, criterion=args.criterion, workers=args.workers,
-                        seed=args.seed, plant_name=str(args.plant), progress=progress)
+    executor = make_executor(args.workers, args.scheduler)
+    try:
+        result = tuning.run(cfg, sweeps, _sim_argv(args), executor, criterion=args.criterion,
+                            seed=args.seed, plant_name=str(args.plant), where=_where(args),
+                            progress=progress)
+    finally:
+        executor.close()
     if args.plot:
         written = tuning.write_plot(result, args.plot)
         print(f"wrote {written}", file=sys.stderr)
@@ -143,6 +144,36 @@ def _tune(args: argparse.Namespace) -> int:
               "tune", file=sys.stderr)
         return NO_FINISHED_POINT
     return 0
+
+
+def _sim_argv(args: argparse.Namespace) -> list[str]:
+    """The ``omr-fw sim`` flags every point shares: what built the tune's configuration and plant.
+
+    Files by absolute path (a worker need not share this directory); the configuration file
+    the tune resolved (``--config``, ``$OMR_FW_CONFIG``, /etc; building the configuration put it
+    in ``args.config``) by name, so a worker cannot pick another.
+    """
+    from hil.plant_config import NAMED_PLANTS
+
+    out = ["--json"]
+    if args.config is not None:
+        out += ["--config", str(Path(args.config).resolve())]
+    plant = str(args.plant)
+    out += ["--plant", plant if plant in NAMED_PLANTS else str(Path(plant).resolve())]
+    if args.design is not None:
+        out += ["--design", args.design]
+    if args.rate is not None:
+        out += ["--rate", repr(float(args.rate))]
+    out += ["--seed", str(args.seed)]
+    for text in args.overrides:
+        out += ["--set", text]
+    return out
+
+
+def _where(args: argparse.Namespace) -> str:
+    if args.scheduler is not None:
+        return f"on the Dask cluster at {args.scheduler}"
+    return "in this process" if args.workers == 0 else f"on {args.workers} local Dask workers"
 
 
 def _progress_bar() -> Any:

@@ -113,7 +113,7 @@ def test_the_exit_codes_are_in_the_help(cli: Any) -> None:
 def test_tune_never_picks_a_point_that_did_not_finish(cli: Any) -> None:
     """Every point faults (wheel slip): no sweep has a best, and the exit code says so."""
     res = cli("tune", "--plant", "ideal", "--rate", "10", "--sweep", "zeta", "--zetas",
-              "0.19,0.5", "--workers", "1", "--set", "plant.wheel_slip=0.5", "--json")
+              "0.19,0.5", "--workers", "0", "--set", "plant.wheel_slip=0.5", "--json")
     assert res.code == 6
     result = one_json_line(res.out)
     points = result["sweeps"][0]["points"]

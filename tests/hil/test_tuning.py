@@ -15,17 +15,16 @@ import numpy as np
 import pytest
 
 from hil import tuning
-from hil.plant_config import IDEAL
 from omr_fw.config import load_config
 from tests.support.figures import suptitle
 
 COARSE = ("tune", "--plant", "ideal", "--rate", "10", "--zetas", "0.01,0.19,0.99",
-          "--gs", "1e-5,3e-5", "--workers", "1")
+          "--gs", "1e-5,3e-5", "--workers", "0")
 
 
 @pytest.fixture(scope="module")
 def coarse() -> dict[str, Any]:
-    """The coarse sweep, run once through the CLI (in-process, one worker)."""
+    """The coarse sweep, run once through the CLI (in this process)."""
     from omr_fw.cli import main
 
     out = io.StringIO()
@@ -111,7 +110,7 @@ def test_plot_without_matplotlib_says_how_to_install(cli, monkeypatch) -> None:
     (("--zetas", "0.1,abc"), "expected comma-separated numbers, got '0.1,abc', --zetas"),
     (("--gs=1e-5,-1e-5",), "-1e-05 is outside (0, inf], --gs"),
     (("--sweep", "zeta,kp"), "unknown sweep 'kp' (known: zeta, g, floor), --sweep"),
-    (("--workers", "0"), "must be at least 1, got 0, --workers"),
+    (("--workers", "-1"), "expected 0 to 256 workers, got -1, --workers"),
     (("--g-at", "1,2"), "expected one number, got '1,2', --g-at"),
     (("--plant", "nope.toml"), "file not found, nope.toml"),
 ])
@@ -130,11 +129,48 @@ def test_a_straight_path_needs_an_explicit_g(cli) -> None:
 
 def test_a_refused_design_is_a_result_not_a_crash() -> None:
     """The improved design's floor with ζ < 1: the bake refuses it, the sweep reports it."""
+    from hil.campaign.executor import LoopExecutor
+
     cfg = load_config(None, ["controller.rate_hz=10"], design="improved")
-    row = tuning.evaluate(cfg, IDEAL, tuning.Point(zeta=0.5, g=3e-5))
+    sweep = tuning.Sweep("zeta", "zeta", {}, (tuning.Point(zeta=0.5, g=3e-5),))
+    result = tuning.run(cfg, [sweep], ["--json", "--plant", "ideal", "--design", "improved",
+                                       "--rate", "10"], LoopExecutor())
+    row, = result["sweeps"][0]["points"]
     assert row["max_pos_err_m"] is None
     assert "floor on ωn" in row["error"]
     assert row["omega_n_floor_1_s"] == 4.0
+    assert result["sweeps"][0]["best"] is None
     sweeps = tuning.plan(cfg, tuning.default_sweeps(cfg), floors=(1.0, 2.0))
     assert [(s.name, len(s.points)) for s in sweeps] == [("floor", 2)]
     assert sweeps[0].fixed == {"zeta": 1.0, "g": 3e-5}
+
+
+#: Three points, one the bake refuses (ζ 0.5 under the improved design's floor): every kind of
+#: row, on a short path.
+TINY = ("tune", "--plant", "default", "--design", "improved", "--sweep", "floor,g",
+        "--floors", "1,4", "--gs", "3e-5", "--zeta-at", "0.5",
+        "--set", "trajectory.control_points_m=[[0,0],[0.5,0],[1,0.5],[1,1]]", "--json")
+
+
+def test_the_points_give_the_same_result_in_process_and_on_two_dask_workers(cli) -> None:
+    pytest.importorskip("distributed")
+    results = []
+    for workers in ("0", "2"):
+        res = cli(*TINY, "--workers", workers)
+        assert res.code == 6, res.err                       # the g sweep has no best
+        results.append(json.loads(res.out))
+    assert results[0]["executor"] == "in this process"
+    assert results[1]["executor"] == "on 2 local Dask workers"
+    for r in results:
+        for s in r["sweeps"]:
+            for p in s["points"]:
+                p.pop("wall_s")
+        r.pop("wall_s")
+        r.pop("executor")
+    assert results[0] == results[1]
+    floor, g = results[0]["sweeps"]
+    assert [p["omega_n_floor_1_s"] for p in floor["points"]] == [1.0, 4.0]
+    assert all(p["outcome"] == "finished" for p in floor["points"])
+    assert floor["best"] is not None
+    assert "floor on ωn" in g["points"][0]["error"]
+    assert g["best"] is None

@@ -325,3 +325,18 @@ def _write(directory: Path, name: str, text: str) -> Path:
     path.write_text(text)
     return path
 
+
+def test_the_remembered_bake_key_is_the_bake_key(camp: Path) -> None:
+    """The executors' key memo: what differs between runs but the design leaves the key alone."""
+    c = load_campaign(camp)
+    memo: dict[tuple[str, ...], str] = {}
+    specs = [run_spec(c, i) for i in range(6)]
+    for spec in specs:
+        assert worker.bake_key(spec.argv, memo) == worker.bake_key(spec.argv)
+    assert len(memo) == len({s.params["design"] for s in specs}) == 2
+    argv = specs[0].argv
+    kept = worker.config_argv(argv)
+    assert not any(a.startswith("plant.") for a in kept)
+    assert "--seed" not in kept
+    assert "--design" in kept
+    assert "trajectory.control_points_m=[[0,0],[0.5,0],[1,0.5],[1,1]]" in kept

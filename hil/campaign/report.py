@@ -119,4 +119,7 @@ def format_summary(s: dict[str, Any]) -> str:
     lines.append("worst runs:")
     lines += [f"  run {w['index']} ({w['design']}, {w['outcome']}, max position error "
               f"{w['max_pos_err_m'] * 100:.3g} cm): {w['command']}" for w in s["worst"]]
+    if s.get("results"):
+        lines.append(f"results: {s['results']}"
+                     + (f" and {s['parquet']}" if s.get("parquet") else ""))
     return "\n".join(lines)

@@ -58,6 +58,10 @@ class ResultsTable:
         self.columns = header
         self._rewrite()
 
+    def ordered(self) -> list[dict[str, str]]:
+        """The rows (CSV text by column) by run index."""
+        return [self.rows[i] for i in sorted(self.rows)]
+
     def done(self) -> set[int]:
         """Indices of the runs already in the table."""
         return set(self.rows)

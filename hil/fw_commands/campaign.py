@@ -5,8 +5,10 @@ Each run is one ``omr-fw sim`` command line drawn from the campaign file and its
 cluster of ``--workers`` processes bound to 127.0.0.1, or the cluster at ``--scheduler``
 (its workers with this project installed), or in this process with ``--workers 0``. Every
 finished run is appended to the results table at once, so a stopped campaign started again
-runs only what is missing. The report: failure rate with its Wilson interval, quantiles of the
-errors, the worst runs with their replay commands (``--json``: one line).
+runs only what is missing; where pyarrow is installed a Parquet snapshot of the table is kept
+beside it (:mod:`hil.campaign.parquet`). The report: failure rate with its Wilson interval,
+quantiles of the errors, the worst runs with their replay commands (``--json``: one line), and
+with ``--plot DIR`` the figures of :mod:`hil.campaign.plots`.
 
 Exit 0 when every run has its row (failed missions are results, not errors); 1 with an
 ``error:`` line when runs raised or their workers kept dying (they are not in the table: running
@@ -23,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.campaign.flags import add_executor_args, check_workers, make_executor
-from omr_fw.errors import ConfigError, OmrError
+from omr_fw.errors import ConfigError, OmrError, UsageError
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -37,22 +39,35 @@ def add_subparser(subparsers: Any) -> None:
     add_executor_args(parser, "run")
     parser.add_argument("--results", metavar="FILE",
                         help="the results table (CSV; default: CAMPAIGN.results.csv beside "
-                             "the campaign file); an existing one is resumed")
+                             "the campaign file); an existing one is resumed. With pyarrow "
+                             "installed (the parquet extra) also a Parquet snapshot of it "
+                             "beside it (FILE with .parquet), rewritten at checkpoints")
+    parser.add_argument("--plot", metavar="DIR",
+                        help="write PNG plots of the results (error histograms, each error "
+                             "against each drawn knob) into DIR (the plot extra)")
     parser.add_argument("--json", action="store_true",
                         help="print the summary as one JSON object on one line of stdout")
     parser.set_defaults(func=_campaign)
 
 
 def _campaign(args: argparse.Namespace) -> int:
+    from hil.campaign import parquet
     from hil.campaign.report import format_summary, summarise
     from hil.campaign.results import ResultsTable
     from hil.campaign.sampling import run_spec
     from hil.campaign.spec import load_campaign
 
     check_workers(args.workers)
+    if args.plot:
+        try:
+            import matplotlib as mpl  # noqa: F401
+        except ImportError:
+            raise UsageError("plots need matplotlib: pip install 'omr-fw[plot]'", "--plot") \
+                from None
     camp = load_campaign(args.campaign)
     path = args.results or str(Path(args.campaign).with_suffix(".results.csv"))
     table = ResultsTable(path, camp.sha256)
+    snapshots = parquet.Snapshots(parquet.parquet_path(path)) if parquet.available() else None
     done = table.done()
     specs = [run_spec(camp, i) for i in range(camp.runs) if i not in done]
     by_index = {s.index: s for s in specs}
@@ -66,6 +81,8 @@ def _campaign(args: argparse.Namespace) -> int:
         full = {**spec.params, **row, "command": spec.command()}
         table.append(full)
         progress.add(bool(row["failed"]))
+        if snapshots is not None:
+            snapshots.checkpoint(table.columns, table.ordered())
 
     def on_error(index: int, message: str) -> None:
         errors.append((index, message))
@@ -78,8 +95,19 @@ def _campaign(args: argparse.Namespace) -> int:
         finally:
             executor.close()
             progress.end()
-    summary = summarise(list(table.rows.values()), camp.runs)
+            if snapshots is not None:
+                snapshots.write(table.columns, table.ordered())
+    if snapshots is not None and not specs:
+        snapshots.write(table.columns, table.ordered())
+    summary = summarise(table.ordered(), camp.runs)
     summary["results"] = path
+    summary["parquet"] = None if snapshots is None else str(snapshots.path)
+    if args.plot:
+        from hil.campaign.plots import write_plots
+
+        written = write_plots(table.ordered(), camp, args.plot)
+        summary["plots"] = [str(p) for p in written]
+        print(f"wrote {len(written)} plots to {args.plot}", file=sys.stderr)
     print(json.dumps(summary, sort_keys=True) if args.json else format_summary(summary))
     if errors:
         index, message = sorted(errors)[0]

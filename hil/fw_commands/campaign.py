@@ -21,8 +21,9 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from hil.campaign.flags import add_executor_args, check_workers, make_executor
 from omr_fw.errors import ConfigError, OmrError, UsageError
@@ -134,16 +135,22 @@ def _check_runs(specs: list[Any], where: str) -> None:
 
 
 class _Progress:
-    """``runs done/total, failures, time left`` on stderr (a rewritten line on a terminal)."""
+    """``runs done/total, failures, time left`` on stderr (a rewritten line on a terminal).
 
-    def __init__(self, total: int, done: int, failures: int) -> None:
+    Time left is the mean wall time of the runs finished in this process times the runs left.
+    """
+
+    def __init__(self, total: int, done: int, failures: int, *, stream: TextIO | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.total = total
         self.done = done
         self.failures = failures
         self.lost = 0
         self.started = done
-        self.t0 = time.monotonic()
-        self.tty = sys.stderr.isatty()
+        self.clock = clock
+        self.t0 = clock()
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = self.stream.isatty()
         self.step = max(1, total // 20)
 
     def add(self, failed: bool, *, lost: bool = False) -> None:
@@ -155,16 +162,16 @@ class _Progress:
             self.failures += failed
         finished = self.done + self.lost - self.started
         left = self.total - self.done - self.lost
-        eta_s = (time.monotonic() - self.t0) / finished * left
+        eta_s = (self.clock() - self.t0) / finished * left
         line = (f"campaign: {self.done}/{self.total} runs, {self.failures} failed"
                 f"{f', {self.lost} lost' if self.lost else ''}, {eta_s:.0f} s left")
         if self.tty:
-            sys.stderr.write("\r" + line)
+            self.stream.write("\r" + line + "\x1b[K")       # erase what a longer line left
         elif finished % self.step == 0 or left == 0:
-            sys.stderr.write(line + "\n")
-        sys.stderr.flush()
+            self.stream.write(line + "\n")
+        self.stream.flush()
 
     def end(self) -> None:
         """End the rewritten line."""
         if self.tty:
-            sys.stderr.write("\n")
+            self.stream.write("\n")

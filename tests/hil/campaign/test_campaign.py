@@ -340,3 +340,25 @@ def test_the_remembered_bake_key_is_the_bake_key(camp: Path) -> None:
     assert "--seed" not in kept
     assert "--design" in kept
     assert "trajectory.control_points_m=[[0,0],[0.5,0],[1,0.5],[1,1]]" in kept
+
+
+def test_the_progress_line_gives_runs_failures_and_time_left() -> None:
+    """On the simulated clock: 10 s a run, 2 of 40 already done (1 failed) when it started."""
+    import io
+
+    from hil.fw_commands.campaign import _Progress
+
+    now = [100.0]
+    out = io.StringIO()
+    progress = _Progress(40, 2, 1, stream=out, clock=lambda: now[0])
+    for i in range(4):
+        now[0] += 10.0
+        progress.add(failed=i == 1)
+    now[0] += 10.0
+    progress.add(failed=False, lost=True)
+    lines = out.getvalue().splitlines()
+    assert lines == ["campaign: 4/40 runs, 2 failed, 360 s left",          # every 2 runs
+                     "campaign: 6/40 runs, 2 failed, 340 s left"]
+    for _ in range(33):
+        progress.add(failed=False)
+    assert out.getvalue().splitlines()[-1] == "campaign: 39/40 runs, 2 failed, 1 lost, 0 s left"

@@ -4,21 +4,21 @@ Per design, one figure of histograms (one panel per error metric, the failed run
 their own colour) and, per error metric, one figure of that error against each drawn knob (one
 panel per knob, the failed runs in their own colour and marker). A per-wheel knob is plotted as
 the mean of its four values. Every axis names its unit; every title names the campaign, the
-design, the run count and the commit of the code that drew it. matplotlib (the ``plot`` extra)
-is imported by :func:`figures` only.
+design, the run count and the revision of the code that drew it (:mod:`omr_fw.revision`).
+matplotlib (the ``plot`` extra) is imported by :func:`figures` only, and only its ``Figure``:
+no pyplot state, nothing to close.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import subprocess
 from pathlib import Path
 from typing import Any
 
 from hil.campaign.report import ERROR_COLUMNS
 from hil.campaign.spec import Campaign
 from hil.plant_config import PlantConfig
-from omr_fw import __version__
+from omr_fw.revision import revision
 
 #: Colours and markers of the runs that did not fail and of those that did.
 OK_STYLE = {"color": "tab:blue", "marker": "o"}
@@ -35,26 +35,6 @@ def unit(column: str) -> str:
     if column in _PLANT_UNITS:
         return _PLANT_UNITS[column] or "1"
     return next((u for end, u in _SUFFIX_UNITS if column.endswith(end)), "1")
-
-
-def code_commit() -> str:
-    """The commit of this code when it runs from a git checkout, else the package version."""
-    here = str(Path(__file__).resolve().parent)
-
-    def git(*args: str) -> str:
-        try:
-            # a fixed git command on this file's directory; git from PATH, as a developer runs it
-            return subprocess.run(["git", "-C", here, *args],  # noqa: S603, S607
-                                  capture_output=True, text=True, timeout=10,
-                                  check=False).stdout.strip()
-        except (OSError, subprocess.SubprocessError):
-            return ""
-
-    head = git("rev-parse", "--short", "HEAD")
-    if not head:
-        return f"omr-fw {__version__}"
-    dirty = git("status", "--porcelain", "--untracked-files=no", "--", "../../omr_fw", "..")
-    return f"{head}{' (modified)' if dirty else ''}"
 
 
 def knob_columns(camp: Campaign, rows: list[dict[str, str]]) -> list[str]:
@@ -79,22 +59,19 @@ def _label(column: str, rows: list[dict[str, str]]) -> str:
 def figures(rows: list[dict[str, str]], camp: Campaign,
             commit: str | None = None) -> dict[str, Any]:
     """File name → matplotlib Figure, for the rows (CSV text) of campaign ``camp``."""
-    import matplotlib as mpl  # noqa: PLC0415 (optional extra, lazily)
+    from matplotlib.figure import Figure  # noqa: PLC0415 (optional extra, lazily)
 
-    mpl.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    commit = commit or code_commit()
+    commit = commit or revision()
     name = Path(camp.path).stem
     knobs = knob_columns(camp, rows)
     out: dict[str, Any] = {}
     for design in sorted({r["design"] for r in rows}):
         mine = [r for r in rows if r["design"] == design]
         k = sum(r["failed"] == "true" for r in mine)
-        title = f"{name}: {design} design, {len(mine)} runs ({k} failed), commit {commit}"
+        title = f"{name}: {design} design, {len(mine)} runs ({k} failed), revision {commit}"
         errors = [c for c in ERROR_COLUMNS if any(r.get(c, "") != "" for r in mine)]
-        fig, axes = plt.subplots(1, len(errors), figsize=(4.2 * len(errors), 3.6),
-                                 squeeze=False)
+        fig = Figure(figsize=(4.2 * len(errors), 3.6))
+        axes = fig.subplots(1, len(errors), squeeze=False)
         for ax, col in zip(axes[0], errors, strict=True):
             split = [[v for r in mine if (r["failed"] == "true") == failed
                       and (v := _value(r.get(col, ""))) is not None] for failed in (False, True)]
@@ -107,8 +84,8 @@ def figures(rows: list[dict[str, str]], camp: Campaign,
         fig.tight_layout()
         out[f"hist-{design}.png"] = fig
         for col in errors if knobs else []:
-            fig, axes = plt.subplots(1, len(knobs), figsize=(4.2 * len(knobs), 3.6),
-                                     squeeze=False)
+            fig = Figure(figsize=(4.2 * len(knobs), 3.6))
+            axes = fig.subplots(1, len(knobs), squeeze=False)
             for ax, knob in zip(axes[0], knobs, strict=True):
                 for failed, style in ((False, OK_STYLE), (True, FAILED_STYLE)):
                     pts = [(x, y) for r in mine if (r["failed"] == "true") == failed
@@ -126,13 +103,10 @@ def figures(rows: list[dict[str, str]], camp: Campaign,
 
 def write_plots(rows: list[dict[str, str]], camp: Campaign, directory: str | Path) -> list[Path]:
     """Write :func:`figures` as PNG files into ``directory`` (made when missing)."""
-    import matplotlib.pyplot as plt  # noqa: PLC0415 (optional extra, lazily)
-
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for name, fig in figures(rows, camp).items():
         fig.savefig(out / name, dpi=100)
-        plt.close(fig)
         written.append(out / name)
     return written

@@ -14,18 +14,12 @@ from hil.campaign.spec import load_campaign
 pytest.importorskip("matplotlib")
 
 from hil.campaign import plots
+from omr_fw.revision import revision
+from tests.support.figures import suptitle
 
 SHORT = Path(__file__).resolve().parents[3] / "docs" / "campaigns" / "short.toml"
 ERRORS = ("max_pos_err_m", "rms_pos_err_m", "max_heading_err_deg", "max_speed_err_m_s",
           "max_yaw_rate_err_rad_s")
-
-
-@pytest.fixture(autouse=True)
-def _close_figures() -> Any:
-    yield
-    import matplotlib.pyplot as plt
-
-    plt.close("all")
 
 
 def rows() -> list[dict[str, str]]:
@@ -48,7 +42,7 @@ def test_histograms_and_scatters_carry_the_runs_units_and_titles() -> None:
     assert set(figs) == ({"hist-paper.png", "hist-improved.png"}
                          | {f"{e}-vs-knobs-{d}.png" for e in ERRORS for d in ("paper", "improved")})
     hist = figs["hist-paper.png"]
-    assert hist._suptitle.get_text() == "short: paper design, 3 runs (1 failed), commit abc1234"
+    assert suptitle(hist) == "short: paper design, 3 runs (1 failed), revision abc1234"
     axes = hist.get_axes()
     assert [ax.get_xlabel() for ax in axes] == [
         "max_pos_err_m [m]", "rms_pos_err_m [m]", "max_heading_err_deg [deg]",
@@ -73,8 +67,11 @@ def test_histograms_and_scatters_carry_the_runs_units_and_titles() -> None:
     assert tuple(failed.get_facecolor()[0][:3]) != tuple(ok.get_facecolor()[0][:3])
     slip_ok, _ = axes[1].collections
     assert slip_ok.get_offsets().tolist()[0] == pytest.approx([0.0075, 0.01])
-    assert "improved design, 2 runs (1 failed)" in figs[
-        "max_pos_err_m-vs-knobs-improved.png"]._suptitle.get_text()
+    assert "improved design, 2 runs (1 failed)" in suptitle(figs[
+        "max_pos_err_m-vs-knobs-improved.png"])
+    # without a commit given, the code's revision (git describe, or the package version)
+    assert suptitle(plots.figures(rows(), camp)["hist-paper.png"]).endswith(
+        f"revision {revision()}")
 
 
 def test_a_fixed_knob_is_not_plotted_and_a_drawn_rate_is() -> None:

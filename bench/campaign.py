@@ -6,8 +6,8 @@ run: both designs, every kind of draw, a fault in half of the runs), baking the 
 distinct configuration once per pass (two: one per design). What makes the figures fair:
 
 * the 1- and 2-worker figures come from the same executor, a local Dask cluster of N worker
-  processes; both clusters are started, and warmed up by a pass of their own (imports, the
-  first tables decoded), before any clock starts;
+  processes, one cluster at a time, each started and warmed up by a pass of its own (imports,
+  the first tables decoded) before its clock starts;
 * the tables are baked before any clock starts (each executor keeps its baked tables, as a
   campaign does over its runs), so every figure times the runs alone;
 * the plain loop is the same runs with nothing around them: each run's configuration, plant,
@@ -137,11 +137,27 @@ def executor_pass(executor: Any, specs: list[RunSpec], workers: int) -> dict[str
             "client_cpu_s_per_run": cpu / len(rows)}
 
 
+def _cluster_pass(workers: int, specs: list[RunSpec], out: dict[str, Any]) -> dict[str, Any]:
+    """One timed pass on a local cluster of its own, started and warmed up off the clock.
+
+    One cluster at a time: an idle second cluster would spend this process's CPU (its
+    scheduler) and the cores (its workers and nannies) during the other's pass.
+    """
+    from hil.campaign.dask_executor import DaskExecutor  # noqa: PLC0415
+
+    t0 = time.perf_counter()
+    ex = DaskExecutor(workers=workers, run_fn=timed_run)
+    try:
+        executor_pass(ex, warm_up(specs, workers), workers)          # not timed
+        out.setdefault(f"startup_s_{workers}", []).append(time.perf_counter() - t0)
+        return executor_pass(ex, specs, workers)
+    finally:
+        ex.close()
+
+
 def bench_campaign(runs: int = 24, repeats: int = 3) -> dict[str, Any]:
     """Runs per minute of each way, medians of ``repeats`` interleaved passes (module doc)."""
     import cloudpickle  # noqa: PLC0415 (with distributed: the campaign extra)
-
-    from hil.campaign.dask_executor import DaskExecutor  # noqa: PLC0415
 
     specs = specs_of(runs)
     out: dict[str, Any] = {"runs": runs, "repeats": [], "loadavg_start": os.getloadavg(),
@@ -150,13 +166,7 @@ def bench_campaign(runs: int = 24, repeats: int = 3) -> dict[str, Any]:
     # the workers cannot import bench/: timed_run travels by value
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
     loop = LoopExecutor(run_fn=timed_run)
-    clusters: dict[int, Any] = {}
     try:
-        for n in (1, 2):
-            t0 = time.perf_counter()
-            clusters[n] = DaskExecutor(workers=n, run_fn=timed_run)
-            executor_pass(clusters[n], warm_up(specs, n), n)        # not timed
-            out[f"startup_s_{n}"] = time.perf_counter() - t0
         executor_pass(loop, warm_up(specs, 1), 1)
         plain_loop(specs[:2])
         for r in range(repeats):
@@ -168,14 +178,11 @@ def bench_campaign(runs: int = 24, repeats: int = 3) -> dict[str, Any]:
                 elif way == "loop":
                     rep[way] = executor_pass(loop, specs, 1)
                 else:
-                    n = int(way[-1])
-                    rep[way] = executor_pass(clusters[n], specs, n)
+                    rep[way] = _cluster_pass(int(way[-1]), specs, out)
             rep["scaling"] = rep["dask_1"]["wall_s"] / rep["dask_2"]["wall_s"]
             rep["quiet_scaling_from_cpu"] = quiet_scaling(rep["dask_1"], rep["dask_2"])
             out["repeats"].append(rep)
     finally:
-        for ex in clusters.values():
-            ex.close()
         cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
     median = {way: statistics.median(rep[way]["wall_s"] for rep in out["repeats"])
               for way in WAYS}

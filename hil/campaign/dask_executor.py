@@ -27,6 +27,12 @@ from omr_fw.errors import OmrError
 #: The scheduler's HTTP server (health and metrics routes, always started) on a free loopback
 #: port, without the dashboard: a fixed port would collide with another campaign's cluster.
 LOOPBACK_SCHEDULER = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
+#: The workers' statistical profiler samples every task's stack every 10 ms and ships the
+#: profiles to the scheduler; only the dashboard shows them, and on a campaign's short
+#: pure-Python runs it costs about 10 ms of CPU a run, workers and scheduler together
+#: (bench/campaign.py: executor_overhead_cpu_s_per_run). Off on a local cluster; a cluster at
+#: --scheduler keeps its own workers' configuration.
+QUIET_WORKERS = {"distributed.worker.profile.enabled": False}
 
 
 class DaskExecutor:
@@ -35,15 +41,16 @@ class DaskExecutor:
     def __init__(self, *, workers: int = 2, scheduler: str | None = None,
                  run_fn: RunFn = worker.run_one, allowed_failures: int | None = None) -> None:
         self.run_fn = run_fn
-        self._config = dask.config.set(
-            {"distributed.scheduler.allowed-failures": allowed_failures}
-            if allowed_failures is not None else {})
-        self._config.__enter__()
+        settings: dict[str, Any] = dict(QUIET_WORKERS)
+        if allowed_failures is not None:
+            settings["distributed.scheduler.allowed-failures"] = allowed_failures
         self.cluster: Any = None
         if scheduler is None:
-            self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                        host="127.0.0.1", silence_logs=logging.ERROR,
-                                        scheduler_kwargs=LOOPBACK_SCHEDULER)
+            # read while the scheduler and the workers start; nothing outlives this block
+            with dask.config.set(settings):
+                self.cluster = LocalCluster(
+                    n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                    silence_logs=logging.ERROR, scheduler_kwargs=LOOPBACK_SCHEDULER)
             self.client = Client(self.cluster)
         else:
             self.client = Client(scheduler)
@@ -82,4 +89,3 @@ class DaskExecutor:
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
-        self._config.__exit__(None, None, None)

@@ -362,3 +362,16 @@ def test_the_progress_line_gives_runs_failures_and_time_left() -> None:
     for _ in range(33):
         progress.add(failed=False)
     assert out.getvalue().splitlines()[-1] == "campaign: 39/40 runs, 2 failed, 1 lost, 0 s left"
+
+
+def test_a_local_clusters_workers_run_without_the_profiler() -> None:
+    """Its per-run CPU cost (bench/campaign.py) buys nothing without a dashboard."""
+    import dask
+
+    ex = DaskExecutor(workers=1)
+    try:
+        seen = ex.client.run(dask.config.get, "distributed.worker.profile.enabled")
+    finally:
+        ex.close()
+    assert list(seen.values()) == [False]
+    assert dask.config.get("distributed.worker.profile.enabled") is True   # only in there

@@ -5,8 +5,10 @@ Each run is one ``omr-fw sim`` command line drawn from the campaign file and its
 cluster of ``--workers`` processes bound to 127.0.0.1, or the cluster at ``--scheduler``
 (its workers with this project installed), or in this process with ``--workers 0``. Every
 finished run is appended to the results table at once, so a stopped campaign started again
-runs only what is missing. The report: failure rate with its Wilson interval, quantiles of the
-errors, the worst runs with their replay commands (``--json``: one line).
+runs only what is missing; where pyarrow is installed a Parquet snapshot of the table is kept
+beside it (:mod:`hil.campaign.parquet`). The report: failure rate with its Wilson interval,
+quantiles of the errors, the worst runs with their replay commands (``--json``: one line), and
+with ``--plot DIR`` the figures of :mod:`hil.campaign.plots`.
 
 Exit 0 when every run has its row (failed missions are results, not errors); 1 with an
 ``error:`` line when runs raised or their workers kept dying (they are not in the table: running
@@ -19,9 +21,11 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
+from hil.campaign.flags import add_executor_args, check_workers, make_executor
 from omr_fw.errors import ConfigError, OmrError, UsageError
 
 
@@ -33,30 +37,38 @@ def add_subparser(subparsers: Any) -> None:
                     "run them as omr-fw sim runs on a Dask cluster and report the failure "
                     "rate and the worst runs with the commands that replay them.")
     parser.add_argument("campaign", metavar="CAMPAIGN.toml", help="the campaign file")
-    parser.add_argument("--workers", type=int, default=2, metavar="N",
-                        help="worker processes of the local Dask cluster (default 2); 0 runs "
-                             "every run in this process, without Dask")
-    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
-                        help="use this running Dask scheduler instead of a local cluster")
+    add_executor_args(parser, "run")
     parser.add_argument("--results", metavar="FILE",
                         help="the results table (CSV; default: CAMPAIGN.results.csv beside "
-                             "the campaign file); an existing one is resumed")
+                             "the campaign file); an existing one is resumed. With pyarrow "
+                             "installed (the parquet extra) also a Parquet snapshot of it "
+                             "beside it (FILE with .parquet), rewritten at checkpoints")
+    parser.add_argument("--plot", metavar="DIR",
+                        help="write PNG plots of the results (error histograms, each error "
+                             "against each drawn knob) into DIR (the plot extra)")
     parser.add_argument("--json", action="store_true",
                         help="print the summary as one JSON object on one line of stdout")
     parser.set_defaults(func=_campaign)
 
 
 def _campaign(args: argparse.Namespace) -> int:
+    from hil.campaign import parquet
     from hil.campaign.report import format_summary, summarise
     from hil.campaign.results import ResultsTable
     from hil.campaign.sampling import run_spec
     from hil.campaign.spec import load_campaign
 
-    if args.workers < 0 or args.workers > 256:
-        raise UsageError(f"expected 0 to 256 workers, got {args.workers}", "--workers")
+    check_workers(args.workers)
+    if args.plot:
+        try:
+            import matplotlib as mpl  # noqa: F401
+        except ImportError:
+            raise UsageError("plots need matplotlib: pip install 'omr-fw[plot]'", "--plot") \
+                from None
     camp = load_campaign(args.campaign)
     path = args.results or str(Path(args.campaign).with_suffix(".results.csv"))
     table = ResultsTable(path, camp.sha256)
+    snapshots = parquet.Snapshots(parquet.parquet_path(path)) if parquet.available() else None
     done = table.done()
     specs = [run_spec(camp, i) for i in range(camp.runs) if i not in done]
     by_index = {s.index: s for s in specs}
@@ -70,20 +82,33 @@ def _campaign(args: argparse.Namespace) -> int:
         full = {**spec.params, **row, "command": spec.command()}
         table.append(full)
         progress.add(bool(row["failed"]))
+        if snapshots is not None:
+            snapshots.checkpoint(table.columns, table.ordered())
 
     def on_error(index: int, message: str) -> None:
         errors.append((index, message))
         progress.add(failed=False, lost=True)
 
     if specs:
-        executor = _executor(args)
+        executor = make_executor(args.workers, args.scheduler)
         try:
             executor.run(specs, on_row, on_error)
         finally:
             executor.close()
             progress.end()
-    summary = summarise(list(table.rows.values()), camp.runs)
+            if snapshots is not None:
+                snapshots.write(table.columns, table.ordered())
+    if snapshots is not None and not specs:
+        snapshots.write(table.columns, table.ordered())
+    summary = summarise(table.ordered(), camp.runs)
     summary["results"] = path
+    summary["parquet"] = None if snapshots is None else str(snapshots.path)
+    if args.plot:
+        from hil.campaign.plots import write_plots
+
+        written = write_plots(table.ordered(), camp, args.plot)
+        summary["plots"] = [str(p) for p in written]
+        print(f"wrote {len(written)} plots to {args.plot}", file=sys.stderr)
     print(json.dumps(summary, sort_keys=True) if args.json else format_summary(summary))
     if errors:
         index, message = sorted(errors)[0]
@@ -93,23 +118,6 @@ def _campaign(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 1
     return 0
-
-
-def _executor(args: argparse.Namespace) -> Any:
-    if args.scheduler is None and args.workers == 0:
-        from hil.campaign.executor import LoopExecutor
-
-        return LoopExecutor()
-    try:
-        from hil.campaign.dask_executor import DaskExecutor
-    except ImportError as exc:
-        raise UsageError(f"Dask is not installed ({exc}): pip install 'omr-fw[campaign]', or "
-                         f"--workers 0 to run in this process", "--workers") from None
-    try:
-        return DaskExecutor(workers=args.workers, scheduler=args.scheduler)
-    except OSError as exc:
-        raise UsageError(f"cannot reach the Dask scheduler ({exc})",
-                         f"--scheduler {args.scheduler}") from None
 
 
 def _check_runs(specs: list[Any], where: str) -> None:
@@ -127,16 +135,22 @@ def _check_runs(specs: list[Any], where: str) -> None:
 
 
 class _Progress:
-    """``runs done/total, failures, time left`` on stderr (a rewritten line on a terminal)."""
+    """``runs done/total, failures, time left`` on stderr (a rewritten line on a terminal).
 
-    def __init__(self, total: int, done: int, failures: int) -> None:
+    Time left is the mean wall time of the runs finished in this process times the runs left.
+    """
+
+    def __init__(self, total: int, done: int, failures: int, *, stream: TextIO | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.total = total
         self.done = done
         self.failures = failures
         self.lost = 0
         self.started = done
-        self.t0 = time.monotonic()
-        self.tty = sys.stderr.isatty()
+        self.clock = clock
+        self.t0 = clock()
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = self.stream.isatty()
         self.step = max(1, total // 20)
 
     def add(self, failed: bool, *, lost: bool = False) -> None:
@@ -148,16 +162,16 @@ class _Progress:
             self.failures += failed
         finished = self.done + self.lost - self.started
         left = self.total - self.done - self.lost
-        eta_s = (time.monotonic() - self.t0) / finished * left
+        eta_s = (self.clock() - self.t0) / finished * left
         line = (f"campaign: {self.done}/{self.total} runs, {self.failures} failed"
                 f"{f', {self.lost} lost' if self.lost else ''}, {eta_s:.0f} s left")
         if self.tty:
-            sys.stderr.write("\r" + line)
+            self.stream.write("\r" + line + "\x1b[K")       # erase what a longer line left
         elif finished % self.step == 0 or left == 0:
-            sys.stderr.write(line + "\n")
-        sys.stderr.flush()
+            self.stream.write(line + "\n")
+        self.stream.flush()
 
     def end(self) -> None:
         """End the rewritten line."""
         if self.tty:
-            sys.stderr.write("\n")
+            self.stream.write("\n")

@@ -26,41 +26,10 @@ from hil.campaign.sampling import run_spec
 from hil.campaign.spec import load_campaign
 from omr_fw.errors import ConfigError
 
-#: A short mission (about 3 s) with every kind of draw and a fault half of the runs get.
-CAMPAIGN = """\
-[campaign]
-runs = 6
-seed = 7
-designs = ["paper", "improved"]
-set = ["trajectory.control_points_m=[[0,0],[0.5,0],[1,0.5],[1,1]]"]
-
-[knobs.motor_lag_s]
-dist = "uniform"
-low = 0.025
-high = 0.075
-
-[knobs.wheel_slip]
-dist = "uniform"
-low = 0.0
-high = 0.05
-per_wheel = true
-
-[knobs.pose_delay_s]
-dist = "normal"
-mean = 0.01
-sigma = 0.005
-low = 0.0
-
-[knobs.start_offset_deg]
-dist = "choice"
-values = [0.0, 0.5]
-
-[[faults]]
-name = "feedback-loss"
-probability = 0.5
-at_s = {dist = "uniform", low = 2.0, high = 3.0}
-for_s = {dist = "uniform", low = 0.1, high = 0.3}
-"""
+#: A short mission (about 3 s) with every kind of draw and a fault half of the runs get: the
+#: file the benchmark runs too.
+SHORT = Path(__file__).resolve().parents[3] / "docs" / "campaigns" / "short.toml"
+CAMPAIGN = SHORT.read_text(encoding="utf-8")
 
 
 def comparable(path: Path) -> dict[str, dict[str, str]]:
@@ -355,3 +324,54 @@ def _write(directory: Path, name: str, text: str) -> Path:
     path = directory / name
     path.write_text(text)
     return path
+
+
+def test_the_remembered_bake_key_is_the_bake_key(camp: Path) -> None:
+    """The executors' key memo: what differs between runs but the design leaves the key alone."""
+    c = load_campaign(camp)
+    memo: dict[tuple[str, ...], str] = {}
+    specs = [run_spec(c, i) for i in range(6)]
+    for spec in specs:
+        assert worker.bake_key(spec.argv, memo) == worker.bake_key(spec.argv)
+    assert len(memo) == len({s.params["design"] for s in specs}) == 2
+    argv = specs[0].argv
+    kept = worker.config_argv(argv)
+    assert not any(a.startswith("plant.") for a in kept)
+    assert "--seed" not in kept
+    assert "--design" in kept
+    assert "trajectory.control_points_m=[[0,0],[0.5,0],[1,0.5],[1,1]]" in kept
+
+
+def test_the_progress_line_gives_runs_failures_and_time_left() -> None:
+    """On the simulated clock: 10 s a run, 2 of 40 already done (1 failed) when it started."""
+    import io
+
+    from hil.fw_commands.campaign import _Progress
+
+    now = [100.0]
+    out = io.StringIO()
+    progress = _Progress(40, 2, 1, stream=out, clock=lambda: now[0])
+    for i in range(4):
+        now[0] += 10.0
+        progress.add(failed=i == 1)
+    now[0] += 10.0
+    progress.add(failed=False, lost=True)
+    lines = out.getvalue().splitlines()
+    assert lines == ["campaign: 4/40 runs, 2 failed, 360 s left",          # every 2 runs
+                     "campaign: 6/40 runs, 2 failed, 340 s left"]
+    for _ in range(33):
+        progress.add(failed=False)
+    assert out.getvalue().splitlines()[-1] == "campaign: 39/40 runs, 2 failed, 1 lost, 0 s left"
+
+
+def test_a_local_clusters_workers_run_without_the_profiler() -> None:
+    """Its per-run CPU cost (bench/campaign.py) buys nothing without a dashboard."""
+    import dask
+
+    ex = DaskExecutor(workers=1)
+    try:
+        seen = ex.client.run(dask.config.get, "distributed.worker.profile.enabled")
+    finally:
+        ex.close()
+    assert list(seen.values()) == [False]
+    assert dask.config.get("distributed.worker.profile.enabled") is True   # only in there

@@ -72,6 +72,7 @@ _FAULTS = frozenset((int(DriveState.FAULT), int(DriveState.FAULT_REACTION_ACTIVE
 _RANK = {int(DriveState.SWITCH_ON_DISABLED): 1, int(DriveState.READY_TO_SWITCH_ON): 2,
          int(DriveState.SWITCHED_ON): 3, int(DriveState.OPERATION_ENABLED): 4}
 _ENABLE, _DISABLE, _QUICK_STOP = 0, 1, 2
+_NO_RESIDUAL = (0.0, 0.0, 0.0, 0.0)
 # Receive kinds.
 _STATUS_VEL, _POSITION, _STATUS32, _VEL2, _POS2, _HEARTBEAT, _EMCY = range(7)
 _EMCY_FMT = struct.Struct("<HB5x")
@@ -180,6 +181,8 @@ class Cia402MotorLink:
         self._reset = self._fixed_frames(CW_FAULT_RESET)
         self._arm = (self._heartbeat,)
         self._mode = _DISABLE
+        #: Per wheel: the rounding error of its last target [drive units] (:meth:`_target`).
+        self._residual: list[float] = list(_NO_RESIDUAL)
 
         self.tx_frame_ids: tuple[int, ...] = tuple(f[0] for f in (*self._tick_frames,
                                                                    self._heartbeat))
@@ -326,19 +329,35 @@ class Cia402MotorLink:
             return TOWARDS_ENABLED[b]
         return CW_DISABLE_VOLTAGE        # one axis in fault, quick stop or not ready
 
+    def _target(self, i: int, w_rad_s: float) -> int:
+        """Wheel ``i``'s target in drive units, its rounding error carried to the next tick.
+
+        A drive unit can be coarse (the ZLAC8015D's whole r/min is 0.105 rad/s at a 1:1
+        wheel), and a slowly changing speed rounds the same way for many ticks: the wheel
+        then drifts by up to half a unit for as long, which the paper's path shows as heading
+        error. Adding the last rounding error before rounding (first-order error feedback)
+        keeps the sum of the targets within one unit of the sum of the exact speeds, so the
+        wheel's angle follows the command; the drive's speed loop filters the one-unit
+        alternation. A saturated or non-finite value carries nothing over.
+        """
+        x = w_rad_s * self._out_scale[i] + self._residual[i]
+        q = to_units(x, 1.0)
+        r = x - q
+        self._residual[i] = r if -1.0 < r < 1.0 else 0.0
+        return q
+
     def setpoint_frames(self, w_rad_s: Sequence[float]) -> tuple[Frame, ...]:
         """Every drive's RPDOs (controlword, target velocity in its units), then SYNC."""
-        s = self._out_scale
+        target = self._target
         for d in self._drives:
             w = d.wheels
             cw = self._controlword(d)
             if d.control is d.target:
                 i = w[0]
-                d.target_pack(d.target[1], 0, cw, to_units(w_rad_s[i] * s[i], 1.0))
+                d.target_pack(d.target[1], 0, cw, target(i, w_rad_s[i]))
             else:
                 i, j = w[0], w[1]
-                d.target_pack(d.target[1], 0, to_units(w_rad_s[i] * s[i], 1.0),
-                              to_units(w_rad_s[j] * s[j], 1.0))
+                d.target_pack(d.target[1], 0, target(i, w_rad_s[i]), target(j, w_rad_s[j]))
                 d.control_pack(d.control[1], 0, cw)
         return self._tick_frames
 
@@ -348,6 +367,8 @@ class Cia402MotorLink:
         ``clear_fault``: a fault reset with velocity 0 to every drive first (the tick's
         controlword before it had bit 7 clear: a rising edge).
         """
+        if self._mode != _ENABLE:
+            self._residual[:] = _NO_RESIDUAL
         self._mode = _ENABLE
         if clear_fault:
             self._clear_latched()
@@ -361,6 +382,7 @@ class Cia402MotorLink:
         ``clear_fault`` sends the fault reset instead; the drives stay disabled after it.
         """
         self._mode = _QUICK_STOP if estop else _DISABLE
+        self._residual[:] = _NO_RESIDUAL          # nothing to carry into the next enable
         if clear_fault:
             self._clear_latched()
             return self._reset

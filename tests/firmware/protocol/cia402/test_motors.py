@@ -92,6 +92,36 @@ def test_zlac_two_targets_in_rpm_then_controlword_and_actual_in_tenths() -> None
     assert link.position_counts[:2] == [5, -7]
 
 
+def _targets(link: Cia402MotorLink, w_rad_s: list[float], ticks: int) -> list[list[int]]:
+    """The four wheels' target velocities of ``ticks`` ticks at constant ``w_rad_s``."""
+    out = []
+    for _ in range(ticks):
+        data = _frames(link, link.setpoint_frames(w_rad_s))
+        if 0x301 in data:       # zlac8015d: two targets per node in RPDO1
+            out.append([*struct.unpack("<ii", data[0x201]), *struct.unpack("<ii", data[0x202])])
+        else:
+            out.append([struct.unpack("<Hi", data[0x201 + i])[1] for i in range(4)])
+    return out
+
+
+@pytest.mark.parametrize("make", [_link, _zlac])
+def test_a_coarse_unit_carries_its_rounding_error_so_the_mean_target_is_exact(
+        make: object) -> None:
+    """0.3 rpm in whole rpm: 0 every tick when rounded alone, 3 in every 10 ticks here."""
+    link = make()  # type: ignore[operator]
+    link.arm_frames()
+    w = [0.3 / RPM_PER_RAD_S, 0.3 / RPM_PER_RAD_S, 2.5 / RPM_PER_RAD_S, math.nan]
+    t = _targets(link, w, 10)
+    assert [sum(col) for col in zip(*t, strict=True)] == [3, -3, 25, 0]
+    assert {v for row in t for v in row[:2]} <= {-1, 0, 1}     # never more than one unit off
+    assert {row[2] for row in t} <= {2, 3}
+    link.arm_frames()                       # the heartbeat cycle's repeat: nothing restarts
+    assert [sum(col) for col in zip(*_targets(link, w, 10), strict=True)] == [3, -3, 25, 0]
+    link.disarm_frames()
+    link.arm_frames()                       # a new enable carries nothing of the old one
+    assert _targets(link, w, 1) == [[0, 0, 2, 0]]
+
+
 def _arm(link: Cia402MotorLink, sw: list[int], ticks: int) -> tuple[int, list[list[int]]]:
     """Close the loop with drives that follow the diagram; the tick operation enabled."""
     cws: list[list[int]] = []

@@ -69,12 +69,14 @@ def judge(report: dict[str, Any], *, n_rows: int) -> Outcome:
     injections = report.get("faults", [])
     if report["running_ticks"] == 0:
         refusal = report["start_refusal"]
+        detail = report.get("start_refusal_detail", "")
+        why = f"{refusal}: {detail}" if detail else refusal
         if any(f["as_expected"] and f["expected_fault"] == refusal for f in injections) \
                 and not any(f["as_expected"] is False for f in injections):
-            return Outcome("faults_as_expected", f"the Start was refused ({refusal}) as an "
+            return Outcome("faults_as_expected", f"the Start was refused ({why}) as an "
                                                  "injected fault should make it")
         if refusal != "none":
-            return Outcome("not_started", f"the firmware refused the Start ({refusal})")
+            return Outcome("not_started", f"the firmware refused the Start ({why})")
         if faulted:
             return Outcome("not_started", f"the firmware faulted ({fault}){when} before it "
                                           "started")

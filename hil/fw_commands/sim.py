@@ -323,6 +323,8 @@ def format_report(r: dict[str, Any], *, papers_mission: bool = True) -> str:
         (f"final state {r['final_state']} (fault {r['final_fault']}, start refusal "
         f"{r['start_refusal']}), robot speed at the end {r['final_speed_m_s']:.3g} m/s"),
         *([f"motor fault: {r['motor_fault_detail']}"] if r.get("motor_fault_detail") else []),
+        *([f"motors not enabled: {r['start_refusal_detail']}"]
+          if r.get("start_refusal_detail") else []),
         (f"simulated {r['sim_time_s']:.2f} s in {r['wall_s']:.2f} s of wall time "
         f"(real-time factor {r['realtime_factor']:.1f})"),
     ]

@@ -321,7 +321,8 @@ def stop_line(fw: Any, overruns: int) -> str:
     them, so that a rejection can be set against the stalls that explain it. The other nonzero
     counters (halves without a partner, receive errors, own echoes) follow as
     extra counts. Under a MotorFault the line ends with the controllers' own report of it
-    (which wheel, which error), as it was when the fault latched.
+    (which wheel, which error), as it was when the fault latched; after a Start the arming
+    timeout refused, with why the motors were not enabled (which drive, which state).
     """
     from omr_fw.protocol.e2e import RxStatus
 
@@ -338,9 +339,11 @@ def stop_line(fw: Any, overruns: int) -> str:
         line += f", extra counts ({', '.join(extra)})"
     if fw.blackbox_written:
         line += f", black box {fw.blackbox_written}"
-    detail = fw.status().motor_fault_detail
-    if detail:
-        line += f"; motor fault: {detail}"
+    st = fw.status()
+    if st.motor_fault_detail:
+        line += f"; motor fault: {st.motor_fault_detail}"
+    if st.not_enabled_detail:
+        line += f"; motors not enabled: {st.not_enabled_detail}"
     return line
 
 
@@ -351,6 +354,8 @@ def _never_started(fw: Any) -> str:
         return (f"still waiting for {fw.describe_wait(bits)}" if bits
                 else "stopped before its first tick")
     st = fw.status()
+    if st.not_enabled_detail:
+        return f"the Start was refused ({st.refusal.name}: {st.not_enabled_detail})"
     if st.refusal.name != "NONE":
         return f"the Start was refused ({st.refusal.name})"
     return f"the Start led to state {st.state.name} (fault {st.fault.name})"

@@ -83,7 +83,10 @@ class MotorLink(Protocol):
 
     Optional, not a member: ``describe_fault() -> str``, the backend's own account of a
     MotorFault (which controller, which error), read once when the fault latches through
-    :func:`describe_fault`, which falls back to :meth:`describe_wheel` without it.
+    :func:`describe_fault`, which falls back to :meth:`describe_wheel` without it; and
+    ``describe_not_enabled() -> str``, why the motors do not report enabled (which drive, in
+    which state, waiting for what), read once when the arming timeout refuses a Start through
+    :func:`describe_not_enabled`.
     """
 
     #: Arbitration IDs whose frames :meth:`accept` consumes (the inbox routes them here).
@@ -179,6 +182,23 @@ def describe_fault(link: MotorLink) -> str:
         return "; ".join(errors)
     return "no controller reports an error (" + ", ".join(
         f"wheel {i + 1} ({r.where}) {r.state}" for i, r in enumerate(reports)) + ")"
+
+
+def describe_not_enabled(link: MotorLink) -> str:
+    """Why the motors do not report enabled, for the arming timeout's named reason.
+
+    A backend may define ``describe_not_enabled() -> str`` of its own (optional: not a member
+    of :class:`MotorLink`; the CiA 402 one names each drive's state and what it lacks); else
+    every wheel's controller and its state by :meth:`MotorLink.describe_wheel`, since the
+    operator's next step is to look at the controller that did not get there.
+    """
+    own = getattr(link, "describe_not_enabled", None)
+    if callable(own):
+        return str(own())
+    reports = [link.describe_wheel(i) for i in range(4)]
+    return ", ".join(f"wheel {i + 1} ({r.where}) {r.state}" + (f" ({r.error})" if r.error
+                                                               else "")
+                     for i, r in enumerate(reports))
 
 
 def motor_link_class(name: str) -> type[Any]:

@@ -97,7 +97,7 @@ from omr_fw.protocol.frame_buffer import FrameBuffer, TxMessage
 from omr_fw.protocol.host_link import HostCommandReceiver, StatusTransmitter
 from omr_fw.protocol.host_velocity import HostVelocityReceiver
 from omr_fw.protocol.inbox import Inbox
-from omr_fw.protocol.motor_link import MotorLink, open_motor_link
+from omr_fw.protocol.motor_link import MotorLink, describe_not_enabled, open_motor_link
 from omr_fw.protocol.motor_link import describe_fault as describe_motor_fault
 from omr_fw.protocol.own_echo import OwnEchoes
 from omr_fw.protocol.pose_rx import PoseReceiver
@@ -117,6 +117,7 @@ from omr_fw.runtime.states import (
     Command,
     Fault,
     FaultEvidence,
+    Refusal,
     State,
     StateMachine,
     TickInputs,
@@ -340,6 +341,9 @@ class Firmware:
         #: Which controllers reported what when the last MotorFault latched (the motor link's
         #: words, taken once on that transition; "" before any).
         self.motor_fault_detail = ""
+        #: Why the motors were not enabled when the arming timeout last refused a Start (the
+        #: motor link's words, taken on that transition; "" before any).
+        self.not_enabled_detail = ""
         self._autostart = False
         self._autostart_command = _CMD_START
 
@@ -362,7 +366,9 @@ class Firmware:
             motor_worst_rad_s=self.motor_mon.worst_rad_s, slip_worst_m_s=self.slip_mon.worst_m_s,
             path_worst_m=self.path_mon.worst_m, path_worst_rad=self.path_mon.worst_rad,
             blackbox_written=self.blackbox_written, blackbox_error=self.blackbox_error,
-            motor_fault_detail=self.motor_fault_detail if sm.fault == Fault.MOTOR_FAULT else "")
+            motor_fault_detail=self.motor_fault_detail if sm.fault == Fault.MOTOR_FAULT else "",
+            not_enabled_detail=(self.not_enabled_detail
+                                if sm.refusal == Refusal.MOTORS_NOT_ENABLED else ""))
 
     @property
     def enable_sent(self) -> bool:
@@ -774,6 +780,8 @@ class Firmware:
         r[s_enabled] = 1.0 if self._enabled_sent else 0.0
         r[s_rejected] = self.inbox.rejected_total
         self.blackbox.record(r)
+        if sm.changed and sm.refusal == Refusal.MOTORS_NOT_ENABLED and sm.state == _IDLE:
+            self.not_enabled_detail = describe_not_enabled(self.motors)
         if sm.changed and sm.state in _LATCHED_STATES:
             if sm.fault == Fault.MOTOR_FAULT:
                 self.motor_fault_detail = describe_motor_fault(self.motors)

@@ -62,3 +62,6 @@ class FirmwareStatus(NamedTuple):
     blackbox_error: str
     #: Under a MotorFault: which controllers reported what when it latched ("" otherwise).
     motor_fault_detail: str = ""
+    #: Under a MotorsNotEnabled refusal: why the motors were not enabled when the arming
+    #: timeout ran out ("" otherwise).
+    not_enabled_detail: str = ""

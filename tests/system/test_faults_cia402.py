@@ -47,6 +47,17 @@ def test_a_cia402_drive_fault_gets_its_expected_reaction(text: str, fault: str) 
     assert rep["frames"]["balanced"]
 
 
+@pytest.mark.parametrize(("profile", "want"), [
+    ({}, "node 3: wheel 3 switch on disabled"),
+    # One controlword for both axes: the other axis waits for the one that cannot go on.
+    (ZLAC, "node 5: wheel 3 switch on disabled, wheel 4 ready to switch on")])
+def test_the_sim_report_names_the_drive_that_never_enabled(profile: dict[str, Any],
+                                                           want: str) -> None:
+    rep = _run("drive-not-enabled:wheel=3", profile)
+    assert rep["start_refusal_detail"] == want
+    assert f"(motors_not_enabled: {want})" in rep["outcome_reason"]
+
+
 def test_a_lost_firmware_heartbeat_stops_the_drives_by_themselves() -> None:
     rep = _run("fw-heartbeat-loss:at=8")
     entry = rep["faults"][0]

@@ -89,6 +89,17 @@ def test_a_drive_that_never_reaches_operation_enabled_is_a_named_refusal() -> No
     assert "node 4: wheel 4 switch on disabled" in fw.motors.describe_not_enabled()
 
 
+def test_the_arming_timeout_names_the_drive_and_its_state_in_the_run_messages() -> None:
+    """``omr-fw run``'s last autostart line and its stop line say which drive, which state."""
+    from omr_fw.commands.run import _never_started, stop_line
+
+    fw, _, _ = run_loop(150, stuck=True)
+    assert fw.status().not_enabled_detail == "node 4: wheel 4 switch on disabled"
+    assert _never_started(fw) == ("the Start was refused (MOTORS_NOT_ENABLED: node 4: wheel 4 "
+                                  "switch on disabled)")
+    assert stop_line(fw, 0).endswith("; motors not enabled: node 4: wheel 4 switch on disabled")
+
+
 def test_a_drive_fault_with_emcy_while_running_is_a_motor_fault() -> None:
     fw, _, seen = run_loop(150, fault_at=120)
     assert fw.sm.fault.name == "MOTOR_FAULT"

@@ -367,13 +367,16 @@ class Rig:
             "emulator_unread": emu_unread,
             "node_received": (self.node.received if self.node is not None else 0) + node_unread,
         }
+        # A fault node on a cia402 bus also heard the drives' SDO start-up, both ways.
+        heard_start_up = sum(emu.start_up_frames) if isinstance(emu, Cia402Emulator) else 0
         balanced = (
             st.frames_tx == fb.sent_by_firmware
             and fb.sent_by_firmware == fb.forwarded - fb.tx_added + fb.tx_dropped + fb.held
             and to_fw == fw_received + fb.rx_dropped + fw_unread
             and to_emu == emu_received + emu_unread
             and (self.node is None
-                 or fb.forwarded + emu.stats.frames_sent == out["node_received"]))
+                 or fb.forwarded + emu.stats.frames_sent + heard_start_up
+                 == out["node_received"]))
         out["balanced"] = balanced
         if isinstance(emu, Cia402Emulator):
             sent, taken = emu.start_up_frames

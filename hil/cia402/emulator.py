@@ -20,6 +20,18 @@ import can
 from hil.cia402.drive import DriveSpec, EmulatedDrive
 
 
+def _discarded(msg: can.Message) -> bool:
+    """A frame a CiA 301 device's CAN stack drops before any service sees it.
+
+    The predefined connection set is 11-bit and data frames only; an NMT command is two bytes
+    and an SDO request eight (CiA 301), and ``canopen``'s handlers raise on shorter ones.
+    """
+    if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+        return True
+    fid, n = msg.arbitration_id, len(msg.data)
+    return (fid == 0x000 and n != 2) or (0x601 <= fid <= 0x67F and n != 8)
+
+
 class _Dispatch(can.Listener):
     def __init__(self, drives: Cia402Drives) -> None:
         self.drives = drives
@@ -124,6 +136,8 @@ class Cia402Drives:
             if msg is None:
                 return
             self.frames_received += 1
+            if _discarded(msg):
+                continue
             if msg.arbitration_id == 0x080:
                 self.sync_ns = self.now_ns
             self.network.notify(msg.arbitration_id, msg.data, self.now_ns * 1e-9)

@@ -277,20 +277,34 @@ _ODRIVE_SPECS: tuple[FaultSpec, ...] = (
               expect_heartbeat_silent, protocols=_ODRIVE),
 )
 
-#: The faults of :data:`_SPECS` that apply to CiA 402 drives: the pose's, the plant's, the
-#: loop's, and the loss or delay of the frames either way (the roles are the drives' COB-IDs).
-#: Replayed, corrupted and reordered commands and a garbage node are refused: on CANopen
-#: (no CRC, no counter, any node may send NMT) their outcome is chance, not yet judged.
-_ALSO_CIA402 = frozenset({"pose-loss", "pose-stuck", "pose-jump", "motor-stuck",
-                          "motor-runaway", "wheel-slip", "overrun", "feedback-loss",
-                          "wheel-feedback-loss", "cmd-loss", "cmd-delay", "send-error",
-                          "bus-silent"})
+#: Every fault of :data:`_SPECS` applies to CiA 402 drives too (the roles are the drives'
+#: COB-IDs: the commands are the RPDOs, SYNC, NMT and the firmware's heartbeat). CANopen PDOs
+#: carry no CRC and no counter, so what is replayed, reordered or corrupted is applied.
+_ALSO_CIA402 = frozenset(s.name for s in _SPECS)
 _ON_CIA402 = {
     "cmd-loss": "the SYNC is lost with the RPDOs, so no TPDO comes: FeedbackTimeout one tick "
                 "after the feedback timeout; the disable is lost too, and each drive stops by "
                 "itself when its consumer of the firmware's heartbeat times out (EMCY 0x8130)",
     "cmd-delay": "the SYNC waits with the RPDOs, so the TPDOs pause as long: FeedbackTimeout "
                  "when the delay exceeds the feedback timeout",
+    "cmd-replay": "no counter and no CRC: each drive applies the replayed RPDO after the "
+                  "genuine one, undetected, and follows setpoints lag ticks old: no fault up "
+                  "to 50 ms of lag (unjudged beyond); a replayed SYNC makes the drives send "
+                  "their TPDOs again, a replayed heartbeat feeds their consumers. The "
+                  "firmware ignores another node's frames on the drives' COB-IDs",
+    "cmd-corrupt": "no CRC: the drives apply every corrupted RPDO, undetected. A flipped "
+                   "controlword bit 0..3 takes the drive out of operation enabled, and its "
+                   "next statusword is MotorFault; a flipped target bit alone trips nothing "
+                   "for sure. Every frame corrupted for long enough that an enable bit has "
+                   "flipped but for one chance in a million (40 ticks at bits=1): MotorFault; "
+                   "shorter or intermittent: unjudged",
+    "cmd-reorder": "no counter: the held RPDOs are applied after the newer ones, a tick late, "
+                   "and the held SYNC's TPDOs arrive with the next ones; no fault",
+    "garbage": "a random frame on a drive's RPDO with the mapped length is applied (a random "
+               "controlword and target), one on a drive's TPDO, heartbeat or EMCY ID is taken "
+               "by the firmware as that drive's (MotorFault, most likely), NMT and SDO "
+               "requests act on the drives: chance decides, unjudged. The firmware counts "
+               "and ignores every other frame",
 }
 _SPECS = tuple(dataclasses.replace(s, protocols=(*s.protocols, "cia402"),
                                    reaction_cia402=_ON_CIA402.get(s.name, ""))

@@ -21,6 +21,16 @@ STOP_MARGIN_S = 0.05
 #: default plant's motor lag. Longer delays are unjudged: whether a monitor trips then
 #: depends on the trajectory's accelerations.
 ODRIVE_REPLAY_SAFE_S = 0.05
+#: CiA 402 cmd-corrupt: the generic profile's RPDO1 (controlword U16 + target I32, 48 bits) of
+#: each of four drives is the frame least likely to lose an enable bit (controlword bits 0..3,
+#: each of which takes a drive out of operation enabled): a flipped bit lands there with
+#: probability 4/48, four frames a tick. A ZLAC8015D's controlword has an RPDO of its own (16
+#: bits, two a tick: 1 - (12/16)^2 a tick), more likely still.
+CIA402_ENABLE_BITS = 4
+CIA402_RPDO_BITS = 48
+CIA402_RPDOS_PER_TICK = 4
+#: Largest chance that no enable bit flipped by the time a cmd-corrupt is judged.
+CIA402_CORRUPT_MISS = 1e-6
 
 
 @dataclass(frozen=True)
@@ -193,7 +203,7 @@ def replay_outcome(lag: int, max_delta: int) -> str:
 
 def expect_cmd_replay(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
     lag = int(p["lag"])
-    if ctx.protocol == "odrive":
+    if ctx.protocol in ("odrive", "cia402"):
         # No counter, no CRC: the drives take each replay after the genuine frame, seen or not
         # (any node may command them): they follow setpoints ``lag`` ticks old. Short: no fault.
         if lag * ctx.period_s <= ODRIVE_REPLAY_SAFE_S:
@@ -221,17 +231,47 @@ def expect_cmd_replay(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expec
     return Expectation(fault=None, stop=False)
 
 
+def cia402_enable_bit_ticks(bits: int) -> int:
+    """Ticks of a CiA 402 cmd-corrupt after which an enable bit has flipped, almost surely.
+
+    Every frame has ``bits`` flipped; after these ticks some drive's controlword has lost an
+    enable bit but for :data:`CIA402_CORRUPT_MISS`. Bound by the generic profile (see
+    :data:`CIA402_ENABLE_BITS`): a tick passes without with probability
+    ``(C(44, b) / C(48, b)) ** 4`` for ``b`` distinct bits a frame.
+    """
+    b = min(bits, CIA402_RPDO_BITS)
+    keep = math.comb(CIA402_RPDO_BITS - CIA402_ENABLE_BITS, b) / math.comb(CIA402_RPDO_BITS, b)
+    if keep == 0.0:
+        return 1
+    return math.ceil(math.log(CIA402_CORRUPT_MISS)
+                     / (CIA402_RPDOS_PER_TICK * math.log(keep)))
+
+
 def expect_cmd_corrupt(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
     if ctx.protocol == "odrive":
         return _unjudged()      # no CRC: the drives apply it; its size decides what trips
+    if ctx.protocol == "cia402":
+        # No CRC either: the drives apply every corrupted RPDO. A flipped controlword bit 0..3
+        # (switch on, enable voltage, quick stop, enable operation) takes the drive out of
+        # operation enabled at once, and its next statusword says so: MotorFault. A flipped
+        # target bit alone trips nothing for sure, so only a fault long enough that an enable
+        # bit has flipped but for one chance in a million is judged.
+        if float(p["p"]) < 1.0:
+            return _unjudged()
+        ticks = cia402_enable_bit_ticks(int(p["bits"]))
+        if for_s < (ticks + 2) * ctx.period_s:
+            return _unjudged()
+        return _drive_fault(ctx, ticks * ctx.period_s)
     if float(p["p"]) < 1.0 or int(p["bits"]) > 3:
         return _unjudged()      # CRC-8 0x2F finds every 1- to 3-bit error in these frames
     return _after(for_s, ctx.motor_timeout_s, ctx, "motor_fault", _motor_timeout_stop(ctx))
 
 
 def expect_cmd_reorder(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
-    if ctx.protocol == "odrive":
-        # No counter: the held set is applied after the newer one, a tick late; no fault.
+    if ctx.protocol in ("odrive", "cia402"):
+        # No counter: the held set is applied after the newer one, a tick late; no fault. On
+        # CiA 402 the held SYNC comes late too: that tick's TPDOs arrive with the next ones,
+        # well within the feedback timeout.
         return Expectation(fault=None, stop=False)
     # A held tick's frames follow the next tick's: the newer set must pass the window.
     need = 3 if float(p["p"]) >= 1.0 else 2
@@ -242,9 +282,12 @@ def expect_cmd_reorder(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expe
 
 def expect_garbage(p: Mapping[str, Any], for_s: float, ctx: Context) -> Expectation:
     del p, for_s
-    if ctx.protocol == "odrive":
-        # A random frame in a drive's 32 IDs is a command to it (an Estop, a state request, a
-        # random speed): chance decides what happens.
+    if ctx.protocol in ("odrive", "cia402"):
+        # ODrive: a random frame in a drive's 32 IDs is a command to it (an Estop, a state
+        # request, a random speed). CiA 402: one on a drive's RPDO with the mapped length is
+        # applied (a random controlword and target), one on a drive's TPDO, heartbeat or EMCY
+        # ID is taken by the firmware as that drive's (a random statusword, NMT state or error
+        # code), NMT and SDO requests act on the drives. Chance decides what happens.
         return _unjudged()
     return Expectation(fault=None, stop=False)
 

@@ -64,11 +64,16 @@ def roles_of(emulator: AnyEmulator, db: Any) -> FrameRoles:
     if isinstance(emulator, Cia402Emulator):
         nodes = [d.spec.node_id for d, _ in emulator.wheel_axes]
         master = 0x700 + emulator.cfg.motors.cia402_master_node_id
+        # A drive's RPDO whose default COB-ID is one of the firmware's own frames is one it
+        # does not use (the configuration refuses a used one there): that ID is the
+        # firmware's frame, not a command to the drive.
+        own = set(ids.values())
         return FrameRoles(
             "cia402", pose,
             tuple(frozenset(b + n for b in CIA402_FEEDBACK_BASES) for n in nodes),
             frozenset((*CIA402_BROADCAST, master,
-                       *(b + n for n in nodes for b in CIA402_COMMAND_BASES))),
+                       *(b + n for n in nodes for b in CIA402_COMMAND_BASES
+                         if b + n not in own))),
             tuple(0x700 + n for n in nodes), master)
     return FrameRoles("omr", pose, tuple(frozenset({ids[n]}) for n in FEEDBACK_MESSAGES),
                       frozenset(ids[n] for n in COMMAND_MESSAGES))

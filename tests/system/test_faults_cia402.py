@@ -90,19 +90,74 @@ CIA402_ONLY = {"drive-not-enabled", "drive-fault", "fw-heartbeat-loss", "drive-h
                "drive-reset"}
 SHARED = {"pose-loss", "pose-stuck", "pose-jump", "motor-stuck", "motor-runaway", "wheel-slip",
           "overrun", "feedback-loss", "wheel-feedback-loss", "cmd-loss", "cmd-delay", "send-error",
-          "bus-silent"}
+          "bus-silent", "cmd-replay", "cmd-corrupt", "cmd-reorder", "garbage"}
 
 
-def test_the_motor_frame_faults_are_refused_on_cia402_by_name() -> None:
+def test_every_shared_fault_applies_to_cia402_and_the_odrive_ones_are_refused_by_name() -> None:
     assert set(applicable("cia402")) == CIA402_ONLY | SHARED
-    assert "cmd-corrupt" not in applicable("cia402")
     assert "drive-fault" not in applicable("odrive")
     cfg, tables = paper(100.0)
     c = replace(cfg, "motors", protocol="cia402")
-    with pytest.raises(UsageError, match=re.escape("fault cmd-corrupt applies to "
-                                                   "motors.protocol = omr or odrive only, not "
+    with pytest.raises(UsageError, match=re.escape("fault drive-error applies to "
+                                                   "motors.protocol = odrive only, not "
                                                    "cia402")):
-        Rig(c, load_plant("default"), tables, inject=[parse_injection("cmd-corrupt")])
+        Rig(c, load_plant("default"), tables, inject=[parse_injection("drive-error")])
+
+
+PROFILES = {"generic": {}, "zlac8015d": ZLAC}
+
+
+@pytest.mark.parametrize("profile", sorted(PROFILES))
+@pytest.mark.parametrize(("text", "fault"), [
+    # Applied undetected: the drives follow setpoints a tick old, no fault.
+    ("cmd-replay:at=8", None),
+    ("cmd-replay:at=8,seen=0", None),
+    ("cmd-replay:at=8,lag=5,seen=0", None),
+    ("cmd-reorder:at=8", None),
+    # Applied undetected: a flipped controlword enable bit takes a drive out of operation
+    # enabled, and its next statusword is a MotorFault.
+    ("cmd-corrupt:at=8", "motor_fault"),
+    ("cmd-corrupt:at=8,bits=3", "motor_fault"),
+])
+def test_replayed_reordered_and_corrupted_rpdos_get_their_expected_reaction(
+        text: str, fault: str | None, profile: str) -> None:
+    rep = _run(text, PROFILES[profile])
+    entry = rep["faults"][0]
+    assert entry["expected_fault"] == entry["fault"] == fault, entry["reaction"]
+    assert entry["as_expected"] is True, entry["reaction"]
+    assert rep["outcome"] == "faults_as_expected"
+    assert rep["frames"]["balanced"]
+
+
+def test_the_firmware_ignores_another_nodes_frames_on_the_drives_cob_ids() -> None:
+    """A replay by another node: the firmware sees RPDOs it did not send, and only counts them."""
+    rep = _run("cmd-replay:at=8,seen=1")
+    assert rep["faults"][0]["counts"]["firmware_rejected"] > 300
+    assert rep["final_state"] == "running"
+
+
+def test_a_short_cmd_corrupt_is_unjudged() -> None:
+    """Fewer ticks than it takes an enable bit to flip but for one chance in a million."""
+    entry = _run("cmd-corrupt:at=8,for=0.1")["faults"][0]
+    assert entry["as_expected"] is None
+    assert entry["expected_fault"] is None
+
+
+@pytest.mark.parametrize("profile", sorted(PROFILES))
+def test_garbage_is_unjudged_and_the_drives_survive_malformed_frames(profile: str) -> None:
+    """Random frames, NMT and SDO requests of every length among them: nothing crashes.
+
+    Chance decides whether one lands on a drive's PDO, heartbeat or EMCY ID with its length:
+    whatever it causes must be a stop the firmware reports, never a run that dies.
+    """
+    rep = _run("garbage:at=8,for=3,load=0.5", PROFILES[profile])
+    entry = rep["faults"][0]
+    assert entry["as_expected"] is None
+    assert entry["counts"]["firmware_rejected"] > 1000
+    assert rep["final_state"] in ("running", "fault")
+    if rep["final_state"] == "fault":
+        assert entry["fault"] is not None
+        assert entry["stop_latency_s"] is not None
 
 
 def test_the_roles_are_the_drives_cob_ids() -> None:

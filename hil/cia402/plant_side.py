@@ -99,7 +99,9 @@ class Cia402Emulator(PlantFaultHooks):
             drive.bind(axis, Wheel(wd, per_rad_s,
                                    COUNTS_PER_REV / (2.0 * math.pi) * w.gear_ratio * w.direction,
                                    wd.accel_limit_rad_s2))
-        (pose_noise,) = streams(seed, 1)
+        # The own emulator's two children, the pose stream second: one seed gives every
+        # backend the same pose noise, so their tracking is compared on one realisation.
+        _speed_noise, pose_noise = streams(seed, 2)
         self._pose = PoseSource(self.db, plant, pose_noise)
         pose = self._pose
         self._pose_msgs = (

@@ -151,9 +151,10 @@ def test_zlac_arms_both_axes_and_reports_tenths(zlac: Rig) -> None:
     zlac.run(11, [0.0] * 4)
     assert zlac.link.motors_enabled()
     zlac.run(50, [10.0, 10.0, -5.0, 2.0])
-    # Target in whole r/min: 95 rpm for 10 rad/s (95.49), read back in 0.1 r/min.
+    # Target in whole r/min: 95 or 96 rpm for 10 rad/s (95.49: the firmware carries the
+    # rounding error), read back in 0.1 r/min.
     assert zlac.link.speed_rad_s == pytest.approx([10.0, 10.0, -5.0, 2.0], abs=0.06)
-    assert zlac.drives.by_node[1].axes[1].target == -95
+    assert zlac.drives.by_node[1].axes[1].target in (-95, -96)
 
 
 def test_a_lost_firmware_heartbeat_stops_the_drives_by_themselves(generic: Rig) -> None:

@@ -7,6 +7,7 @@ against the emulated drives before the loop, as ``omr-fw run`` does.
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 from typing import Any
@@ -27,6 +28,8 @@ from omr_fw.tables import Tables
 #: firmware's FwTelemetry, FwPose and FwVelocity).
 ZLAC = {"cia402_node_ids": (4, 4, 5, 5), "cia402_profiles": ("zlac8015d",) * 4}
 PROFILES = {"generic": {}, "zlac8015d": ZLAC}
+#: The tracking figures of ``omr-fw sim --json``.
+FIGURES = ("rms_pos_err_m", "max_pos_err_m", "rms_heading_err_deg", "max_heading_err_deg")
 _own: dict[str, dict[str, Any]] = {}
 
 
@@ -55,10 +58,39 @@ def test_tracking_through_cia402_is_within_ten_percent_of_the_own_protocol(
                   observer=lambda _k, _fw, emu: seen.append(emu) if not seen else None).report
     assert isinstance(seen[0], Cia402Emulator)
     assert rep["final_state"] == own["final_state"] == "running"
-    for key in ("rms_pos_err_m", "max_pos_err_m", "rms_heading_err_deg"):
+    for key in FIGURES:
         assert rep[key] == pytest.approx(own[key], rel=0.10), key
     assert rep["frames"]["balanced"]
     assert rep["frames_sha256"] != own["frames_sha256"]
+
+
+@pytest.mark.parametrize("profile", sorted(PROFILES))
+@pytest.mark.parametrize("design", ["paper", "improved"])
+def test_the_whole_rpm_target_costs_no_tracking_on_a_noise_free_plant(
+        design: str, profile: str) -> None:
+    """The ideal plant follows its targets at once: the drive unit's rounding is all that shows.
+
+    It has no acceleration limit either, so the ZLAC8015D's ramp (100 ms by default) would be
+    the only one and is made 1 ms here. Nor has it a speed loop to smooth the one-unit steps
+    of the carried rounding error: each wheel's angle may lag or lead the exact command by half
+    a unit for a tick, which turns the robot by up to ``0.5 unit T r / (lx + ly)`` (0.003 deg
+    here), as much as the paper's design's whole maximum heading error on this plant
+    (0.015 deg). The maximum heading error may differ by that much.
+    """
+    cfg, tables = _design(design)
+    plant = load_plant("ideal")
+    own = run_sil(cfg, plant, tables, stop_after_s=40.0).report
+    extra = {"cia402_profile_accel": 1} if profile == "zlac8015d" else {}
+    rep = run_sil(replace(cfg, "motors", protocol="cia402", **PROFILES[profile], **extra),
+                  plant, tables, stop_after_s=40.0).report
+    for key in FIGURES[:3]:
+        assert rep[key] == pytest.approx(own[key], rel=0.10), key
+    r = cfg.robot
+    unit_rad_s = 2.0 * math.pi / 60.0 / min(w.gear_ratio for w in cfg.wheels.as_tuple())
+    half_unit_deg = math.degrees(0.5 * unit_rad_s * cfg.period_s * r.wheel_radius_m
+                                 / (0.5 * (r.wheelbase_m + r.track_width_m)))
+    key = "max_heading_err_deg"
+    assert abs(rep[key] - own[key]) <= max(0.10 * own[key], half_unit_deg), key
 
 
 @pytest.mark.parametrize("profile", sorted(PROFILES))

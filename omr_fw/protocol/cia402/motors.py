@@ -473,7 +473,10 @@ class Cia402MotorLink:
         return ", ".join(str(w + 1) for w in self._drives[j].wheels)
 
     def describe_fault(self) -> str:
-        """Which drives report a fault: node, wheels, EMCY error code, axis states."""
+        """Which drives report a fault: node, wheels, EMCY error code, axis states.
+
+        When none does, why the motors are not enabled (:meth:`describe_not_enabled`).
+        """
         parts = []
         for j, d in enumerate(self._drives):
             why = []
@@ -486,7 +489,11 @@ class Cia402MotorLink:
                     if self._state[w] in _FAULTS]
             if why:
                 parts.append(f"node {d.node_id} (wheel {self._wheels_of(j)}): {', '.join(why)}")
-        return "; ".join(parts) if parts else "no drive fault"
+        if parts:
+            return "; ".join(parts)
+        # The loop's own judgement (an axis that left operation enabled while driving, a drive
+        # heartbeat that says it is not operational): say which drive is in which state.
+        return f"no drive reports a fault ({self.describe_not_enabled()})"
 
     def describe_not_enabled(self) -> str:
         """Why the motors are not enabled, by drive: the arming timeout's named reason."""

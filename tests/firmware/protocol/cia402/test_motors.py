@@ -320,3 +320,11 @@ def test_a_cob_id_on_the_firmwares_own_frame_is_refused() -> None:
     with pytest.raises(ConfigError) as err:
         open_motor_link("cia402", load_dbc(), cfg=dataclasses.replace(cfg, motors=m))
     assert "0x191 is node 17's TPDO1 and this firmware's PoseA" in str(err.value)
+
+
+def test_a_fault_no_drive_reports_names_the_drive_that_left_operation_enabled() -> None:
+    """The loop's own MotorFault (an axis out of operation enabled while driving)."""
+    link = _link()
+    _beats(link, 0)
+    _feed_generic(link, [OE, OE, SO, OE], 0)
+    assert link.describe_fault() == "no drive reports a fault (node 3: wheel 3 switched on)"

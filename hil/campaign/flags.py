@@ -9,7 +9,9 @@ flags, on every ``omr-fw`` start: the executors (the SIL, Dask) load only in
 from __future__ import annotations
 
 import argparse
-from typing import TYPE_CHECKING
+import importlib.util
+import sys
+from typing import TYPE_CHECKING, TextIO
 
 from omr_fw.errors import UsageError
 
@@ -18,17 +20,43 @@ if TYPE_CHECKING:
 
 #: Most worker processes of a local cluster.
 MAX_WORKERS = 256
+#: Local workers when ``--workers`` is not given and Dask is installed: one per core here.
+DEFAULT_WORKERS = 2
 
 
 def add_executor_args(parser: argparse.ArgumentParser, unit: str) -> None:
     """``--workers N`` and ``--scheduler ADDRESS``; ``unit`` names what runs (run, point)."""
-    parser.add_argument("--workers", type=int, default=2, metavar="N",
-                        help=f"worker processes of a local Dask cluster on 127.0.0.1 (default "
-                             f"2; the campaign extra); 0 runs every {unit} in this "
-                             f"process, without Dask")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help=f"worker processes of a local Dask cluster on 127.0.0.1 (the "
+                             f"campaign extra; default {DEFAULT_WORKERS} where Dask is "
+                             f"installed, otherwise every {unit} in this process); 0 runs "
+                             f"every {unit} in this process, without Dask")
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                         help=f"run the {unit}s on the Dask cluster of this scheduler instead "
                              f"(its workers with this project installed)")
+
+
+def dask_installed() -> bool:
+    """Whether the campaign extra's ``distributed`` can be imported."""
+    return importlib.util.find_spec("distributed") is not None
+
+
+def resolve_workers(workers: int | None, scheduler: str | None, unit: str,
+                    out: TextIO | None = None) -> int:
+    """``--workers`` as given (checked), or its default: Dask's workers where it is installed.
+
+    A core install (no campaign extra) runs in this process and says so on ``out`` (stderr),
+    so a command that works without Dask never needs a flag to work; an explicit ``--workers N``
+    without Dask stays an error (:func:`make_executor`).
+    """
+    if workers is not None:
+        check_workers(workers)
+        return workers
+    if scheduler is not None or dask_installed():
+        return DEFAULT_WORKERS
+    print(f"note: Dask is not installed (pip install 'omr-fw[campaign]' for worker "
+          f"processes): every {unit} runs in this process", file=out or sys.stderr)
+    return 0
 
 
 def check_workers(workers: int) -> None:

@@ -25,7 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
-from hil.campaign.flags import add_executor_args, check_workers, make_executor
+from hil.campaign.flags import add_executor_args, make_executor, resolve_workers
 from omr_fw.errors import ConfigError, OmrError, UsageError
 
 
@@ -58,7 +58,7 @@ def _campaign(args: argparse.Namespace) -> int:
     from hil.campaign.sampling import run_spec
     from hil.campaign.spec import load_campaign
 
-    check_workers(args.workers)
+    args.workers = resolve_workers(args.workers, args.scheduler, "run")
     if args.plot:
         try:
             import matplotlib as mpl  # noqa: F401

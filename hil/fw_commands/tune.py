@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from hil.campaign.flags import add_executor_args, check_workers, make_executor
+from hil.campaign.flags import add_executor_args, make_executor, resolve_workers
 from hil.outcome import EXIT_CODES
 from omr_fw.cli_options import add_config_args, check_seed, config_with_design_and_rate
 from omr_fw.config import DESIGNS
@@ -102,7 +102,7 @@ def _tune(args: argparse.Namespace) -> int:
     from hil import tuning
     from hil.plant_config import load_plant, validate_plant
 
-    check_workers(args.workers)
+    args.workers = resolve_workers(args.workers, args.scheduler, "point")
     check_seed(args.seed)
     cfg = config_with_design_and_rate(args)
     plant = load_plant(args.plant, list(args.overrides))

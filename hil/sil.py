@@ -126,16 +126,31 @@ class _TappedBus(_HashingBus):
 
     The cia402 rig taps its buses during the drives' start-up, which no firmware log sees, so
     a benchmark can rebuild the SIL's hash from the start-up, its own capture and the tail.
+    Untapped, the instance's ``send`` is the hashing one itself: the lockstep's every frame
+    skips a Python frame and a test.
     """
 
     def __init__(self, inner: can.BusABC, digest: Any) -> None:
         super().__init__(inner, digest)
-        self.tap: list[tuple[int, bytes]] | None = None
+        self._tap: list[tuple[int, bytes]] | None = None
 
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if self.tap is not None:
-            self.tap.append((msg.arbitration_id, bytes(msg.data)))
-        super().send(msg, timeout)
+    @property
+    def tap(self) -> list[tuple[int, bytes]] | None:
+        """Where each sent frame is kept (None: nowhere)."""
+        return self._tap
+
+    @tap.setter
+    def tap(self, log: list[tuple[int, bytes]] | None) -> None:
+        self._tap = log
+        if log is None:
+            self.__dict__.pop("send", None)
+        else:
+            self.send = self._send_tapped  # type: ignore[method-assign]
+
+    def _send_tapped(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self._tap is not None:
+            self._tap.append((msg.arbitration_id, bytes(msg.data)))
+        _HashingBus.send(self, msg, timeout)
 
 
 @dataclass

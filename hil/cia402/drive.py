@@ -11,6 +11,8 @@ fault reset clears it). PDOs are taken and sent only in NMT operational.
 
 from __future__ import annotations
 
+import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,6 +21,8 @@ from hil.cia402.dictionary import build_dictionary
 from hil.motors import WheelDrive
 
 NMT_BYTE = {"INITIALISING": 0x00, "PRE-OPERATIONAL": 0x7F, "OPERATIONAL": 0x05, "STOPPED": 0x04}
+#: canopen's code of NMT operational (its ``NmtBase._state``), compared on every PDO and SYNC.
+_OPERATIONAL = 0x05
 _SIGNED = {0x606C, 0x6064, 0x60FF, 0x6060, 0x6061, 0x6007}
 NS_PER_MS = 1_000_000
 
@@ -51,6 +55,27 @@ class Wheel:
     plant_accel_rad_s2: float
 
 
+@dataclass(frozen=True)
+class _Rpdo:
+    """An RPDO mapping resolved once, so a received RPDO is written without a look-up."""
+
+    #: Per mapped object: index, sub-index, its first and end byte in the payload, and its
+    #: dictionary object (None: LocalNode would refuse the write, which then goes through it).
+    fields: tuple[tuple[int, int, int, int, Any], ...]
+    #: The mapped length [bits]: an RPDO of another length is ignored.
+    bits: int
+
+
+@dataclass(frozen=True)
+class _Tpdo:
+    """A TPDO sent on SYNC, resolved once: per mapped object how its value is read now."""
+
+    cob_id: int
+    ttype: int
+    #: The payload now, from the mapped objects' values.
+    payload: Callable[[], bytes]
+
+
 class EmulatedDrive:
     """A drive on ``network`` (a ``canopen.Network`` whose bus this emulator owns)."""
 
@@ -73,8 +98,10 @@ class EmulatedDrive:
         network.subscribe(0x000, self._on_nmt)
         network.subscribe(0x080, self._on_sync)
         self._rpdo_ids: dict[int, int] = {}
-        self._tpdo_cache: list[tuple[int, int, list[tuple[int, int, int]]]] | None = None
-        self._rpdo_maps: dict[int, list[tuple[int, int, int]]] = {}
+        self._tpdo_cache: list[_Tpdo] | None = None
+        self._rpdo_maps: dict[int, _Rpdo] = {}
+        #: 0x1017 as written (kept by :meth:`_on_write`, read again at boot), read every tick.
+        self._beat_period_ms = self.get(0x1017)
         self._sync_count = 0
         self._master_id = -1
         self._master_timeout_ns = 0
@@ -149,6 +176,7 @@ class EmulatedDrive:
             if self._master_timeout_ns:
                 self.network.subscribe(0x700 + self._master_id, self._on_master_beat)
         elif index == 0x1017:
+            self._beat_period_ms = value
             self._next_beat_ns = self.now_ns + value * NS_PER_MS if value else -1
         self._drive_wheels()
 
@@ -172,6 +200,7 @@ class EmulatedDrive:
     def boot(self) -> None:
         """Power-on or reset: defaults back, boot-up message, pre-operational."""
         self.node.data_store.clear()
+        self._beat_period_ms = self.get(0x1017)
         self._tpdo_cache = None
         self._rpdo_maps = {}
         self.node.nmt._state = 0
@@ -215,19 +244,49 @@ class EmulatedDrive:
         return [(e >> 16, e >> 8 & 0xFF, e & 0xFF)
                 for e in (self.get(index, s) for s in range(1, self.get(index, 0) + 1))]
 
-    def _on_rpdo(self, can_id: int, data: bytearray, _timestamp: float) -> None:
-        if self.nmt_state != "OPERATIONAL" or can_id not in self._rpdo_ids:
-            return
-        mapping = self._rpdo_maps.get(can_id)
-        if mapping is None:
-            mapping = self._rpdo_maps[can_id] = self._mapping(0x1600 + self._rpdo_ids[can_id])
-        if sum(bits for _, _, bits in mapping) != 8 * len(data):
-            return                      # a PDO of another length is ignored
+    def _rpdo(self, index: int) -> _Rpdo:
+        """The RPDO mapped at ``index`` (0x1600..), each object looked up and checked once.
+
+        An object LocalNode's ``set_data`` would refuse (absent, or mapped with another length
+        than its type's) keeps None and is written through ``set_data``, which refuses it.
+        """
+        from canopen.objectdictionary import NUMBER_TYPES  # noqa: PLC0415 (the cia402 extra)
+        from canopen.sdo.exceptions import SdoAbortedError  # noqa: PLC0415
+
+        fields = []
         offset = 0
-        for index, sub, bits in mapping:
-            raw = bytes(data[offset:offset + bits // 8])
-            offset += bits // 8
-            self.node.set_data(index, sub, raw, check_writable=False)   # and the callbacks
+        bits_total = 0
+        for obj_index, sub, bits in self._mapping(index):
+            end = offset + bits // 8
+            try:
+                obj = self.node._find_object(obj_index, sub)  # type: ignore[no-untyped-call]
+            except SdoAbortedError:
+                obj = None
+            if obj is not None and obj.data_type in NUMBER_TYPES and 8 * (end - offset) != len(obj):
+                obj = None
+            fields.append((obj_index, sub, offset, end, obj))
+            offset = end
+            bits_total += bits
+        return _Rpdo(tuple(fields), bits_total)
+
+    def _on_rpdo(self, can_id: int, data: bytearray, _timestamp: float) -> None:
+        node = self.node
+        if node.nmt._state != _OPERATIONAL or can_id not in self._rpdo_ids:
+            return
+        rpdo = self._rpdo_maps.get(can_id)
+        if rpdo is None:
+            rpdo = self._rpdo_maps[can_id] = self._rpdo(0x1600 + self._rpdo_ids[can_id])
+        if rpdo.bits != 8 * len(data):
+            return                      # a PDO of another length is ignored
+        store = node.data_store
+        for index, sub, start, end, obj in rpdo.fields:
+            raw = bytes(data[start:end])
+            if obj is None:
+                node.set_data(index, sub, raw, check_writable=False)
+                continue
+            for callback in node._write_callbacks:      # what set_data does, found once
+                callback(index=index, subindex=sub, od=obj, data=raw)
+            store.setdefault(index, {})[sub] = raw
         self.rpdos_applied += 1
 
     def _value(self, index: int, sub: int) -> int:
@@ -241,8 +300,26 @@ class EmulatedDrive:
             return round(axis.position)
         return self.get(index, sub)
 
-    def _tpdos(self) -> list[tuple[int, int, list[tuple[int, int, int]]]]:
-        """The TPDOs on SYNC as configured: (COB-ID, transmission type, mapping), cached.
+    def _reader(self, index: int, sub: int) -> Callable[[], int]:
+        """How a TPDO reads object ``index``:``sub`` at each SYNC (:meth:`_value`'s value)."""
+        axes = self.axes
+        if max(0, sub - 1) >= len(axes):
+            return lambda: self._value(index, sub)      # raises as _value does
+        axis = axes[max(0, sub - 1)]
+        if index == 0x6041:
+            if len(axes) == 2:
+                left, right = axes
+                return lambda: left.statusword | right.statusword << 16
+            return lambda: axes[0].statusword
+        if index == 0x606C:
+            factor = self.spec.actual_per_target
+            return lambda: round(axis.velocity * factor)
+        if index == 0x6064:
+            return lambda: round(axis.position)
+        return lambda: self.get(index, sub)
+
+    def _tpdos(self) -> list[_Tpdo]:
+        """The TPDOs on SYNC as configured (COB-ID, transmission type, readers), cached.
 
         The cache is dropped by every write to a PDO object (:meth:`_on_write`), so what a
         drive sends is always what the dictionary says.
@@ -253,21 +330,43 @@ class EmulatedDrive:
                 cob = self.get(0x1800 + i, 1)
                 ttype = self.get(0x1800 + i, 2)
                 if not cob >> 31 and 1 <= ttype <= 240:
-                    self._tpdo_cache.append((cob & 0x7FF, ttype, self._mapping(0x1A00 + i)))
+                    self._tpdo_cache.append(_Tpdo(cob & 0x7FF, ttype,
+                                                  self._packer(self._mapping(0x1A00 + i))))
         return self._tpdo_cache
 
+    def _packer(self, mapping: list[tuple[int, int, int]]) -> Callable[[], bytes]:
+        """The payload of a TPDO mapping ``mapping``: each value's mapped bits, little-endian.
+
+        Mappings of whole 1-, 2- and 4-byte objects (every mapping the masters write) pack in
+        one ``struct`` call; any other keeps each value's ``to_bytes`` (which raises, as a
+        drive refuses it, when a value does not fit its byte count).
+        """
+        fields = [(self._reader(index, sub), (1 << bits) - 1, bits // 8)
+                  for index, sub, bits in mapping]
+        codes = {8: "B", 16: "H", 32: "I"}
+        if not fields or any(bits not in codes for _, _, bits in mapping):
+            return lambda: b"".join((read() & mask).to_bytes(size, "little")
+                                    for read, mask, size in fields)
+        pack = struct.Struct("<" + "".join(codes[bits] for _, _, bits in mapping)).pack
+        if len(fields) == 1:
+            ((r0, m0, _),) = fields
+            return lambda: pack(r0() & m0)
+        if len(fields) == 2:
+            (r0, m0, _), (r1, m1, _) = fields
+            return lambda: pack(r0() & m0, r1() & m1)
+        return lambda: pack(*[read() & mask for read, mask, _ in fields])
+
     def _on_sync(self, _can_id: int, _data: bytearray, _timestamp: float) -> None:
-        if self.nmt_state != "OPERATIONAL":
+        if self.node.nmt._state != _OPERATIONAL:
             return
         self._sync_count += 1
+        count = self._sync_count
         self._sample_wheels()
-        for cob, ttype, mapping in self._tpdos():
-            if self._sync_count % ttype:
+        send = self.network.send_message
+        for tpdo in self._tpdos():
+            if count % tpdo.ttype:
                 continue
-            out = bytearray()
-            for index, sub, bits in mapping:
-                out += (self._value(index, sub) & ((1 << bits) - 1)).to_bytes(bits // 8, "little")
-            self.network.send_message(cob, bytes(out))
+            send(tpdo.cob_id, tpdo.payload())
             self.tpdos_sent += 1
 
     # -- the drive ---------------------------------------------------------------------
@@ -306,7 +405,7 @@ class EmulatedDrive:
         if seen >= 0 and t_ns - seen > self._master_timeout_ns:
             self._master_seen_ns = -1           # reacted; armed again by the next heartbeat
             self._heartbeat_lost()
-        period_ms = self.get(0x1017)
+        period_ms = self._beat_period_ms
         while period_ms and 0 <= self._next_beat_ns <= t_ns:
             if not self.heartbeat_muted:
                 self.network.send_message(0x700 + self.spec.node_id,

@@ -19,6 +19,7 @@ from typing import Any, TextIO, TypeVar
 
 import can
 
+from hil.cia402.plant_side import Cia402Emulator
 from hil.commands._common import add_plant_args
 from hil.emulator import Emulator, snapshot
 from hil.odrive.emulator import AnyEmulator, OdriveEmulator, odrive_settings
@@ -143,10 +144,19 @@ def build_emulator(args: argparse.Namespace, loaded: tuple[Config, PlantConfig, 
     """The plant side ``[motors] protocol`` names, and its motor command timeout [s].
 
     ``odrive``: four CAN Simple drives set up as the configuration expects them (node IDs,
-    firmware), their watchdog at the plant's motor timeout; else the own protocol's emulator.
+    firmware), their watchdog at the plant's motor timeout; ``cia402``: the drives the
+    configuration names, answering each frame on arrival (:mod:`hil.cia402.live`), whose
+    command timeout is the heartbeat consumer time the firmware writes; else the own
+    protocol's emulator.
     """
     cfg, plant, rate = loaded
     pose = _start_pose(args, cfg)
+    if cfg.motors.protocol == "cia402":
+        from hil.cia402.live import LiveCia402Emulator  # noqa: PLC0415 (needs the cia402 extra)
+
+        return (LiveCia402Emulator(cfg, plant, bus, initial_pose=pose, seed=args.seed,
+                                   db=load_dbc_for(cfg.bus)),
+                cfg.motors.cia402_heartbeat_timeout_ms / 1000.0)
     if cfg.motors.protocol == "odrive":
         timeout_s = resolve_motor_timeout_s(plant, rate, cfg)
         return OdriveEmulator(cfg, plant, bus, initial_pose=pose, seed=args.seed,
@@ -175,7 +185,8 @@ def serve(args: argparse.Namespace, loaded: tuple[Config, PlantConfig, float], b
     the stop.
     """
     emulator, timeout_s = build_emulator(args, loaded, bus)
-    what = "ODrive drives, " if isinstance(emulator, OdriveEmulator) else ""
+    what = ("ODrive drives, " if isinstance(emulator, OdriveEmulator) else
+            "CiA 402 drives, " if isinstance(emulator, Cia402Emulator) else "")
     print(f"omr-hil: emulating on {bus.channel_info} ({what}plant {args.plant}, seed "
           f"{args.seed}, motor timeout {timeout_s:g} s); "
           f"{'Ctrl-C' if args.duration is None else f'{args.duration:g} s'} to stop",
@@ -186,9 +197,12 @@ def serve(args: argparse.Namespace, loaded: tuple[Config, PlantConfig, float], b
         from hil.truth_record import BothLogs  # noqa: PLC0415
 
         log = BothLogs(log, recording)
+    live = emulator if isinstance(emulator, contextlib.AbstractContextManager) else \
+        contextlib.nullcontext()
     with _stop_on_signals(stop):
-        result = run_realtime(emulator, duration_s=args.duration, stop=stop,
-                              step_s=args.step, truth_log=log)
+        with live:      # the cia402 drives' listener, stopped before the last receive
+            result = run_realtime(emulator, duration_s=args.duration, stop=stop,
+                                  step_s=args.step, truth_log=log)
         with contextlib.suppress(can.CanError, OSError):   # a dead bus: report what we have
             emulator.receive()
     print(f"simulated {result.simulated_s:.3f} s in {result.wall_s:.3f} s "

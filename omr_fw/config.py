@@ -412,6 +412,8 @@ class MotorsConfig:
                                             "long without the firmware's heartbeat (0x1016), "
                                             "and a drive heartbeat this old is lost",
                                             gt=0, le=65535)
+    cia402_sdo_timeout_ms: int = spec(300, "ms", "cia402: how long the start-up waits for "
+                                      "each SDO answer of a drive", gt=0, le=10000)
 
     def __post_init__(self) -> None:
         if len(set(self.node_ids)) != len(self.node_ids):

@@ -46,10 +46,13 @@ pytestmark = [
 pytest.importorskip("canopen")
 
 NODES = (1, 2, 3, 4)
-#: The drives' heartbeat consumer time: the real-bus runs' watchdog (an emulated CPU stalls a
-#: process for over a second; the heartbeat reactions are tested on the simulated clock).
+#: The drives' heartbeat consumer time and the start-up's wait for each SDO answer: the
+#: real-bus runs' watchdog (an emulated CPU stalls a process for over a second, and a drive's
+#: answer with it: the VM once missed the 0.3 s default; the heartbeat reactions are tested on
+#: the simulated clock).
 CIA402 = ("--set", "motors.protocol=cia402",
-          "--set", f"motors.cia402_heartbeat_timeout_ms={round(WATCHDOG_S * 1000)}")
+          "--set", f"motors.cia402_heartbeat_timeout_ms={round(WATCHDOG_S * 1000)}",
+          "--set", f"motors.cia402_sdo_timeout_ms={round(WATCHDOG_S * 1000)}")
 NMT, SYNC, FW_HEARTBEAT = 0x000, 0x080, 0x77F
 #: Statusword masks (CiA 402): operation enabled xxxx xxxx x01x 0111, switch on disabled
 #: xxxx xxxx x1xx 0000; bit 3 is fault.

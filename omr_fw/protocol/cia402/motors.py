@@ -128,7 +128,8 @@ class Cia402MotorLink:
                  gear_ratios: Sequence[float], directions: Sequence[int], period_s: float,
                  velocity_unit: str = "rpm", user_units_per_rpm: float = 1.0,
                  master_node_id: int = 127, heartbeat_ms: int = 100,
-                 heartbeat_timeout_ms: int = 300, profile_accel: int = 0) -> None:
+                 heartbeat_timeout_ms: int = 300, profile_accel: int = 0,
+                 sdo_timeout_ms: int = 300) -> None:
         """The drives of wheels 1..4 by node ID and profile (see ``[motors] cia402_*``)."""
         from omr_fw.config import check_cia402_drives  # noqa: PLC0415 (import cycle)
 
@@ -217,6 +218,8 @@ class Cia402MotorLink:
             per_tick += [Traffic(f"RPDO{p.number}", p.length, 1, None) for p in d.profile.rpdos]
             per_tick += [Traffic(f"TPDO{p.number}", p.length, 1, None) for p in d.profile.tpdos]
         self._traffic = (*per_tick, Traffic("Heartbeat", 1, len(drives) + 1, hb_s))
+        #: How long the start-up waits for each SDO answer [ms].
+        self.sdo_timeout_ms = sdo_timeout_ms
         #: The loop repeats the last arm or disarm (with the heartbeat) at the heartbeat period.
         self.arm_cycle_s: float | None = hb_s
         #: Ticks a drive's heartbeat may lag the newest accepted frame before it is lost.
@@ -267,7 +270,7 @@ class Cia402MotorLink:
                    user_units_per_rpm=m.cia402_units_per_rpm,
                    master_node_id=m.cia402_master_node_id, heartbeat_ms=m.cia402_heartbeat_ms,
                    heartbeat_timeout_ms=m.cia402_heartbeat_timeout_ms,
-                   profile_accel=m.cia402_profile_accel)
+                   profile_accel=m.cia402_profile_accel, sdo_timeout_ms=m.cia402_sdo_timeout_ms)
         if own_db is not None:
             link.check_own_frames({msg.frame_id: msg.name for msg in own_db.messages
                                    if msg.name not in _OMR_MOTOR_FRAMES})
@@ -278,7 +281,7 @@ class Cia402MotorLink:
 
         Raises :class:`~omr_fw.protocol.cia402.startup.DriveSetupError` naming the drive.
         """
-        configure_drives(bus, self.setups)
+        configure_drives(bus, self.setups, response_timeout_s=self.sdo_timeout_ms / 1000.0)
 
     def check_own_frames(self, own_ids: dict[int, str]) -> None:
         """ConfigError when a COB-ID this link uses is one of the firmware's own frames.

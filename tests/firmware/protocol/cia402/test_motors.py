@@ -290,3 +290,20 @@ def test_a_cob_id_on_the_firmwares_own_frame_is_refused() -> None:
     with pytest.raises(ConfigError) as err:
         open_motor_link("cia402", load_dbc(), cfg=dataclasses.replace(cfg, motors=m))
     assert "0x191 is node 17's TPDO1 and this firmware's PoseA" in str(err.value)
+
+
+def test_the_start_up_waits_the_configured_time_for_each_sdo_answer(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """``[motors] cia402_sdo_timeout_ms`` reaches canopen's SDO clients (default 0.3 s)."""
+    import omr_fw.protocol.cia402.motors as motors_module
+
+    waits: list[float] = []
+    monkeypatch.setattr(motors_module, "configure_drives",
+                        lambda _bus, _setups, *, response_timeout_s: waits.append(
+                            response_timeout_s))
+    for overrides in ([], ["motors.cia402_sdo_timeout_ms=5000"]):
+        cfg = load_config(None, ["motors.protocol=cia402", *overrides])
+        Cia402MotorLink.from_config(cfg).start_up(object())
+    assert waits == [0.3, 5.0]
+    with pytest.raises(ConfigError, match="cia402_sdo_timeout_ms"):
+        load_config(None, ["motors.cia402_sdo_timeout_ms=0"])

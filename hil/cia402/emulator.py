@@ -53,9 +53,9 @@ def _counting_network() -> Any:
             self.stamp_s = 0.0
 
         def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
-            msg = can.Message(is_extended_id=can_id > 0x7FF, arbitration_id=can_id, data=data,
-                              is_remote_frame=remote, timestamp=self.stamp_s)
-            self.send_raw(msg)
+            self.send_raw(can.Message(is_extended_id=can_id > 0x7FF, arbitration_id=can_id,
+                                      data=data, is_remote_frame=remote,
+                                      timestamp=self.stamp_s))
 
         def send_raw(self, msg: can.Message) -> None:
             """Send ``msg`` as it is, counted."""
@@ -118,15 +118,27 @@ class Cia402Drives:
             d.run_until(t_ns)
 
     def receive(self) -> None:
-        """Take every frame waiting on the bus now."""
-        while True:
-            msg = self.bus.recv(0.0)
-            if msg is None:
-                return
+        """Take every frame waiting on the bus now.
+
+        ``canopen.Network.notify``'s dispatch, its callbacks found once per frame here (every
+        frame of the lockstep passes): the subscribers of the ID in order, then the scanner.
+        """
+        recv = self.bus.recv
+        network = self.network
+        subscribers = network.subscribers
+        scanned = network.scanner.on_message_received
+        stamp_s = self.now_ns * 1e-9
+        while (msg := recv(0.0)) is not None:
             self.frames_received += 1
-            if msg.arbitration_id == 0x080:
+            fid = msg.arbitration_id
+            if fid == 0x080:
                 self.sync_ns = self.now_ns
-            self.network.notify(msg.arbitration_id, msg.data, self.now_ns * 1e-9)
+            callbacks = subscribers.get(fid)
+            if callbacks:
+                data = msg.data
+                for callback in callbacks:
+                    callback(fid, data, stamp_s)
+            scanned(fid)
 
     def settle(self) -> int:
         """Take what a master's start-up left on the bus after :meth:`serving`; how many."""

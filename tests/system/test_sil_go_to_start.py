@@ -169,6 +169,30 @@ def test_a_source_lost_during_go_to_start_faults(loss: str, fault: Fault) -> Non
         f.close()
 
 
+def test_a_host_that_falls_silent_during_go_to_start_faults_host_timeout() -> None:
+    """The host deadman (``monitor.host_heartbeat_timeout_s``) acts on the way to the start."""
+    f = Field(-0.8, 0.0, 0.0, "monitor.host_heartbeat_timeout_s=0.5")
+    try:
+        for _ in range(10):                         # the host keeps its heartbeat up
+            f.send(f.tx.codes.heartbeat)
+            f.run(10)
+        f.send(f.tx.codes.go_to_start)
+        for _ in range(15):                         # 1.5 s under way, host alive
+            f.run(10)
+            f.send(f.tx.codes.heartbeat)
+        assert f.rig.fw.sm.state == State.GOING_TO_START
+        moving_m_s = f.rig.robot_speed_m_s()
+        assert moving_m_s > 0.05
+        f.run(49)                                   # silent for less than the timeout
+        assert f.rig.fw.sm.state == State.GOING_TO_START
+        f.run(10)                                   # and past it
+        assert f.rig.fw.sm.state == State.FAULT
+        assert f.rig.fw.sm.fault == Fault.HOST_TIMEOUT
+        assert not f.rig.fw.enable_sent
+    finally:
+        f.close()
+
+
 @pytest.mark.parametrize(("overrides", "refusal"), [
     (("go_to_start.enabled=false",), Refusal.GO_TO_START_OFF),
     (("pose.source=odometry",), Refusal.NEEDS_ABSOLUTE_POSE)])

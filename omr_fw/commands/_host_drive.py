@@ -24,11 +24,12 @@ from collections.abc import Callable
 from types import FrameType
 from typing import Any
 
-from omr_fw.commands._host_hold import _signals_deferred, send_frame
+from omr_fw.commands._host_hold import STOP_SIGNALS, send_frame
 from omr_fw.errors import UsageError
 from omr_fw.protocol.dbc import cycle_time_s
 from omr_fw.protocol.host_link import HostCommandTransmitter
 from omr_fw.protocol.host_velocity import VELOCITY_MESSAGE, HostVelocityTransmitter
+from omr_fw.runtime.signals import signals_ignored
 
 Frame = tuple[int, bytearray]
 Send = Callable[[Frame, str], None]
@@ -64,7 +65,7 @@ def drive_loop(velocity_tx: HostVelocityTransmitter, command_tx: HostCommandTran
     except KeyboardInterrupt:
         pass
     finally:
-        with _signals_deferred():
+        with signals_ignored(STOP_SIGNALS):
             send(velocity_tx.velocity_frame(0.0, 0.0, 0.0), "velocity")
             for _ in range(2):
                 send(command_tx.command_frame(command_tx.codes.stop), "Stop")

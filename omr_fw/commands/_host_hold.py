@@ -22,8 +22,7 @@ import math
 import signal
 import sys
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from types import FrameType
 from typing import Any, TextIO
 
@@ -33,6 +32,7 @@ from omr_fw.errors import BusError, UsageError
 from omr_fw.protocol.codec import build_codecs
 from omr_fw.protocol.dbc import cycle_time_s
 from omr_fw.protocol.host_link import FirmwareStatusReceiver, HostCommandTransmitter
+from omr_fw.runtime.signals import signals_ignored
 from omr_fw.runtime.states import State
 
 #: Default seconds between heartbeats: well inside the deployed 0.5 s timeout and the host
@@ -40,6 +40,8 @@ from omr_fw.runtime.states import State
 DEFAULT_INTERVAL_S = 0.1
 #: Stop frames sent at the end, with consecutive counters (a collision cannot swallow both).
 STOP_REPEAT = 2
+#: The signals ignored while the Stop frames go out (a second Ctrl-C must not cut them).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 #: Status periods after Start by which the firmware must have left Idle.
 START_GRACE_PERIODS = 3.0
 #: Longest ``--duration`` [s] (a day); without the flag the hold lasts until Ctrl-C.
@@ -171,25 +173,10 @@ def hold_loop(session: HoldSession, watch: StatusWatch | None, *, send: Send, wa
     except KeyboardInterrupt:
         code = 0
     finally:
-        with _signals_deferred():
+        with signals_ignored(STOP_SIGNALS):
             for frame, what in session.stop_frames():
                 send(frame, what)
     return code
-
-
-@contextmanager
-def _signals_deferred() -> Iterator[None]:
-    """Ignore SIGINT/SIGTERM while the Stop frames go out (a second Ctrl-C must not cut them)."""
-    try:
-        old = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
-    except ValueError:  # not the main thread: nothing to defer
-        yield
-        return
-    try:
-        yield
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
 
 
 def add_hold_parser(actions: Any, add_common: Callable[[argparse.ArgumentParser], None]) -> None:

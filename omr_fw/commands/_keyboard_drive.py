@@ -31,6 +31,7 @@ from omr_fw.commands._teleop import LEVELS, Teleop
 from omr_fw.commands._terminal import TerminalOut, keys_mode, terminal_read, tty_fd_of
 from omr_fw.protocol.host_link import FirmwareStatusReceiver, HostCommandTransmitter
 from omr_fw.protocol.host_velocity import HostVelocityTransmitter
+from omr_fw.runtime.signals import signals_ignored
 
 Frame = tuple[int, bytearray]
 #: ``read(timeout_s)``: terminal bytes, None when none came within ``timeout_s``, b"" at the end.
@@ -168,7 +169,7 @@ def keyboard_loop(session: KeyboardSession, *, read: Read, recv: Recv, send: Sen
     except KeyboardInterrupt:
         reason = INTERRUPTED
     finally:
-        with _signals_ignored():
+        with signals_ignored(END_SIGNALS):
             for frame, what in session.stop_frames():
                 send(frame, what)
             show(session.status_line())
@@ -177,24 +178,6 @@ def keyboard_loop(session: KeyboardSession, *, read: Read, recv: Recv, send: Sen
 
 #: The signals that end the drive (through its stop).
 END_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
-@contextmanager
-def _signals_ignored() -> Iterator[None]:
-    """SIGINT/SIGTERM/SIGHUP ignored while the stop frames go out.
-
-    A second signal must not cut them; outside the main thread there is nothing to change.
-    """
-    try:
-        old = {s: signal.signal(s, signal.SIG_IGN) for s in END_SIGNALS}
-    except ValueError:
-        yield
-        return
-    try:
-        yield
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
 
 
 @contextmanager

@@ -26,13 +26,35 @@ from __future__ import annotations
 import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from types import FrameType
 
 from omr_fw.reaction_times import STUCK_S
 
 #: The signals that stop the firmware (``omr-fw run``, systemd's stop).
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextmanager
+def signals_ignored(signals: Iterable[signal.Signals]) -> Iterator[None]:
+    """``signals`` ignored for the block, then their handlers back: for a host tool's stop frames.
+
+    A tool that only sends (``omr-fw host drive``, ``host hold``) has nothing to redeliver a
+    signal to once its stop frames are out, so it ignores further ones while they go out rather
+    than recording them (:func:`run_uninterrupted`). Outside the main thread there is nothing
+    to change.
+    """
+    try:
+        old = {s: signal.signal(s, signal.SIG_IGN) for s in signals}
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
 
 
 def run_uninterrupted(sequence: Callable[[], None], *,

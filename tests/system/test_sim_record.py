@@ -10,7 +10,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import struct
 import subprocess
 import sys
 from collections import Counter, defaultdict
@@ -21,6 +20,8 @@ import pytest
 
 pytest.importorskip("foxglove")
 from mcap.reader import make_reader
+
+from tests.support.foxglove_pb import pose_in_frame, scene_entities
 
 FAST = ("--rate", "10", "--plant", "ideal")
 PERIOD_NS = 100_000_000
@@ -133,46 +134,6 @@ def test_without_the_extra_one_error_line(tmp_path: Path) -> None:
     assert not (tmp_path / "x.mcap").exists()
 
 
-def _fields(buf: bytes) -> dict[int, Any]:
-    """The fields of one protobuf message (the last of each number; doubles and submessages)."""
-    out: dict[int, Any] = {}
-    i = 0
-    while i < len(buf):
-        key, i = _varint(buf, i)
-        number, wire = key >> 3, key & 7
-        if wire == 0:
-            out[number], i = _varint(buf, i)
-        elif wire == 1:
-            out[number] = struct.unpack_from("<d", buf, i)[0]
-            i += 8
-        elif wire == 2:
-            n, i = _varint(buf, i)
-            out[number] = buf[i:i + n]
-            i += n
-        else:
-            raise AssertionError(f"wire type {wire}")
-    return out
-
-
-def _varint(buf: bytes, i: int) -> tuple[int, int]:
-    value = shift = 0
-    while True:
-        b = buf[i]
-        i += 1
-        value |= (b & 0x7F) << shift
-        shift += 7
-        if not b & 0x80:
-            return value, i
-
-
-def pose_of(data: bytes) -> tuple[float, float, float]:
-    """x [m], y [m] and yaw [rad] of a foxglove.PoseInFrame (absent fields are 0)."""
-    pose = _fields(_fields(data)[3])
-    pos = _fields(pose.get(1, b""))
-    q = _fields(pose.get(2, b""))
-    return pos.get(1, 0.0), pos.get(2, 0.0), 2.0 * math.atan2(q.get(3, 0.0), q.get(4, 0.0))
-
-
 def test_the_reference_pose_is_the_tables_row(recorded: Any) -> None:
     from omr_fw.bake import bake
     from omr_fw.config import Config, replace
@@ -186,7 +147,7 @@ def test_the_reference_pose_is_the_tables_row(recorded: Any) -> None:
     assert len(refs) > 10
     for t, data in refs[:: max(1, len(refs) // 10)]:
         r = rows[t]
-        x, y, phi = pose_of(bytes(data))
+        x, y, phi = pose_in_frame(bytes(data))
         assert x == pytest.approx(float(tables.column("x_m")[r]), abs=1e-12)
         assert y == pytest.approx(float(tables.column("y_m")[r]), abs=1e-12)
         assert phi == pytest.approx(float(tables.column("phi_rad")[r]), abs=1e-9)
@@ -205,7 +166,6 @@ def test_an_unwritable_file_is_one_error_line(cli: Any, tmp_path: Path) -> None:
 def test_the_robot_is_drawn_at_its_pose_with_the_reference_as_a_ghost(recorded: Any) -> None:
     """At 10 Hz every tick has a scene: the estimate, the ghost on running ticks, the truth."""
     from omr_fw.config import Config
-    from tests.support.foxglove_pb import pose_in_frame, scene_entities
 
     report, path = recorded
     _, msgs = read(path)
@@ -245,7 +205,6 @@ def test_the_robot_is_drawn_at_its_pose_with_the_reference_as_a_ghost(recorded: 
 
 def test_the_wheels_sit_at_the_corners_of_the_footprint(recorded: Any) -> None:
     from omr_fw.config import Config
-    from tests.support.foxglove_pb import scene_entities
 
     _, path = recorded
     _, msgs = read(path)

@@ -64,6 +64,13 @@ class _Rpdo:
     fields: tuple[tuple[int, int, int, int, Any], ...]
     #: The mapped length [bits]: an RPDO of another length is ignored.
     bits: int
+    #: When the mapping is target velocities, a controlword first at most: the payload's
+    #: values in one call, and per field what its write does to the axes. The wheels are then
+    #: driven once per RPDO, which ends as driving them after each field does (every field
+    #: after the controlword leaves the axes' states as they are). None: each field is
+    #: written as ``set_data`` writes it.
+    unpack: Callable[[bytes | bytearray], tuple[int, ...]] | None = None
+    apply: tuple[Callable[[int], None], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -90,6 +97,9 @@ class EmulatedDrive:
         # Heartbeats go on the simulated clock (run_until), not on LocalNode's thread.
         self.node._write_callbacks.remove(self.node.nmt.on_write)
         self.node.add_write_callback(self._on_write)  # type: ignore[no-untyped-call]
+        #: The write callbacks :attr:`_Rpdo.apply` stands for: with any other, fields go the
+        #: ``set_data`` way.
+        self._own_callbacks: list[Callable[..., None]] = [self._on_write]
         self.axes = [Axis(spec.accel_units_s, spec.counts_per_unit_s) for _ in range(spec.axes)]
         #: The drive's heartbeat producer stays silent (a hung CAN task); its timing goes on.
         self.heartbeat_muted = False
@@ -267,7 +277,32 @@ class EmulatedDrive:
             fields.append((obj_index, sub, offset, end, obj))
             offset = end
             bits_total += bits
-        return _Rpdo(tuple(fields), bits_total)
+        return self._direct(tuple(fields), bits_total)
+
+    def _direct(self, fields: tuple[tuple[int, int, int, int, Any], ...], bits: int) -> _Rpdo:
+        """``fields`` with the direct writes of :attr:`_Rpdo.apply` where the mapping allows."""
+        codes = {(2, False): "H", (4, True): "i"}
+        fmt = "<"
+        apply: list[Callable[[int], None]] = []
+        for k, (index, sub, start, end, obj) in enumerate(fields):
+            code = codes.get((end - start, index in _SIGNED))
+            if obj is None or code is None:
+                return _Rpdo(fields, bits)
+            if index == 0x6040 and k == 0:
+                apply.append(self._controlword)
+            elif index == 0x60FF and max(0, sub - 1) < len(self.axes):
+                apply.append(self._target_setter(self.axes[max(0, sub - 1)]))
+            else:
+                return _Rpdo(fields, bits)
+            fmt += code
+        return _Rpdo(fields, bits, struct.Struct(fmt).unpack, tuple(apply))
+
+    @staticmethod
+    def _target_setter(axis: Axis) -> Callable[[int], None]:
+        """What a write of 0x60FF does to ``axis`` (:meth:`_on_write`'s branch)."""
+        def put(value: int) -> None:
+            axis.target = value
+        return put
 
     def _on_rpdo(self, can_id: int, data: bytearray, _timestamp: float) -> None:
         node = self.node
@@ -279,6 +314,14 @@ class EmulatedDrive:
         if rpdo.bits != 8 * len(data):
             return                      # a PDO of another length is ignored
         store = node.data_store
+        if rpdo.unpack is not None and node._write_callbacks == self._own_callbacks:
+            for (index, sub, start, end, _), apply, value in zip(
+                    rpdo.fields, rpdo.apply, rpdo.unpack(data), strict=True):
+                apply(value)
+                store.setdefault(index, {})[sub] = bytes(data[start:end])
+            self._drive_wheels()
+            self.rpdos_applied += 1
+            return
         for index, sub, start, end, obj in rpdo.fields:
             raw = bytes(data[start:end])
             if obj is None:

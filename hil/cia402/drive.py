@@ -16,6 +16,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import can
+
 from hil.cia402.axis import EMCY_HEARTBEAT, ENABLED, Axis
 from hil.cia402.dictionary import build_dictionary
 from hil.motors import WheelDrive
@@ -81,10 +83,17 @@ class _Tpdo:
     ttype: int
     #: The payload now, from the mapped objects' values.
     payload: Callable[[], bytes]
+    #: The frame each SYNC fills and sends: a bus copies or serialises what it is given (the
+    #: virtual bus deep-copies per receiver), so one message serves every send, without
+    #: building a ``can.Message`` per TPDO.
+    message: can.Message
 
 
 class EmulatedDrive:
-    """A drive on ``network`` (a ``canopen.Network`` whose bus this emulator owns)."""
+    """A drive on ``network``: :class:`~hil.cia402.emulator.Cia402Drives`' counting network.
+
+    Its ``send_raw`` and ``stamp_s`` (the simulated time) send the TPDOs.
+    """
 
     def __init__(self, network: Any, spec: DriveSpec) -> None:
         self.spec = spec
@@ -373,8 +382,11 @@ class EmulatedDrive:
                 cob = self.get(0x1800 + i, 1)
                 ttype = self.get(0x1800 + i, 2)
                 if not cob >> 31 and 1 <= ttype <= 240:
-                    self._tpdo_cache.append(_Tpdo(cob & 0x7FF, ttype,
-                                                  self._packer(self._mapping(0x1A00 + i))))
+                    mapping = self._mapping(0x1A00 + i)
+                    message = can.Message(arbitration_id=cob & 0x7FF, is_extended_id=False,
+                                          data=bytearray(sum(b // 8 for _, _, b in mapping)))
+                    self._tpdo_cache.append(_Tpdo(cob & 0x7FF, ttype, self._packer(mapping),
+                                                  message))
         return self._tpdo_cache
 
     def _packer(self, mapping: list[tuple[int, int, int]]) -> Callable[[], bytes]:
@@ -405,11 +417,14 @@ class EmulatedDrive:
         self._sync_count += 1
         count = self._sync_count
         self._sample_wheels()
-        send = self.network.send_message
+        network = self.network
         for tpdo in self._tpdos():
             if count % tpdo.ttype:
                 continue
-            send(tpdo.cob_id, tpdo.payload())
+            msg = tpdo.message
+            msg.data[:] = tpdo.payload()
+            msg.timestamp = network.stamp_s
+            network.send_raw(msg)
             self.tpdos_sent += 1
 
     # -- the drive ---------------------------------------------------------------------

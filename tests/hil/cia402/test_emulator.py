@@ -17,6 +17,7 @@ import pytest
 
 pytest.importorskip("canopen")
 
+from hil.cia402.axis import READY
 from hil.cia402.drive import DriveSpec
 from hil.cia402.emulator import Cia402Drives
 from omr_fw.protocol.cia402.motors import Cia402MotorLink
@@ -218,3 +219,46 @@ def test_disarm_drops_torque_at_once(generic: Rig) -> None:
     assert all(d.axes[0].velocity == 0.0 for d in generic.drives.drives)
     generic.run(2, [8.0] * 4)            # the TPDO of the next SYNC, read a tick later
     assert all(math.isclose(s, 0.0) for s in generic.link.speed_rad_s)
+
+
+@pytest.mark.parametrize("profile", ["generic", "zlac"])
+def test_the_rpdos_leave_their_values_in_the_dictionary(profile: str,
+                                                        request: pytest.FixtureRequest) -> None:
+    """Every mapped controlword and target velocity reads back as the axes took it (an SDO
+    read of a drive answers from the dictionary, whichever way its RPDOs were written)."""
+    rig: Rig = request.getfixturevalue(profile)
+    rig.run(11, [0.0] * 4)
+    rig.run(5, [10.0, 10.0, -5.0, 2.0])
+    checked = 0
+    for d in rig.drives.drives:
+        for i in range(4):
+            if d.get(0x1400 + i, 1) >> 31:
+                continue
+            for s in range(1, d.get(0x1600 + i, 0) + 1):
+                index, sub = d.get(0x1600 + i, s) >> 16, d.get(0x1600 + i, s) >> 8 & 0xFF
+                if index == 0x60FF:
+                    assert d.get(index, sub) == d.axes[max(0, sub - 1)].target != 0
+                    checked += 1
+                elif index == 0x6040:
+                    assert d.get(index, sub) & 0x0F == 0x0F     # enable operation
+                    checked += 1
+    assert checked == (8 if profile == "generic" else 6)
+
+
+def test_an_rpdo_mapped_target_first_applies_both_fields(generic: Rig) -> None:
+    """A mapping other than the masters' (target velocity, then the controlword) is applied
+    field by field, as ``set_data`` writes it."""
+    generic.run(11, [0.0] * 4)
+    assert generic.link.motors_enabled()
+    d = generic.drives.by_node[1]
+    cob = d.get(0x1400, 1) & 0x7FF
+    for sub, value in ((0, 0), (1, 0x60FF0020), (2, 0x60400010), (0, 2)):
+        d.node.set_data(0x1600, sub, value.to_bytes(1 if sub == 0 else 4, "little"),
+                        check_writable=False)
+    generic.bus_fw.send(can.Message(arbitration_id=cob, is_extended_id=False,
+                                    data=(-123).to_bytes(4, "little", signed=True)
+                                    + (0x06).to_bytes(2, "little")))
+    generic.drives.receive()
+    assert d.axes[0].target == -123 == d.get(0x60FF)
+    assert d.get(0x6040) == 0x06
+    assert d.axes[0].state == READY                     # shutdown: out of operation enabled

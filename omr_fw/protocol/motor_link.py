@@ -180,8 +180,13 @@ def describe_fault(link: MotorLink) -> str:
     errors = [f"wheel {i + 1} ({r.where}): {r.error}" for i, r in enumerate(reports) if r.error]
     if errors:
         return "; ".join(errors)
-    return "no controller reports an error (" + ", ".join(
-        f"wheel {i + 1} ({r.where}) {r.state}" for i, r in enumerate(reports)) + ")"
+    return f"no controller reports an error ({_wheel_states(reports)})"
+
+
+def _wheel_states(reports: Sequence[WheelReport]) -> str:
+    """Every wheel's controller and its state (and error, where it names one), in one line."""
+    return ", ".join(f"wheel {i + 1} ({r.where}) {r.state}" + (f" ({r.error})" if r.error else "")
+                     for i, r in enumerate(reports))
 
 
 def describe_not_enabled(link: MotorLink) -> str:
@@ -195,10 +200,7 @@ def describe_not_enabled(link: MotorLink) -> str:
     own = getattr(link, "describe_not_enabled", None)
     if callable(own):
         return str(own())
-    reports = [link.describe_wheel(i) for i in range(4)]
-    return ", ".join(f"wheel {i + 1} ({r.where}) {r.state}" + (f" ({r.error})" if r.error
-                                                               else "")
-                     for i, r in enumerate(reports))
+    return _wheel_states([link.describe_wheel(i) for i in range(4)])
 
 
 def motor_link_class(name: str) -> type[Any]:

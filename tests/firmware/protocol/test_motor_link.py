@@ -165,3 +165,28 @@ def test_a_backend_without_its_extra_is_a_named_error_and_the_sil_still_imports(
     assert res.returncode == 0, res.stderr
     assert "motor protocol 'cia402' is not available" in res.stdout
     assert "pip install 'omr-fw[cia402]'" in res.stdout
+
+
+class _Wheels:
+    """A link with only describe_wheel: the fallbacks of describe_fault/describe_not_enabled."""
+
+    def __init__(self, errors: Sequence[str]) -> None:
+        self.errors = errors
+
+    def describe_wheel(self, i: int) -> motor_link.WheelReport:
+        return motor_link.WheelReport(where=f"node {i + 1}", heard=True,
+                                      state="IDLE" if i == 1 else "CLOSED_LOOP_CONTROL",
+                                      error=self.errors[i])
+
+
+def test_without_their_own_hooks_both_accounts_name_every_wheels_controller_and_state() -> None:
+    none = _Wheels(["", "", "", ""])
+    states = ("wheel 1 (node 1) CLOSED_LOOP_CONTROL, wheel 2 (node 2) IDLE, "
+              "wheel 3 (node 3) CLOSED_LOOP_CONTROL, wheel 4 (node 4) CLOSED_LOOP_CONTROL")
+    assert motor_link.describe_not_enabled(none) == states  # type: ignore[arg-type]
+    assert motor_link.describe_fault(none) == (  # type: ignore[arg-type]
+        f"no controller reports an error ({states})")
+    one = _Wheels(["", "0x01000000", "", ""])
+    why = motor_link.describe_not_enabled(one)  # type: ignore[arg-type]
+    assert "wheel 2 (node 2) IDLE (0x01000000)" in why
+    assert motor_link.describe_fault(one) == "wheel 2 (node 2): 0x01000000"  # type: ignore[arg-type]

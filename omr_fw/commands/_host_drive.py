@@ -21,15 +21,14 @@ import math
 import signal
 import time
 from collections.abc import Callable
-from types import FrameType
 from typing import Any
 
-from omr_fw.commands._host_hold import STOP_SIGNALS, send_frame
+from omr_fw.commands._host_hold import send_frame
 from omr_fw.errors import UsageError
 from omr_fw.protocol.dbc import cycle_time_s
 from omr_fw.protocol.host_link import HostCommandTransmitter
 from omr_fw.protocol.host_velocity import VELOCITY_MESSAGE, HostVelocityTransmitter
-from omr_fw.runtime.signals import signals_ignored
+from omr_fw.runtime.signals import STOP_SIGNALS, signals_ignored, signals_interrupt
 
 Frame = tuple[int, bytearray]
 Send = Callable[[Frame, str], None]
@@ -141,16 +140,12 @@ def _drive(args: argparse.Namespace) -> int:
     def send(frame: Frame, what: str) -> None:
         send_frame(bus, frame, what, settings.where)
 
-    def on_term(_sig: int, _frame: FrameType | None) -> None:
-        raise KeyboardInterrupt
-
-    old_term = signal.signal(signal.SIGTERM, on_term)
     try:
-        sent = drive_loop(velocity_tx, command_tx, velocity, duration_s=args.for_s,
-                          interval_s=interval_s, send=send, wait=time.sleep,
-                          clock=time.monotonic)
+        with signals_interrupt((signal.SIGTERM,)):
+            sent = drive_loop(velocity_tx, command_tx, velocity, duration_s=args.for_s,
+                              interval_s=interval_s, send=send, wait=time.sleep,
+                              clock=time.monotonic)
     finally:
-        signal.signal(signal.SIGTERM, old_term)
         bus.shutdown()
     print(f"sent {sent} HostVelocity frames (vx={velocity[0]:g} m/s, vy={velocity[1]:g} m/s, "
           f"omega={velocity[2]:g} rad/s), then zero and Stop on {settings}", flush=True)

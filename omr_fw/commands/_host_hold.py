@@ -23,7 +23,6 @@ import signal
 import sys
 import time
 from collections.abc import Callable
-from types import FrameType
 from typing import Any, TextIO
 
 import can
@@ -32,7 +31,7 @@ from omr_fw.errors import BusError, UsageError
 from omr_fw.protocol.codec import build_codecs
 from omr_fw.protocol.dbc import cycle_time_s
 from omr_fw.protocol.host_link import FirmwareStatusReceiver, HostCommandTransmitter
-from omr_fw.runtime.signals import signals_ignored
+from omr_fw.runtime.signals import STOP_SIGNALS, signals_ignored, signals_interrupt
 from omr_fw.runtime.states import State
 
 #: Default seconds between heartbeats: well inside the deployed 0.5 s timeout and the host
@@ -40,8 +39,6 @@ from omr_fw.runtime.states import State
 DEFAULT_INTERVAL_S = 0.1
 #: Stop frames sent at the end, with consecutive counters (a collision cannot swallow both).
 STOP_REPEAT = 2
-#: The signals ignored while the Stop frames go out (a second Ctrl-C must not cut them).
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 #: Status periods after Start by which the firmware must have left Idle.
 START_GRACE_PERIODS = 3.0
 #: Longest ``--duration`` [s] (a day); without the flag the hold lasts until Ctrl-C.
@@ -227,16 +224,12 @@ def _hold(args: argparse.Namespace) -> int:
         if what != "Heartbeat":
             print(f"sent HostCommand {what} on {settings}", flush=True)
 
-    def on_term(_sig: int, _frame: FrameType | None) -> None:
-        raise KeyboardInterrupt
-
-    old_term = signal.signal(signal.SIGTERM, on_term)
     t0 = time.monotonic()
     try:
-        code = hold_loop(session, watch, send=send, wait=lambda t: bus.recv(timeout=t),
-                         clock=time.monotonic, duration_s=args.duration)
+        with signals_interrupt((signal.SIGTERM,)):
+            code = hold_loop(session, watch, send=send, wait=lambda t: bus.recv(timeout=t),
+                             clock=time.monotonic, duration_s=args.duration)
     finally:
-        signal.signal(signal.SIGTERM, old_term)
         bus.shutdown()
     print(f"held {time.monotonic() - t0:.2f} s, {session.heartbeats} heartbeats", flush=True)
     return code

@@ -20,9 +20,7 @@ import math
 import signal
 import sys
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from types import FrameType
+from collections.abc import Callable
 
 import can
 
@@ -31,7 +29,7 @@ from omr_fw.commands._teleop import LEVELS, Teleop
 from omr_fw.commands._terminal import TerminalOut, keys_mode, terminal_read, tty_fd_of
 from omr_fw.protocol.host_link import FirmwareStatusReceiver, HostCommandTransmitter
 from omr_fw.protocol.host_velocity import HostVelocityTransmitter
-from omr_fw.runtime.signals import signals_ignored
+from omr_fw.runtime.signals import STOP_SIGNALS, signals_ignored, signals_interrupt
 
 Frame = tuple[int, bytearray]
 #: ``read(timeout_s)``: terminal bytes, None when none came within ``timeout_s``, b"" at the end.
@@ -43,6 +41,8 @@ Send = Callable[[Frame, str], None]
 STOP_REPEAT = 2
 #: Received frames handled per wake-up at most (a flood cannot stop the sending).
 MAX_RX_PER_WAKE = 64
+#: The signals that end the drive through its stop: SIGINT, SIGTERM and a terminal's hangup.
+END_SIGNALS = (*STOP_SIGNALS, signal.SIGHUP)
 #: The exit's reasons, by how the loop ended.
 QUIT, END_OF_INPUT, INTERRUPTED = "quit key", "end of input", "signal"
 
@@ -176,35 +176,13 @@ def keyboard_loop(session: KeyboardSession, *, read: Read, recv: Recv, send: Sen
     return reason
 
 
-#: The signals that end the drive (through its stop).
-END_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
-@contextmanager
-def _signals_interrupt() -> Iterator[None]:
-    """SIGTERM and SIGHUP raise KeyboardInterrupt, as SIGINT does, for the block.
-
-    So they end the drive through its stop (Python's default for SIGHUP would end the process
-    without it).
-    """
-    def on_signal(_sig: int, _frame: FrameType | None) -> None:
-        raise KeyboardInterrupt
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGHUP)}
-    try:
-        yield
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
-
-
 def drive_terminal(session: KeyboardSession, bus: can.BusABC, *, in_fd: int, out: TerminalOut,
                    send: Send, clock: Callable[[], float]) -> str:
     """Run :func:`keyboard_loop` on the terminal ``in_fd`` in key mode; returns why it ended.
 
     The mode is restored on every way out; SIGTERM and SIGHUP end the drive like Ctrl-C.
     """
-    with _signals_interrupt(), keys_mode(in_fd):
+    with signals_interrupt(END_SIGNALS[1:]), keys_mode(in_fd):
         return keyboard_loop(session, read=terminal_read(in_fd),
                              recv=lambda: bus.recv(timeout=0.0), send=send, show=out.show,
                              clock=clock)

@@ -57,6 +57,25 @@ def signals_ignored(signals: Iterable[signal.Signals]) -> Iterator[None]:
             signal.signal(s, handler)
 
 
+@contextmanager
+def signals_interrupt(signals: Iterable[signal.Signals]) -> Iterator[None]:
+    """``signals`` raise KeyboardInterrupt for the block, as SIGINT does; then their handlers back.
+
+    A host tool then ends through its ``except KeyboardInterrupt`` and its stop frames whichever
+    of them arrives (Python's default for SIGTERM or SIGHUP would end the process without them).
+    Main thread only, as :func:`signal.signal` is.
+    """
+    def on_signal(_sig: int, _frame: FrameType | None) -> None:
+        raise KeyboardInterrupt
+
+    old = {s: signal.signal(s, on_signal) for s in signals}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+
+
 def run_uninterrupted(sequence: Callable[[], None], *,
                       redeliver: bool = True) -> tuple[int, ...]:
     """Run ``sequence`` to completion with :data:`STOP_SIGNALS` deferred; returns them.

@@ -7,7 +7,9 @@ import signal
 import threading
 from types import FrameType
 
-from omr_fw.runtime.signals import signals_ignored
+import pytest
+
+from omr_fw.runtime.signals import signals_ignored, signals_interrupt
 
 
 def test_the_signals_are_ignored_in_the_block_and_their_handlers_back_after() -> None:
@@ -40,3 +42,13 @@ def test_outside_the_main_thread_the_block_simply_runs() -> None:
     t.start()
     t.join(5.0)
     assert ran == [True]
+
+
+def test_the_signals_interrupt_the_block_as_ctrl_c_does_and_their_handlers_come_back() -> None:
+    old = signal.signal(signal.SIGUSR1, signal.SIG_IGN)
+    try:
+        with signals_interrupt((signal.SIGUSR1,)), pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGUSR1)   # handled before kill returns to Python
+        assert signal.getsignal(signal.SIGUSR1) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGUSR1, old)

@@ -154,6 +154,19 @@ class Cia402Drives:
                     callback(fid, data, stamp_s)
             scanned(fid)
 
+    def take(self, msg: can.Message) -> None:
+        """One frame now, as :meth:`receive` takes each (the live emulator's listener thread).
+
+        :meth:`receive` keeps its own loop with the look-ups made once per drain: it is the
+        lockstep's per-tick path; a frame dropped here is dropped there.
+        """
+        self.frames_received += 1
+        if _discarded(msg):
+            return
+        if msg.arbitration_id == 0x080:
+            self.sync_ns = self.now_ns
+        self.network.notify(msg.arbitration_id, msg.data, self.now_ns * 1e-9)
+
     def settle(self) -> int:
         """Take what a master's start-up left on the bus after :meth:`serving`; how many."""
         n = 0

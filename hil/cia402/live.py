@@ -53,12 +53,8 @@ class LiveCia402Emulator(Cia402Emulator):
 
     def take(self, msg: can.Message) -> None:
         """Act on one frame now (the listener thread's)."""
-        drives = self.drives
         with self._lock:
-            drives.frames_received += 1
-            if msg.arbitration_id == 0x080:
-                drives.sync_ns = drives.now_ns
-            drives.network.notify(msg.arbitration_id, msg.data, drives.now_ns * 1e-9)
+            self.drives.take(msg)
 
     def run_until(self, t_ns: int) -> None:
         with self._lock:

@@ -87,3 +87,14 @@ def test_after_the_listener_stops_receive_takes_the_frames(
     assert emu.enabled              # nobody has taken the disable yet
     emu.receive()
     assert not emu.enabled
+
+
+def test_a_malformed_frame_does_not_stop_the_listener(
+        rig: tuple[Cia402MotorLink, LiveCia402Emulator, can.BusABC]) -> None:
+    """A one-byte NMT command and a short SDO request are dropped, as a CiA 301 stack drops
+    them: canopen's handlers would raise on them on the listener thread and end it."""
+    link, emu, bus = rig
+    with emu:
+        send(bus, [(0x000, b"\x01"), (0x601, b"\x40\x00")])
+        link.start_up(bus)          # answered only while the listener still runs
+        assert [d.nmt_state for d in emu.drives.drives] == ["OPERATIONAL"] * 4

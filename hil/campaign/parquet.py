@@ -94,9 +94,13 @@ class Snapshots:
         self.clock = clock
         self.last_s = clock()
 
+    def due(self) -> bool:
+        """Whether ``every_s`` has passed since the last write (ask before building the rows)."""
+        return self.clock() - self.last_s >= self.every_s
+
     def checkpoint(self, columns: list[str], rows: list[dict[str, str]]) -> bool:
         """Write when ``every_s`` has passed since the last write; whether it wrote."""
-        if self.clock() - self.last_s < self.every_s:
+        if not self.due():
             return False
         self.write(columns, rows)
         return True

@@ -82,8 +82,8 @@ def _campaign(args: argparse.Namespace) -> int:
         full = {**spec.params, **row, "command": spec.command()}
         table.append(full)
         progress.add(bool(row["failed"]))
-        if snapshots is not None:
-            snapshots.checkpoint(table.columns, table.ordered())
+        if snapshots is not None and snapshots.due():   # sort only for a snapshot written
+            snapshots.write(table.columns, table.ordered())
 
     def on_error(index: int, message: str) -> None:
         errors.append((index, message))
@@ -98,15 +98,16 @@ def _campaign(args: argparse.Namespace) -> int:
             progress.end()
             if snapshots is not None:
                 snapshots.write(table.columns, table.ordered())
+    rows = table.ordered()
     if snapshots is not None and not specs:
-        snapshots.write(table.columns, table.ordered())
-    summary = summarise(table.ordered(), camp.runs)
+        snapshots.write(table.columns, rows)
+    summary = summarise(rows, camp.runs)
     summary["results"] = path
     summary["parquet"] = None if snapshots is None else str(snapshots.path)
     if args.plot:
         from hil.campaign.plots import write_plots
 
-        written = write_plots(table.ordered(), camp, args.plot)
+        written = write_plots(rows, camp, args.plot)
         summary["plots"] = [str(p) for p in written]
         print(f"wrote {len(written)} plots to {args.plot}", file=sys.stderr)
     print(json.dumps(summary, sort_keys=True) if args.json else format_summary(summary))

@@ -24,7 +24,7 @@ from hil.motors import WheelDrive
 
 NMT_BYTE = {"INITIALISING": 0x00, "PRE-OPERATIONAL": 0x7F, "OPERATIONAL": 0x05, "STOPPED": 0x04}
 #: canopen's code of NMT operational (its ``NmtBase._state``), compared on every PDO and SYNC.
-_OPERATIONAL = 0x05
+_OPERATIONAL = NMT_BYTE["OPERATIONAL"]
 _SIGNED = {0x606C, 0x6064, 0x60FF, 0x6060, 0x6061, 0x6007}
 NS_PER_MS = 1_000_000
 
